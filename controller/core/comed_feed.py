@@ -1,0 +1,154 @@
+"""ComEd 5-minute feed: wire format → validated prints → hourly means.
+
+Wire formats (FACTS.md): JSON `[{"millisUTC": "1717218000000", "price": "2.3"}, …]` (strings,
+newest first, served as text/html) or text `millisUTC:price,millisUTC:price,…`. Every row is
+validated and a bad row rejects the whole body: a mixed batch never half-applies. Prices may be
+negative.
+
+Bucketing: whether `millisUTC` marks the end or the start of a 5-minute interval is
+undocumented; `interval_stamp="end"` (default) puts prints stamped H+5 … H+60 min into the hour
+starting at H, `"start"` puts H+0 … H+55 there. The hourly price is the mean of the prints that
+exist, with their count, as PJM does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from controller.core.prices import HourlyPrice
+from controller.core.timestamps import FIVE_MINUTES_S, floor_hour
+from controller.errors import PriceFeedMalformed
+
+IntervalStamp = Literal["end", "start"]
+PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
+PRINTS_PER_HOUR = 12
+
+
+@dataclass(frozen=True, order=True)
+class PricePoint:
+    """One 5-minute print."""
+
+    millis_utc: int
+    price_cents_per_kwh: float
+
+    @property
+    def epoch_s(self) -> int:
+        """Stamp in epoch seconds."""
+        return self.millis_utc // 1000
+
+
+def _parse_millis(value: object, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, str | int):
+        raise PriceFeedMalformed(f"{where}: millisUTC {value!r} is not a string of digits")
+    text = str(value).strip()
+    if not text.isdigit():
+        raise PriceFeedMalformed(f"{where}: millisUTC {value!r} is not a string of digits")
+    millis = int(text)
+    if millis % (FIVE_MINUTES_S * 1000):
+        raise PriceFeedMalformed(f"{where}: millisUTC {millis} is not on a 5-minute boundary")
+    return millis
+
+
+def _parse_price(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, str | int | float):
+        raise PriceFeedMalformed(f"{where}: price {value!r} is not a number")
+    try:
+        price = float(value)
+    except ValueError:
+        raise PriceFeedMalformed(f"{where}: price {value!r} is not a number") from None
+    if not math.isfinite(price) or abs(price) > PRINT_LIMIT_CENTS_PER_KWH:
+        raise PriceFeedMalformed(f"{where}: price {value!r} is not a plausible ¢/kWh value")
+    return price
+
+
+def _from_json(data: object) -> list[PricePoint]:
+    if not isinstance(data, list):
+        raise PriceFeedMalformed(f"expected a JSON array of prints, got {type(data).__name__}")
+    points = []
+    for index, row in enumerate(data):
+        where = f"row {index}"
+        if not isinstance(row, dict) or "millisUTC" not in row or "price" not in row:
+            raise PriceFeedMalformed(
+                f"{where}: expected keys millisUTC and price, got {row!r}"[:200]
+            )
+        points.append(
+            PricePoint(_parse_millis(row["millisUTC"], where), _parse_price(row["price"], where))
+        )
+    return points
+
+
+def _from_text(body: str) -> list[PricePoint]:
+    points = []
+    for index, item in enumerate(body.strip().split(",")):
+        millis, sep, price = item.partition(":")
+        if not sep:
+            raise PriceFeedMalformed(f"item {index}: {item[:40]!r} is not millisUTC:price")
+        points.append(
+            PricePoint(_parse_millis(millis, f"item {index}"), _parse_price(price, f"item {index}"))
+        )
+    return points
+
+
+def parse_feed_body(body: str) -> list[PricePoint]:
+    """Parse a 5minutefeed body (JSON or text format) into prints, oldest first.
+
+    Raises PriceFeedMalformed for HTML, non-JSON text, bad rows or duplicate stamps. An empty
+    array parses to `[]`; whether that is acceptable is the caller's call.
+    """
+    text = body.strip().lstrip("\ufeff")
+    if not text:
+        raise PriceFeedMalformed("empty response body")
+    if text.startswith("<"):
+        raise PriceFeedMalformed(f"HTML instead of prices: {text[:60]!r}")
+    if text[0] in "[{":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise PriceFeedMalformed(f"invalid JSON ({error.msg} at char {error.pos})") from None
+        points = _from_json(data)
+    elif text[0].isdigit():
+        points = _from_text(text)
+    else:
+        raise PriceFeedMalformed(f"not a price feed: {text[:60]!r}")
+    stamps = [p.millis_utc for p in points]
+    if len(set(stamps)) != len(stamps):
+        raise PriceFeedMalformed("duplicate millisUTC stamps in one response")
+    return sorted(points)
+
+
+def merge_points(batches: Iterable[Sequence[PricePoint]]) -> list[PricePoint]:
+    """Union of overlapping batches; the same stamp with two prices is an error."""
+    merged: dict[int, float] = {}
+    for batch in batches:
+        for point in batch:
+            known = merged.setdefault(point.millis_utc, point.price_cents_per_kwh)
+            if known != point.price_cents_per_kwh:
+                raise PriceFeedMalformed(
+                    f"stamp {point.millis_utc} has two prices: {known} and "
+                    f"{point.price_cents_per_kwh}"
+                )
+    return [PricePoint(m, p) for m, p in sorted(merged.items())]
+
+
+def hour_of_print(epoch_s: int, interval_stamp: IntervalStamp = "end") -> int:
+    """UTC start of the hour a print belongs to."""
+    return floor_hour(epoch_s - FIVE_MINUTES_S if interval_stamp == "end" else epoch_s)
+
+
+def hourly_means(
+    points: Iterable[PricePoint], interval_stamp: IntervalStamp = "end"
+) -> list[HourlyPrice]:
+    """Mean price per UTC hour with the number of prints averaged, ascending by hour."""
+    sums: dict[int, list[float]] = {}
+    for point in points:
+        sums.setdefault(hour_of_print(point.epoch_s, interval_stamp), []).append(
+            point.price_cents_per_kwh
+        )
+    return [
+        HourlyPrice(hour, math.fsum(values) / len(values), len(values))
+        for hour, values in sorted(sums.items())
+    ]

@@ -1,0 +1,40 @@
+"""Named profiles: a battery spec plus an observation spec.
+
+`paper` is the paper's MDP bit for bit and the default for reproductions. `lossy` is a
+realistic variant (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
+general code paths; its DP is still exact (the reachable set stays finite, see optimum.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.core.battery import PAPER_BATTERY, BatterySpec
+from controller.core.observation import PAPER_OBSERVATION, ObservationSpec
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Everything that defines an MDP variant."""
+
+    name: str
+    battery: BatterySpec
+    observation: ObservationSpec
+
+
+PROFILES: dict[str, Profile] = {
+    "paper": Profile("paper", PAPER_BATTERY, PAPER_OBSERVATION),
+    "lossy": Profile(
+        "lossy",
+        BatterySpec(round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35),
+        PAPER_OBSERVATION,
+    ),
+}
+
+
+def get_profile(name: str) -> Profile:
+    """Profile by name, with the valid names in the error."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ValueError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None

@@ -1,0 +1,139 @@
+"""Model bundle format: `models/<name>/{policy.zip, manifest.json, training_curve.csv}`.
+
+The manifest is what lets the daemon refuse a model it cannot serve correctly: it records the
+profile, observation spec, action table and battery spec the policy was trained with, the
+training series and its sha256, hyperparameters, seed, steps, evaluation results, library
+versions, and the sha256 of `policy.zip` (SB3 zips are unpickled on load, so a changed file
+must be refused before it is opened). See models/README.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from controller.core.actions import ACTION_TABLE
+from controller.core.profiles import Profile
+from controller.errors import ModelBundleError
+
+MANIFEST_SCHEMA = 1
+POLICY_FILE = "policy.zip"
+MANIFEST_FILE = "manifest.json"
+CURVE_FILE = "training_curve.csv"
+
+
+class ObservationManifest(BaseModel):
+    """Observation spec as recorded at training time."""
+
+    model_config = ConfigDict(extra="forbid")
+    version: str
+    length: int
+    features: list[str]
+
+
+class TrainingSeriesManifest(BaseModel):
+    """Which prices the policy was trained on."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    sha256: str
+    start_utc: str
+    end_utc: str
+    hours: int
+
+
+class Manifest(BaseModel):
+    """manifest.json, validated strictly: unknown keys are an error."""
+
+    model_config = ConfigDict(extra="forbid")
+    schema_version: int = Field(alias="schema")
+    name: str
+    profile: str
+    algorithm: str
+    observation: ObservationManifest
+    action_table: dict[str, str]
+    battery: dict[str, float]
+    training_series: TrainingSeriesManifest
+    hyperparameters: dict[str, Any]
+    seed: int
+    steps: int
+    evaluation: dict[str, Any]
+    library_versions: dict[str, str]
+    created_utc: str
+    policy_sha256: str
+
+    def dump(self) -> str:
+        """JSON text with the wire name `schema`."""
+        return json.dumps(self.model_dump(by_alias=True), indent=2) + "\n"
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 16), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_manifest(bundle_dir: Path) -> Manifest:
+    """Load and validate manifest.json (ModelBundleError on any problem)."""
+    path = bundle_dir / MANIFEST_FILE
+    try:
+        manifest = Manifest.model_validate_json(path.read_bytes())
+    except FileNotFoundError:
+        raise ModelBundleError(
+            f"{path} not found; a bundle is a directory with {POLICY_FILE} and {MANIFEST_FILE}"
+        ) from None
+    except ValidationError as error:
+        raise ModelBundleError(f"{path} is not a valid manifest: {error}") from None
+    if manifest.schema_version != MANIFEST_SCHEMA:
+        raise ModelBundleError(
+            f"{path}: manifest schema {manifest.schema_version} is not "
+            f"supported (expected {MANIFEST_SCHEMA})"
+        )
+    return manifest
+
+
+def check_compatible(manifest: Manifest, profile: Profile, where: str) -> None:
+    """Refuse a bundle trained for another observation, action table or battery."""
+    expected_obs = profile.observation.as_dict()
+    problems = []
+    if manifest.observation.model_dump() != expected_obs:
+        problems.append(
+            f"observation spec {manifest.observation.version!r} (length "
+            f"{manifest.observation.length}) != {expected_obs['version']!r} (length "
+            f"{expected_obs['length']})"
+        )
+    if manifest.action_table != {str(k): v for k, v in ACTION_TABLE.items()}:
+        problems.append(f"action table {manifest.action_table} != {ACTION_TABLE}")
+    if manifest.battery != profile.battery.as_dict():
+        problems.append(
+            f"battery {manifest.battery} != profile {profile.name!r} {profile.battery.as_dict()}"
+        )
+    if problems:
+        raise ModelBundleError(
+            f"{where} does not match profile {profile.name!r}: "
+            + "; ".join(problems)
+            + ". Retrain with `rtp-battery train` "
+            "for this profile or choose the matching profile."
+        )
+
+
+def verify_policy_file(bundle_dir: Path, manifest: Manifest) -> Path:
+    """Path of policy.zip after checking its sha256 against the manifest."""
+    path = bundle_dir / POLICY_FILE
+    if not path.is_file():
+        raise ModelBundleError(f"{path} not found")
+    actual = sha256_file(path)
+    if actual != manifest.policy_sha256:
+        raise ModelBundleError(
+            f"{path} sha256 {actual[:12]}… does not match the manifest "
+            f"({manifest.policy_sha256[:12]}…); the file was changed or "
+            "corrupted — restore it or retrain"
+        )
+    return path

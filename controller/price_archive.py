@@ -1,0 +1,158 @@
+"""`prices fetch`: ComEd history → monthly cache → hourly price CSV.
+
+Months are America/Chicago calendar months (ComEd's billing months). Each month is fetched in
+chunks of local days, each chunk padded by an hour on both sides and filtered by UTC instant
+(the only safe way through DST days). A month is cached (raw 5-minute prints, JSON) only once it
+is complete and has ended, and only when every chunk succeeded, so the cache never holds a
+partial month and a re-run downloads nothing. Raw prints are cached rather than hourly means so
+the interval-stamp convention can be changed without downloading again.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from datetime import date, datetime, timedelta
+from pathlib import Path
+from zoneinfo import ZoneInfo
+
+from tqdm import tqdm
+
+from controller.adapters.comed_client import ComedClient
+from controller.core.comed_feed import (
+    IntervalStamp,
+    PricePoint,
+    hour_of_print,
+    hourly_means,
+    merge_points,
+)
+from controller.core.prices import HourlyPrice, HourlyPriceSeries
+from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.price_files import atomic_write_text, save_price_file
+
+CHICAGO = ZoneInfo("America/Chicago")
+CACHE_SCHEMA = 1
+
+
+@dataclass
+class FetchOptions:
+    """Arguments of `rtp-battery prices fetch`."""
+
+    start_day: str
+    end_day: str
+    out_dir: Path
+    base_url: str = "https://hourlypricing.comed.com/api"
+    cache_dir: Path | None = None
+    interval_stamp: IntervalStamp = "end"
+    chunk_days: int = 7
+    read_timeout_s: float = 30.0
+    progress: bool = True
+    now_utc: float = field(default_factory=time.time)
+    client: ComedClient | None = None
+
+
+def _local_midnight_utc(day: date) -> int:
+    return int(datetime.combine(day, datetime.min.time(), tzinfo=CHICAGO).timestamp())
+
+
+def _months(first: date, last: date) -> list[date]:
+    months, month = [], first.replace(day=1)
+    while month <= last:
+        months.append(month)
+        month = (month + timedelta(days=32)).replace(day=1)
+    return months
+
+
+def _next_month(month: date) -> date:
+    return (month + timedelta(days=32)).replace(day=1)
+
+
+def _cache_path(cache_dir: Path, month: date) -> Path:
+    return cache_dir / f"comed_5min_{month:%Y-%m}.json"
+
+
+def _read_cache(path: Path) -> list[PricePoint] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if data.get("schema") != CACHE_SCHEMA:
+            return None
+        return [PricePoint(int(m), float(p)) for m, p in data["prints"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # missing or unreadable cache: fetch again
+
+
+def _fetch_month(
+    client: ComedClient, month: date, options: FetchOptions, bar: tqdm
+) -> list[PricePoint]:
+    start_utc = _local_midnight_utc(month)
+    end_utc = _local_midnight_utc(_next_month(month))
+    batches = []
+    day = month
+    while day < _next_month(month):
+        chunk_end = min(day + timedelta(days=options.chunk_days), _next_month(month))
+        lo = datetime.fromtimestamp(_local_midnight_utc(day) - HOUR_S, tz=CHICAGO)
+        hi = datetime.fromtimestamp(_local_midnight_utc(chunk_end) + HOUR_S, tz=CHICAGO)
+        batches.append(client.five_minute_range(lo, hi))
+        bar.update(1)
+        day = chunk_end
+    merged = merge_points(batches)
+    return [
+        p for p in merged if start_utc <= hour_of_print(p.epoch_s, options.interval_stamp) < end_utc
+    ]
+
+
+def _chunks_in(month: date, chunk_days: int) -> int:
+    days = (_next_month(month) - month).days
+    return -(-days // chunk_days)
+
+
+def fetch_to_csv(options: FetchOptions) -> Path:
+    """Fetch local days start..end (inclusive) and write the hourly CSV; returns its path."""
+    first, last = date.fromisoformat(options.start_day), date.fromisoformat(options.end_day)
+    if last < first:
+        raise ValueError(f"--end {last} is before --start {first}")
+    range_start_utc = _local_midnight_utc(first)
+    range_end_utc = _local_midnight_utc(last + timedelta(days=1))
+    if range_end_utc > options.now_utc:
+        raise ValueError(
+            f"--end {last} has not ended yet in America/Chicago; the last full day "
+            "you can fetch is yesterday"
+        )
+    cache_dir = options.cache_dir or options.out_dir / "cache"
+    client = options.client or ComedClient(
+        base_url=options.base_url, read_timeout_s=options.read_timeout_s
+    )
+    months = _months(first, last)
+    cached = {m: _read_cache(_cache_path(cache_dir, m)) for m in months}
+    todo = sum(_chunks_in(m, options.chunk_days) for m in months if cached[m] is None)
+    points: list[PricePoint] = []
+    with tqdm(total=todo, desc="prices fetch", unit="request", disable=not options.progress) as bar:
+        for month in months:
+            prints = cached[month]
+            if prints is None:
+                prints = _fetch_month(client, month, options, bar)
+                if _local_midnight_utc(_next_month(month)) + HOUR_S <= options.now_utc:
+                    payload = {
+                        "schema": CACHE_SCHEMA,
+                        "month": f"{month:%Y-%m}",
+                        "prints": [[p.millis_utc, p.price_cents_per_kwh] for p in prints],
+                    }
+                    atomic_write_text(_cache_path(cache_dir, month), json.dumps(payload))
+            points.extend(prints)
+    series = hourly_series(points, range_start_utc, range_end_utc, options.interval_stamp)
+    out = options.out_dir / f"comed_hourly_{first:%Y%m%d}_{last:%Y%m%d}.csv"
+    save_price_file(out, series)
+    return out
+
+
+def hourly_series(
+    points: list[PricePoint], start_utc: int, end_utc: int, interval_stamp: IntervalStamp
+) -> HourlyPriceSeries:
+    """Hourly means for hours in [start_utc, end_utc); hours without prints are explicit gaps."""
+    by_hour = {h.hour_start_utc: h for h in hourly_means(points, interval_stamp)}
+    rows = [
+        by_hour.get(hour, HourlyPrice(hour, float("nan"), 0))
+        for hour in range(start_utc, end_utc, HOUR_S)
+    ]
+    return HourlyPriceSeries.from_points(rows, name=f"comed_{format_iso_utc(start_utc)}")

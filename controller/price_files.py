@@ -1,0 +1,49 @@
+"""Price CSV files on disk: load with validation, save atomically, fingerprint."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+from controller.core.prices import HourlyPriceSeries, format_price_csv, parse_price_csv
+from controller.errors import PriceFileError
+
+
+def load_price_file(path: Path | str) -> HourlyPriceSeries:
+    """Read and validate a price CSV (PriceFileError says which line is wrong)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise PriceFileError(
+            str(path), None, "file not found; get ComEd prices with `rtp-battery prices fetch`"
+        ) from None
+    except UnicodeDecodeError:
+        raise PriceFileError(str(path), None, "not UTF-8 text; expected a price CSV") from None
+    return parse_price_csv(text, str(path))
+
+
+def price_file_sha256(path: Path | str) -> str:
+    """sha256 of the file bytes, recorded in model manifests."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write via a temp file + rename so readers never see a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(temp, path)
+    except BaseException:
+        Path(temp).unlink(missing_ok=True)
+        raise
+
+
+def save_price_file(path: Path, series: HourlyPriceSeries) -> None:
+    """Write a series in the CSV format, atomically."""
+    atomic_write_text(path, format_price_csv(series))

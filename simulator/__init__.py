@@ -1,0 +1,1 @@
+"""Simulator side: Gymnasium env, trainer, evaluation, and the ComEd-compatible API."""

@@ -1,0 +1,159 @@
+"""A ComEd-compatible HTTP API on 127.0.0.1, serving 5-minute prints the way ComEd does.
+
+`GET /api?type=5minutefeed[&datestart=YYYYMMDDhhmm&dateend=YYYYMMDDhhmm][&format=json|text]`
+and `?type=currenthouraverage`: string fields, newest first, `Content-Type: text/html`. Only
+prints stamped at or before `now_utc()` are revealed, so the replay can play a historic year
+without leaking the future. A fault hook lets tests make it misbehave on demand (5xx, HTML,
+truncated JSON, delays); an unknown `type` answers 200 with ComEd's plain-text banner.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+from zoneinfo import ZoneInfo
+
+from controller.core.comed_feed import PricePoint, merge_points, parse_feed_body
+
+CHICAGO = ZoneInfo("America/Chicago")
+UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
+DAY_MS = 24 * 3600 * 1000
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A canned misbehaviour: status + body, after an optional delay."""
+
+    status: int = 200
+    body: str = ""
+    delay_s: float = 0.0
+
+
+FaultHook = Callable[[dict[str, str]], Fault | None]
+
+
+def load_text_recording(path: Path) -> list[PricePoint]:
+    """Read a `format=text` recording (several exports may be joined by `,,`)."""
+    text = path.read_text(encoding="utf-8")
+    exports = [part for part in text.strip().split(",,") if part.strip()]
+    return merge_points(parse_feed_body(part) for part in exports)
+
+
+def _local_to_millis(stamp: str, *, latest: bool) -> int:
+    naive = datetime.strptime(stamp, "%Y%m%d%H%M")
+    # an ambiguous wall time (DST fall-back) is read as widely as possible
+    return int(naive.replace(tzinfo=CHICAGO, fold=1 if latest else 0).timestamp()) * 1000
+
+
+class ComedApiServer:
+    """Threaded HTTP server; use as a context manager or call start()/stop()."""
+
+    def __init__(
+        self,
+        points: Sequence[PricePoint],
+        now_utc: Callable[[], float] = time.time,
+        fault: FaultHook | None = None,
+        host: str = "127.0.0.1",
+        port: int = 0,
+    ) -> None:
+        self._millis = [p.millis_utc for p in sorted(points)]
+        self._prices = [p.price_cents_per_kwh for p in sorted(points)]
+        self.now_utc = now_utc
+        self.fault = fault
+        self.requests: list[dict[str, str]] = []
+        self._httpd = ThreadingHTTPServer((host, port), self._handler())
+        self._thread: threading.Thread | None = None
+
+    @property
+    def base_url(self) -> str:
+        """URL to give a ComedClient."""
+        host, port = self._httpd.server_address[:2]
+        return f"http://{host!s}:{port}/api"
+
+    def _window(self, lo_ms: int, hi_ms: int) -> list[tuple[int, float]]:
+        hi_ms = min(hi_ms, int(self.now_utc() * 1000))
+        lo = bisect.bisect_left(self._millis, lo_ms)
+        hi = bisect.bisect_right(self._millis, hi_ms)
+        return list(zip(self._millis[lo:hi], self._prices[lo:hi], strict=True))[::-1]
+
+    def answer(self, params: dict[str, str]) -> tuple[int, str]:
+        """Status and body for a query (the HTTP layer only transports this)."""
+        now_ms = int(self.now_utc() * 1000)
+        kind = params.get("type", "")
+        if kind == "5minutefeed":
+            if "datestart" in params and "dateend" in params:
+                try:
+                    rows = self._window(
+                        _local_to_millis(params["datestart"], latest=False),
+                        _local_to_millis(params["dateend"], latest=True),
+                    )
+                except ValueError:
+                    return 200, "[]"
+            else:
+                rows = self._window(now_ms - DAY_MS + 1, now_ms)
+        elif kind == "currenthouraverage":
+            hour_start = now_ms - now_ms % 3_600_000
+            current = self._window(hour_start + 1, now_ms) or self._window(0, now_ms)[:1]
+            mean = sum(p for _, p in current) / len(current) if current else 0.0
+            rows = [(current[0][0], round(mean, 1))] if current else []
+        else:
+            return 200, UNKNOWN_TYPE_BANNER
+        if params.get("format") == "text":
+            return 200, ",".join(f"{m}:{p}" for m, p in rows)
+        return 200, json.dumps([{"millisUTC": str(m), "price": str(p)} for m, p in rows])
+
+    def _handler(self) -> type[BaseHTTPRequestHandler]:
+        server = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                query = parse_qs(urlparse(self.path).query)
+                params = {k: v[-1] for k, v in query.items()}
+                server.requests.append(params)
+                fault = server.fault(params) if server.fault else None
+                if fault is not None:
+                    time.sleep(fault.delay_s)
+                    status, body = fault.status, fault.body
+                else:
+                    status, body = server.answer(params)
+                data = body.encode("utf-8")
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", "text/html;charset=UTF-8")
+                    self.send_header("Content-Length", str(len(data)))
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client gave up (a timeout test): nothing to tell it
+
+            def log_message(self, format: str, *args: object) -> None:
+                return  # quiet: the replay prints its own progress
+
+        return Handler
+
+    def start(self) -> ComedApiServer:
+        """Serve in a daemon thread."""
+        self._thread = threading.Thread(
+            target=self._httpd.serve_forever, daemon=True, name="comed-api"
+        )
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close the socket."""
+        self._httpd.shutdown()
+        self._httpd.server_close()
+
+    def __enter__(self) -> ComedApiServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

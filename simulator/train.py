@@ -1,0 +1,255 @@
+"""DQN trainer, paper protocol by default — reads top to bottom (after CleanRL's dqn.py).
+
+Protocol (DESIGN.md §1): SB3 DQN, MlpPolicy, SB3 defaults, learning rate 1e-4; the training
+series on a loop for 200,000 steps; every 10,000 steps a greedy evaluation over the full series;
+the best evaluation's weights are the trained agent. Writes a bundle
+`<out>/{policy.zip, manifest.json, training_curve.csv}`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.core.actions import ACTION_TABLE
+from controller.core.optimum import perfect_foresight
+from controller.core.prices import HourlyPriceSeries
+from controller.core.profiles import Profile, get_profile
+from controller.core.timestamps import format_iso_utc
+from controller.model_bundle import (
+    CURVE_FILE,
+    MANIFEST_FILE,
+    MANIFEST_SCHEMA,
+    POLICY_FILE,
+    Manifest,
+    sha256_file,
+)
+from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
+from simulator.battery_env import BatteryEnv
+from simulator.policy_rollout import evaluate_policy
+
+
+@dataclass
+class TrainConfig:
+    """Trainer arguments; defaults are the paper protocol."""
+
+    prices: Path
+    """Training price CSV (gap-free)."""
+    out: Path
+    """Bundle directory to write (created)."""
+    steps: int = 200_000
+    """Environment steps in total (the series is looped)."""
+    seed: int = 0
+    """Seed for SB3 / torch / numpy: same seed, same agent."""
+    eval_every: int = 10_000
+    """Greedy full-series evaluation interval in steps (and once at the end)."""
+    learning_rate: float = 1e-4
+    """Adam learning rate (the paper's 1e-4; everything else is SB3's default)."""
+    profile: str = "paper"
+    """MDP profile (see controller/core/profiles.py)."""
+    name: str = ""
+    """Bundle name; defaults to the output directory's name."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+    dqn_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra DQN arguments (not the paper protocol; recorded in the manifest)."""
+
+
+@dataclass
+class CurvePoint:
+    """One greedy evaluation during training (a row of training_curve.csv)."""
+
+    step: int
+    profit_usd: float
+    pct_of_optimum: float
+    best_profit_usd: float
+    elapsed_s: float
+
+
+def _hyperparameters(model: Any) -> dict[str, Any]:
+    names = [
+        "learning_rate",
+        "buffer_size",
+        "learning_starts",
+        "batch_size",
+        "tau",
+        "gamma",
+        "gradient_steps",
+        "target_update_interval",
+        "exploration_fraction",
+        "exploration_initial_eps",
+        "exploration_final_eps",
+        "max_grad_norm",
+    ]
+    values: dict[str, Any] = {name: getattr(model, name) for name in names}
+    values["train_freq"] = [model.train_freq.frequency, model.train_freq.unit.value]
+    values["policy"] = "MlpPolicy"
+    values["net_arch"] = list(model.policy.net_arch)
+    return values
+
+
+def _library_versions() -> dict[str, str]:
+    import gymnasium
+    import numpy
+    import stable_baselines3
+    import torch
+
+    import controller
+
+    return {
+        "rtp_battery": controller.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": numpy.__version__,
+    }
+
+
+def _curve_csv(points: list[CurvePoint]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["step", "profit_usd", "pct_of_optimum", "best_profit_usd", "elapsed_s"])
+    for p in points:
+        writer.writerow(
+            [
+                p.step,
+                f"{p.profit_usd:.6f}",
+                f"{p.pct_of_optimum:.4f}",
+                f"{p.best_profit_usd:.6f}",
+                f"{p.elapsed_s:.2f}",
+            ]
+        )
+    return out.getvalue()
+
+
+def _make_callback(
+    series: HourlyPriceSeries,
+    profile: Profile,
+    config: TrainConfig,
+    optimum_usd: float,
+    best_path: Path,
+    curve: list[CurvePoint],
+) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class GreedyEvaluation(BaseCallback):
+        """Evaluate greedily every `eval_every` steps; keep the best weights on disk."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.best_profit_usd = float("-inf")
+            self.started = time.monotonic()
+            self.bar = tqdm(
+                total=config.steps,
+                disable=not config.progress,
+                unit="step",
+                desc=f"train {config.name or config.out.name}",
+                mininterval=0.5,
+            )
+
+        def _evaluate(self) -> None:
+            policy = Sb3DqnPolicy(self.model, "training")
+            profit = evaluate_policy(policy, series, profile).profit_usd
+            if profit > self.best_profit_usd:
+                self.best_profit_usd = profit
+                self.model.save(best_path)
+            pct = 100.0 * profit / optimum_usd if optimum_usd else 0.0
+            curve.append(
+                CurvePoint(
+                    self.num_timesteps,
+                    profit,
+                    pct,
+                    self.best_profit_usd,
+                    time.monotonic() - self.started,
+                )
+            )
+            self.bar.set_postfix(
+                eval_usd=f"{profit:.2f}", best_usd=f"{self.best_profit_usd:.2f}", pct=f"{pct:.1f}"
+            )
+
+        def _on_step(self) -> bool:
+            self.bar.update(1)
+            if self.num_timesteps % config.eval_every == 0:
+                self._evaluate()
+            return True
+
+        def _on_training_end(self) -> None:
+            if not curve or curve[-1].step != self.num_timesteps:
+                self._evaluate()
+            self.bar.close()
+
+    return GreedyEvaluation()
+
+
+def train(config: TrainConfig) -> Manifest:
+    """Train one agent and write its bundle; returns the manifest written."""
+    import torch
+    from stable_baselines3 import DQN
+
+    torch.set_num_threads(1)
+    profile = get_profile(config.profile)
+    series = load_price_file(config.prices)
+    env = BatteryEnv(series, profile)
+    optimum = perfect_foresight(series, profile.battery, profile.observation.n_prices)
+    model = DQN(
+        "MlpPolicy",
+        env,
+        learning_rate=config.learning_rate,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+        **config.dqn_kwargs,
+    )
+    curve: list[CurvePoint] = []
+    started = time.monotonic()
+    config.out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=config.out) as scratch:
+        best_path = Path(scratch) / POLICY_FILE
+        callback = _make_callback(series, profile, config, optimum.value_usd, best_path, curve)
+        model.learn(total_timesteps=config.steps, callback=callback)
+        shutil.move(str(best_path), config.out / POLICY_FILE)
+    best = max(curve, key=lambda p: p.profit_usd)
+    manifest = Manifest.model_validate(
+        {
+            "schema": MANIFEST_SCHEMA,
+            "name": config.name or config.out.name,
+            "profile": profile.name,
+            "algorithm": "DQN",
+            "observation": profile.observation.as_dict(),
+            "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
+            "battery": profile.battery.as_dict(),
+            "training_series": {
+                "name": series.name,
+                "sha256": price_file_sha256(config.prices),
+                "start_utc": format_iso_utc(series.start_utc),
+                "end_utc": format_iso_utc(series.end_utc),
+                "hours": len(series),
+            },
+            "hyperparameters": _hyperparameters(model) | {"extra": config.dqn_kwargs},
+            "seed": config.seed,
+            "steps": config.steps,
+            "evaluation": {
+                "every_steps": config.eval_every,
+                "best_step": best.step,
+                "best_profit_usd": best.profit_usd,
+                "optimum_usd": optimum.value_usd,
+                "best_pct_of_optimum": best.pct_of_optimum,
+                "train_wall_s": time.monotonic() - started,
+            },
+            "library_versions": _library_versions(),
+            "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "policy_sha256": sha256_file(config.out / POLICY_FILE),
+        }
+    )
+    atomic_write_text(config.out / CURVE_FILE, _curve_csv(curve))
+    atomic_write_text(config.out / MANIFEST_FILE, manifest.dump())
+    return manifest
