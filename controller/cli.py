@@ -4,11 +4,16 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controller.errors import RtpBatteryError
+
+if TYPE_CHECKING:
+    from controller.settings import ControllerSettings
 
 
 def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -158,6 +163,134 @@ def _cmd_prices_fetch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_controller(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "controller",
+        help="the live controller daemon",
+        description="The hourly controller: ComEd prices → observation → DQN "
+        "policy → MQTT command. Settings come from --config FILE (TOML, or "
+        "$RTP_BATTERY_CONFIG) and RTP_BATTERY_* environment variables; see "
+        "deploy/controller.toml.example for every key.",
+    )
+    csub = p.add_subparsers(dest="controller_command", required=True)
+    run = csub.add_parser("run", help="run the daemon (systemd: Type=notify)")
+    check = csub.add_parser("check-config", help="validate and print the effective config")
+    once = csub.add_parser(
+        "decide-once",
+        help="decide the current (or --now) hour and print why",
+        description="Decide one hour and print the decision as JSON (hour, "
+        "action, reason, model, prices used). Publishes the command unless "
+        "--dry-run; a dry run needs no broker and writes no ledger row.",
+    )
+    for q in (run, check, once):
+        q.add_argument("--config", type=Path, help="TOML config file ($RTP_BATTERY_CONFIG)")
+    once.add_argument("--now", help="ISO 8601 time with offset (default: now)")
+    once.add_argument(
+        "--charge-kwh",
+        type=float,
+        help="battery charge to assume (default: wait for …/battery/state)",
+    )
+    once.add_argument("--dry-run", action="store_true", help="publish nothing, need no broker")
+    once.add_argument(
+        "--wait-state-s",
+        type=float,
+        default=5.0,
+        help="how long to wait for the battery state (default 5 s)",
+    )
+    run.set_defaults(func=_cmd_controller_run)
+    check.set_defaults(func=_cmd_check_config)
+    once.set_defaults(func=_cmd_decide_once)
+
+
+def _settings(args: argparse.Namespace) -> ControllerSettings:
+    from controller.settings import load_settings
+
+    settings = load_settings(args.config)
+    logging.basicConfig(
+        level=settings.log_level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
+    )
+    return settings
+
+
+def _cmd_controller_run(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.daemon import run
+
+    settings = _settings(args)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    return run(settings, stop)
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    import json
+
+    from controller.core.profiles import get_profile
+    from controller.model_bundle import check_compatible, read_manifest, verify_policy_file
+
+    settings = _settings(args)
+    print(json.dumps(settings.masked(), indent=2))
+    bundle = settings.policy.model_dir
+    manifest = read_manifest(bundle)
+    check_compatible(manifest, get_profile(settings.policy.profile), str(bundle))
+    verify_policy_file(bundle, manifest)
+    print(
+        f"model bundle {bundle}: ok ({manifest.name}, profile {manifest.profile}, sha256 "
+        f"{manifest.policy_sha256[:12]}…)"
+    )
+    return 0
+
+
+def _cmd_decide_once(args: argparse.Namespace) -> int:
+    import json
+    import time
+    from datetime import UTC, datetime
+
+    from controller.control_loop import decision_record
+    from controller.daemon import build
+
+    settings = _settings(args)
+    now = (
+        datetime.now(UTC)
+        if args.now is None
+        else datetime.fromisoformat(args.now.replace("Z", "+00:00"))
+    )
+    if now.tzinfo is None:
+        raise ValueError("--now needs a UTC offset, e.g. 2025-06-01T17:02:00Z")
+    parts = build(
+        settings,
+        with_bus=not args.dry_run,
+        decide_by_s=0,
+        ledger_path=Path(":memory:") if args.dry_run else None,
+    )
+    try:
+        if parts.bus is not None:
+            parts.bus.start()
+            parts.bus.connected.wait(args.wait_state_s)
+            deadline = time.monotonic() + args.wait_state_s
+            while (
+                args.charge_kwh is None
+                and parts.bus.latest_state() is None
+                and time.monotonic() < deadline
+            ):
+                time.sleep(0.05)
+        result = parts.loop.tick(now, charge_kwh_override=args.charge_kwh)
+        assert result.decision is not None
+        record = decision_record(result.decision) | {
+            "published": result.published,
+            "new": result.new,
+        }
+        print(json.dumps(record, indent=2))
+    finally:
+        if parts.bus is not None:
+            parts.bus.stop()
+        parts.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (also used to test --help)."""
     parser = argparse.ArgumentParser(
@@ -170,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_evaluate(sub)
     _add_prices(sub)
+    _add_controller(sub)
     return parser
 
 

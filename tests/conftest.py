@@ -3,6 +3,13 @@ small seeded synthetic series for fast property tests."""
 
 from __future__ import annotations
 
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -47,3 +54,146 @@ def random_series(n_hours: int, seed: int, start_utc: int = START_2024_UTC) -> H
     daily = 1.5 * np.sin(2 * np.pi * (np.arange(n_hours) % 24 - 8) / 24)
     prices = 2.5 + daily + np.cumsum(rng.normal(0, 0.3, n_hours)) + rng.normal(0, 0.8, n_hours)
     return HourlyPriceSeries(start_utc, np.round(prices, 4), name=f"random_{seed}")
+
+
+# --- real services -------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def wait_until(
+    predicate: Callable[[], object], timeout_s: float = 10.0, what: str = "condition"
+) -> None:
+    """Poll a real event (network, process) with a deadline; never used to wait for a clock."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+@dataclass
+class Broker:
+    """A real mosquitto on a loopback port."""
+
+    host: str
+    port: int
+    config: Path
+    process: subprocess.Popen[bytes] | None = None
+    log: Path | None = None
+
+    def start(self) -> None:
+        assert self.log is not None
+        self.process = subprocess.Popen(
+            ["mosquitto", "-c", str(self.config)],
+            stdout=self.log.open("ab"),
+            stderr=subprocess.STDOUT,
+        )
+        wait_until(self._accepting, 10, f"mosquitto on port {self.port}")
+
+    def _accepting(self) -> bool:
+        try:
+            with socket.create_connection((self.host, self.port), timeout=0.2):
+                return True
+        except OSError:
+            return False
+
+    def stop(self) -> None:
+        if self.process is not None:
+            self.process.terminate()
+            self.process.wait(10)
+            self.process = None
+
+
+def start_mosquitto(tmp: Path, extra_config: str = "", anonymous: bool = True) -> Broker:
+    """Start mosquitto with a temp config (skip with a message when it is not installed)."""
+    if shutil.which("mosquitto") is None:
+        pytest.skip("mosquitto not installed: apt-get install mosquitto (.ci/run does this)")
+    tmp.mkdir(parents=True, exist_ok=True)
+    tmp.chmod(0o755)
+    port = free_port()
+    config = tmp / "mosquitto.conf"
+    config.write_text(
+        f"listener {port} 127.0.0.1\nallow_anonymous {str(anonymous).lower()}\n"
+        f"persistence false\nlog_dest stdout\n{extra_config}"
+    )
+    config.chmod(0o644)
+    broker = Broker("127.0.0.1", port, config, log=tmp / "mosquitto.log")
+    broker.start()
+    return broker
+
+
+@pytest.fixture
+def mosquitto(tmp_path: Path) -> Iterator[Broker]:
+    """A fresh broker per test."""
+    broker = start_mosquitto(tmp_path / "broker")
+    yield broker
+    broker.stop()
+
+
+@dataclass
+class Subscriber:
+    """A test-side MQTT client that records every message by topic."""
+
+    client: object
+    messages: dict[str, list[bytes]] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def last(self, topic: str) -> bytes | None:
+        with self.lock:
+            values = self.messages.get(topic)
+            return values[-1] if values else None
+
+    def count(self, topic: str) -> int:
+        with self.lock:
+            return len(self.messages.get(topic, []))
+
+    def publish(self, topic: str, payload: bytes | str, retain: bool = True) -> None:
+        info = self.client.publish(topic, payload, qos=1, retain=retain)  # type: ignore[attr-defined]
+        info.wait_for_publish(5)
+
+
+@pytest.fixture
+def subscriber(mosquitto: Broker) -> Iterator[Subscriber]:
+    """Subscribed to `#` on the test broker."""
+    import paho.mqtt.client as mqtt
+    from paho.mqtt.enums import CallbackAPIVersion
+
+    client = mqtt.Client(CallbackAPIVersion.VERSION2, client_id=f"test-{free_port()}")
+    sub = Subscriber(client)
+    ready = threading.Event()
+
+    def on_message(c, u, message):  # type: ignore[no-untyped-def]
+        with sub.lock:
+            sub.messages.setdefault(message.topic, []).append(bytes(message.payload))
+
+    client.on_connect = lambda c, u, f, rc, p: (c.subscribe("#", qos=1), ready.set())
+    client.on_message = on_message
+    client.connect(mosquitto.host, mosquitto.port)
+    client.loop_start()
+    assert ready.wait(5)
+    yield sub
+    client.disconnect()
+    client.loop_stop()
+
+
+@pytest.fixture(scope="session")
+def smoke_bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real SB3 bundle trained for a few hundred steps on a synthetic series."""
+    from controller.price_files import save_price_file
+    from simulator.train import TrainConfig, train
+
+    root = tmp_path_factory.mktemp("bundle")
+    prices = root / "train.csv"
+    save_price_file(prices, random_series(24 * 10, seed=21))
+    train(
+        TrainConfig(
+            prices=prices, out=root / "smoke", steps=600, eval_every=300, seed=1, progress=False
+        )
+    )
+    return root / "smoke"

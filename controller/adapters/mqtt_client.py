@@ -1,0 +1,162 @@
+"""MQTT adapter (paho-mqtt 2.x, VERSION2 callbacks) for the controller.
+
+- `connect_async` + `loop_start`: the first connection is retried too; reconnects back off
+  1 s → 60 s without operator action.
+- last will `offline` and retained `online` on `…/controller/availability`; `offline` is
+  published by hand before a clean disconnect (the will is not sent then);
+- `…/battery/state` is subscribed in `on_connect`, so the subscription survives reconnects;
+- commands are retained, QoS 1; the in-memory queue is bounded;
+- callbacks run in paho's thread and never block: a state payload is parsed, validated and
+  stored; a bad one is counted and logged, and the previous state stays.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import ssl
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import paho.mqtt.client as mqtt
+from paho.mqtt.enums import CallbackAPIVersion
+
+from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
+from controller.settings import MqttSettings
+
+log = logging.getLogger(__name__)
+
+
+class Topics:
+    """Topic names under one prefix (DESIGN.md §3)."""
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix.rstrip("/")
+        self.command = f"{self.prefix}/battery/command"
+        self.state = f"{self.prefix}/battery/state"
+        self.battery_availability = f"{self.prefix}/battery/availability"
+        self.controller_availability = f"{self.prefix}/controller/availability"
+        self.decision = f"{self.prefix}/controller/decision"
+        self.sim_clock = f"{self.prefix}/sim/clock"
+
+
+def make_client(settings: MqttSettings, client_id: str, will_topic: str) -> mqtt.Client:
+    """A configured paho client (credentials, TLS, will, bounded queue, backoff)."""
+    client = mqtt.Client(CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv311)
+    if settings.username:
+        password = settings.password.get_secret_value() if settings.password else None
+        client.username_pw_set(settings.username, password)
+    if settings.tls:
+        client.tls_set(
+            ca_certs=str(settings.ca_file) if settings.ca_file else None,
+            certfile=str(settings.cert_file) if settings.cert_file else None,
+            keyfile=str(settings.key_file) if settings.key_file else None,
+            cert_reqs=ssl.CERT_REQUIRED,
+        )
+    client.will_set(will_topic, "offline", qos=1, retain=True)
+    client.max_queued_messages_set(settings.max_queued_messages)
+    client.reconnect_delay_set(min_delay=1, max_delay=60)
+    return client
+
+
+def loop_alive(client: mqtt.Client) -> bool:
+    """Whether paho's network thread is running (for the systemd watchdog)."""
+    thread = getattr(client, "_thread", None)
+    return isinstance(thread, threading.Thread) and thread.is_alive()
+
+
+class ControllerBus:
+    """The controller's MQTT session: publishes commands, receives battery state."""
+
+    def __init__(
+        self,
+        settings: MqttSettings,
+        topics: Topics,
+        client_id: str,
+        on_state_rejected: Callable[[], None] = lambda: None,
+        on_connection: Callable[[bool], None] = lambda connected: None,
+    ) -> None:
+        self.settings = settings
+        self.topics = topics
+        self._state: BatteryState | None = None
+        self._lock = threading.Lock()
+        self._on_state_rejected = on_state_rejected
+        self._on_connection = on_connection
+        self.connected = threading.Event()
+        self.client = make_client(settings, client_id, topics.controller_availability)
+        self.client.on_connect = self._on_connect
+        self.client.on_disconnect = self._on_disconnect
+        self.client.on_message = self._on_message
+
+    def start(self) -> None:
+        """Connect in the background (retries until the broker is there)."""
+        self.client.connect_async(
+            self.settings.host, self.settings.port, keepalive=self.settings.keepalive_s
+        )
+        self.client.loop_start()
+
+    def _on_connect(
+        self, client: mqtt.Client, userdata: Any, flags: Any, reason_code: Any, properties: Any
+    ) -> None:
+        if reason_code.is_failure:
+            log.error(
+                "MQTT broker refused the connection: %s (check username/password/TLS)", reason_code
+            )
+            return
+        client.publish(self.topics.controller_availability, "online", qos=1, retain=True)
+        client.subscribe(self.topics.state, qos=1)
+        self.connected.set()
+        self._on_connection(True)
+        log.info("MQTT connected to %s:%s", self.settings.host, self.settings.port)
+
+    def _on_disconnect(
+        self, client: mqtt.Client, userdata: Any, flags: Any, reason_code: Any, properties: Any
+    ) -> None:
+        self.connected.clear()
+        self._on_connection(False)
+        log.warning("MQTT disconnected (%s); paho reconnects with backoff", reason_code)
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
+        if message.topic != self.topics.state:
+            return
+        try:
+            state = parse_state(bytes(message.payload))
+        except PayloadError as error:
+            self._on_state_rejected()
+            log.warning("%s", error)
+            return
+        with self._lock:
+            self._state = state
+
+    def latest_state(self) -> BatteryState | None:
+        """The last valid battery state (None before the first)."""
+        with self._lock:
+            return self._state
+
+    def publish_command(self, command: BatteryCommand) -> bool:
+        """Retained, QoS 1. False when not connected or the queue is full (paho keeps a
+        queued message and sends it after reconnecting; the retry tick republishes anyway)."""
+        info = self.client.publish(self.topics.command, command.to_json(), qos=1, retain=True)
+        return info.rc == mqtt.MQTT_ERR_SUCCESS and self.connected.is_set()
+
+    def publish_decision(self, record: dict[str, object]) -> None:
+        """The decision record, retained, QoS 1."""
+        self.client.publish(self.topics.decision, json.dumps(record), qos=1, retain=True)
+
+    def loop_alive(self) -> bool:
+        """Whether paho's network thread is running."""
+        return loop_alive(self.client)
+
+    def stop(self, timeout_s: float = 3.0) -> None:
+        """Publish `offline`, wait for it, disconnect, stop the loop."""
+        if self.connected.is_set():
+            info = self.client.publish(
+                self.topics.controller_availability, "offline", qos=1, retain=True
+            )
+            try:
+                info.wait_for_publish(timeout=timeout_s)
+            except (RuntimeError, ValueError):
+                log.warning("could not publish offline before disconnecting")
+        self.client.disconnect()
+        self.client.loop_stop()

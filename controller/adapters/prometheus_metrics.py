@@ -1,0 +1,153 @@
+"""Prometheus metrics on their own registry (never the global one).
+
+Units are in the names: `_seconds`, `_timestamp_seconds`, `_total`, and the two units a home
+user reads, `_kwh` and `_cents_per_kwh` / `_cents`. Ages are computed at scrape time from the
+injected clock, so a stale feed shows as old, never as fresh.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info, start_http_server
+
+from controller.core.actions import ACTION_NAMES
+from controller.core.guardrails import REASONS
+
+PREFIX = "rtp_battery"
+
+
+class ControllerMetrics:
+    """Every controller metric; implements the `Metrics` port."""
+
+    def __init__(
+        self, clock: Callable[[], float], registry: CollectorRegistry | None = None
+    ) -> None:
+        self.registry = registry or CollectorRegistry()
+        r = self.registry
+        self._clock = clock
+        self._newest_print_utc = math.nan
+        self._battery_as_of_utc = math.nan
+        self.price = Gauge(
+            f"{PREFIX}_price_cents_per_kwh", "Latest complete hourly price", registry=r
+        )
+        self.price_hour = Gauge(
+            f"{PREFIX}_price_hour_start_timestamp_seconds",
+            "UTC start of the hour the latest price belongs to",
+            registry=r,
+        )
+        self.price_age = Gauge(
+            f"{PREFIX}_price_data_age_seconds",
+            "Age of the newest 5-minute print (NaN before the first)",
+            registry=r,
+        )
+        self.price_age.set_function(lambda: self._clock() - self._newest_print_utc)
+        self.fetch_failures = Counter(
+            f"{PREFIX}_price_fetch_failures", "Failed price fetches", ["kind"], registry=r
+        )
+        for kind in ("unavailable", "malformed", "empty", "error"):
+            self.fetch_failures.labels(kind)
+        self.charge = Gauge(
+            f"{PREFIX}_battery_charge_kwh", "Battery charge last reported", registry=r
+        )
+        self.charge.set(math.nan)
+        self.battery_age = Gauge(
+            f"{PREFIX}_battery_state_age_seconds",
+            "Age of the battery state (NaN before the first)",
+            registry=r,
+        )
+        self.battery_age.set_function(lambda: self._clock() - self._battery_as_of_utc)
+        self.bad_state = Counter(
+            f"{PREFIX}_battery_state_rejected", "Battery state payloads rejected", registry=r
+        )
+        self.decisions = Counter(
+            f"{PREFIX}_decisions", "Hourly decisions", ["action", "reason"], registry=r
+        )
+        for action in ACTION_NAMES:
+            for reason in REASONS:
+                self.decisions.labels(action, reason)
+        self.latency = Histogram(
+            f"{PREFIX}_decision_latency_seconds",
+            "Time to make and publish a decision",
+            registry=r,
+            buckets=(0.01, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60),
+        )
+        self.last_decision = Gauge(
+            f"{PREFIX}_last_decision_timestamp_seconds",
+            "When the last decision was made",
+            registry=r,
+        )
+        self.published = Counter(
+            f"{PREFIX}_commands_published", "Commands handed to the broker", ["result"], registry=r
+        )
+        self.mqtt_connected = Gauge(
+            f"{PREFIX}_mqtt_connected", "1 while connected to the broker", registry=r
+        )
+        self.scheduler_errors = Counter(
+            f"{PREFIX}_scheduler_errors", "Scheduled ticks that raised", registry=r
+        )
+        self.scheduler_misfires = Counter(
+            f"{PREFIX}_scheduler_misfires", "Scheduled ticks skipped as too late", registry=r
+        )
+        self.model = Info(f"{PREFIX}_model", "The policy in use", registry=r)
+        self.pnl = Gauge(
+            f"{PREFIX}_mark_to_market_pnl_cents",
+            "Sum of hourly rewards (cash + stored energy at the latest price)",
+            registry=r,
+        )
+
+    def serve(self, host: str, port: int) -> tuple[Any, int]:
+        """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
+        server, _thread = start_http_server(port, addr=host, registry=self.registry)
+        return server, int(server.server_port)
+
+    def model_loaded(self, model_id: str, profile: str, observation_version: str) -> None:
+        """Set the model info labels."""
+        self.model.info(
+            {"model_id": model_id, "profile": profile, "observation_version": observation_version}
+        )
+
+    def price_fetch_failed(self, kind: str) -> None:
+        """Count one failed fetch by error kind."""
+        self.fetch_failures.labels(kind).inc()
+
+    def prices_updated(
+        self, hour_start_utc: int, price_cents_per_kwh: float, newest_print_utc: float | None
+    ) -> None:
+        """Latest complete hour and newest print."""
+        self.price.set(price_cents_per_kwh)
+        self.price_hour.set(hour_start_utc)
+        self._newest_print_utc = math.nan if newest_print_utc is None else newest_print_utc
+
+    def newest_print(self, newest_print_utc: float | None) -> None:
+        """Newest print only (no complete hour yet)."""
+        self._newest_print_utc = math.nan if newest_print_utc is None else newest_print_utc
+
+    def battery_charge(self, charge_kwh: float | None, as_of_utc: float | None) -> None:
+        """Battery state as last received."""
+        self.charge.set(math.nan if charge_kwh is None else charge_kwh)
+        self._battery_as_of_utc = math.nan if as_of_utc is None else as_of_utc
+
+    def battery_state_rejected(self) -> None:
+        """Count a rejected state payload."""
+        self.bad_state.inc()
+
+    def decision_made(self, action: str, reason: str, latency_s: float, at_utc: float) -> None:
+        """Count a decision and its latency."""
+        self.decisions.labels(action, reason).inc()
+        self.latency.observe(latency_s)
+        self.last_decision.set(at_utc)
+
+    def command_published(self, ok: bool) -> None:
+        """Count a publish attempt."""
+        self.published.labels("ok" if ok else "failed").inc()
+
+    def mqtt_state(self, connected: bool) -> None:
+        """Broker connection state."""
+        self.mqtt_connected.set(1 if connected else 0)
+
+    def mark_to_market(self, pnl_cents: float) -> None:
+        """Running P&L."""
+        self.pnl.set(pnl_cents)

@@ -1,0 +1,258 @@
+"""`ControlLoop.tick(now_utc)`: the whole hourly decision, given the time.
+
+For the hour starting at `now` (floored to the hour):
+1. if the hour is already decided, republish that very command (same decision_id) and stop;
+2. refresh prices: the live feed, plus a `datestart/dateend` backfill when the 48-hour window
+   has holes older than the live feed covers; fetch failures are counted, logged once and
+   otherwise survived;
+3. if the window is still incomplete and the decide-by deadline has not passed, return
+   "pending" (the scheduler retries within the hour);
+4. decide with the core (guardrails, observation, policy), record in the ledger (first
+   decision wins), publish retained/QoS 1, mark published.
+
+The clock is never read here: the scheduler or the replay passes `now`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from zoneinfo import ZoneInfo
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core import battery
+from controller.core.accounting import step_reward_cents
+from controller.core.actions import Action
+from controller.core.comed_feed import PricePoint
+from controller.core.decision import Decision, decide
+from controller.core.guardrails import GuardrailLimits
+from controller.core.profiles import Profile
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.errors import PriceFeedError
+from controller.ledger import Ledger
+from controller.messages import BatteryCommand
+from controller.ports import BatteryStateSource, CommandSink, Metrics, Policy, PriceSource
+from controller.price_store import PriceStore
+
+log = logging.getLogger(__name__)
+CHICAGO = ZoneInfo("America/Chicago")
+LIVE_FEED_COVERS_S = 23 * HOUR_S
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """What a tick did: a decision (new or republished), or pending with the reason."""
+
+    decision: Decision | None
+    published: bool
+    new: bool
+    pending_detail: str = ""
+
+
+def _utc(moment: datetime) -> datetime:
+    return datetime.fromtimestamp(moment.timestamp(), tz=UTC)
+
+
+def command_for(decision: Decision, issued_at_utc: float) -> BatteryCommand:
+    """The wire command for a decision."""
+    return BatteryCommand.model_validate(
+        {
+            "schema": 1,
+            "hour_start_utc": datetime.fromtimestamp(decision.hour_start_utc, tz=UTC),
+            "action": decision.action.wire_name,
+            "decision_id": decision.decision_id,
+            "issued_at_utc": datetime.fromtimestamp(issued_at_utc, tz=UTC),
+            "valid_until_utc": datetime.fromtimestamp(decision.valid_until_utc, tz=UTC),
+            "reason": decision.reason,
+            "model_id": decision.model_id,
+        }
+    )
+
+
+def decision_record(decision: Decision) -> dict[str, object]:
+    """JSON-ready record (decide-once output and `…/controller/decision`)."""
+    return {
+        "hour_start_utc": format_iso_utc(decision.hour_start_utc),
+        "decision_id": decision.decision_id,
+        "action": decision.action.wire_name,
+        "reason": decision.reason,
+        "detail": decision.detail,
+        "model_id": decision.model_id,
+        "charge_kwh": decision.charge_kwh,
+        "q_values": None if decision.q_values is None else list(decision.q_values),
+        "prices_cents_per_kwh": list(decision.prices_cents_per_kwh),
+        "decided_at_utc": format_iso_utc(int(decision.decided_at_utc)),
+        "valid_until_utc": format_iso_utc(decision.valid_until_utc),
+    }
+
+
+class ControlLoop:
+    """Wires the ports together around the pure core."""
+
+    def __init__(
+        self,
+        *,
+        site_id: str,
+        profile: Profile,
+        policy: Policy,
+        prices: PriceSource,
+        store: PriceStore,
+        ledger: Ledger,
+        sink: CommandSink | None,
+        battery_state: BatteryStateSource,
+        metrics: Metrics,
+        limits: GuardrailLimits,
+        decide_by_s: float,
+    ) -> None:
+        self.site_id = site_id
+        self.profile = profile
+        self.policy = policy
+        self.prices = prices
+        self.store = store
+        self.ledger = ledger
+        self.sink = sink
+        self.battery_state = battery_state
+        self.metrics = metrics
+        self.limits = limits
+        self.decide_by_s = decide_by_s
+        self._logged_failures: set[tuple[int, str]] = set()
+
+    # -- prices -----------------------------------------------------------------------------
+    def _fetch(
+        self, hour_start: int, now_utc: float, what: str, call: Callable[[], list[PricePoint]]
+    ) -> None:
+        try:
+            points = call()
+        except PriceFeedError as error:
+            self.metrics.price_fetch_failed(error.kind)
+            key = (hour_start, f"{what}:{error.kind}")
+            if key not in self._logged_failures:  # once per hour and kind, not per retry
+                self._logged_failures.add(key)
+                log.warning("price fetch (%s) failed: %s", what, error)
+            return
+        result = self.store.add_prints(points, received_at_utc=now_utc)
+        if result.conflicts:
+            log.warning(
+                "%d re-published prints differ from stored ones; kept the first", result.conflicts
+            )
+
+    def refresh_prices(self, hour_start: int, now_utc: float) -> list[float | None]:
+        """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""
+        n = self.profile.observation.n_prices
+        self._fetch(hour_start, now_utc, "latest", self.prices.five_minute_latest)
+        window = self.store.hourly_window(hour_start, n)
+        missing = [hour_start - (n - i) * HOUR_S for i, h in enumerate(window) if h is None]
+        if missing and missing[0] < now_utc - LIVE_FEED_COVERS_S:
+            start = datetime.fromtimestamp(missing[0] - HOUR_S, tz=CHICAGO)
+            end = datetime.fromtimestamp(min(now_utc, hour_start + HOUR_S), tz=CHICAGO)
+            self._fetch(
+                hour_start, now_utc, "backfill", lambda: self.prices.five_minute_range(start, end)
+            )
+            window = self.store.hourly_window(hour_start, n)
+        latest = next((h for h in reversed(window) if h is not None), None)
+        newest = self.store.newest_print_utc()
+        if latest is not None:
+            self.metrics.prices_updated(latest.hour_start_utc, latest.price_cents_per_kwh, newest)
+        else:
+            self.metrics.newest_print(newest)
+        return [None if h is None else h.price_cents_per_kwh for h in window]
+
+    # -- accounting -------------------------------------------------------------------------
+    def _update_pnl(self, hour_start: int, window: list[float | None]) -> None:
+        n = len(window)
+        first = hour_start - n * HOUR_S
+        for past in self.ledger.unrewarded_since(first + HOUR_S):
+            index = (past.hour_start_utc - first) // HOUR_S
+            price, before = window[index], window[index - 1]
+            if price is None or before is None or past.charge_kwh is None:
+                continue
+            result = battery.step(self.profile.battery, past.charge_kwh, past.action)
+            self.ledger.set_reward(
+                past.hour_start_utc,
+                step_reward_cents(self.profile.battery, past.charge_kwh, result, price, before),
+            )
+        self.metrics.mark_to_market(self.ledger.total_reward_cents())
+
+    # -- the tick ---------------------------------------------------------------------------
+    def publish(self, decision: Decision, now_utc: float) -> bool:
+        """Publish the command (and the record); mark the ledger on success."""
+        if self.sink is None:
+            return False
+        ok = self.sink.publish_command(command_for(decision, now_utc))
+        self.metrics.command_published(ok)
+        if ok:
+            self.ledger.mark_published(decision.hour_start_utc, now_utc)
+            self.sink.publish_decision(decision_record(decision))
+        return ok
+
+    def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
+        """Decide (or republish) the command for the hour containing `now`."""
+        started = time.monotonic()
+        now_utc = _utc(now).timestamp()
+        hour_start = floor_hour(int(now_utc))
+        existing = self.ledger.get(hour_start)
+        if existing is not None:
+            return TickResult(existing, self.publish(existing, now_utc), new=False)
+        window = self.refresh_prices(hour_start, now_utc)
+        self._update_pnl(hour_start, window)
+        complete = all(p is not None for p in window)
+        if not complete and now_utc < hour_start + self.decide_by_s:
+            missing = sum(p is None for p in window)
+            return TickResult(
+                None, False, new=False, pending_detail=f"{missing} hour(s) incomplete; retrying"
+            )
+        state = self.battery_state.latest_state()
+        charge = (
+            charge_kwh_override
+            if charge_kwh_override is not None
+            else (None if state is None else state.charge_kwh)
+        )
+        as_of = (
+            now_utc
+            if charge_kwh_override is not None
+            else (None if state is None else state.as_of_utc.timestamp())
+        )
+        self.metrics.battery_charge(charge, as_of)
+
+        def policy(observation: NDArray[np.float32]) -> tuple[Action, tuple[float, ...]]:
+            answer = self.policy.decide(observation)
+            return answer.action, answer.q_values
+
+        decision = decide(
+            site_id=self.site_id,
+            hour_start_utc=hour_start,
+            now_utc=now_utc,
+            window_cents_per_kwh=window,
+            newest_print_utc=self.store.newest_print_utc(),
+            charge_kwh=charge,
+            battery_as_of_utc=as_of,
+            observation=self.profile.observation,
+            policy=policy,
+            model_id=self.policy.model_id,
+            limits=self.limits,
+        )
+        stored = self.ledger.record(decision)
+        new = stored == decision
+        published = self.publish(stored, now_utc)
+        if new:
+            self.metrics.decision_made(
+                stored.action.wire_name, stored.reason, time.monotonic() - started, now_utc
+            )
+            log.info(
+                "decided %s for %s (%s%s)",
+                stored.action.wire_name,
+                format_iso_utc(hour_start),
+                stored.reason,
+                f": {stored.detail}" if stored.detail else "",
+            )
+        return TickResult(stored, published, new=new)
+
+    def needs_tick(self, now: datetime) -> bool:
+        """False once the current hour is decided and published (retries can skip)."""
+        hour_start = floor_hour(int(_utc(now).timestamp()))
+        return not self.ledger.is_published(hour_start)

@@ -1,0 +1,102 @@
+"""The hourly decision, as a value: what was decided, on what inputs, and why.
+
+`decide` is pure: given the price window, the battery state and a policy callable, it returns
+the Decision; the control loop does the I/O around it. The decision id is derived from site and
+hour, so the same hour can never carry two different ids — a battery that has applied it will
+refuse any second command for that hour.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.actions import Action
+from controller.core.guardrails import (
+    REASON_POLICY,
+    REASON_POLICY_ERROR,
+    GuardrailLimits,
+    check_inputs,
+)
+from controller.core.observation import ObservationSpec, build_observation
+from controller.core.timestamps import HOUR_S, format_iso_utc
+
+# policy(observation) -> (action, q_values)
+PolicyFn = Callable[[NDArray[np.float32]], tuple[Action, tuple[float, ...]]]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One hour's decision, exactly as recorded in the ledger and published."""
+
+    hour_start_utc: int
+    decision_id: str
+    action: Action
+    reason: str
+    model_id: str
+    charge_kwh: float | None
+    prices_cents_per_kwh: tuple[float | None, ...]
+    q_values: tuple[float, ...] | None
+    decided_at_utc: float
+    detail: str = ""
+
+    @property
+    def valid_until_utc(self) -> int:
+        """End of the hour: a command is refused after this."""
+        return self.hour_start_utc + HOUR_S
+
+
+def decision_id(site_id: str, hour_start_utc: int) -> str:
+    """Stable id for a site's hour."""
+    return f"{site_id}:{format_iso_utc(hour_start_utc)}"
+
+
+def decide(
+    *,
+    site_id: str,
+    hour_start_utc: int,
+    now_utc: float,
+    window_cents_per_kwh: Sequence[float | None],
+    newest_print_utc: float | None,
+    charge_kwh: float | None,
+    battery_as_of_utc: float | None,
+    observation: ObservationSpec,
+    policy: PolicyFn,
+    model_id: str,
+    limits: GuardrailLimits,
+) -> Decision:
+    """Guardrails first; the policy only sees a complete, fresh window and a known charge."""
+    verdict = check_inputs(
+        window_cents_per_kwh,
+        newest_print_utc,
+        None if charge_kwh is None else battery_as_of_utc,
+        now_utc,
+        limits,
+    )
+
+    def result(action: Action, reason: str, q: tuple[float, ...] | None, detail: str) -> Decision:
+        return Decision(
+            hour_start_utc,
+            decision_id(site_id, hour_start_utc),
+            action,
+            reason,
+            model_id,
+            charge_kwh,
+            tuple(window_cents_per_kwh),
+            q,
+            now_utc,
+            detail,
+        )
+
+    if verdict.reason is not None:
+        return result(Action.IDLE, verdict.reason, None, verdict.detail)
+    assert charge_kwh is not None
+    prices = np.array(window_cents_per_kwh, dtype=np.float64)
+    try:
+        action, q_values = policy(build_observation(observation, prices, charge_kwh))
+    except Exception as error:  # a broken model must not stop the hourly loop
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
+    return result(action, REASON_POLICY, q_values, "")

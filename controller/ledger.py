@@ -1,0 +1,139 @@
+"""Decision ledger in SQLite: one row per hour, first decision wins.
+
+The primary key is the hour, so a second, different decision for an hour cannot be written: a
+re-run reads the stored one back and republishes it. `published_at_utc` records whether the
+command reached the broker; `reward_cents` is filled in once the hour's price is known
+(mark-to-market P&L).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+from controller.core.actions import Action
+from controller.core.decision import Decision
+from controller.sqlite_db import Database
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS decisions (
+    hour_start_utc INTEGER PRIMARY KEY,
+    decision_id TEXT NOT NULL UNIQUE,
+    action TEXT NOT NULL,
+    reason TEXT NOT NULL,
+    model_id TEXT NOT NULL,
+    charge_kwh REAL,
+    prices_json TEXT NOT NULL,
+    q_values_json TEXT,
+    decided_at_utc REAL NOT NULL,
+    valid_until_utc INTEGER NOT NULL,
+    detail TEXT NOT NULL,
+    published_at_utc REAL,
+    reward_cents REAL
+);
+"""
+
+
+def _to_decision(row: sqlite3.Row) -> Decision:
+    q = json.loads(row["q_values_json"]) if row["q_values_json"] else None
+    return Decision(
+        hour_start_utc=row["hour_start_utc"],
+        decision_id=row["decision_id"],
+        action=Action.from_wire_name(row["action"]),
+        reason=row["reason"],
+        model_id=row["model_id"],
+        charge_kwh=row["charge_kwh"],
+        prices_cents_per_kwh=tuple(json.loads(row["prices_json"])),
+        q_values=None if q is None else tuple(q),
+        decided_at_utc=row["decided_at_utc"],
+        detail=row["detail"],
+    )
+
+
+class Ledger:
+    """`ledger.sqlite3` under the state directory."""
+
+    def __init__(self, path: Path) -> None:
+        self._db = Database(path, SCHEMA)
+
+    def record(self, decision: Decision) -> Decision:
+        """Store `decision` unless its hour is decided already; return the stored one."""
+        with self._db.transaction() as conn:
+            conn.execute(
+                "INSERT OR IGNORE INTO decisions (hour_start_utc, decision_id, action, reason, "
+                "model_id, charge_kwh, prices_json, q_values_json, decided_at_utc, "
+                "valid_until_utc, detail) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    decision.hour_start_utc,
+                    decision.decision_id,
+                    decision.action.wire_name,
+                    decision.reason,
+                    decision.model_id,
+                    decision.charge_kwh,
+                    json.dumps(list(decision.prices_cents_per_kwh)),
+                    None if decision.q_values is None else json.dumps(list(decision.q_values)),
+                    decision.decided_at_utc,
+                    decision.valid_until_utc,
+                    decision.detail,
+                ),
+            )
+        stored = self.get(decision.hour_start_utc)
+        assert stored is not None
+        return stored
+
+    def get(self, hour_start_utc: int) -> Decision | None:
+        """The decision for an hour, if any."""
+        rows = self._db.query("SELECT * FROM decisions WHERE hour_start_utc = ?", (hour_start_utc,))
+        return _to_decision(rows[0]) if rows else None
+
+    def is_published(self, hour_start_utc: int) -> bool:
+        """Whether the hour's command reached the broker."""
+        rows = self._db.query(
+            "SELECT published_at_utc FROM decisions WHERE hour_start_utc = ?", (hour_start_utc,)
+        )
+        return bool(rows) and rows[0]["published_at_utc"] is not None
+
+    def mark_published(self, hour_start_utc: int, at_utc: float) -> None:
+        """Record the first successful publish."""
+        with self._db.transaction() as conn:
+            conn.execute(
+                "UPDATE decisions SET published_at_utc = ? WHERE hour_start_utc = ? "
+                "AND published_at_utc IS NULL",
+                (at_utc, hour_start_utc),
+            )
+
+    def unrewarded_since(self, start_utc: int) -> list[Decision]:
+        """Decisions since `start_utc` whose reward is not known yet."""
+        rows = self._db.query(
+            "SELECT * FROM decisions WHERE hour_start_utc >= ? AND "
+            "reward_cents IS NULL AND charge_kwh IS NOT NULL "
+            "ORDER BY hour_start_utc",
+            (start_utc,),
+        )
+        return [_to_decision(r) for r in rows]
+
+    def set_reward(self, hour_start_utc: int, reward_cents: float) -> None:
+        """Fill in an hour's mark-to-market reward."""
+        with self._db.transaction() as conn:
+            conn.execute(
+                "UPDATE decisions SET reward_cents = ? WHERE hour_start_utc = ?",
+                (reward_cents, hour_start_utc),
+            )
+
+    def total_reward_cents(self) -> float:
+        """Mark-to-market P&L so far."""
+        return float(
+            self._db.query("SELECT COALESCE(SUM(reward_cents), 0) AS s FROM decisions")[0]["s"]
+        )
+
+    def all(self) -> list[Decision]:
+        """Every decision, oldest first."""
+        return [
+            _to_decision(r)
+            for r in self._db.query("SELECT * FROM decisions ORDER BY hour_start_utc")
+        ]
+
+    def close(self) -> None:
+        """Close the database."""
+        self._db.close()

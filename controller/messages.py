@@ -1,0 +1,110 @@
+"""MQTT wire formats (DESIGN.md §3), parsed at the edge into typed, validated objects.
+
+Every payload is JSON with a `schema` version. A payload that does not parse, has unknown or
+missing fields, or values out of range raises `PayloadError` and changes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime
+from typing import Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from controller.core.actions import ACTION_NAMES
+from controller.errors import RtpBatteryError
+
+COMMAND_SCHEMA = 1
+STATE_SCHEMA = 1
+MAX_PAYLOAD_BYTES = 64 * 1024
+
+ActionName = Literal["idle", "charge", "discharge"]
+assert set(ACTION_NAMES) == {"idle", "charge", "discharge"}
+
+
+class PayloadError(RtpBatteryError, ValueError):
+    """An MQTT payload was rejected; the message says why."""
+
+
+def iso_utc(moment: datetime) -> str:
+    """`YYYY-MM-DDTHH:MM:SSZ` for an aware datetime."""
+    return moment.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _aware_utc(value: datetime) -> datetime:
+    if value.tzinfo is None:
+        raise ValueError("timestamp needs a UTC offset (use ...Z)")
+    return value.astimezone(UTC)
+
+
+class _Wire(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    def to_json(self) -> bytes:
+        """Compact JSON bytes with timestamps as ISO 8601 Z."""
+        data = self.model_dump(mode="json", by_alias=True)
+        for key, value in data.items():
+            if key.endswith("_utc") and isinstance(value, str):
+                data[key] = iso_utc(datetime.fromisoformat(value))
+        return json.dumps(data, separators=(",", ":")).encode()
+
+
+_W = TypeVar("_W", bound=_Wire)
+
+
+class BatteryCommand(_Wire):
+    """`…/battery/command`: what the battery does for one hour."""
+
+    schema_version: Literal[1] = Field(default=1, alias="schema")
+    hour_start_utc: datetime
+    action: ActionName
+    decision_id: str = Field(min_length=1, max_length=200)
+    issued_at_utc: datetime
+    valid_until_utc: datetime
+    reason: str = Field(min_length=1, max_length=100)
+    model_id: str = Field(max_length=200)
+
+    _utc = field_validator("hour_start_utc", "issued_at_utc", "valid_until_utc")(_aware_utc)
+
+
+class BatteryState(_Wire):
+    """`…/battery/state`: the battery's charge and what it last applied."""
+
+    schema_version: Literal[1] = Field(default=1, alias="schema")
+    charge_kwh: float = Field(ge=0, allow_inf_nan=False)
+    capacity_kwh: float = Field(gt=0, allow_inf_nan=False)
+    max_energy_per_hour_kwh: float = Field(gt=0, allow_inf_nan=False)
+    mode: ActionName
+    applied_decision_id: str | None = Field(default=None, max_length=200)
+    as_of_utc: datetime
+
+    _utc = field_validator("as_of_utc")(_aware_utc)
+
+
+def _parse(model: type[_W], payload: bytes, what: str) -> _W:
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise PayloadError(f"{what} payload of {len(payload)} bytes is too large")
+    try:
+        parsed = model.model_validate_json(payload)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "payload"
+        raise PayloadError(f"{what} rejected: {where}: {first['msg']}") from None
+    return parsed
+
+
+def parse_command(payload: bytes) -> BatteryCommand:
+    """Validate a command payload (PayloadError on anything wrong)."""
+    return _parse(BatteryCommand, payload, "battery command")
+
+
+def parse_state(payload: bytes) -> BatteryState:
+    """Validate a battery state payload; charge above capacity is rejected too."""
+    state = _parse(BatteryState, payload, "battery state")
+    if state.charge_kwh > state.capacity_kwh + 1e-9:
+        raise PayloadError(
+            f"battery state rejected: charge_kwh {state.charge_kwh} exceeds "
+            f"capacity_kwh {state.capacity_kwh}"
+        )
+    return state

@@ -1,0 +1,86 @@
+"""Ports: the small interfaces the control loop needs from the outside world.
+
+Only the wiring code (`daemon.py`, the CLI) builds concrete adapters; tests pass real adapters
+or, for faults a real part cannot produce on demand, small fakes.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.adapters.sb3_policy import PolicyDecision
+from controller.core.comed_feed import PricePoint
+from controller.messages import BatteryCommand, BatteryState
+
+
+class PriceSource(Protocol):
+    """ComEd 5-minute prints (¢/kWh), oldest first."""
+
+    def five_minute_latest(self) -> list[PricePoint]:
+        """About the last 24 h."""
+        ...
+
+    def five_minute_range(self, start_local: datetime, end_local: datetime) -> list[PricePoint]:
+        """America/Chicago wall-clock range, both ends inclusive."""
+        ...
+
+
+class CommandSink(Protocol):
+    """Where battery commands go (MQTT in production)."""
+
+    def publish_command(self, command: BatteryCommand) -> bool:
+        """True once the command is handed to a connected broker session."""
+        ...
+
+    def publish_decision(self, record: dict[str, object]) -> None:
+        """The full decision record, for people and dashboards."""
+        ...
+
+
+class BatteryStateSource(Protocol):
+    """The battery's latest reported state."""
+
+    def latest_state(self) -> BatteryState | None:
+        """None until a valid state has been received."""
+        ...
+
+
+class Policy(Protocol):
+    """A trained policy: greedy action with Q-values."""
+
+    model_id: str
+
+    def decide(self, observation: NDArray[np.float32]) -> PolicyDecision:
+        """Action for one observation."""
+        ...
+
+
+class Metrics(Protocol):
+    """What the loop reports; see adapters/prometheus_metrics.py for names and units."""
+
+    def price_fetch_failed(self, kind: str) -> None:
+        """A fetch failed with an error of this kind."""
+
+    def prices_updated(
+        self, hour_start_utc: int, price_cents_per_kwh: float, newest_print_utc: float | None
+    ) -> None:
+        """The latest complete hour and the newest print."""
+
+    def newest_print(self, newest_print_utc: float | None) -> None:
+        """The newest print (no complete hour yet)."""
+
+    def battery_charge(self, charge_kwh: float | None, as_of_utc: float | None) -> None:
+        """The battery state used for a decision."""
+
+    def decision_made(self, action: str, reason: str, latency_s: float, at_utc: float) -> None:
+        """A new decision."""
+
+    def command_published(self, ok: bool) -> None:
+        """A publish attempt and whether it reached the broker."""
+
+    def mark_to_market(self, pnl_cents: float) -> None:
+        """The running P&L in cents."""

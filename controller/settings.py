@@ -1,0 +1,220 @@
+"""The controller's one settings model (pydantic-settings).
+
+Sources, highest priority first: explicit arguments, environment variables with the prefix
+`RTP_BATTERY_` (nested with `__`, e.g. `RTP_BATTERY_MQTT__HOST`), then an optional TOML file
+(`--config FILE` or `RTP_BATTERY_CONFIG`). Unknown keys are an error, secrets are `SecretStr`
+(printed masked), and `check-config` prints the effective result. `deploy/controller.toml.example`
+lists every key.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+from controller.errors import RtpBatteryError
+
+CONFIG_ENV = "RTP_BATTERY_CONFIG"
+
+
+class ConfigError(RtpBatteryError):
+    """The configuration is invalid; the message names the field."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MqttSettings(_Section):
+    """Broker connection and topics."""
+
+    host: str = Field("127.0.0.1", description="MQTT broker host")
+    port: int = Field(1883, ge=1, le=65535, description="MQTT broker port (8883 for TLS)")
+    username: str | None = Field(None, description="broker username (none: anonymous)")
+    password: SecretStr | None = Field(None, description="broker password (never logged)")
+    tls: bool = Field(False, description="connect with TLS")
+    ca_file: Path | None = Field(None, description="CA certificate for TLS (default: system CAs)")
+    cert_file: Path | None = Field(None, description="client certificate for mutual TLS")
+    key_file: Path | None = Field(None, description="client key for mutual TLS")
+    topic_prefix: str = Field("", description="topic prefix; empty = rtp-battery/<site_id>")
+    client_id: str = Field(
+        "", description="MQTT client id; empty = rtp-battery-controller-<site_id>"
+    )
+    keepalive_s: int = Field(60, ge=5, le=3600, description="MQTT keepalive in seconds")
+    max_queued_messages: int = Field(
+        100, ge=1, le=100_000, description="bound on messages queued while disconnected"
+    )
+
+    @model_validator(mode="after")
+    def _tls_files_exist(self) -> MqttSettings:
+        for name in ("ca_file", "cert_file", "key_file"):
+            path = getattr(self, name)
+            if path is not None and not path.is_file():
+                raise ValueError(f"{name} {path} does not exist")
+        if (self.cert_file is None) != (self.key_file is None):
+            raise ValueError("cert_file and key_file go together")
+        return self
+
+
+class ComedSettings(_Section):
+    """ComEd Hourly Pricing API (or the simulator's compatible API)."""
+
+    base_url: str = Field("https://hourlypricing.comed.com/api", description="API base URL")
+    connect_timeout_s: float = Field(5.0, gt=0, le=120, description="TCP connect timeout")
+    read_timeout_s: float = Field(20.0, gt=0, le=300, description="read timeout per request")
+    max_attempts: int = Field(3, ge=1, le=10, description="attempts per request (5xx, timeouts)")
+    backoff_s: float = Field(2.0, ge=0, le=60, description="first retry delay; doubles each time")
+    interval_stamp: Literal["end", "start"] = Field(
+        "end", description="whether a print's millisUTC marks its interval's end or start"
+    )
+    min_prints_per_hour: int = Field(
+        10, ge=1, le=12, description="prints (of 12) an hour needs to count as complete"
+    )
+
+
+class PolicySettings(_Section):
+    """Which trained model decides."""
+
+    model_dir: Path = Field(Path("models/default"), description="model bundle directory")
+    profile: str = Field("paper", description="MDP profile the bundle must match")
+
+
+class GuardrailSettings(_Section):
+    """When to refuse to trade and idle instead."""
+
+    max_price_age_s: float = Field(
+        1800, gt=0, description="newest 5-minute print older than this → idle (stale_prices)"
+    )
+    max_battery_state_age_s: float = Field(
+        900, gt=0, description="battery state older than this → idle (stale_battery_state)"
+    )
+
+
+class ScheduleSettings(_Section):
+    """When the hourly decision runs (UTC cron; minutes after every hour)."""
+
+    first_attempt_minute: int = Field(2, ge=0, le=30, description="first attempt, minutes past")
+    retry_every_minutes: int = Field(2, ge=1, le=15, description="retry interval while incomplete")
+    decide_by_minute: int = Field(
+        14, ge=0, le=50, description="decide with the guardrail if prices are still incomplete"
+    )
+    misfire_grace_s: int = Field(900, ge=1, description="run a late job if at most this late")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> ScheduleSettings:
+        if self.decide_by_minute < self.first_attempt_minute:
+            raise ValueError("decide_by_minute must not be before first_attempt_minute")
+        return self
+
+
+class MetricsSettings(_Section):
+    """Prometheus endpoint."""
+
+    enabled: bool = Field(True, description="serve /metrics")
+    host: str = Field("127.0.0.1", description="bind address (0.0.0.0 exposes it to the LAN)")
+    port: int = Field(9464, ge=0, le=65535, description="port (0 = any free port)")
+
+
+class ControllerSettings(BaseSettings):
+    """Everything the daemon needs; validated at start-up."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="RTP_BATTERY_", env_nested_delimiter="__", extra="forbid"
+    )
+
+    site_id: str = Field("home", pattern=r"^[A-Za-z0-9_-]{1,64}$", description="names topics")
+    state_dir: Path = Field(
+        Path(os.environ.get("STATE_DIRECTORY", "/var/lib/rtp-battery")),
+        description="SQLite price store and decision ledger live here",
+    )
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="log level")
+    mqtt: MqttSettings = Field(default_factory=MqttSettings)  # type: ignore[arg-type]
+    comed: ComedSettings = Field(default_factory=ComedSettings)  # type: ignore[arg-type]
+    policy: PolicySettings = Field(default_factory=PolicySettings)  # type: ignore[arg-type]
+    guardrails: GuardrailSettings = Field(default_factory=GuardrailSettings)  # type: ignore[arg-type]
+    schedule: ScheduleSettings = Field(default_factory=ScheduleSettings)  # type: ignore[arg-type]
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)  # type: ignore[arg-type]
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        """Arguments > environment > TOML file."""
+        return init_settings, env_settings, TomlConfigSettingsSource(settings_cls)
+
+    @property
+    def topic_prefix(self) -> str:
+        """`rtp-battery/<site_id>` unless set."""
+        return self.mqtt.topic_prefix or f"rtp-battery/{self.site_id}"
+
+    def masked(self) -> dict[str, Any]:
+        """Effective config with secrets shown as ********."""
+        return self.model_dump(mode="json")
+
+
+NOT_SETTINGS_ENV = {CONFIG_ENV, "RTP_BATTERY_DATA_DIR"}
+
+
+def _unknown_env_vars() -> list[str]:
+    """RTP_BATTERY_* variables that name no setting (a typo would otherwise do nothing)."""
+    unknown = []
+    for name in os.environ:
+        if not name.startswith("RTP_BATTERY_") or name in NOT_SETTINGS_ENV:
+            continue
+        parts = name.removeprefix("RTP_BATTERY_").lower().split("__")
+        field = ControllerSettings.model_fields.get(parts[0])
+        section = field.annotation if field is not None else None
+        if field is None or (
+            len(parts) > 1
+            and not (
+                isinstance(section, type)
+                and issubclass(section, _Section)
+                and len(parts) == 2
+                and parts[1] in section.model_fields
+            )
+        ):
+            unknown.append(name)
+    return unknown
+
+
+def load_settings(config_file: Path | None = None, **overrides: Any) -> ControllerSettings:
+    """Load and validate; a ConfigError names the first bad field and what is wrong."""
+    path = config_file or (Path(os.environ[CONFIG_ENV]) if os.environ.get(CONFIG_ENV) else None)
+    if path is not None and not path.is_file():
+        raise ConfigError(f"config file {path} not found")
+    unknown = _unknown_env_vars()
+    if unknown:
+        raise ConfigError(
+            f"unknown environment variable(s) {', '.join(sorted(unknown))}: no such "
+            "setting (see deploy/controller.toml.example)"
+        )
+    from_file: type[ControllerSettings] = type(
+        "ControllerSettingsFromFile",
+        (ControllerSettings,),
+        {"model_config": {**ControllerSettings.model_config, "toml_file": path}},
+    )
+    try:
+        return from_file(**overrides)
+    except ValidationError as error:
+        problems = []
+        for item in error.errors():
+            field = ".".join(str(p) for p in item["loc"]) or "config"
+            problems.append(f"{field}: {item['msg']}")
+        source = f" in {path}" if path else ""
+        raise ConfigError(f"invalid configuration{source}: " + "; ".join(problems)) from None
+    except ValueError as error:  # a TOML syntax error
+        raise ConfigError(f"cannot read config file {path}: {error}") from None
