@@ -265,6 +265,7 @@ def _cmd_decide_once(args: argparse.Namespace) -> int:
         with_bus=not args.dry_run,
         decide_by_s=0,
         ledger_path=Path(":memory:") if args.dry_run else None,
+        one_off=True,
     )
     try:
         if parts.bus is not None:

@@ -74,6 +74,7 @@ def build(
     ledger_path: Path | None = None,
     decide_by_s: float | None = None,
     clock: Callable[[], float] = time.time,
+    one_off: bool = False,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
     profile = get_profile(settings.policy.profile)
@@ -89,12 +90,14 @@ def build(
     ledger = Ledger(ledger_path or settings.state_dir / "ledger.sqlite3")
     bus = None
     if with_bus:
+        client_id = settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}"
         bus = ControllerBus(
             settings.mqtt,
             Topics(settings.topic_prefix),
-            settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}",
+            f"{client_id}-once" if one_off else client_id,
             on_state_rejected=metrics.battery_state_rejected,
             on_connection=metrics.mqtt_state,
+            announce=not one_off,
         )
     metrics.mqtt_state(False)
     g = settings.guardrails

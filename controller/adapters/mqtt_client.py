@@ -41,7 +41,7 @@ class Topics:
         self.sim_clock = f"{self.prefix}/sim/clock"
 
 
-def make_client(settings: MqttSettings, client_id: str, will_topic: str) -> mqtt.Client:
+def make_client(settings: MqttSettings, client_id: str, will_topic: str | None) -> mqtt.Client:
     """A configured paho client (credentials, TLS, will, bounded queue, backoff)."""
     client = mqtt.Client(CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv311)
     if settings.username:
@@ -54,7 +54,8 @@ def make_client(settings: MqttSettings, client_id: str, will_topic: str) -> mqtt
             keyfile=str(settings.key_file) if settings.key_file else None,
             cert_reqs=ssl.CERT_REQUIRED,
         )
-    client.will_set(will_topic, "offline", qos=1, retain=True)
+    if will_topic is not None:
+        client.will_set(will_topic, "offline", qos=1, retain=True)
     client.max_queued_messages_set(settings.max_queued_messages)
     client.reconnect_delay_set(min_delay=1, max_delay=60)
     return client
@@ -67,7 +68,11 @@ def loop_alive(client: mqtt.Client) -> bool:
 
 
 class ControllerBus:
-    """The controller's MQTT session: publishes commands, receives battery state."""
+    """The controller's MQTT session: publishes commands, receives battery state.
+
+    `announce=False` (decide-once) leaves `…/controller/availability` and the last will to the
+    daemon, so a one-off run never marks the running controller offline.
+    """
 
     def __init__(
         self,
@@ -76,6 +81,7 @@ class ControllerBus:
         client_id: str,
         on_state_rejected: Callable[[], None] = lambda: None,
         on_connection: Callable[[bool], None] = lambda connected: None,
+        announce: bool = True,
     ) -> None:
         self.settings = settings
         self.topics = topics
@@ -84,7 +90,10 @@ class ControllerBus:
         self._on_state_rejected = on_state_rejected
         self._on_connection = on_connection
         self.connected = threading.Event()
-        self.client = make_client(settings, client_id, topics.controller_availability)
+        self.announce = announce
+        self.client = make_client(
+            settings, client_id, topics.controller_availability if announce else None
+        )
         self.client.on_connect = self._on_connect
         self.client.on_disconnect = self._on_disconnect
         self.client.on_message = self._on_message
@@ -104,7 +113,8 @@ class ControllerBus:
                 "MQTT broker refused the connection: %s (check username/password/TLS)", reason_code
             )
             return
-        client.publish(self.topics.controller_availability, "online", qos=1, retain=True)
+        if self.announce:
+            client.publish(self.topics.controller_availability, "online", qos=1, retain=True)
         client.subscribe(self.topics.state, qos=1)
         self.connected.set()
         self._on_connection(True)
@@ -150,7 +160,7 @@ class ControllerBus:
 
     def stop(self, timeout_s: float = 3.0) -> None:
         """Publish `offline`, wait for it, disconnect, stop the loop."""
-        if self.connected.is_set():
+        if self.announce and self.connected.is_set():
             info = self.client.publish(
                 self.topics.controller_availability, "offline", qos=1, retain=True
             )

@@ -1,0 +1,71 @@
+from pathlib import Path
+
+import pytest
+
+from controller.cli import main
+from controller.settings import ConfigError, load_settings
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "controller.toml"
+    path.write_text(text)
+    return path
+
+
+def test_unknown_key_is_rejected_by_name(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"mqtt\.hots: Extra inputs are not permitted"):
+        load_settings(_write(tmp_path, '[mqtt]\nhots = "x"\n'))
+
+
+def test_bad_value_names_the_field(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"mqtt\.port: Input should be less than or equal"):
+        load_settings(_write(tmp_path, "[mqtt]\nport = 70000\n"))
+
+
+def test_unknown_environment_variable_is_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RTP_BATTERY_GUARDRAILS__MAX_PRICE_AGE", "5")
+    with pytest.raises(ConfigError, match="RTP_BATTERY_GUARDRAILS__MAX_PRICE_AGE"):
+        load_settings(None)
+
+
+def test_environment_overrides_the_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RTP_BATTERY_MQTT__HOST", "broker.lan")
+    settings = load_settings(_write(tmp_path, '[mqtt]\nhost = "file"\nport = 1884\n'))
+    assert (settings.mqtt.host, settings.mqtt.port) == ("broker.lan", 1884)
+
+
+def test_example_config_documents_every_key_and_is_valid() -> None:
+    import re
+
+    from controller.settings import ControllerSettings
+
+    example = Path(__file__).resolve().parents[2] / "deploy" / "controller.toml.example"
+    text = example.read_text()
+    sections = re.split(r"^\[(\w+)\]$", text, flags=re.MULTILINE)
+    by_section = {"": sections[0], **dict(zip(sections[1::2], sections[2::2], strict=True))}
+    for name, field in ControllerSettings.model_fields.items():
+        sub = getattr(field.annotation, "model_fields", None)
+        where, keys = (name, list(sub)) if sub else ("", [name])
+        for key in keys:
+            assert re.search(rf"^(# )?{key} = ", by_section[where], re.MULTILINE), (where, key)
+    settings = load_settings(example, state_dir=Path("/tmp/x"))
+    assert settings.site_id == "home"
+
+
+def test_check_config_prints_masked_and_fails_with_the_field(
+    tmp_path: Path, smoke_bundle: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = _write(
+        tmp_path,
+        f'state_dir = "{tmp_path}"\n[mqtt]\nusername = "u"\n'
+        f'password = "hunter2"\n[policy]\nmodel_dir = "{smoke_bundle}"\n',
+    )
+    assert main(["controller", "check-config", "--config", str(good)]) == 0
+    out = capsys.readouterr().out
+    assert "hunter2" not in out and "**********" in out and "model bundle" in out
+    bad = _write(tmp_path, "[schedule]\nretry_every_minutes = 0\n")
+    assert main(["controller", "check-config", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "schedule.retry_every_minutes" in err
+    assert main(["controller", "check-config", "--config", str(tmp_path / "nope.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
