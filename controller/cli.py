@@ -292,6 +292,212 @@ def _cmd_decide_once(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "simulator",
+        help="the simulated Powerwall and the historic-year replay",
+        description="A Powerwall stand-in on MQTT (wall clock) and a lockstep "
+        "replay of a historic price series that plays ComEd's API, the clock and "
+        'the battery for the real controller (run it with clock = "mqtt"). '
+        "MQTT settings come from the same --config / RTP_BATTERY_* as the "
+        "controller.",
+    )
+    ssub = p.add_subparsers(dest="simulator_command", required=True)
+    bat = ssub.add_parser("battery", help="run the simulated battery on the wall clock")
+    rep = ssub.add_parser(
+        "replay",
+        help="replay a price series in lockstep with the controller",
+        description="Serve a ComEd-compatible API on 127.0.0.1 that reveals "
+        "prices up to the simulated now, advance the simulated clock one hour "
+        "at a time on …/sim/clock, apply each hour's command to the simulated "
+        "battery, then write the hour-by-hour ledger (CSV) and a summary "
+        "(JSON: profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, "
+        "ledger).",
+    )
+    for q in (bat, rep):
+        q.add_argument("--config", type=Path, help="TOML config ($RTP_BATTERY_CONFIG)")
+        q.add_argument("--broker", help="mqtt://HOST:PORT (overrides the config)")
+        q.add_argument(
+            "--state-dir",
+            type=Path,
+            help="persist the battery's charge here (default: fresh, in memory)",
+        )
+    bat.add_argument("--time-scale", type=float, default=1.0, help="simulated s per real s")
+    bat.add_argument("--metrics-port", type=int, default=9465, help="/metrics port (0: off)")
+    rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
+    rep.add_argument("--start", help="first hour to decide, ISO UTC (default: the 49th hour)")
+    rep.add_argument("--end", help="end (exclusive), ISO UTC (default: the series end)")
+    rep.add_argument("--summary", type=Path, required=True, help="summary JSON path")
+    rep.add_argument("--ledger", type=Path, help="ledger CSV (default: beside the summary)")
+    rep.add_argument(
+        "--http-port",
+        type=int,
+        default=8089,
+        help="port of the ComEd-compatible API on 127.0.0.1 (default 8089)",
+    )
+    rep.add_argument(
+        "--hour-timeout-s",
+        type=float,
+        default=10.0,
+        help="real seconds to wait for an hour's command before idling",
+    )
+    rep.add_argument(
+        "--wait-controller-s",
+        type=float,
+        default=60.0,
+        help="wait this long for the controller to be online before starting",
+    )
+    rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    bat.set_defaults(func=_cmd_simulator_battery)
+    rep.set_defaults(func=_cmd_simulator_replay)
+
+
+def _sim_settings(args: argparse.Namespace) -> ControllerSettings:
+    from urllib.parse import urlparse
+
+    settings = _settings(args)
+    if args.broker:
+        url = urlparse(args.broker)
+        if url.scheme not in ("mqtt", "mqtts") or not url.hostname:
+            raise ValueError(f"--broker {args.broker!r}: expected mqtt://HOST:PORT")
+        settings.mqtt.host = url.hostname
+        settings.mqtt.port = url.port or (8883 if url.scheme == "mqtts" else 1883)
+    return settings
+
+
+def _cmd_simulator_battery(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.adapters.mqtt_client import Topics
+    from controller.core.profiles import get_profile
+    from simulator.battery_device import BatteryDevice
+    from simulator.realtime_battery import RealtimeBattery
+
+    settings = _sim_settings(args)
+    device = BatteryDevice(get_profile(settings.policy.profile).battery, args.state_dir)
+    sim = RealtimeBattery(
+        device,
+        settings.mqtt,
+        Topics(settings.topic_prefix),
+        f"rtp-battery-battery-{settings.site_id}",
+        args.time_scale,
+    )
+    if args.metrics_port:
+        from prometheus_client import start_http_server
+
+        start_http_server(
+            args.metrics_port, addr=settings.metrics.host, registry=sim.metrics.registry
+        )
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    sim.run(stop)
+    return 0
+
+
+def _cmd_simulator_replay(args: argparse.Namespace) -> int:
+    import json
+
+    from controller.core.profiles import get_profile
+    from controller.core.timestamps import parse_iso_utc
+    from controller.price_files import load_price_file
+    from simulator.replay import Replay, ReplayConfig, wait_for_controller
+
+    settings = _sim_settings(args)
+    profile = get_profile(settings.policy.profile)
+    series = load_price_file(args.prices)
+    series.require_no_gaps()
+
+    def index(text: str | None, default: int) -> int:
+        if text is None:
+            return default
+        moment = parse_iso_utc(text if "T" in text else f"{text}T00:00:00Z")
+        return max(0, min(len(series), -(-(moment - series.start_utc) // 3600)))
+
+    first = max(index(args.start, profile.observation.n_prices), profile.observation.n_prices)
+    last = index(args.end, len(series))
+    if last <= first:
+        raise ValueError(
+            f"nothing to replay: --start/--end select no hour after the first "
+            f"{profile.observation.n_prices} (history) hours of {args.prices}"
+        )
+    replay = Replay(
+        ReplayConfig(
+            series=series,
+            profile=profile,
+            mqtt=settings.mqtt,
+            topic_prefix=settings.topic_prefix,
+            first_index=first,
+            last_index=last,
+            ledger_path=args.ledger or args.summary.with_name(args.summary.stem + "_ledger.csv"),
+            summary_path=args.summary,
+            state_dir=args.state_dir,
+            http_port=args.http_port,
+            hour_timeout_s=args.hour_timeout_s,
+            progress=not args.no_progress,
+            client_id=f"rtp-battery-replay-{settings.site_id}",
+        )
+    )
+    replay.start()
+    print(f"ComEd-compatible API at {replay.base_url}; waiting for the controller", file=sys.stderr)
+    try:
+        wait_for_controller(replay, args.wait_controller_s)
+        result = replay.run()
+    finally:
+        replay.stop()
+    print(json.dumps(result.as_dict(), indent=2))
+    return 0
+
+
+def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="the whole live loop in one command",
+        description="Start an embedded MQTT broker (or use --broker), the replay "
+        "and the real controller with the bundled model; replay a price series "
+        "at full speed; print the result next to the optimum, the baselines and "
+        "the offline evaluation of the same model; write a PNG.",
+    )
+    p.add_argument(
+        "--prices",
+        default="comed:last-30d",
+        help="FILE | synthetic | comed:last-30d (default; falls back to synthetic "
+        "when ComEd is unreachable)",
+    )
+    p.add_argument("--days", type=int, default=30, help="days to replay (default 30)")
+    p.add_argument("--broker", help="use this broker, mqtt://HOST:PORT (default: embedded)")
+    p.add_argument("--summary", type=Path, default=Path("rtp-battery-demo/summary.json"))
+    p.add_argument("--plot", type=Path, default=Path("rtp-battery-demo/replay.png"))
+    p.add_argument("--model", type=Path, help="model bundle (default models/default)")
+    p.add_argument("--seed", type=int, default=0, help="synthetic series seed")
+    p.add_argument("--comed-base-url", default="https://hourlypricing.comed.com/api")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from simulator.demo import DEFAULT_MODEL, DemoOptions, run_demo
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.days < 1:
+        raise ValueError("--days must be at least 1")
+    result = run_demo(
+        DemoOptions(
+            prices=args.prices,
+            days=args.days,
+            broker=args.broker,
+            summary=args.summary,
+            plot=args.plot,
+            model_dir=args.model or DEFAULT_MODEL,
+            comed_base_url=args.comed_base_url,
+            seed=args.seed,
+            progress=not args.no_progress,
+        )
+    )
+    return 0 if result.missed_hours == 0 else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (also used to test --help)."""
     parser = argparse.ArgumentParser(
@@ -305,6 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_prices(sub)
     _add_controller(sub)
+    _add_simulator(sub)
+    _add_demo(sub)
     return parser
 
 
@@ -313,7 +521,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (RtpBatteryError, ValueError) as error:
+    except (RtpBatteryError, ValueError, TimeoutError, ConnectionError) as error:
         print(f"rtp-battery: error: {error}", file=sys.stderr)
         return 2
 

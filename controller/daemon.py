@@ -7,6 +7,7 @@ then lets the tick in progress finish, publishes `offline`, and returns.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -75,6 +76,7 @@ def build(
     decide_by_s: float | None = None,
     clock: Callable[[], float] = time.time,
     one_off: bool = False,
+    on_sim_clock: Callable[[datetime], None] | None = None,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
     profile = get_profile(settings.policy.profile)
@@ -98,6 +100,7 @@ def build(
             on_state_rejected=metrics.battery_state_rejected,
             on_connection=metrics.mqtt_state,
             announce=not one_off,
+            on_sim_clock=on_sim_clock,
         )
     metrics.mqtt_state(False)
     g = settings.guardrails
@@ -117,40 +120,124 @@ def build(
     return Parts(loop, metrics, bus, store, ledger)
 
 
+class SimClockTicker:
+    """Ticks on `…/sim/clock` messages (lockstep replay) instead of the wall-clock cron.
+
+    paho's thread only enqueues; a worker thread runs the tick, so the MQTT loop never blocks.
+    """
+
+    def __init__(self) -> None:
+        self._job: Callable[[datetime], None] = lambda now: None
+        self._on_error: Callable[[], None] = lambda: None
+        self._queue: queue.Queue[datetime | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
+        self.latest_utc = 0.0
+
+    def offer(self, now: datetime) -> None:
+        """Called from paho's thread for each clock message."""
+        self.latest_utc = max(self.latest_utc, now.timestamp())
+        self._queue.put(now)
+
+    def _work(self) -> None:
+        while (now := self._queue.get()) is not None:
+            try:
+                self._job(now)
+            except Exception:  # a failed tick is counted and logged, the loop goes on
+                self._on_error()
+                log.exception("tick for simulated time %s failed", now)
+
+    def bind(self, job: Callable[[datetime], None], on_error: Callable[[], None]) -> None:
+        """Set the tick and the error counter (the loop is built after the clock exists)."""
+        self._job, self._on_error = job, on_error
+
+    def start(self) -> None:
+        """Start the worker."""
+        self._thread.start()
+
+    def alive(self) -> bool:
+        """Whether the worker runs."""
+        return self._thread.is_alive()
+
+    def shutdown(self) -> None:
+        """Finish the tick in progress, then stop."""
+        self._queue.put(None)
+        self._thread.join()
+
+
+class SystemTicker:
+    """The UTC cron scheduler (see scheduler.py)."""
+
+    def __init__(
+        self,
+        job: Callable[[datetime], None],
+        settings: ControllerSettings,
+        metrics: ControllerMetrics,
+    ) -> None:
+        self.scheduler = build_scheduler(
+            lambda: job(datetime.now(UTC)),
+            settings.schedule,
+            metrics.scheduler_errors.inc,
+            metrics.scheduler_misfires.inc,
+        )
+
+    def start(self) -> None:
+        """Start the scheduler (one run immediately: start-up catch-up)."""
+        self.scheduler.start()
+
+    def alive(self) -> bool:
+        """Whether the scheduler runs."""
+        return bool(self.scheduler.running)
+
+    def shutdown(self) -> None:
+        """Wait for the running tick, then stop."""
+        self.scheduler.shutdown(wait=True)
+
+
 def run(settings: ControllerSettings, stop: threading.Event) -> int:
     """Run until `stop` is set; returns the exit code."""
-    parts = build(settings)
+    simulated = settings.clock == "mqtt"
+    sim = SimClockTicker() if simulated else None
+    parts = build(
+        settings,
+        clock=(lambda: sim.latest_utc) if sim else time.time,
+        on_sim_clock=sim.offer if sim else None,
+    )
     assert parts.bus is not None
     bus = parts.bus
+    loop = parts.loop
+
+    def job(now: datetime) -> None:
+        if simulated or loop.needs_tick(now):  # a replayed hour is re-ticked after a restart
+            loop.tick(now)
+
+    ticker: SimClockTicker | SystemTicker
+    if sim is not None:
+        sim.bind(job, parts.metrics.scheduler_errors.inc)
+        ticker = sim
+    else:
+        ticker = SystemTicker(job, settings, parts.metrics)
     notifier = SystemdNotifier()
     if settings.metrics.enabled:
         _, port = parts.metrics.serve(settings.metrics.host, settings.metrics.port)
         log.info("metrics on http://%s:%d/metrics", settings.metrics.host, port)
+    ticker.start()
     bus.start()
-
-    def job() -> None:
-        now = datetime.now(UTC)
-        if parts.loop.needs_tick(now):
-            parts.loop.tick(now)
-
-    scheduler = build_scheduler(
-        job,
-        settings.schedule,
-        parts.metrics.scheduler_errors.inc,
-        parts.metrics.scheduler_misfires.inc,
+    notifier.ready(f"model {loop.policy.model_id}")
+    log.info(
+        "controller running: site %s, model %s, clock %s",
+        settings.site_id,
+        loop.policy.model_id,
+        settings.clock,
     )
-    scheduler.start()
-    notifier.ready(f"model {parts.loop.policy.model_id}")
-    log.info("controller running: site %s, model %s", settings.site_id, parts.loop.policy.model_id)
     interval = watchdog_interval_s() or 10.0
     while not stop.wait(interval):
-        if scheduler.running and bus.loop_alive():
+        if ticker.alive() and bus.loop_alive():
             notifier.watchdog()
         else:
             log.error("scheduler or MQTT loop is not alive; withholding the watchdog ping")
     log.info("stopping: finishing the tick in progress")
     notifier.stopping()
-    scheduler.shutdown(wait=True)
+    ticker.shutdown()
     bus.stop()
     parts.close()
     log.info("stopped")

@@ -108,3 +108,17 @@ def parse_state(payload: bytes) -> BatteryState:
             f"capacity_kwh {state.capacity_kwh}"
         )
     return state
+
+
+class SimClock(_Wire):
+    """`…/sim/clock`: the replay's simulated time (lockstep simulation only)."""
+
+    schema_version: Literal[1] = Field(default=1, alias="schema")
+    now_utc: datetime
+
+    _utc = field_validator("now_utc")(_aware_utc)
+
+
+def parse_sim_clock(payload: bytes) -> SimClock:
+    """Validate a simulated-clock payload."""
+    return _parse(SimClock, payload, "sim clock")

@@ -137,6 +137,11 @@ class ControllerSettings(BaseSettings):
         description="SQLite price store and decision ledger live here",
     )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="log level")
+    clock: Literal["system", "mqtt"] = Field(
+        "system",
+        description="where `now` comes from: system = wall clock + UTC cron; mqtt = the "
+        "replay's …/sim/clock (lockstep simulation, one tick per message)",
+    )
     mqtt: MqttSettings = Field(default_factory=MqttSettings)  # type: ignore[arg-type]
     comed: ComedSettings = Field(default_factory=ComedSettings)  # type: ignore[arg-type]
     policy: PolicySettings = Field(default_factory=PolicySettings)  # type: ignore[arg-type]

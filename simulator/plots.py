@@ -21,6 +21,7 @@ from controller.core.actions import Action
 from controller.core.prices import HourlyPriceSeries
 from controller.model_bundle import CURVE_FILE, read_manifest
 from simulator.evaluate import Evaluation
+from simulator.replay import HourRecord
 
 CHICAGO = ZoneInfo("America/Chicago")
 ACTION_COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}
@@ -224,3 +225,46 @@ def _optimum_as_rollout(
         float(series.prices_cents_per_kwh[-1]),
         0.0,
     )
+
+
+def replay_plot(
+    series: HourlyPriceSeries, records: Sequence[HourRecord], path: Path, title: str
+) -> Path:
+    """Prices, the controller's actions and the battery's charge over a whole replay."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    times = [
+        datetime.fromisoformat(r.hour_start_utc.replace("Z", "+00:00")).astimezone(CHICAGO)
+        for r in records
+    ]
+    edges = [*times, times[-1] + timedelta(hours=1)]
+    fig, axes = plt.subplots(
+        3, 1, figsize=(13, 8), sharex=True, gridspec_kw={"height_ratios": [2.2, 0.6, 1.6]}
+    )
+    axes[0].stairs(
+        [r.price_cents_per_kwh for r in records], edges, color="black", linewidth=0.8, baseline=None
+    )
+    axes[0].set_ylabel("price (¢/kWh)")
+    profit = sum(r.reward_cents for r in records) / 100
+    missed = sum(r.missed for r in records)
+    axes[0].set_title(f"{title}: profit ${profit:.2f}, {missed} missed hour(s)")
+    axes[0].grid(alpha=0.3)
+    for t, record in zip(times, records, strict=True):
+        action = Action.from_wire_name(record.action)
+        if action is not Action.IDLE:
+            axes[1].axvspan(t, t + timedelta(hours=1), color=ACTION_COLOURS[action], lw=0)
+    axes[1].set_yticks([])
+    axes[1].set_ylabel("action")
+    axes[1].set_title("green = charge, red = discharge, blank = idle", fontsize=9)
+    charges = [r.charge_before_kwh for r in records] + [records[-1].charge_after_kwh]
+    axes[2].plot(edges, charges, color="#1f77b4", linewidth=1)
+    axes[2].set_ylabel("charge (kWh)")
+    top = max(13.5, *(r.charge_after_kwh for r in records))
+    axes[2].set_ylim(-0.5, top + 0.5)
+    axes[2].grid(alpha=0.3)
+    day_labels = mdates.DateFormatter("%b %d", tz=CHICAGO)  # type: ignore[no-untyped-call]
+    axes[2].xaxis.set_major_formatter(day_labels)
+    axes[2].set_xlabel("America/Chicago")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -17,6 +17,7 @@ import pytest
 
 from controller.core.prices import HourlyPriceSeries
 from controller.shared_data import shared_data_dir
+from simulator.embedded_broker import free_port
 
 START_2024_UTC = 1_714_539_600  # 2024-05-01T05:00:00Z
 
@@ -57,13 +58,6 @@ def random_series(n_hours: int, seed: int, start_utc: int = START_2024_UTC) -> H
 
 
 # --- real services -------------------------------------------------------------------------
-
-
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def wait_until(
@@ -120,7 +114,7 @@ def start_mosquitto(tmp: Path, extra_config: str = "", anonymous: bool = True) -
     config = tmp / "mosquitto.conf"
     config.write_text(
         f"listener {port} 127.0.0.1\nallow_anonymous {str(anonymous).lower()}\n"
-        f"persistence false\nlog_dest stdout\n{extra_config}"
+        f"persistence false\nlog_dest stdout\nset_tcp_nodelay true\n{extra_config}"
     )
     config.chmod(0o644)
     broker = Broker("127.0.0.1", port, config, log=tmp / "mosquitto.log")

@@ -12,17 +12,26 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import socket
 import ssl
 import threading
 from collections.abc import Callable
+from datetime import datetime
 from typing import Any
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
-from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
+from controller.messages import (
+    BatteryCommand,
+    BatteryState,
+    PayloadError,
+    parse_sim_clock,
+    parse_state,
+)
 from controller.settings import MqttSettings
 
 log = logging.getLogger(__name__)
@@ -58,7 +67,16 @@ def make_client(settings: MqttSettings, client_id: str, will_topic: str | None) 
         client.will_set(will_topic, "offline", qos=1, retain=True)
     client.max_queued_messages_set(settings.max_queued_messages)
     client.reconnect_delay_set(min_delay=1, max_delay=60)
+    client.on_socket_open = _disable_nagle
     return client
+
+
+def _disable_nagle(client: mqtt.Client, userdata: Any, sock: Any) -> None:
+    """TCP_NODELAY on every new socket: small MQTT packets go out at once instead of waiting
+    for a delayed ACK (~40 ms per exchange, which would dominate a lockstep replay)."""
+    if isinstance(sock, socket.socket):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
 
 def loop_alive(client: mqtt.Client) -> bool:
@@ -82,6 +100,7 @@ class ControllerBus:
         on_state_rejected: Callable[[], None] = lambda: None,
         on_connection: Callable[[bool], None] = lambda connected: None,
         announce: bool = True,
+        on_sim_clock: Callable[[datetime], None] | None = None,
     ) -> None:
         self.settings = settings
         self.topics = topics
@@ -91,6 +110,7 @@ class ControllerBus:
         self._on_connection = on_connection
         self.connected = threading.Event()
         self.announce = announce
+        self._on_sim_clock = on_sim_clock
         self.client = make_client(
             settings, client_id, topics.controller_availability if announce else None
         )
@@ -116,6 +136,8 @@ class ControllerBus:
         if self.announce:
             client.publish(self.topics.controller_availability, "online", qos=1, retain=True)
         client.subscribe(self.topics.state, qos=1)
+        if self._on_sim_clock is not None:
+            client.subscribe(self.topics.sim_clock, qos=1)
         self.connected.set()
         self._on_connection(True)
         log.info("MQTT connected to %s:%s", self.settings.host, self.settings.port)
@@ -128,6 +150,12 @@ class ControllerBus:
         log.warning("MQTT disconnected (%s); paho reconnects with backoff", reason_code)
 
     def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
+        if message.topic == self.topics.sim_clock and self._on_sim_clock is not None:
+            try:
+                self._on_sim_clock(parse_sim_clock(bytes(message.payload)).now_utc)
+            except PayloadError as error:
+                log.warning("%s", error)
+            return
         if message.topic != self.topics.state:
             return
         try:

@@ -148,7 +148,11 @@ def hourly_means(
         sums.setdefault(hour_of_print(point.epoch_s, interval_stamp), []).append(
             point.price_cents_per_kwh
         )
-    return [
-        HourlyPrice(hour, math.fsum(values) / len(values), len(values))
-        for hour, values in sorted(sums.items())
-    ]
+    return [HourlyPrice(hour, _mean(values), len(values)) for hour, values in sorted(sums.items())]
+
+
+def _mean(values: list[float]) -> float:
+    """Mean as first value + mean deviation: exact when all prints are equal (the replay
+    serves an hourly price as twelve equal prints and must read back the very same float)."""
+    first = values[0]
+    return first + math.fsum(v - first for v in values) / len(values)

@@ -91,3 +91,9 @@ def test_raw_recording_reproduces_the_shared_hourly_file(comed_raw_2024, comed_r
     assert np.allclose(series.prices_cents_per_kwh, expected.prices_cents_per_kwh, atol=5e-5)
     assert expected.n_intervals is not None and series.n_intervals is not None
     assert np.array_equal(series.n_intervals, expected.n_intervals)
+
+
+@given(st.floats(-1000, 1000, allow_nan=False), st.integers(1, 12))
+def test_equal_prints_average_to_exactly_that_price(price: float, n: int) -> None:
+    (hour,) = hourly_means([PricePoint((H + 300 * k) * 1000, price) for k in range(1, n + 1)])
+    assert hour.price_cents_per_kwh == price

@@ -1,0 +1,165 @@
+"""The simulated Powerwall: validates commands and applies them with the core battery model.
+
+It never has a battery model of its own: every energy move is `controller.core.battery.step`
+(for a fraction of an hour, with the per-hour energy scaled by that fraction). A command is
+applied only if it parses, is for the hour being simulated, has not expired and carries a
+`decision_id` not applied before; anything else is rejected with a result label (counted in
+metrics) and changes nothing. Charge and the applied ids persist across restarts (atomic JSON
+write under the state directory).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+from controller.core import battery
+from controller.core.actions import Action
+from controller.core.battery import BatterySpec, StepResult
+from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_command
+from controller.price_files import atomic_write_text
+
+log = logging.getLogger(__name__)
+STATE_FILE = "battery_state.json"
+MAX_REMEMBERED_IDS = 48  # commands for other hours are refused anyway: two days is ample
+
+RESULTS = (
+    "applied",
+    "rejected_payload",
+    "rejected_expired",
+    "rejected_other_hour",
+    "rejected_duplicate",
+)
+
+
+@dataclass
+class DeviceState:
+    """What persists across restarts."""
+
+    charge_kwh: float
+    applied_ids: list[str] = field(default_factory=list)
+    mode: Action = Action.IDLE
+
+
+@dataclass(frozen=True)
+class CommandOutcome:
+    """Result of offering a payload to the battery."""
+
+    result: str
+    command: BatteryCommand | None = None
+    detail: str = ""
+
+
+class BatteryDevice:
+    """A battery with persistent charge; the caller (replay or real-time loop) owns the clock."""
+
+    def __init__(self, spec: BatterySpec, state_dir: Path | None) -> None:
+        self.spec = spec
+        self.path = None if state_dir is None else state_dir / STATE_FILE
+        self.state = self._load()
+        self.energy_charged_kwh = 0.0
+        self.energy_discharged_kwh = 0.0
+
+    def _load(self) -> DeviceState:
+        if self.path is None or not self.path.is_file():
+            return DeviceState(self.spec.initial_charge_kwh)
+        try:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+            charge = float(data["charge_kwh"])
+            if not 0 <= charge <= self.spec.capacity_kwh:
+                raise ValueError(f"charge {charge} outside 0..{self.spec.capacity_kwh}")
+            return DeviceState(
+                charge,
+                [str(i) for i in data["applied_ids"]],
+                Action.from_wire_name(data.get("mode", "idle")),
+            )
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise ValueError(
+                f"battery state file {self.path} is unreadable ({error}); move it "
+                "away to start from the initial charge"
+            ) from None
+
+    def save(self) -> None:
+        """Persist charge and applied ids atomically."""
+        if self.path is None:
+            return
+        ids = self.state.applied_ids[-MAX_REMEMBERED_IDS:]
+        atomic_write_text(
+            self.path,
+            json.dumps(
+                {
+                    "charge_kwh": self.state.charge_kwh,
+                    "applied_ids": ids,
+                    "mode": self.state.mode.wire_name,
+                }
+            ),
+        )
+
+    def check(self, payload: bytes, hour_start_utc: datetime, now_utc: datetime) -> CommandOutcome:
+        """Validate a command payload for the hour starting at `hour_start_utc`."""
+        try:
+            command = parse_command(payload)
+        except PayloadError as error:
+            return CommandOutcome("rejected_payload", None, str(error))
+        if command.hour_start_utc != hour_start_utc:
+            return CommandOutcome(
+                "rejected_other_hour",
+                command,
+                f"command for {command.hour_start_utc}, hour is {hour_start_utc}",
+            )
+        if command.valid_until_utc <= now_utc:
+            return CommandOutcome(
+                "rejected_expired", command, f"valid until {command.valid_until_utc}, now {now_utc}"
+            )
+        if command.decision_id in self.state.applied_ids:
+            return CommandOutcome(
+                "rejected_duplicate", command, f"{command.decision_id} was applied already"
+            )
+        return CommandOutcome("applied", command)
+
+    def accept(self, command: BatteryCommand) -> None:
+        """Remember a checked command as applied (its mode holds until the hour ends)."""
+        self.state.applied_ids.append(command.decision_id)
+        self.state.mode = Action.from_wire_name(command.action)
+        self.save()
+
+    def step(self, action: Action, fraction_of_hour: float = 1.0) -> StepResult:
+        """Move energy for `fraction_of_hour` hours with the core model; persist."""
+        spec = (
+            self.spec
+            if fraction_of_hour == 1.0
+            else replace(
+                self.spec,
+                max_energy_per_hour_kwh=self.spec.max_energy_per_hour_kwh * fraction_of_hour,
+            )
+        )
+        before = self.state.charge_kwh
+        result = battery.step(spec, before, action)
+        self.state.charge_kwh = result.charge_kwh
+        self.energy_charged_kwh += max(0.0, result.charge_kwh - before)
+        self.energy_discharged_kwh += result.discharged_kwh
+        self.save()
+        return result
+
+    def end_hour(self) -> None:
+        """No command holds beyond its hour."""
+        self.state.mode = Action.IDLE
+
+    def state_message(self, as_of_utc: datetime) -> BatteryState:
+        """The `…/battery/state` payload."""
+        return BatteryState.model_validate(
+            {
+                "schema": 1,
+                "charge_kwh": self.state.charge_kwh,
+                "capacity_kwh": self.spec.capacity_kwh,
+                "max_energy_per_hour_kwh": self.spec.max_energy_per_hour_kwh,
+                "mode": self.state.mode.wire_name,
+                "applied_decision_id": self.state.applied_ids[-1]
+                if self.state.applied_ids
+                else None,
+                "as_of_utc": as_of_utc.astimezone(UTC),
+            }
+        )

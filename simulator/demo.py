@@ -1,0 +1,224 @@
+"""`rtp-battery demo`: the whole live loop on one machine, in one command.
+
+Starts an embedded broker (amqtt on 127.0.0.1, free port; `--broker` uses an existing one),
+the replay (ComEd-compatible API + simulated clock + battery) and the real controller daemon
+(clock = "mqtt") with the bundled model, replays a price series at full speed, then prints the
+summary next to the baselines and the offline evaluation of the same model, and writes a PNG.
+
+Prices: `comed:last-30d` (default) downloads the last days from ComEd through the real client
+and cache; when ComEd is unreachable it says so and falls back to the seeded synthetic series
+(`synthetic`, see synthetic.py); or a price CSV.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from datetime import date, datetime, timedelta
+from pathlib import Path
+from urllib.parse import urlparse
+
+from controller.core.accounting import rollout
+from controller.core.baselines import all_baselines
+from controller.core.prices import HourlyPriceSeries
+from controller.core.profiles import get_profile
+from controller.daemon import run as run_controller
+from controller.errors import PriceFeedError
+from controller.price_archive import CHICAGO, FetchOptions, fetch_to_csv
+from controller.price_files import load_price_file, save_price_file
+from controller.settings import load_settings
+from controller.shared_data import REPO_ROOT
+from simulator.replay import Replay, ReplayConfig, ReplayResult, wait_for_controller
+from simulator.synthetic import synthetic_series
+
+log = logging.getLogger(__name__)
+DEFAULT_MODEL = REPO_ROOT / "models" / "default"
+HISTORY_HOURS = 48
+
+
+@dataclass
+class DemoOptions:
+    """Arguments of `rtp-battery demo`."""
+
+    prices: str = "comed:last-30d"
+    days: int = 30
+    broker: str | None = None
+    summary: Path = Path("rtp-battery-demo/summary.json")
+    plot: Path = Path("rtp-battery-demo/replay.png")
+    model_dir: Path = DEFAULT_MODEL
+    comed_base_url: str = "https://hourlypricing.comed.com/api"
+    seed: int = 0
+    progress: bool = True
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rtp-battery" / "comed"
+
+
+def resolve_prices(options: DemoOptions, work: Path) -> tuple[HourlyPriceSeries, str]:
+    """The series to replay (history + days) and a sentence saying where it came from."""
+    hours = HISTORY_HOURS + options.days * 24
+    if options.prices.startswith("comed:"):
+        today = datetime.now(CHICAGO).date()
+        first = today - timedelta(days=options.days + 3)
+        try:
+            path = fetch_to_csv(
+                FetchOptions(
+                    start_day=first.isoformat(),
+                    end_day=(today - timedelta(days=1)).isoformat(),
+                    out_dir=work,
+                    base_url=options.comed_base_url,
+                    cache_dir=_cache_dir(),
+                    read_timeout_s=10,
+                    progress=options.progress,
+                )
+            )
+            series = load_price_file(path)
+            if series.gaps():
+                raise PriceFeedError(f"{len(series.gaps())} gap(s) in the downloaded prices")
+            return (
+                series.slice_utc(series.end_utc - hours * 3600, None),
+                f"ComEd real-time prices, {first} to {today - timedelta(days=1)}",
+            )
+        except PriceFeedError as error:
+            print(
+                f"ComEd is unreachable or incomplete ({error}); using the seeded synthetic "
+                "ComEd-like series instead (simulator/synthetic.py)."
+            )
+            options = DemoOptions(**{**options.__dict__, "prices": "synthetic"})
+    if options.prices == "synthetic":
+        start = (
+            int(datetime.combine(date(2025, 6, 1), datetime.min.time(), tzinfo=CHICAGO).timestamp())
+            - HISTORY_HOURS * 3600
+        )
+        return (
+            synthetic_series(start, hours, seed=options.seed),
+            f"synthetic ComEd-like prices (seed {options.seed})",
+        )
+    series = load_price_file(options.prices)
+    return series.slice_utc(None, series.hour_start_utc(min(len(series), hours))), options.prices
+
+
+def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
+    if options.broker:
+        url = urlparse(options.broker)
+        if url.scheme != "mqtt" or not url.hostname:
+            raise ValueError(f"--broker {options.broker!r}: expected mqtt://HOST:PORT")
+        return url.hostname, url.port or 1883, None
+    from simulator.embedded_broker import EmbeddedBroker, free_port
+
+    port = free_port()
+    return "127.0.0.1", port, EmbeddedBroker(port).start()
+
+
+def _baselines(series: HourlyPriceSeries, profile_name: str) -> dict[str, float]:
+    profile = get_profile(profile_name)
+    return {
+        name: rollout(series, profile.battery, decide, first_index=HISTORY_HOURS).profit_usd
+        for name, decide in all_baselines(profile.battery).items()
+    }
+
+
+def _offline_profit(series_path: Path, model_dir: Path, profile_name: str) -> float:
+    from simulator.evaluate import evaluate, load_models
+
+    profile = get_profile(profile_name)
+    report = evaluate([series_path], load_models([model_dir], profile), profile)
+    return next(e.profit_usd for e in report.series[0].entries if e.kind == "model")
+
+
+def run_demo(options: DemoOptions) -> ReplayResult:
+    """Run everything; print the summary; write summary JSON and the PNG."""
+    from simulator import plots
+
+    with tempfile.TemporaryDirectory(prefix="rtp-battery-demo-") as scratch:
+        work = Path(scratch)
+        series, source = resolve_prices(options, work)
+        series_path = work / "replay_prices.csv"
+        save_price_file(series_path, series)
+        host, port, embedded = _broker_address(options)
+        from simulator.embedded_broker import free_port
+
+        api_port = free_port()
+        settings = load_settings(
+            None,
+            site_id="demo",
+            state_dir=work / "controller",
+            clock="mqtt",
+            mqtt={"host": host, "port": port},
+            comed={"base_url": f"http://127.0.0.1:{api_port}/api", "backoff_s": 0},
+            policy={"model_dir": str(options.model_dir)},
+            metrics={"enabled": False},
+            log_level="WARNING",
+        )
+        profile = get_profile(settings.policy.profile)
+        replay = Replay(
+            ReplayConfig(
+                series=series,
+                profile=profile,
+                mqtt=settings.mqtt,
+                topic_prefix=settings.topic_prefix,
+                first_index=HISTORY_HOURS,
+                last_index=len(series),
+                ledger_path=options.summary.with_name("ledger.csv"),
+                summary_path=options.summary,
+                http_port=api_port,
+                progress=options.progress,
+            )
+        )
+        stop = threading.Event()
+        controller = threading.Thread(
+            target=run_controller, args=(settings, stop), name="controller", daemon=True
+        )
+        started = time.monotonic()
+        try:
+            replay.start()
+            controller.start()
+            wait_for_controller(replay, 120)
+            result = replay.run()
+        finally:
+            stop.set()
+            controller.join(30)
+            replay.stop()
+            if embedded is not None:
+                embedded.stop()  # type: ignore[attr-defined]
+        offline_usd = _offline_profit(series_path, options.model_dir, profile.name)
+        baselines = _baselines(series, profile.name)
+        _print_summary(result, source, baselines, offline_usd, time.monotonic() - started)
+        plots.replay_plot(series, result.ledger_rows, options.plot, title=f"Demo replay: {source}")
+        print(
+            f"wrote {options.summary}, {options.summary.with_name('ledger.csv')} and {options.plot}"
+        )
+        return result
+
+
+def _print_summary(
+    result: ReplayResult,
+    source: str,
+    baselines: dict[str, float],
+    offline_usd: float,
+    wall_s: float,
+) -> None:
+    def pct(usd: float) -> str:
+        return f"{100 * usd / result.optimum_usd:6.1f} %" if result.optimum_usd else "   n/a"
+
+    print(
+        f"\nReplayed {result.hours} hours of {source} in {wall_s:.1f} s "
+        f"({result.missed_hours} missed)."
+    )
+    rows = [
+        ("perfect-foresight optimum", result.optimum_usd),
+        ("controller (live loop, this replay)", result.profit_usd),
+        ("same model, offline evaluation", offline_usd),
+        *((f"baseline: {name}", usd) for name, usd in baselines.items()),
+    ]
+    width = max(len(name) for name, _ in rows)
+    for name, usd in rows:
+        print(f"  {name.ljust(width)}  ${usd:8.2f}  {pct(usd)}")
+    same = round(result.profit_usd, 2) == round(offline_usd, 2)
+    print(f"  live == offline to the cent: {'yes' if same else 'NO'}")

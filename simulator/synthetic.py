@@ -1,0 +1,71 @@
+"""A seeded, ComEd-like synthetic hourly price series (for the demo when ComEd is unreachable).
+
+Price in ¢/kWh at hour t (America/Chicago local hour-of-day h, day-of-week d):
+
+    p = base × daily(h) × weekly(d) + ar1(t) + spike(t)
+
+- `base_cents_per_kwh` = 2.6 (ComEd real-time median ≈ 2.3–2.5 ¢ in 2024);
+- `daily(h)`: night trough × 0.6 around 03:00, evening peak × 1.6 around 18:00 (smooth);
+- `weekly(d)`: weekends × 0.85;
+- `ar1`: AR(1) noise, coefficient `ar_coefficient` = 0.85, innovation sd `noise_cents` = 0.45;
+- `spike`: with probability `spike_probability` = 0.004 per hour, a lognormal spike (median
+  `spike_median_cents` = 12 ¢) decaying by half each hour; night hours dip below zero with
+  probability `negative_probability` = 0.01 (down to −3 ¢), as real-time prices do.
+
+Same seed → same series. It is for demos and tests, not for judging policies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from zoneinfo import ZoneInfo
+
+import numpy as np
+
+from controller.core.prices import HourlyPriceSeries
+from controller.core.timestamps import HOUR_S, floor_hour
+
+CHICAGO = ZoneInfo("America/Chicago")
+
+
+@dataclass(frozen=True)
+class SyntheticParams:
+    """Generator parameters (see the module docstring)."""
+
+    base_cents_per_kwh: float = 2.6
+    ar_coefficient: float = 0.85
+    noise_cents: float = 0.45
+    spike_probability: float = 0.004
+    spike_median_cents: float = 12.0
+    negative_probability: float = 0.01
+
+
+def _daily(hour: int) -> float:
+    evening = 0.6 * math.exp(-((hour - 18) ** 2) / 8)
+    morning = 0.25 * math.exp(-((hour - 8) ** 2) / 4)
+    trough = -0.4 * math.exp(-((hour - 3) ** 2) / 6)
+    return 1.0 + evening + morning + trough
+
+
+def synthetic_series(
+    start_utc: int, n_hours: int, seed: int = 0, params: SyntheticParams = SyntheticParams()
+) -> HourlyPriceSeries:
+    """`n_hours` hourly prices from `start_utc` (floored to the hour)."""
+    rng = np.random.default_rng(seed)
+    start = floor_hour(start_utc)
+    prices = np.empty(n_hours)
+    noise = spike = 0.0
+    for t in range(n_hours):
+        local = datetime.fromtimestamp(start + t * HOUR_S, UTC).astimezone(CHICAGO)
+        weekly = 0.85 if local.weekday() >= 5 else 1.0
+        noise = params.ar_coefficient * noise + rng.normal(0, params.noise_cents)
+        spike *= 0.5
+        if rng.random() < params.spike_probability:
+            spike += params.spike_median_cents * math.exp(rng.normal(0, 0.6))
+        price = params.base_cents_per_kwh * _daily(local.hour) * weekly + noise + spike
+        if local.hour < 6 and rng.random() < params.negative_probability:
+            price = -3.0 * rng.random()
+        prices[t] = round(price, 4)
+    return HourlyPriceSeries(start, prices, name=f"synthetic_seed{seed}")
