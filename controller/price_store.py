@@ -1,8 +1,9 @@
 """Price history in SQLite: 5-minute prints (deduplicated by instant) and hourly means.
 
 Hourly prices are always derived from the stored prints by the core's `hourly_means`, so the
-daemon, `prices fetch` and the replay average the same way. An hour counts only with at least
-`min_prints` prints; incomplete hours are reported as None, never filled.
+daemon, `prices fetch` and the replay average the same way; hours with all 12 prints are kept
+in the `hourly` table so each tick only averages the newest hour. An hour counts only with at
+least `min_prints` prints; incomplete hours are reported as None, never filled.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.core.comed_feed import IntervalStamp, PricePoint, hour_of_print, hourly_means
+from controller.core.comed_feed import PRINTS_PER_HOUR, IntervalStamp, PricePoint, hourly_means
 from controller.core.prices import HourlyPrice
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S
 from controller.sqlite_db import Database
@@ -23,9 +24,11 @@ CREATE TABLE IF NOT EXISTS prints (
     received_at_utc REAL NOT NULL
 );
 CREATE TABLE IF NOT EXISTS hourly (
-    hour_start_utc INTEGER PRIMARY KEY,
+    hour_start_utc INTEGER NOT NULL,
+    interval_stamp TEXT NOT NULL,
     price_cents_per_kwh REAL NOT NULL,
-    n_intervals INTEGER NOT NULL
+    n_intervals INTEGER NOT NULL,
+    PRIMARY KEY (hour_start_utc, interval_stamp)
 );
 """
 
@@ -50,21 +53,29 @@ class PriceStore:
 
     def add_prints(self, points: Sequence[PricePoint], received_at_utc: float) -> StoreResult:
         """Insert new prints; a known instant keeps its first price (a conflict is counted)."""
-        added = conflicts = 0
+        if not points:
+            return StoreResult(0, 0)
+        stamps = [p.millis_utc for p in points]
         with self._db.transaction() as conn:
-            for point in points:
-                row = conn.execute(
-                    "SELECT price_cents_per_kwh FROM prints WHERE millis_utc = ?",
-                    (point.millis_utc,),
-                ).fetchone()
-                if row is None:
-                    conn.execute(
-                        "INSERT INTO prints VALUES (?, ?, ?)",
-                        (point.millis_utc, point.price_cents_per_kwh, received_at_utc),
-                    )
-                    added += 1
-                elif row[0] != point.price_cents_per_kwh:
-                    conflicts += 1
+            known = dict(
+                conn.execute(
+                    "SELECT millis_utc, price_cents_per_kwh FROM prints WHERE millis_utc BETWEEN ? "
+                    "AND ?",
+                    (min(stamps), max(stamps)),
+                ).fetchall()
+            )
+            new = [
+                (p.millis_utc, p.price_cents_per_kwh, received_at_utc)
+                for p in points
+                if p.millis_utc not in known
+            ]
+            conn.executemany("INSERT INTO prints VALUES (?, ?, ?)", new)
+        conflicts = sum(
+            1
+            for p in points
+            if p.millis_utc in known and known[p.millis_utc] != p.price_cents_per_kwh
+        )
+        added = len(new)
         return StoreResult(added, conflicts)
 
     def newest_print_utc(self) -> float | None:
@@ -86,29 +97,48 @@ class PriceStore:
     def hourly_window(self, end_utc: int, n_hours: int) -> list[HourlyPrice | None]:
         """The `n_hours` hours before `end_utc`, oldest first; None where incomplete.
 
-        Complete hours are also written to the `hourly` table for inspection.
+        Hours with all 12 prints are final: they are kept in the `hourly` table (per interval
+        convention) and not recomputed; the others are averaged from the prints each time.
         """
         start_utc = end_utc - n_hours * HOUR_S
-        means = {
-            h.hour_start_utc: h
-            for h in hourly_means(self.prints_between(start_utc, end_utc), self.interval_stamp)
-            if (h.n_intervals or 0) >= self.min_prints
-        }
-        window = [means.get(start_utc + i * HOUR_S) for i in range(n_hours)]
-        with self._db.transaction() as conn:
-            conn.executemany(
-                "INSERT OR REPLACE INTO hourly VALUES (?, ?, ?)",
-                [
-                    (h.hour_start_utc, h.price_cents_per_kwh, h.n_intervals)
-                    for h in window
-                    if h is not None
-                ],
+        final = {
+            r["hour_start_utc"]: HourlyPrice(
+                r["hour_start_utc"], r["price_cents_per_kwh"], r["n_intervals"]
             )
-        return window
+            for r in self._db.query(
+                "SELECT * FROM hourly WHERE interval_stamp = ? AND hour_start_utc >= ? AND "
+                "hour_start_utc < ?",
+                (self.interval_stamp, start_utc, end_utc),
+            )
+        }
+        hours = [start_utc + i * HOUR_S for i in range(n_hours)]
+        missing = [h for h in hours if h not in final]
+        fresh: dict[int, HourlyPrice] = {}
+        if missing:
+            prints = self.prints_between(missing[0], missing[-1] + HOUR_S)
+            fresh = {h.hour_start_utc: h for h in hourly_means(prints, self.interval_stamp)}
+            newly_final = [h for h in fresh.values() if h.n_intervals == PRINTS_PER_HOUR]
+            with self._db.transaction() as conn:
+                conn.executemany(
+                    "INSERT OR REPLACE INTO hourly VALUES (?, ?, ?, ?)",
+                    [
+                        (
+                            h.hour_start_utc,
+                            self.interval_stamp,
+                            h.price_cents_per_kwh,
+                            h.n_intervals,
+                        )
+                        for h in newly_final
+                    ],
+                )
 
-    def hour_of(self, point: PricePoint) -> int:
-        """The hour a print belongs to under this store's convention."""
-        return hour_of_print(point.epoch_s, self.interval_stamp)
+        def complete(hour: int) -> HourlyPrice | None:
+            price = final.get(hour) or fresh.get(hour)
+            return (
+                price if price is not None and (price.n_intervals or 0) >= self.min_prints else None
+            )
+
+        return [complete(h) for h in hours]
 
     def close(self) -> None:
         """Close the database."""

@@ -114,6 +114,9 @@ class ComedApiServer:
         server = self
 
         class Handler(BaseHTTPRequestHandler):
+            protocol_version = "HTTP/1.1"  # keep-alive: one connection for a whole replay
+            disable_nagle_algorithm = True  # headers and body leave at once
+
             def do_GET(self) -> None:
                 query = parse_qs(urlparse(self.path).query)
                 params = {k: v[-1] for k, v in query.items()}

@@ -4,8 +4,6 @@ small seeded synthetic series for fast property tests."""
 from __future__ import annotations
 
 import shutil
-import socket
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -18,6 +16,9 @@ import pytest
 from controller.core.prices import HourlyPriceSeries
 from controller.shared_data import shared_data_dir
 from simulator.embedded_broker import free_port
+from simulator.mosquitto_process import MosquittoBroker
+
+Broker = MosquittoBroker
 
 START_2024_UTC = 1_714_539_600  # 2024-05-01T05:00:00Z
 
@@ -71,55 +72,11 @@ def wait_until(
         time.sleep(0.02)
 
 
-@dataclass
-class Broker:
-    """A real mosquitto on a loopback port."""
-
-    host: str
-    port: int
-    config: Path
-    process: subprocess.Popen[bytes] | None = None
-    log: Path | None = None
-
-    def start(self) -> None:
-        assert self.log is not None
-        self.process = subprocess.Popen(
-            ["mosquitto", "-c", str(self.config)],
-            stdout=self.log.open("ab"),
-            stderr=subprocess.STDOUT,
-        )
-        wait_until(self._accepting, 10, f"mosquitto on port {self.port}")
-
-    def _accepting(self) -> bool:
-        try:
-            with socket.create_connection((self.host, self.port), timeout=0.2):
-                return True
-        except OSError:
-            return False
-
-    def stop(self) -> None:
-        if self.process is not None:
-            self.process.terminate()
-            self.process.wait(10)
-            self.process = None
-
-
 def start_mosquitto(tmp: Path, extra_config: str = "", anonymous: bool = True) -> Broker:
-    """Start mosquitto with a temp config (skip with a message when it is not installed)."""
+    """A real mosquitto (skip with a message when it is not installed)."""
     if shutil.which("mosquitto") is None:
         pytest.skip("mosquitto not installed: apt-get install mosquitto (.ci/run does this)")
-    tmp.mkdir(parents=True, exist_ok=True)
-    tmp.chmod(0o755)
-    port = free_port()
-    config = tmp / "mosquitto.conf"
-    config.write_text(
-        f"listener {port} 127.0.0.1\nallow_anonymous {str(anonymous).lower()}\n"
-        f"persistence false\nlog_dest stdout\nset_tcp_nodelay true\n{extra_config}"
-    )
-    config.chmod(0o644)
-    broker = Broker("127.0.0.1", port, config, log=tmp / "mosquitto.log")
-    broker.start()
-    return broker
+    return MosquittoBroker.start_in(tmp, extra_config, anonymous)
 
 
 @pytest.fixture

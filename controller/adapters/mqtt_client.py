@@ -147,7 +147,8 @@ class ControllerBus:
     ) -> None:
         self.connected.clear()
         self._on_connection(False)
-        log.warning("MQTT disconnected (%s); paho reconnects with backoff", reason_code)
+        if reason_code.is_failure:
+            log.warning("MQTT disconnected (%s); paho reconnects with backoff", reason_code)
 
     def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
         if message.topic == self.topics.sim_clock and self._on_sim_clock is not None:
