@@ -39,8 +39,9 @@ def _peak_rss_mib(pid: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--prices", type=Path,
-                        default=shared_data_dir() / "comed" / "pjm_rto_rt_hourly_2016.csv")
+    parser.add_argument(
+        "--prices", type=Path, default=shared_data_dir() / "comed" / "pjm_rto_rt_hourly_2016.csv"
+    )
     parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "default")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
@@ -52,18 +53,32 @@ def main() -> None:
             f'site_id = "bench"\nstate_dir = "{tmp / "state"}"\nclock = "mqtt"\n'
             f'log_level = "WARNING"\n[mqtt]\nhost = "127.0.0.1"\nport = {broker.port}\n'
             f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\n'
-            f'[policy]\nmodel_dir = "{args.model}"\n[metrics]\nenabled = false\n')
+            f'[policy]\nmodel_dir = "{args.model}"\n[metrics]\nenabled = false\n'
+        )
         cli = [sys.executable, "-m", "controller.cli"]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         started = time.monotonic()
-        controller = subprocess.Popen([*cli, "controller", "run", "--config", str(config)],
-                                      env=env)
+        controller = subprocess.Popen([*cli, "controller", "run", "--config", str(config)], env=env)
         summary_path = tmp / "summary.json"
         try:
-            subprocess.run([*cli, "simulator", "replay", "--prices", str(args.prices),
-                            "--config", str(config), "--summary", str(summary_path),
-                            "--http-port", str(api_port)], env=env, check=True,
-                           stdout=subprocess.DEVNULL)
+            subprocess.run(
+                [
+                    *cli,
+                    "simulator",
+                    "replay",
+                    "--prices",
+                    str(args.prices),
+                    "--config",
+                    str(config),
+                    "--summary",
+                    str(summary_path),
+                    "--http-port",
+                    str(api_port),
+                ],
+                env=env,
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
             total_s = time.monotonic() - started
             peak_mib = _peak_rss_mib(controller.pid)
         finally:
@@ -81,8 +96,11 @@ def main() -> None:
     rows = [
         ("series", args.prices.name),
         ("hours replayed", f"{summary['hours']:,} ({summary['missed_hours']} missed)"),
-        ("replay wall time (lockstep hours only)", f"{summary['wall_s']:.1f} s "
-         f"({1000 * summary['wall_s'] / summary['hours']:.2f} ms/hour)"),
+        (
+            "replay wall time (lockstep hours only)",
+            f"{summary['wall_s']:.1f} s "
+            f"({1000 * summary['wall_s'] / summary['hours']:.2f} ms/hour)",
+        ),
         ("total wall time (incl. start-up)", f"{total_s:.1f} s"),
         ("controller peak memory (VmHWM)", f"{peak_mib:.0f} MiB"),
         ("profit live / offline", f"${summary['profit_usd']:.2f} / ${offline.profit_usd:.2f}"),
@@ -93,7 +111,8 @@ def main() -> None:
     print(table)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "replay_speed.md").write_text(
-        f"`python benchmarks/replay_speed.py` on this machine (2 cores):\n\n{table}\n")
+        f"`python benchmarks/replay_speed.py` on this machine (2 cores):\n\n{table}\n"
+    )
 
 
 if __name__ == "__main__":

@@ -119,10 +119,14 @@ class RealtimeBattery:
         state = self.device.state_message(datetime.fromtimestamp(self.sim_now(), UTC))
         self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
 
-    def run(self, stop: threading.Event, step_s: float = 1.0, state_every_s: float = 10.0) -> None:
-        """Loop until `stop`."""
+    def connect(self) -> None:
+        """Connect in the background (paho retries until the broker is there)."""
         self.client.connect_async(self._mqtt.host, self._mqtt.port)
         self.client.loop_start()
+
+    def run(self, stop: threading.Event, step_s: float = 1.0, state_every_s: float = 10.0) -> None:
+        """Loop until `stop`."""
+        self.connect()
         last_state = 0.0
         while not stop.wait(step_s):
             self.advance()

@@ -45,7 +45,7 @@ class ComedClient:
     session: requests.Session = field(default_factory=requests.Session)
 
     def _get(self, params: dict[str, str], label: str) -> str:
-        last: PriceFeedUnavailable | None = None
+        problem = ""
         for attempt in range(self.max_attempts):
             if attempt:
                 self.sleep(self.backoff_s * 2 ** (attempt - 1))
@@ -57,25 +57,20 @@ class ComedClient:
                     timeout=(self.connect_timeout_s, self.read_timeout_s),
                 )
             except requests.Timeout:
-                last = PriceFeedUnavailable("ComEd API timed out", label)
+                problem = "ComEd API timed out"
                 continue
             except requests.RequestException as error:
-                last = PriceFeedUnavailable(f"ComEd API unreachable: {type(error).__name__}", label)
+                problem = f"ComEd API unreachable: {type(error).__name__}"
                 continue
             if response.status_code >= 500:
-                last = PriceFeedUnavailable(
-                    f"ComEd API answered HTTP {response.status_code}", label
-                )
+                problem = f"ComEd API answered HTTP {response.status_code}"
                 continue
             if response.status_code != 200:
                 raise PriceFeedUnavailable(
                     f"ComEd API refused the request: HTTP {response.status_code}", label
                 )
             return response.content.decode("utf-8", errors="replace")
-        assert last is not None
-        raise PriceFeedUnavailable(
-            f"{last} after {self.max_attempts} attempts", last.requested_range
-        )
+        raise PriceFeedUnavailable(f"{problem} after {self.max_attempts} attempt(s)", label)
 
     def _points(self, params: dict[str, str], label: str) -> list[PricePoint]:
         body = self._get(params, label)
