@@ -26,6 +26,7 @@ def test_demo_runs_the_whole_loop_and_falls_back_when_comed_is_unreachable(tmp_p
             "--plot",
             str(tmp_path / "replay.png"),
         ],
+        check=False,
         capture_output=True,
         text=True,
         timeout=300,
