@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint paper clean
+.PHONY: install check test lint demo paper replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,8 +24,14 @@ test: install
 
 check: lint test
 
+demo: install
+	$(BIN)/rtp-battery demo
+
 paper: install
 	$(BIN)/python benchmarks/paper_protocol.py
+
+replay-speed: install
+	$(BIN)/python benchmarks/replay_speed.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis
