@@ -42,6 +42,7 @@ class DeviceState:
     charge_kwh: float
     applied_ids: list[str] = field(default_factory=list)
     mode: Action = Action.IDLE
+    cursor_utc: int | None = None  # replay: start of the next hour to simulate
 
 
 @dataclass(frozen=True)
@@ -71,10 +72,12 @@ class BatteryDevice:
             charge = float(data["charge_kwh"])
             if not 0 <= charge <= self.spec.capacity_kwh:
                 raise ValueError(f"charge {charge} outside 0..{self.spec.capacity_kwh}")
+            cursor = data.get("cursor_utc")
             return DeviceState(
                 charge,
                 [str(i) for i in data["applied_ids"]],
                 Action.from_wire_name(data.get("mode", "idle")),
+                None if cursor is None else int(cursor),
             )
         except (OSError, ValueError, KeyError, TypeError) as error:
             raise ValueError(
@@ -83,7 +86,7 @@ class BatteryDevice:
             ) from None
 
     def save(self) -> None:
-        """Persist charge and applied ids atomically."""
+        """Persist charge, applied ids and cursor in one atomic write."""
         if self.path is None:
             return
         ids = self.state.applied_ids[-MAX_REMEMBERED_IDS:]
@@ -94,6 +97,7 @@ class BatteryDevice:
                     "charge_kwh": self.state.charge_kwh,
                     "applied_ids": ids,
                     "mode": self.state.mode.wire_name,
+                    "cursor_utc": self.state.cursor_utc,
                 }
             ),
         )
@@ -147,6 +151,26 @@ class BatteryDevice:
     def end_hour(self) -> None:
         """No command holds beyond its hour."""
         self.state.mode = Action.IDLE
+
+    def apply_hour(self, command: BatteryCommand | None, next_cursor_utc: int) -> StepResult:
+        """Lockstep: a whole hour under `command` (idle without one), then the cursor moves.
+
+        One atomic save records the charge, the applied id and the cursor together, so a kill
+        at any point either redoes the hour from scratch or has finished it — never applies a
+        command twice and never loses one.
+        """
+        action = Action.IDLE if command is None else Action.from_wire_name(command.action)
+        before = self.state.charge_kwh
+        result = battery.step(self.spec, before, action)
+        self.state.charge_kwh = result.charge_kwh
+        self.energy_charged_kwh += max(0.0, result.charge_kwh - before)
+        self.energy_discharged_kwh += result.discharged_kwh
+        if command is not None:
+            self.state.applied_ids.append(command.decision_id)
+        self.state.mode = Action.IDLE
+        self.state.cursor_utc = next_cursor_utc
+        self.save()
+        return result
 
     def state_message(self, as_of_utc: datetime) -> BatteryState:
         """The `…/battery/state` payload."""

@@ -1,12 +1,16 @@
 """Historic-year replay: the outside world for the real controller, in lockstep.
 
 For each simulated hour h the replay
-1. sets the simulated clock to h + `tick_offset_s` (the ComEd-compatible API on 127.0.0.1
-   then reveals prints up to that instant only — hour h-1 is complete, hour h is the future);
-2. publishes the battery state (as of h) and then the clock on `…/sim/clock`, from one MQTT
-   client, so the controller always sees the state before the time;
-3. waits (real seconds, bounded) for a valid command for hour h, applies it with the core
-   battery model — or idles, recording the hour as missed — and books the reward;
+1. publishes the battery state (as of h), then sets the simulated clock to h + 2 min and
+   publishes it on `…/sim/clock` — from one MQTT client, so the controller always sees the
+   state before the time. The ComEd-compatible API on 127.0.0.1 reveals prints up to that
+   instant only: hour h-1 is complete, hour h is the future;
+2. waits briefly for the hour's command; if none came (prices incomplete: the controller is
+   "pending"), it moves the clock to h + 14 min, the controller's decide-by, exactly as the
+   wall-clock scheduler would retry, and waits (bounded) again;
+3. applies the command with the core battery model — or idles, recording the hour as missed —
+   books the reward, appends the ledger row (fsynced), then saves the battery state with its
+   cursor atomically, so a killed replay resumes at the interrupted hour (`--state-dir`);
 4. advances.
 
 At the end it writes the hour-by-hour ledger (CSV) and a summary (JSON): profit, the
@@ -20,6 +24,7 @@ import csv
 import io
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -32,14 +37,15 @@ import paho.mqtt.client as mqtt
 from tqdm import tqdm
 
 from controller.adapters.mqtt_client import Topics, make_client
+from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
 from controller.core.comed_feed import IntervalStamp, PricePoint
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
-from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc
-from controller.messages import iso_utc
+from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
+from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import MqttSettings
 from simulator.battery_device import BatteryDevice
@@ -87,7 +93,10 @@ class ReplayConfig:
     http_host: str = "127.0.0.1"
     http_port: int = 0
     hour_timeout_s: float = 10.0
-    tick_offset_s: int = 120
+    attempt_offsets_s: tuple[int, ...] = (120, 840)
+    """Simulated clock messages per hour: HH:02, then HH:14 (the controller's decide-by)."""
+    attempt_wait_s: float = 2.0
+    """Real seconds to wait after an attempt that is not the last."""
     interval_stamp: IntervalStamp = "end"
     progress: bool = True
     client_id: str = "rtp-battery-replay"
@@ -151,6 +160,8 @@ class Replay:
             port=config.http_port,
         )
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
+        self.ledger = LedgerFile(config.ledger_path)
+        self.current_index = config.first_index
         self._commands: queue.Queue[bytes] = queue.Queue()
         self._connected = threading.Event()
         self.client = make_client(config.mqtt, config.client_id, self.topics.battery_availability)
@@ -208,74 +219,97 @@ class Replay:
     def _publish(self, topic: str, payload: bytes) -> None:
         self.client.publish(topic, payload, qos=1, retain=True)
 
-    def _await_command(self, hour_start: datetime, now: datetime) -> tuple[Action, str, str]:
-        """Wait for this hour's valid command; returns (action, reason, decision_id)."""
-        deadline = time.monotonic() + self.config.hour_timeout_s
+    def _await_command(self, hour_start: datetime, wait_s: float) -> BatteryCommand | None:
+        """Wait up to `wait_s` for this hour's valid command (None: none came)."""
+        deadline = time.monotonic() + wait_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
                 payload = self._commands.get(timeout=remaining)
             except queue.Empty:
                 break
+            now = datetime.fromtimestamp(self.sim_now_utc, UTC)
             outcome = self.device.check(payload, hour_start, now)
             if outcome.result == "applied" and outcome.command is not None:
-                self.device.accept(outcome.command)
-                return (
-                    Action.from_wire_name(outcome.command.action),
-                    outcome.command.reason,
-                    outcome.command.decision_id,
-                )
+                return outcome.command
             if outcome.result != "rejected_other_hour":  # stale retained copies are normal
                 log.warning("replay: command rejected (%s): %s", outcome.result, outcome.detail)
             self.rejected[outcome.result] = self.rejected.get(outcome.result, 0) + 1
-        return Action.IDLE, "missed", ""
+        return None
 
-    def run(self) -> ReplayResult:
-        """Replay every hour; write ledger and summary."""
-        started = time.monotonic()
+    def _hour(self, index: int) -> HourRecord:
+        """Simulate one hour: state, clock attempts, command, battery, reward."""
         c = self.config
         prices = c.series.prices_cents_per_kwh
-        records: list[HourRecord] = []
+        hour_start_utc = c.series.hour_start_utc(index)
+        hour_start = datetime.fromtimestamp(hour_start_utc, UTC)
+        self.current_index = index
+        self._publish(self.topics.state, self.device.state_message(hour_start).to_json())
+        command = None
+        offsets = c.attempt_offsets_s
+        for attempt, offset_s in enumerate(offsets):
+            self.sim_now_utc = float(hour_start_utc + offset_s)
+            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc))
+            last = attempt == len(offsets) - 1
+            command = self._await_command(
+                hour_start, c.hour_timeout_s if last else c.attempt_wait_s
+            )
+            if command is not None:
+                break
+        before = self.device.state.charge_kwh
+        record_reason = "missed" if command is None else command.reason
+        result = battery.step(
+            c.profile.battery,
+            before,
+            Action.IDLE if command is None else Action.from_wire_name(command.action),
+        )
+        reward = step_reward_cents(
+            c.profile.battery, before, result, float(prices[index]), float(prices[index - 1])
+        )
+        record = HourRecord(
+            format_iso_utc(hour_start_utc),
+            float(prices[index]),
+            "idle" if command is None else command.action,
+            record_reason,
+            "" if command is None else command.decision_id,
+            before,
+            result.charge_kwh,
+            result.grid_kwh,
+            reward,
+            command is None,
+        )
+        self.ledger.append(record)  # row first: a kill before the state save redoes the hour
+        self.device.apply_hour(command, hour_start_utc + HOUR_S)
+        return record
+
+    def run(self) -> ReplayResult:
+        """Replay every hour from the saved cursor (or the first); write ledger and summary."""
+        started = time.monotonic()
+        c = self.config
+        first = c.first_index
+        cursor = self.device.state.cursor_utc
+        if cursor is not None:
+            first = max(first, min(c.last_index, (cursor - c.series.start_utc) // HOUR_S))
+            log.info("replay: resuming at hour %s", format_iso_utc(cursor))
+        # a fresh replay starts a fresh ledger; a resumed one redoes the interrupted hour
+        self.ledger.keep_before(c.series.hour_start_utc(first) if cursor is not None
+                                else c.series.start_utc)
         for index in tqdm(
-            range(c.first_index, c.last_index),
+            range(first, c.last_index),
             desc="replay",
             unit="h",
             disable=not c.progress,
             mininterval=0.5,
+            initial=first - c.first_index,
+            total=c.last_index - c.first_index,
         ):
-            hour_start_utc = c.series.hour_start_utc(index)
-            hour_start = datetime.fromtimestamp(hour_start_utc, UTC)
-            self.sim_now_utc = float(hour_start_utc + c.tick_offset_s)
-            now = datetime.fromtimestamp(self.sim_now_utc, UTC)
-            self._publish(self.topics.state, self.device.state_message(hour_start).to_json())
-            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc))
-            action, reason, decision = self._await_command(hour_start, now)
-            before = self.device.state.charge_kwh
-            result = self.device.step(action)
-            reward = step_reward_cents(
-                c.profile.battery, before, result, float(prices[index]), float(prices[index - 1])
-            )
-            self.device.end_hour()
-            records.append(
-                HourRecord(
-                    format_iso_utc(hour_start_utc),
-                    float(prices[index]),
-                    action.wire_name,
-                    reason,
-                    decision,
-                    before,
-                    result.charge_kwh,
-                    result.grid_kwh,
-                    reward,
-                    reason == "missed",
-                )
-            )
+            self._hour(index)
         end_utc = c.series.hour_start_utc(c.last_index - 1) + HOUR_S
         self.sim_now_utc = float(end_utc)
         self._publish(
             self.topics.state,
             self.device.state_message(datetime.fromtimestamp(end_utc, UTC)).to_json(),
         )
-        return self._finish(records, time.monotonic() - started)
+        return self._finish(self.ledger.rows(), time.monotonic() - started)
 
     def _finish(self, records: list[HourRecord], wall_s: float) -> ReplayResult:
         c = self.config
@@ -284,7 +318,6 @@ class Replay:
         )
         optimum = perfect_foresight(window, c.profile.battery, first_index=1)
         profit_usd = sum(r.reward_cents for r in records) / 100.0
-        self._write_ledger(records)
         result = ReplayResult(
             profit_usd=profit_usd,
             optimum_usd=optimum.value_usd,
@@ -300,12 +333,55 @@ class Replay:
             atomic_write_text(c.summary_path, json.dumps(result.as_dict(), indent=2) + "\n")
         return result
 
-    def _write_ledger(self, records: list[HourRecord]) -> None:
-        fields = list(HourRecord.__dataclass_fields__)
-        rows = [fields] + [[getattr(r, f) for f in fields] for r in records]
+
+class LedgerFile:
+    """The replay's hour-by-hour CSV, appended and fsynced one row at a time."""
+
+    FIELDS: tuple[str, ...] = tuple(HourRecord.__dataclass_fields__)
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+
+    def rows(self) -> list[HourRecord]:
+        """Every row so far."""
+        if not self.path.is_file():
+            return []
+        with self.path.open(newline="", encoding="utf-8") as handle:
+            return [_record(row) for row in csv.DictReader(handle)]
+
+    def keep_before(self, hour_start_utc: int) -> None:
+        """Drop rows for hours at or after `hour_start_utc` (a resumed hour is redone)."""
+        kept = [r for r in self.rows() if parse_iso_utc(r.hour_start_utc) < hour_start_utc]
         out = io.StringIO()
-        csv.writer(out, lineterminator="\n").writerows(rows)
-        atomic_write_text(self.config.ledger_path, out.getvalue())
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(self.FIELDS)
+        writer.writerows([getattr(r, f) for f in self.FIELDS] for r in kept)
+        atomic_write_text(self.path, out.getvalue())
+
+    def append(self, record: HourRecord) -> None:
+        """Append one row durably."""
+        with self.path.open("a", newline="", encoding="utf-8") as handle:
+            csv.writer(handle, lineterminator="\n").writerow(
+                [getattr(record, f) for f in self.FIELDS]
+            )
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+def _record(row: dict[str, str]) -> HourRecord:
+    return HourRecord(
+        row["hour_start_utc"],
+        float(row["price_cents_per_kwh"]),
+        row["action"],
+        row["reason"],
+        row["decision_id"],
+        float(row["charge_before_kwh"]),
+        float(row["charge_after_kwh"]),
+        float(row["grid_kwh"]),
+        float(row["reward_cents"]),
+        row["missed"] == "True",
+    )
 
 
 def wait_for_controller(replay: Replay, timeout_s: float) -> None:
