@@ -347,6 +347,17 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         default=60.0,
         help="wait this long for the controller to be online before starting",
     )
+    rep.add_argument(
+        "--attempt-wait-s",
+        type=float,
+        default=2.0,
+        help="real seconds to wait for a command before the HH:14 retry",
+    )
+    rep.add_argument(
+        "--faults",
+        type=Path,
+        help="fault schedule JSON (simulator/faults.py): price-feed faults to serve",
+    )
     rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     bat.set_defaults(func=_cmd_simulator_battery)
     rep.set_defaults(func=_cmd_simulator_replay)
@@ -402,6 +413,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile
     from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_price_file
+    from simulator.faults import FaultSchedule
     from simulator.replay import Replay, ReplayConfig, wait_for_controller
 
     settings = _sim_settings(args)
@@ -435,8 +447,10 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
             state_dir=args.state_dir,
             http_port=args.http_port,
             hour_timeout_s=args.hour_timeout_s,
+            attempt_wait_s=args.attempt_wait_s,
             progress=not args.no_progress,
             client_id=f"rtp-battery-replay-{settings.site_id}",
+            faults=FaultSchedule.load(args.faults) if args.faults else None,
         )
     )
     replay.start()

@@ -79,21 +79,20 @@ class ComedApiServer:
         return f"http://{host!s}:{port}/api"
 
     def _window(self, lo_ms: int, hi_ms: int) -> list[tuple[int, float]]:
-        hi_ms = min(hi_ms, int(self.now_utc() * 1000))
         lo = bisect.bisect_left(self._millis, lo_ms)
         hi = bisect.bisect_right(self._millis, hi_ms)
         return list(zip(self._millis[lo:hi], self._prices[lo:hi], strict=True))[::-1]
 
-    def answer(self, params: dict[str, str]) -> tuple[int, str]:
-        """Status and body for a query (the HTTP layer only transports this)."""
-        now_ms = int(self.now_utc() * 1000)
+    def answer(self, params: dict[str, str], now_utc: float | None = None) -> tuple[int, str]:
+        """Status and body for a query at `now_utc` (default: the server's clock)."""
+        now_ms = int((self.now_utc() if now_utc is None else now_utc) * 1000)
         kind = params.get("type", "")
         if kind == "5minutefeed":
             if "datestart" in params and "dateend" in params:
                 try:
                     rows = self._window(
                         _local_to_millis(params["datestart"], latest=False),
-                        _local_to_millis(params["dateend"], latest=True),
+                        min(_local_to_millis(params["dateend"], latest=True), now_ms),
                     )
                 except ValueError:
                     return 200, "[]"

@@ -28,16 +28,28 @@ class MosquittoBroker:
 
     @classmethod
     def start_in(
-        cls, directory: Path, extra_config: str = "", anonymous: bool = True
+        cls,
+        directory: Path,
+        extra_config: str = "",
+        anonymous: bool = True,
+        persistence: bool = False,
     ) -> MosquittoBroker:
-        """Write a config under `directory` and start the broker on a free port."""
+        """Write a config under `directory` and start the broker on a free port.
+
+        With `persistence`, retained messages survive a (clean) restart, as in production.
+        """
         directory.mkdir(parents=True, exist_ok=True)
-        directory.chmod(0o755)
+        directory.chmod(0o777 if persistence else 0o755)  # mosquitto drops to its own user
         port = free_port()
         config = directory / "mosquitto.conf"
+        store = (
+            f"persistence true\npersistence_location {directory}/\n"
+            if persistence
+            else "persistence false\n"
+        )
         config.write_text(
             f"listener {port} 127.0.0.1\nallow_anonymous {str(anonymous).lower()}\n"
-            f"persistence false\nlog_dest stdout\nset_tcp_nodelay true\n{extra_config}"
+            f"{store}log_dest stdout\nset_tcp_nodelay true\n{extra_config}"
         )
         config.chmod(0o644)
         broker = cls("127.0.0.1", port, config, log=directory / "mosquitto.log")

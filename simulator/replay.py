@@ -49,7 +49,8 @@ from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import MqttSettings
 from simulator.battery_device import BatteryDevice
-from simulator.comed_api import ComedApiServer
+from simulator.comed_api import ComedApiServer, Fault, FaultHook
+from simulator.faults import FaultSchedule, api_fault
 
 log = logging.getLogger(__name__)
 CLOCK_SCHEMA = 1
@@ -100,6 +101,8 @@ class ReplayConfig:
     interval_stamp: IntervalStamp = "end"
     progress: bool = True
     client_id: str = "rtp-battery-replay"
+    faults: FaultSchedule | None = None
+    """Price-feed faults to serve (process faults are the fault harness's job)."""
 
 
 @dataclass
@@ -153,12 +156,14 @@ class Replay:
         self.config = config
         self.topics = Topics(config.topic_prefix)
         self.sim_now_utc = float(config.series.hour_start_utc(config.first_index))
-        self.api = ComedApiServer(
+        self.api: ComedApiServer = ComedApiServer(
             prints_for_hours(config.series, config.interval_stamp),
             now_utc=lambda: self.sim_now_utc,
             host=config.http_host,
             port=config.http_port,
         )
+        if config.faults is not None:
+            self.api.fault = self._fault_hook(config.faults)
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
         self.ledger = LedgerFile(config.ledger_path)
         self.current_index = config.first_index
@@ -170,6 +175,17 @@ class Replay:
         self.client.on_message = self._on_message
         self.controller_online = threading.Event()
         self.rejected: dict[str, int] = {}
+
+    def _fault_hook(self, schedule: FaultSchedule) -> FaultHook:
+        def hook(params: dict[str, str]) -> Fault | None:
+            c = self.config
+            spec = schedule.api_fault_at(self.current_index - c.first_index)
+            if spec is None:
+                return None
+            start = c.series.hour_start_utc(c.first_index + spec.hour) + c.attempt_offsets_s[0]
+            return api_fault(spec, params, self.api.answer, self.sim_now_utc, float(start))
+
+        return hook
 
     @property
     def base_url(self) -> str:
@@ -291,8 +307,9 @@ class Replay:
             first = max(first, min(c.last_index, (cursor - c.series.start_utc) // HOUR_S))
             log.info("replay: resuming at hour %s", format_iso_utc(cursor))
         # a fresh replay starts a fresh ledger; a resumed one redoes the interrupted hour
-        self.ledger.keep_before(c.series.hour_start_utc(first) if cursor is not None
-                                else c.series.start_utc)
+        self.ledger.keep_before(
+            c.series.hour_start_utc(first) if cursor is not None else c.series.start_utc
+        )
         for index in tqdm(
             range(first, c.last_index),
             desc="replay",

@@ -32,7 +32,7 @@ def _require(path: Path) -> Path:
     return path
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def comed_dir() -> Path:
     """`../shared/data/comed` (skips the test when absent)."""
     return _require(shared_data_dir() / "comed")

@@ -97,5 +97,11 @@ class ComedClient:
         return points
 
     def five_minute_latest(self) -> list[PricePoint]:
-        """The live feed: roughly the last 24 h of prints, oldest first (may be empty)."""
-        return self._points({"type": "5minutefeed"}, "latest 24 h")
+        """The live feed: roughly the last 24 h of prints, oldest first.
+
+        ComEd always has the last day; an empty answer is `PriceFeedEmpty`, not "no news".
+        """
+        points = self._points({"type": "5minutefeed"}, "latest 24 h")
+        if not points:
+            raise PriceFeedEmpty("ComEd API returned no prices for the last 24 h", "latest 24 h")
+        return points
