@@ -198,7 +198,10 @@ def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, f
 
 def parse_price_csv(text: str, path: str = "<prices>") -> HourlyPriceSeries:
     """Parse the price CSV; every problem is a PriceFileError naming file and line."""
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as error:
+        raise PriceFileError(path, None, f"not a readable CSV: {error}") from None
     if not rows:
         raise PriceFileError(
             path, None, f"file is empty; expected header {','.join(CSV_HEADER)}[,n_intervals]"
