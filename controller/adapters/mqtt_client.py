@@ -68,6 +68,11 @@ def make_client(settings: MqttSettings, client_id: str, will_topic: str | None) 
     client.max_queued_messages_set(settings.max_queued_messages)
     client.reconnect_delay_set(min_delay=1, max_delay=60)
     client.on_socket_open = _disable_nagle
+    client.on_connect_fail = lambda c, userdata: log.error(
+        "MQTT connection to %s:%s failed (broker down, TLS or network); retrying with backoff",
+        settings.host,
+        settings.port,
+    )
     return client
 
 
