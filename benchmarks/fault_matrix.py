@@ -1,0 +1,108 @@
+"""Fault matrix and seeded soak run on the real stack (mosquitto, controller, replay).
+
+Each matrix row injects one fault into a 7-day replay of real ComEd prices; the soak run
+replays a full year with a seeded random fault schedule. Prints both tables and writes
+`benchmarks/results/fault_matrix.md`.
+
+    python benchmarks/fault_matrix.py [--soak-seed 7] [--no-soak]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from controller.price_files import load_price_file, save_price_file
+from controller.shared_data import REPO_ROOT, shared_data_dir
+from simulator.fault_harness import ScenarioResult, run_scenario
+from simulator.fault_scenarios import SCENARIOS
+from simulator.faults import FaultSchedule
+
+RESULTS = REPO_ROOT / "benchmarks" / "results"
+MODEL = REPO_ROOT / "models" / "default"
+HEADER = (
+    "| fault | hours affected | decisions | duplicates | lost | expired (refused) | "
+    "stale as fresh | recovery (h) | unaffected hours = fault-free | wall s |\n"
+    "|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def _row(result: ScenarioResult, baseline: ScenarioResult | None) -> str:
+    affected = result.affected_offsets()
+    if baseline is None:
+        same = "—"
+    else:
+        cut = affected[0] if affected else len(baseline.actions())
+        same = "yes" if result.actions()[:cut] == baseline.actions()[:cut] else "NO"
+    return (
+        f"| {result.name} | {len(affected)} | {len(result.decisions)}/{result.hours()} | "
+        f"{result.duplicates()} | {result.lost()} | {result.expired_refused()} | "
+        f"{result.stale_as_fresh()} | {result.recovery_hours()} | {same} | "
+        f"{result.wall_s:.0f} |"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--days", type=int, default=7)
+    parser.add_argument("--soak-seed", type=int, default=7)
+    parser.add_argument("--no-soak", action="store_true")
+    args = parser.parse_args()
+    comed = shared_data_dir() / "comed"
+    with tempfile.TemporaryDirectory() as scratch:
+        work = Path(scratch)
+        series = load_price_file(comed / "comed_rt_hourly_2024_may_jul.csv")
+        prices = work / "week.csv"
+        save_price_file(
+            prices, series.slice_utc(series.start_utc, series.hour_start_utc(48 + 24 * args.days))
+        )
+        baseline = run_scenario(
+            "none (fault-free)", prices, FaultSchedule([]), work / "none", MODEL
+        )
+        rows = [_row(baseline, None)]
+        for scenario in SCENARIOS:
+            result = run_scenario(
+                scenario.name, prices, scenario.schedule, work / scenario.name, MODEL
+            )
+            rows.append(_row(result, baseline))
+            print(rows[-1], flush=True)
+        matrix = HEADER + "\n" + "\n".join(rows)
+        soak = ""
+        if not args.no_soak:
+            year = comed / "pjm_rto_rt_hourly_2016.csv"
+            n_hours = len(load_price_file(year)) - 48
+            schedule = FaultSchedule.random(args.soak_seed, n_hours)
+            started = time.monotonic()
+            result = run_scenario(
+                f"soak (seed {args.soak_seed})",
+                year,
+                schedule,
+                work / "soak",
+                MODEL,
+                deadline_s=3600,
+            )
+            kinds = sorted({f.kind for f in schedule.faults})
+            soak = (
+                f"\n\nSoak: {year.name}, {result.hours():,} hours, {len(schedule.faults)} "
+                f"seeded faults ({', '.join(kinds)}), {time.monotonic() - started:.0f} s\n\n"
+                "| hours | decisions | missed | duplicates | lost | stale as fresh | "
+                "expired (refused) | guardrail idles | profit $ |\n"
+                "|---|---|---|---|---|---|---|---|---|\n"
+                f"| {result.hours()} | {len(result.decisions)} | {result.missed()} | "
+                f"{result.duplicates()} | {result.lost()} | {result.stale_as_fresh()} | "
+                f"{result.expired_refused()} | {len(result.affected_offsets())} | "
+                f"{result.summary['profit_usd']:.2f} |"
+            )
+    text = (
+        f"`python benchmarks/fault_matrix.py` (each row: one fault at decided hour 10 of a "
+        f"{args.days}-day replay of real ComEd prices)\n\n{matrix}{soak}\n"
+    )
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "fault_matrix.md").write_text(text, encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
