@@ -3,7 +3,10 @@ small seeded synthetic series for fast property tests."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -70,6 +73,17 @@ def wait_until(
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(0.02)
+
+
+def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
+    """`rtp-battery ARGS` as a real process (text pipes, unbuffered, extra env on top)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "controller.cli", *args],
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+    )
 
 
 def start_mosquitto(tmp: Path, extra_config: str = "", anonymous: bool = True) -> Broker:

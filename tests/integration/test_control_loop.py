@@ -82,6 +82,12 @@ class Stack:
         raw = self.subscriber.last(f"{self.prefix}/battery/command")
         return None if raw is None else json.loads(raw)
 
+    def close(self) -> None:
+        self.server.stop()
+        assert self.parts.bus is not None
+        self.parts.bus.stop()
+        self.parts.close()
+
     def metric(self, name: str, **labels: str) -> float | None:
         value = self.parts.metrics.registry.get_sample_value(name, labels or None)
         return value
@@ -141,10 +147,7 @@ def stack(
         Clock(JUNE_10 + timedelta(minutes=2)),
     )
     yield s
-    s.server.stop()
-    assert s.parts.bus is not None
-    s.parts.bus.stop()
-    s.parts.close()
+    s.close()
 
 
 def test_normal_day_decides_every_hour_exactly_like_offline_evaluation(
@@ -258,9 +261,7 @@ def test_incomplete_prices_are_pending_until_the_deadline_then_idle(
         assert "1 of 48 hourly prices missing" in final.decision.detail
         assert final.decision.action is Action.IDLE and final.published
     finally:
-        s.server.stop()
-        s.parts.bus.stop()  # type: ignore[union-attr]
-        s.parts.close()
+        s.close()
 
 
 def _dst_points(day: datetime) -> list[PricePoint]:
@@ -302,9 +303,7 @@ def test_dst_days_decide_each_real_hour_once(
         )
         assert {h.date().isoformat() for h in local_hours} == {local_day}
     finally:
-        s.server.stop()
-        s.parts.bus.stop()  # type: ignore[union-attr]
-        s.parts.close()
+        s.close()
 
 
 BAD_FEEDS = {
@@ -347,9 +346,7 @@ def test_bad_feed_is_counted_and_idles_safely(
         assert s.command()["action"] == "idle"  # type: ignore[index]
         assert s.parts.store.newest_print_utc() is None  # nothing half-applied
     finally:
-        s.server.stop()
-        s.parts.bus.stop()  # type: ignore[union-attr]
-        s.parts.close()
+        s.close()
 
 
 def test_bad_feed_after_good_history_recovers_next_hour(stack: Stack) -> None:
@@ -396,9 +393,7 @@ def test_negative_prices_and_a_370_cent_spike_are_valid_data(
         assert decision.prices_cents_per_kwh[-1] == pytest.approx(float(price))
         assert s.metric("rtp_battery_price_cents_per_kwh") == pytest.approx(float(price))
     finally:
-        s.server.stop()
-        s.parts.bus.stop()  # type: ignore[union-attr]
-        s.parts.close()
+        s.close()
 
 
 def test_bad_state_payloads_are_rejected_counted_and_keep_the_last_good_one(stack: Stack) -> None:

@@ -4,11 +4,8 @@ shutdown, and `decide-once` from the command line — against real mosquitto and
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,7 +14,7 @@ import requests
 
 from controller.core.comed_feed import PricePoint
 from simulator.comed_api import ComedApiServer, load_text_recording
-from tests.conftest import Broker, Subscriber, free_port, wait_until
+from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 
 PREFIX = "rtp-battery/daemon"
 
@@ -43,17 +40,6 @@ def _config(
     return path
 
 
-def _cli(*args: str, env: dict[str, str] | None = None, **kw: object) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "controller.cli", *args],
-        text=True,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env={**os.environ, **(env or {})},
-        **kw,
-    )  # type: ignore[call-overload]
-
-
 def test_run_notifies_systemd_serves_metrics_and_stops_cleanly_on_sigterm(
     tmp_path: Path,
     mosquitto: Broker,
@@ -67,7 +53,7 @@ def test_run_notifies_systemd_serves_metrics_and_stops_cleanly_on_sigterm(
     with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as notify:
         notify.bind(str(notify_path))
         notify.settimeout(60)
-        proc = _cli(
+        proc = run_cli(
             "controller",
             "run",
             "--config",
@@ -106,7 +92,7 @@ def test_decide_once_dry_run_needs_no_broker_and_writes_no_ledger(
 ) -> None:
     broker = Broker("127.0.0.1", free_port(), tmp_path / "unused.conf")  # nothing listens
     config = _config(tmp_path, broker, comed, smoke_bundle, free_port())
-    proc = _cli(
+    proc = run_cli(
         "controller",
         "decide-once",
         "--config",
@@ -136,7 +122,7 @@ def test_decide_once_publishes_and_a_rerun_repeats_the_same_decision(
     config = _config(tmp_path, mosquitto, comed, smoke_bundle, free_port())
     records = []
     for charge in ("0", "13.5"):
-        proc = _cli(
+        proc = run_cli(
             "controller",
             "decide-once",
             "--config",
@@ -169,7 +155,7 @@ def test_run_refuses_a_tampered_bundle_with_a_clear_message(
     shutil.copytree(smoke_bundle, bundle)
     with (bundle / "policy.zip").open("ab") as handle:
         handle.write(b"tampered")
-    proc = _cli(
+    proc = run_cli(
         "controller",
         "run",
         "--config",

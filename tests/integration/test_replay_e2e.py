@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -22,7 +19,7 @@ from controller.core.profiles import PROFILES
 from controller.price_files import load_price_file, save_price_file
 from controller.shared_data import REPO_ROOT
 from simulator import evaluate as ev
-from tests.conftest import Broker, free_port
+from tests.conftest import Broker, free_port, run_cli
 
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 DAYS = 30
@@ -39,16 +36,6 @@ def _controller_config(tmp_path: Path, broker: Broker, api_port: int, model: Pat
     return path
 
 
-def _cli(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "controller.cli", *args],
-        text=True,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-
-
 def test_replayed_month_matches_offline_evaluation_hour_by_hour(
     tmp_path: Path, mosquitto: Broker, comed_rt_2024_csv: Path
 ) -> None:
@@ -60,9 +47,9 @@ def test_replayed_month_matches_offline_evaluation_hour_by_hour(
     save_price_file(prices, month)
     api_port = free_port()
     config = _controller_config(tmp_path, mosquitto, api_port, DEFAULT_MODEL)
-    controller = _cli("controller", "run", "--config", str(config))
+    controller = run_cli("controller", "run", "--config", str(config))
     try:
-        replay = _cli(
+        replay = run_cli(
             "simulator",
             "replay",
             "--prices",

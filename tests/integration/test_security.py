@@ -5,11 +5,9 @@ check-config output; listeners bind to 127.0.0.1 by default."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -23,7 +21,7 @@ from paho.mqtt.enums import CallbackAPIVersion
 from simulator.comed_api import ComedApiServer, load_text_recording
 from simulator.embedded_broker import free_port
 from simulator.mosquitto_process import MosquittoBroker
-from tests.conftest import wait_until
+from tests.conftest import run_cli, wait_until
 
 SECRET = "s3cret-Pa55-do-not-log"
 pytestmark = pytest.mark.skipif(
@@ -57,19 +55,6 @@ def _config(tmp: Path, port: int, comed: ComedApiServer, bundle: Path, extra_mqt
     return path
 
 
-def _cli(*args: str, password: str | None = None) -> subprocess.Popen[str]:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    if password is not None:
-        env["RTP_BATTERY_MQTT__PASSWORD"] = password
-    return subprocess.Popen(
-        [sys.executable, "-m", "controller.cli", *args],
-        text=True,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env=env,
-    )
-
-
 @pytest.fixture
 def password_broker(shared_dir: Path) -> Iterator[MosquittoBroker]:
     passwd = shared_dir / "passwd"
@@ -86,7 +71,7 @@ def test_right_credentials_from_settings_publish(
     tmp_path: Path, password_broker: MosquittoBroker, comed: ComedApiServer, smoke_bundle: Path
 ) -> None:
     config = _config(tmp_path, password_broker.port, comed, smoke_bundle, 'username = "rtp"\n')
-    proc = _cli(
+    proc = run_cli(
         "controller",
         "decide-once",
         "--config",
@@ -95,7 +80,7 @@ def test_right_credentials_from_settings_publish(
         "2024-06-10T17:02:00Z",
         "--charge-kwh",
         "5",
-        password=SECRET,
+        env={"RTP_BATTERY_MQTT__PASSWORD": SECRET},
     )
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
@@ -107,7 +92,13 @@ def test_wrong_credentials_are_a_clear_error_with_retries_not_a_crash(
     tmp_path: Path, password_broker: MosquittoBroker, comed: ComedApiServer, smoke_bundle: Path
 ) -> None:
     config = _config(tmp_path, password_broker.port, comed, smoke_bundle, 'username = "rtp"\n')
-    proc = _cli("controller", "run", "--config", str(config), password="wrong-" + SECRET)
+    proc = run_cli(
+        "controller",
+        "run",
+        "--config",
+        str(config),
+        env={"RTP_BATTERY_MQTT__PASSWORD": "wrong-" + SECRET},
+    )
     lines: list[str] = []
     assert proc.stderr is not None
     reader = threading.Thread(
@@ -137,7 +128,13 @@ def test_check_config_masks_the_password_from_the_environment(
     tmp_path: Path, comed: ComedApiServer, smoke_bundle: Path
 ) -> None:
     config = _config(tmp_path, 1883, comed, smoke_bundle, 'username = "rtp"\n')
-    proc = _cli("controller", "check-config", "--config", str(config), password=SECRET)
+    proc = run_cli(
+        "controller",
+        "check-config",
+        "--config",
+        str(config),
+        env={"RTP_BATTERY_MQTT__PASSWORD": SECRET},
+    )
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert SECRET not in out + err and '"password": "**********"' in out
@@ -154,7 +151,7 @@ def test_simulated_battery_connects_with_credentials(
     client.on_message = lambda c, u, m: seen.set() if m.payload == b"online" else None
     client.connect("127.0.0.1", password_broker.port)
     client.loop_start()
-    proc = _cli(
+    proc = run_cli(
         "simulator",
         "battery",
         "--config",
@@ -163,7 +160,7 @@ def test_simulated_battery_connects_with_credentials(
         "0",
         "--state-dir",
         str(tmp_path / "battery"),
-        password=SECRET,
+        env={"RTP_BATTERY_MQTT__PASSWORD": SECRET},
     )
     try:
         assert seen.wait(60), "the simulated battery never came online"
@@ -248,7 +245,7 @@ def test_tls_with_a_throwaway_ca(
         good = _config(
             tmp_path, broker.port, comed, smoke_bundle, f'tls = true\nca_file = "{ca}"\n'
         )
-        proc = _cli(
+        proc = run_cli(
             "controller",
             "decide-once",
             "--config",
@@ -269,7 +266,7 @@ def test_tls_with_a_throwaway_ca(
             smoke_bundle,
             f'tls = true\nca_file = "{other_ca}"\n',
         )
-        proc = _cli(
+        proc = run_cli(
             "controller",
             "decide-once",
             "--config",
