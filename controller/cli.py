@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from controller.core.comed_feed import COMED_API_URL
 from controller.errors import RtpBatteryError
 
 if TYPE_CHECKING:
@@ -128,7 +129,7 @@ def _add_prices(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     f.add_argument("--out", type=Path, required=True, help="output directory")
     f.add_argument(
         "--base-url",
-        default="https://hourlypricing.comed.com/api",
+        default=COMED_API_URL,
         help="API base URL (default ComEd's; point it at a simulator or fixture server)",
     )
     f.add_argument("--cache-dir", type=Path, help="month cache directory (default OUT/cache)")
@@ -485,7 +486,7 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--plot", type=Path, default=Path("rtp-battery-demo/replay.png"))
     p.add_argument("--model", type=Path, help="model bundle (default models/default)")
     p.add_argument("--seed", type=int, default=0, help="synthetic series seed")
-    p.add_argument("--comed-base-url", default="https://hourlypricing.comed.com/api")
+    p.add_argument("--comed-base-url", default=COMED_API_URL)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=_cmd_demo)
 

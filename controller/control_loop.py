@@ -22,12 +22,8 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from zoneinfo import ZoneInfo
 
-import numpy as np
-from numpy.typing import NDArray
-
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
-from controller.core.actions import Action
 from controller.core.comed_feed import PricePoint
 from controller.core.decision import Decision, decide
 from controller.core.guardrails import GuardrailLimits
@@ -219,10 +215,6 @@ class ControlLoop:
         )
         self.metrics.battery_charge(charge, as_of)
 
-        def policy(observation: NDArray[np.float32]) -> tuple[Action, tuple[float, ...]]:
-            answer = self.policy.decide(observation)
-            return answer.action, answer.q_values
-
         decision = decide(
             site_id=self.site_id,
             hour_start_utc=hour_start,
@@ -232,7 +224,7 @@ class ControlLoop:
             charge_kwh=charge,
             battery_as_of_utc=as_of,
             observation=self.profile.observation,
-            policy=policy,
+            policy=self.policy.decide,
             model_id=self.policy.model_id,
             limits=self.limits,
         )

@@ -12,8 +12,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.adapters.sb3_policy import PolicyDecision
 from controller.core.comed_feed import PricePoint
+from controller.core.decision import PolicyDecision
 from controller.messages import BatteryCommand, BatteryState
 
 

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from controller.adapters.comed_client import ComedClient
 from controller.core.comed_feed import (
+    COMED_API_URL,
     IntervalStamp,
     PricePoint,
     hour_of_print,
@@ -42,7 +43,7 @@ class FetchOptions:
     start_day: str
     end_day: str
     out_dir: Path
-    base_url: str = "https://hourlypricing.comed.com/api"
+    base_url: str = COMED_API_URL
     cache_dir: Path | None = None
     interval_stamp: IntervalStamp = "end"
     chunk_days: int = 7

@@ -21,6 +21,7 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from controller.core.comed_feed import COMED_API_URL
 from controller.errors import RtpBatteryError
 
 CONFIG_ENV = "RTP_BATTERY_CONFIG"
@@ -68,7 +69,7 @@ class MqttSettings(_Section):
 class ComedSettings(_Section):
     """ComEd Hourly Pricing API (or the simulator's compatible API)."""
 
-    base_url: str = Field("https://hourlypricing.comed.com/api", description="API base URL")
+    base_url: str = Field(COMED_API_URL, description="API base URL")
     connect_timeout_s: float = Field(5.0, gt=0, le=120, description="TCP connect timeout")
     read_timeout_s: float = Field(20.0, gt=0, le=300, description="read timeout per request")
     max_attempts: int = Field(3, ge=1, le=10, description="attempts per request (5xx, timeouts)")

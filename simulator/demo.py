@@ -24,6 +24,7 @@ from urllib.parse import urlparse
 
 from controller.core.accounting import rollout
 from controller.core.baselines import all_baselines
+from controller.core.comed_feed import COMED_API_URL
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
 from controller.daemon import run as run_controller
@@ -50,7 +51,7 @@ class DemoOptions:
     summary: Path = Path("rtp-battery-demo/summary.json")
     plot: Path = Path("rtp-battery-demo/replay.png")
     model_dir: Path = DEFAULT_MODEL
-    comed_base_url: str = "https://hourlypricing.comed.com/api"
+    comed_base_url: str = COMED_API_URL
     seed: int = 0
     progress: bool = True
 

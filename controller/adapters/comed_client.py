@@ -17,10 +17,10 @@ from datetime import datetime
 import requests
 
 import controller
-from controller.core.comed_feed import PricePoint, parse_feed_body
+from controller.core.comed_feed import COMED_API_URL, PricePoint, parse_feed_body
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
 
-DEFAULT_BASE_URL = "https://hourlypricing.comed.com/api"
+DEFAULT_BASE_URL = COMED_API_URL
 USER_AGENT = (
     f"rtp-battery/{controller.__version__} (home battery controller; "
     "+https://github.com/rtp-battery)"

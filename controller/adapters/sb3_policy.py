@@ -7,24 +7,16 @@ argmax — exactly what `DQN.predict(obs, deterministic=True)` does (a test chec
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.actions import Action
+from controller.core.decision import PolicyDecision
 from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
 from controller.model_bundle import Manifest, check_compatible, read_manifest, verify_policy_file
-
-
-@dataclass(frozen=True)
-class PolicyDecision:
-    """The chosen action and the Q-value of every action (for the ledger: "why?")."""
-
-    action: Action
-    q_values: tuple[float, ...]
 
 
 class Sb3DqnPolicy:

@@ -23,6 +23,7 @@ from controller.core.prices import HourlyPrice
 from controller.core.timestamps import FIVE_MINUTES_S, floor_hour
 from controller.errors import PriceFeedMalformed
 
+COMED_API_URL = "https://hourlypricing.comed.com/api"
 IntervalStamp = Literal["end", "start"]
 PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
 PRINTS_PER_HOUR = 12

@@ -24,8 +24,17 @@ from controller.core.guardrails import (
 from controller.core.observation import ObservationSpec, build_observation
 from controller.core.timestamps import HOUR_S, format_iso_utc
 
-# policy(observation) -> (action, q_values)
-PolicyFn = Callable[[NDArray[np.float32]], tuple[Action, tuple[float, ...]]]
+
+@dataclass(frozen=True)
+class PolicyDecision:
+    """The chosen action and the Q-value of every action (for the ledger: "why?")."""
+
+    action: Action
+    q_values: tuple[float, ...]
+
+
+# policy(observation) -> the greedy action and every action's Q-value
+PolicyFn = Callable[[NDArray[np.float32]], PolicyDecision]
 
 
 @dataclass(frozen=True)
@@ -96,7 +105,7 @@ def decide(
     assert charge_kwh is not None
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
     try:
-        action, q_values = policy(build_observation(observation, prices, charge_kwh))
+        answer = policy(build_observation(observation, prices, charge_kwh))
     except Exception as error:  # a broken model must not stop the hourly loop
         return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
-    return result(action, REASON_POLICY, q_values, "")
+    return result(answer.action, REASON_POLICY, answer.q_values, "")
