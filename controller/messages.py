@@ -15,8 +15,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from controller.core.actions import ACTION_NAMES
 from controller.errors import RtpBatteryError
 
-COMMAND_SCHEMA = 1
-STATE_SCHEMA = 1
 MAX_PAYLOAD_BYTES = 64 * 1024
 
 ActionName = Literal["idle", "charge", "discharge"]

@@ -81,11 +81,6 @@ class RolloutResult:
         return self.total_reward_cents / 100.0
 
 
-def first_decision_index(n_prices: int) -> int:
-    """The paper's episode starts at the first hour with `n_prices` prior prices."""
-    return n_prices
-
-
 def rollout(
     series: HourlyPriceSeries,
     spec: BatterySpec,

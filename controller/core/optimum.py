@@ -41,7 +41,6 @@ class OptimumResult:
     value_cents: float
     actions: NDArray[np.int64]
     charge_levels_kwh: NDArray[np.float64]
-    exact: bool = True
 
     @property
     def value_usd(self) -> float:

@@ -84,10 +84,6 @@ class HourlyPriceSeries:
             raise KeyError(format_iso_utc(hour_start_utc))
         return offset // HOUR_S
 
-    def hours_utc(self) -> NDArray[np.int64]:
-        """All hour starts as epoch seconds."""
-        return self.start_utc + HOUR_S * np.arange(len(self), dtype=np.int64)
-
     def gaps(self) -> list[tuple[int, int]]:
         """Runs of missing hours as (first_hour_start_utc, n_hours)."""
         missing = np.isnan(self.prices_cents_per_kwh)
