@@ -415,7 +415,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_price_file
     from simulator.faults import FaultSchedule
-    from simulator.replay import Replay, ReplayConfig, wait_for_controller
+    from simulator.replay import Replay, replay_config, wait_for_controller
 
     settings = _sim_settings(args)
     profile = get_profile(settings.policy.profile)
@@ -436,21 +436,18 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
             f"{profile.observation.n_prices} (history) hours of {args.prices}"
         )
     replay = Replay(
-        ReplayConfig(
-            series=series,
-            profile=profile,
-            mqtt=settings.mqtt,
-            topic_prefix=settings.topic_prefix,
-            first_index=first,
-            last_index=last,
-            ledger_path=args.ledger or args.summary.with_name(args.summary.stem + "_ledger.csv"),
+        replay_config(
+            settings,
+            series,
+            first,
+            last,
+            args.ledger or args.summary.with_name(args.summary.stem + "_ledger.csv"),
             summary_path=args.summary,
             state_dir=args.state_dir,
             http_port=args.http_port,
             hour_timeout_s=args.hour_timeout_s,
             attempt_wait_s=args.attempt_wait_s,
             progress=not args.no_progress,
-            client_id=f"rtp-battery-replay-{settings.site_id}",
             faults=FaultSchedule.load(args.faults) if args.faults else None,
         )
     )

@@ -33,7 +33,7 @@ from controller.price_archive import CHICAGO, FetchOptions, fetch_to_csv
 from controller.price_files import load_price_file, save_price_file
 from controller.settings import load_settings
 from controller.shared_data import REPO_ROOT
-from simulator.replay import Replay, ReplayConfig, ReplayResult, wait_for_controller
+from simulator.replay import Replay, ReplayResult, replay_config, wait_for_controller
 from simulator.synthetic import synthetic_series
 
 log = logging.getLogger(__name__)
@@ -159,14 +159,12 @@ def run_demo(options: DemoOptions) -> ReplayResult:
         )
         profile = get_profile(settings.policy.profile)
         replay = Replay(
-            ReplayConfig(
-                series=series,
-                profile=profile,
-                mqtt=settings.mqtt,
-                topic_prefix=settings.topic_prefix,
-                first_index=HISTORY_HOURS,
-                last_index=len(series),
-                ledger_path=options.summary.with_name("ledger.csv"),
+            replay_config(
+                settings,
+                series,
+                HISTORY_HOURS,
+                len(series),
+                options.summary.with_name("ledger.csv"),
                 summary_path=options.summary,
                 http_port=api_port,
                 progress=options.progress,

@@ -43,11 +43,11 @@ from controller.core.actions import Action
 from controller.core.comed_feed import IntervalStamp, PricePoint
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
-from controller.core.profiles import Profile
+from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
 from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
-from controller.settings import MqttSettings
+from controller.settings import ControllerSettings, MqttSettings
 from simulator.battery_device import BatteryDevice
 from simulator.comed_api import ComedApiServer, Fault, FaultHook
 from simulator.faults import FaultSchedule, api_fault
@@ -103,6 +103,28 @@ class ReplayConfig:
     client_id: str = "rtp-battery-replay"
     faults: FaultSchedule | None = None
     """Price-feed faults to serve (process faults are the fault harness's job)."""
+
+
+def replay_config(
+    settings: ControllerSettings,
+    series: HourlyPriceSeries,
+    first_index: int,
+    last_index: int,
+    ledger_path: Path,
+    **options: Any,
+) -> ReplayConfig:
+    """A replay on the controller's own settings (same broker, credentials, site, profile)."""
+    return ReplayConfig(
+        series=series,
+        profile=get_profile(settings.policy.profile),
+        mqtt=settings.mqtt,
+        topic_prefix=settings.topic_prefix,
+        first_index=first_index,
+        last_index=last_index,
+        ledger_path=ledger_path,
+        client_id=f"rtp-battery-replay-{settings.site_id}",
+        **options,
+    )
 
 
 @dataclass
