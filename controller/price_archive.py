@@ -83,29 +83,31 @@ def _read_cache(path: Path) -> list[PricePoint] | None:
         return None  # missing or unreadable cache: fetch again
 
 
+def _chunks(month: date, chunk_days: int, now_utc: float) -> list[tuple[date, date]]:
+    """The month's chunks of local days that have begun by `now_utc` (the future is empty)."""
+    chunks, day = [], month
+    while day < _next_month(month) and _local_midnight_utc(day) < now_utc:
+        chunk_end = min(day + timedelta(days=chunk_days), _next_month(month))
+        chunks.append((day, chunk_end))
+        day = chunk_end
+    return chunks
+
+
 def _fetch_month(
     client: ComedClient, month: date, options: FetchOptions, bar: tqdm
 ) -> list[PricePoint]:
     start_utc = _local_midnight_utc(month)
     end_utc = _local_midnight_utc(_next_month(month))
     batches = []
-    day = month
-    while day < _next_month(month):
-        chunk_end = min(day + timedelta(days=options.chunk_days), _next_month(month))
+    for day, chunk_end in _chunks(month, options.chunk_days, options.now_utc):
         lo = datetime.fromtimestamp(_local_midnight_utc(day) - HOUR_S, tz=CHICAGO)
-        hi = datetime.fromtimestamp(_local_midnight_utc(chunk_end) + HOUR_S, tz=CHICAGO)
-        batches.append(client.five_minute_range(lo, hi))
+        hi_utc = min(_local_midnight_utc(chunk_end) + HOUR_S, options.now_utc)
+        batches.append(client.five_minute_range(lo, datetime.fromtimestamp(hi_utc, tz=CHICAGO)))
         bar.update(1)
-        day = chunk_end
     merged = merge_points(batches)
     return [
         p for p in merged if start_utc <= hour_of_print(p.epoch_s, options.interval_stamp) < end_utc
     ]
-
-
-def _chunks_in(month: date, chunk_days: int) -> int:
-    days = (_next_month(month) - month).days
-    return -(-days // chunk_days)
 
 
 def fetch_to_csv(options: FetchOptions) -> Path:
@@ -126,7 +128,9 @@ def fetch_to_csv(options: FetchOptions) -> Path:
     )
     months = _months(first, last)
     cached = {m: _read_cache(_cache_path(cache_dir, m)) for m in months}
-    todo = sum(_chunks_in(m, options.chunk_days) for m in months if cached[m] is None)
+    todo = sum(
+        len(_chunks(m, options.chunk_days, options.now_utc)) for m in months if cached[m] is None
+    )
     points: list[PricePoint] = []
     with tqdm(total=todo, desc="prices fetch", unit="request", disable=not options.progress) as bar:
         for month in months:

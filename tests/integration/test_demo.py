@@ -39,3 +39,51 @@ def test_demo_runs_the_whole_loop_and_falls_back_when_comed_is_unreachable(tmp_p
     assert (summary["hours"], summary["missed_hours"]) == (48, 0)
     assert set(summary) >= {"profit_usd", "optimum_usd", "pct_of_optimum", "ledger"}
     assert (tmp_path / "replay.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_demo_downloads_recent_comed_prices_when_reachable(tmp_path: Path) -> None:
+    import time
+
+    from simulator.comed_api import ComedApiServer
+    from simulator.replay import prints_for_hours
+    from simulator.synthetic import synthetic_series
+
+    start = int(time.time()) - 40 * 86_400
+    recent = synthetic_series(start, 40 * 24 + 1, seed=9)
+    with ComedApiServer(prints_for_hours(recent)) as server:  # a ComEd stand-in, real "now"
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "controller.cli",
+                "demo",
+                "--days",
+                "14",
+                "--no-progress",
+                "--comed-base-url",
+                server.base_url,
+                "--summary",
+                str(tmp_path / "s.json"),
+                "--plot",
+                str(tmp_path / "p.png"),
+            ],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=tmp_path,
+            env={**__import__("os").environ, "XDG_CACHE_HOME": str(tmp_path / "cache")},
+        )
+    assert result.returncode == 0, result.stderr
+    assert "unreachable" not in result.stdout and "ComEd real-time prices" in result.stdout
+    assert "live == offline to the cent: yes" in result.stdout
+    # only months that have ended are cached: the current one never is
+    from datetime import datetime, timedelta
+    from zoneinfo import ZoneInfo
+
+    today = datetime.now(ZoneInfo("America/Chicago")).date()
+    first_month = (today - timedelta(days=14 + 3)).replace(day=1)
+    cached = list((tmp_path / "cache" / "rtp-battery" / "comed").glob("comed_5min_*.json"))
+    assert [p.name for p in cached] == (
+        [f"comed_5min_{first_month:%Y-%m}.json"] if first_month < today.replace(day=1) else []
+    )

@@ -174,3 +174,14 @@ def test_future_end_is_refused(recorded_points, tmp_path) -> None:  # type: igno
         pytest.raises(ValueError, match="has not ended"),
     ):
         fetch_to_csv(_options(server, tmp_path, start="2025-12-30", end="2026-01-05"))
+
+
+def test_the_current_month_is_fetched_up_to_now_and_not_cached(recorded_points, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    now = datetime(2024, 6, 10, 12).timestamp()  # mid-June: later chunks would be the future
+    with ComedApiServer(recorded_points) as server:
+        options = _options(server, tmp_path, end="2024-06-09")
+        options.now_utc = now
+        series = load_price_file(fetch_to_csv(options))
+        assert len(server.requests) == 2  # June 1-7 and June 8-now; nothing after now
+    assert len(series) == 9 * 24 and not series.gaps()
+    assert not (tmp_path / "cache").exists() or not list((tmp_path / "cache").iterdir())
