@@ -27,12 +27,16 @@ from simulator.train import TrainConfig, train
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 
 
-def _train_one(prices: Path, out: Path, steps: int, seed: int, reuse: bool) -> tuple[str, float]:
+def _train_one(
+    prices: Path, out: Path, steps: int, seed: int, reuse: bool, profile: str
+) -> tuple[str, float]:
     if reuse and (out / "manifest.json").is_file():
         manifest = read_manifest(out)
-        if manifest.steps == steps and manifest.seed == seed:
+        if manifest.steps == steps and manifest.seed == seed and manifest.profile == profile:
             return out.name, float(manifest.evaluation["train_wall_s"])
-    manifest = train(TrainConfig(prices=prices, out=out, steps=steps, seed=seed, progress=False))
+    manifest = train(
+        TrainConfig(prices=prices, out=out, steps=steps, seed=seed, progress=False, profile=profile)
+    )
     return out.name, float(manifest.evaluation["train_wall_s"])
 
 
@@ -75,8 +79,15 @@ def main() -> None:
         action="store_true",
         help="keep bundles already trained with the same steps and seed",
     )
-    parser.add_argument("--models-dir", type=Path, default=RESULTS / "paper_protocol_models")
+    parser.add_argument(
+        "--profile",
+        default="paper",
+        help="MDP profile (paper = the paper's; tod adds the hour of day)",
+    )
+    parser.add_argument("--models-dir", type=Path, help="default: results/paper_protocol_models")
     args = parser.parse_args()
+    suffix = "" if args.profile == "paper" else f"_{args.profile}"
+    models_dir = args.models_dir or RESULTS / f"paper_protocol_models{suffix}"
     series = full_year_series_paths()
     if not series:
         raise SystemExit(
@@ -84,16 +95,18 @@ def main() -> None:
             "RTP_BATTERY_DATA_DIR to the directory holding comed/*.csv"
         )
     wall_s: dict[str, float] = {}
-    bundles = {p.stem: args.models_dir / p.stem for p in series}
+    bundles = {p.stem: models_dir / p.stem for p in series}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [
-            pool.submit(_train_one, p, bundles[p.stem], args.steps, args.seed, args.reuse)
+            pool.submit(
+                _train_one, p, bundles[p.stem], args.steps, args.seed, args.reuse, args.profile
+            )
             for p in series
         ]
         for future in tqdm(as_completed(futures), total=len(futures), desc="agents", unit="agent"):
             name, seconds = future.result()
             wall_s[name] = seconds
-    profile = get_profile("paper")
+    profile = get_profile(args.profile)
     report = ev.evaluate(series, ev.load_models(list(bundles.values()), profile), profile)
     table = ev.format_table(report)
     timing = "\n".join(
@@ -107,17 +120,21 @@ def main() -> None:
     print(timing)
     RESULTS.mkdir(parents=True, exist_ok=True)
     markdown = (
-        ev.format_markdown(report)
+        summary
+        + "\n"
+        + ev.format_markdown(report)
         + "\n"
         + "\n".join(f"- {line}" for line in timing.splitlines())
         + "\n"
     )
-    (RESULTS / "paper_protocol.md").write_text(markdown, encoding="utf-8")
+    (RESULTS / f"paper_protocol{suffix}.md").write_text(markdown, encoding="utf-8")
     payload = report.to_json() | {"train_wall_s": wall_s, "steps": args.steps, "seed": args.seed}
-    (RESULTS / "paper_protocol.json").write_text(
+    (RESULTS / f"paper_protocol{suffix}.json").write_text(
         json.dumps(payload, indent=2) + "\n", encoding="utf-8"
     )
-    for path in plots.write_all(report, list(bundles.values()), RESULTS / "paper_protocol_plots"):
+    for path in plots.write_all(
+        report, list(bundles.values()), RESULTS / f"paper_protocol_plots{suffix}"
+    ):
         print(f"wrote {path}")
 
 

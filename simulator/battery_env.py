@@ -57,7 +57,10 @@ class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
 
     def _observation(self) -> NDArray[np.float32]:
         return build_observation(
-            self.profile.observation, self._prices[: self._hour], self._charge_kwh
+            self.profile.observation,
+            self._prices[: self._hour],
+            self._charge_kwh,
+            self.series.hour_start_utc(self._hour),
         )
 
     def reset(

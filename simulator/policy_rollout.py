@@ -13,11 +13,17 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 
 
-def policy_decide_fn(policy: Sb3DqnPolicy, profile: Profile) -> DecideFn:
-    """Wrap a policy as a causal `decide(known_prices, charge)` for `accounting.rollout`."""
+def policy_decide_fn(policy: Sb3DqnPolicy, profile: Profile, series: HourlyPriceSeries) -> DecideFn:
+    """Wrap a policy as a causal `decide(known_prices, charge)` for `accounting.rollout`.
+
+    The decided hour is the one after the known prices: `len(known)` in `series`.
+    """
 
     def decide(known: NDArray[np.float64], charge_kwh: float) -> Action:
-        return policy.decide(build_observation(profile.observation, known, charge_kwh)).action
+        observation = build_observation(
+            profile.observation, known, charge_kwh, series.hour_start_utc(len(known))
+        )
+        return policy.decide(observation).action
 
     return decide
 
@@ -29,6 +35,6 @@ def evaluate_policy(
     return rollout(
         series,
         profile.battery,
-        policy_decide_fn(policy, profile),
+        policy_decide_fn(policy, profile, series),
         first_index=profile.observation.n_prices,
     )

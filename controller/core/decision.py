@@ -105,7 +105,7 @@ def decide(
     assert charge_kwh is not None
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
     try:
-        answer = policy(build_observation(observation, prices, charge_kwh))
+        answer = policy(build_observation(observation, prices, charge_kwh, hour_start_utc))
     except Exception as error:  # a broken model must not stop the hourly loop
         return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
     return result(answer.action, REASON_POLICY, answer.q_values, "")

@@ -1,6 +1,7 @@
 """Named profiles: a battery spec plus an observation spec.
 
-`paper` is the paper's MDP bit for bit and the default for reproductions. `lossy` is a
+`paper` is the paper's MDP bit for bit and the default for reproductions. `tod` (experimental)
+is the paper battery with the local hour of day and a weekend flag in the observation. `lossy` is a
 realistic variant (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
 general code paths; its DP is still exact (the reachable set stays finite, see optimum.py).
 """
@@ -10,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
-from controller.core.observation import PAPER_OBSERVATION, ObservationSpec
+from controller.core.observation import PAPER_OBSERVATION, TOD_OBSERVATION, ObservationSpec
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,7 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", PAPER_BATTERY, PAPER_OBSERVATION),
+    "tod": Profile("tod", PAPER_BATTERY, TOD_OBSERVATION),
     "lossy": Profile(
         "lossy",
         BatterySpec(round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35),
