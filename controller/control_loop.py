@@ -128,6 +128,8 @@ class ControlLoop:
             self.metrics.price_fetch_failed(error.kind)
             key = (hour_start, f"{what}:{error.kind}")
             if key not in self._logged_failures:  # once per hour and kind, not per retry
+                # only the current hour's keys matter: keep the set from growing for ever
+                self._logged_failures = {k for k in self._logged_failures if k[0] == hour_start}
                 self._logged_failures.add(key)
                 log.warning("price fetch (%s) failed: %s", what, error)
             return
