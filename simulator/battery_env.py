@@ -7,16 +7,19 @@
 | 1     | charge    | w + min(P, W - w)               |
 | 2     | discharge | w - min(P, w)                   |
 
-### Observation space — `Box(49,)`, float32
+### Observation space — `Box(49,)`, float32 (paper profile)
 The 48 most recent known hourly prices (¢/kWh, raw, oldest first; hours h-48 … h-1), then w.
+Other profiles use the observation specs in `controller/core/observation.py` (day-ahead
+profiles need the market's day-ahead prices).
 
 ### Reward
 Change of asset value in cents: `w_h (p_h - p_{h-1})` (paper profile; see accounting.py).
 
 ### Episode
-Starts at the first hour with 48 prior prices, charge = the spec's initial charge (0); one step
-per hour; terminates when the series runs out. No truncation, no randomness: `reset(seed=…)`
-is accepted for API compatibility and the rollout is identical for every seed.
+Starts at the first hour with 48 prior prices (or the period's first hour), charge = the
+spec's initial charge (0); one step per hour; terminates when the period runs out. No
+truncation, no randomness: `reset(seed=…)` is accepted for API compatibility and the rollout is
+identical for every seed.
 """
 
 from __future__ import annotations
@@ -30,45 +33,64 @@ from numpy.typing import NDArray
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
-from controller.core.observation import build_observation
+from controller.core.day_ahead import WINDOW_HOURS
+from controller.core.market import Market, Period
+from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import PROFILES, Profile
 
 
 class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
-    """One episode = one pass over a gap-free hourly price series."""
+    """One episode = one pass over a gap-free hourly price series (or a period of a market)."""
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium declares it so)
 
-    def __init__(self, series: HourlyPriceSeries, profile: Profile = PROFILES["paper"]) -> None:
-        series.require_no_gaps()
-        if len(series) <= profile.observation.n_prices + 1:
+    def __init__(
+        self,
+        series: HourlyPriceSeries | Period,
+        profile: Profile = PROFILES["paper"],
+    ) -> None:
+        if isinstance(series, HourlyPriceSeries):
+            series = Period(Market(series, name=series.name), 48, len(series))
+        series.market.prices.require_no_gaps()
+        if profile.observation.needs_day_ahead and series.market.day_ahead is None:
             raise ValueError(
-                f"series has {len(series)} hours; need more than {profile.observation.n_prices + 1}"
+                f"profile {profile.name!r} observes day-ahead prices: pass a Period of a Market "
+                "with day-ahead prices (simulator.markets)"
             )
-        self.series = series
+        if series.first_index < profile.observation.n_prices or series.hours < 2:
+            raise ValueError(
+                f"series has {len(series.market.prices)} hours; need more than "
+                f"{profile.observation.n_prices + 1}"
+            )
+        self.period = series
+        self.series = series.market.prices
         self.profile = profile
-        self._prices = series.prices_cents_per_kwh
+        self.builder = ObservationBuilder(profile.observation, profile.battery)
+        self._prices = self.series.prices_cents_per_kwh
         low, high = profile.observation.bounds(profile.battery)
         self.observation_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
         self.action_space = gym.spaces.Discrete(len(Action))
-        self._hour = profile.observation.n_prices
+        self._hour = series.first_index
         self._charge_kwh = profile.battery.initial_charge_kwh
 
     def _observation(self) -> NDArray[np.float32]:
-        return build_observation(
-            self.profile.observation,
-            self._prices[: self._hour],
-            self._charge_kwh,
-            self.series.hour_start_utc(self._hour),
+        hour = self._hour  # after the last hour: the final window (never used for learning)
+        day_ahead = (
+            self.period.market.day_ahead_at(min(hour, self.period.last_index - 1), WINDOW_HOURS)
+            if self.profile.observation.needs_day_ahead
+            else None
+        )
+        return self.builder.build(
+            self._prices[:hour], self._charge_kwh, self.series.hour_start_utc(hour), day_ahead
         )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Start of the episode: hour 48, charge = the spec's initial charge."""
+        """Start of the episode: the period's first hour, charge = the spec's initial charge."""
         super().reset(seed=seed)
-        self._hour = self.profile.observation.n_prices
+        self._hour = self.period.first_index
         self._charge_kwh = self.profile.battery.initial_charge_kwh
         return self._observation(), {"hour_index": self._hour}
 
@@ -84,7 +106,7 @@ class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
         )
         self._charge_kwh = result.charge_kwh
         self._hour += 1
-        terminated = self._hour >= len(self._prices)
+        terminated = self._hour >= self.period.last_index
         info = {"hour_index": hour, "charge_kwh": self._charge_kwh}
-        observation = self._observation()  # after the last hour: the final window
+        observation = self._observation()
         return observation, float(reward), terminated, False, info

@@ -20,6 +20,7 @@ from typing import Any
 
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.core.actions import ACTION_TABLE
+from controller.core.market import Period
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile, get_profile
@@ -96,7 +97,8 @@ def _hyperparameters(model: Any) -> dict[str, Any]:
     return values
 
 
-def _library_versions() -> dict[str, str]:
+def library_versions() -> dict[str, str]:
+    """Versions recorded in manifests (a bundle is only trusted with the libraries it met)."""
     import gymnasium
     import numpy
     import stable_baselines3
@@ -130,14 +132,15 @@ def _curve_csv(points: list[CurvePoint]) -> str:
     return out.getvalue()
 
 
-def _make_callback(
-    series: HourlyPriceSeries,
+def make_callback(
+    series: HourlyPriceSeries | Period,
     profile: Profile,
     config: TrainConfig,
     optimum_usd: float,
     best_path: Path,
     curve: list[CurvePoint],
 ) -> Any:
+    """SB3 callback: greedy per-step evaluation every `eval_every` steps, best kept on disk."""
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
@@ -214,7 +217,7 @@ def train(config: TrainConfig) -> Manifest:
     config.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=config.out) as scratch:
         best_path = Path(scratch) / POLICY_FILE
-        callback = _make_callback(series, profile, config, optimum.value_usd, best_path, curve)
+        callback = make_callback(series, profile, config, optimum.value_usd, best_path, curve)
         model.learn(total_timesteps=config.steps, callback=callback)
         shutil.move(str(best_path), config.out / POLICY_FILE)
     best = max(curve, key=lambda p: p.profit_usd)
@@ -245,7 +248,7 @@ def train(config: TrainConfig) -> Manifest:
                 "best_pct_of_optimum": best.pct_of_optimum,
                 "train_wall_s": time.monotonic() - started,
             },
-            "library_versions": _library_versions(),
+            "library_versions": library_versions(),
             "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "policy_sha256": sha256_file(config.out / POLICY_FILE),
         }

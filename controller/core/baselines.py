@@ -5,6 +5,10 @@
   executes the first action and re-plans next hour.
 - `median7_mpc`: same, forecasting each hour as the median of the same hour over the last
   7 days (fewer early in the series).
+- `day_ahead_mpc`: plans the day-ahead prices published by decision time (to the end of today,
+  or of tomorrow from 17:00 Chicago) with the exact DP. On a day-ahead-priced series this is
+  perfect foresight over the published horizon; on a real-time series it is the strongest
+  simple baseline, because ComEd's real-time price tracks its day-ahead price.
 - `threshold`: charge when the last price is at or below `low`, discharge at or above `high`.
 
 They return `DecideFn`s for `accounting.rollout`, the same driver used for trained policies.
@@ -12,37 +16,25 @@ They return `DecideFn`s for `accounting.rollout`, the same driver used for train
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.accounting import DecideFn
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
+from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
+from controller.core.forecasts import (
+    Forecaster,
+    known_day_ahead_run,
+    median7_forecast,
+    persistence_forecast,
+)
 from controller.core.optimum import Planner
+from controller.core.prices import HourlyPriceSeries
 
 HORIZON_HOURS = 24
 THRESHOLD_LOW_CENTS_PER_KWH = 2.0
 THRESHOLD_HIGH_CENTS_PER_KWH = 3.5
-
-Forecaster = Callable[[NDArray[np.float64], int], NDArray[np.float64]]
-
-
-def persistence_forecast(known: NDArray[np.float64], horizon: int) -> NDArray[np.float64]:
-    """Hour h+k is forecast as hour h+k-24 (the last 24 h repeated)."""
-    last_day = known[-24:]
-    return np.resize(last_day, horizon)
-
-
-def median7_forecast(known: NDArray[np.float64], horizon: int) -> NDArray[np.float64]:
-    """Hour h+k is the median of hours h+k-24d, d = 1..7, that are known."""
-    n = len(known)
-    forecast = np.empty(horizon)
-    for k in range(horizon):
-        lags = [n + k - 24 * d for d in range(1, 8) if 0 <= n + k - 24 * d < n]
-        forecast[k] = np.median(known[lags])
-    return forecast
 
 
 def idle() -> DecideFn:
@@ -60,6 +52,23 @@ def mpc(spec: BatterySpec, forecaster: Forecaster, horizon: int = HORIZON_HOURS)
 
     def decide(known: NDArray[np.float64], charge_kwh: float) -> Action:
         return planner.first_action(float(known[-1]), forecaster(known, horizon), charge_kwh)
+
+    return decide
+
+
+def day_ahead_mpc(
+    spec: BatterySpec, series: HourlyPriceSeries, day_ahead: HourlyPriceSeries
+) -> DecideFn:
+    """Plan the published day-ahead prices of the hours ahead (hour index = len(known))."""
+    planner = Planner(spec)
+
+    def decide(known: NDArray[np.float64], charge_kwh: float) -> Action:
+        hour_utc = series.hour_start_utc(len(known))
+        window = day_ahead_window(day_ahead, hour_utc, WINDOW_HOURS)
+        forecast = known_day_ahead_run(window)
+        if forecast.size == 0:
+            return Action.IDLE
+        return planner.first_action(float(known[-1]), forecast, charge_kwh)
 
     return decide
 
@@ -83,9 +92,16 @@ def threshold(
     return decide
 
 
-def all_baselines(spec: BatterySpec) -> dict[str, DecideFn]:
-    """Every baseline, by the name used in reports."""
-    return {
+def all_baselines(
+    spec: BatterySpec,
+    series: HourlyPriceSeries | None = None,
+    day_ahead: HourlyPriceSeries | None = None,
+) -> dict[str, DecideFn]:
+    """Every baseline, by the name used in reports (day_ahead_mpc when day-ahead prices exist)."""
+    with_day_ahead = {}
+    if series is not None and day_ahead is not None:
+        with_day_ahead["day_ahead_mpc"] = day_ahead_mpc(spec, series, day_ahead)
+    return with_day_ahead | {
         "idle": idle(),
         "persistence_mpc": mpc(spec, persistence_forecast),
         "median7_mpc": mpc(spec, median7_forecast),

@@ -15,15 +15,19 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from datetime import UTC, date, datetime, time, timedelta
 from typing import Literal
+from zoneinfo import ZoneInfo
 
 from controller.core.prices import HourlyPrice
-from controller.core.timestamps import FIVE_MINUTES_S, floor_hour
+from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, floor_hour
 from controller.errors import PriceFeedMalformed
 
 COMED_API_URL = "https://hourlypricing.comed.com/api"
+CHICAGO = ZoneInfo("America/Chicago")
 IntervalStamp = Literal["end", "start"]
 PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
 PRINTS_PER_HOUR = 12
@@ -157,3 +161,57 @@ def _mean(values: list[float]) -> float:
     serves an hourly price as twelve equal prints and must read back the very same float)."""
     first = values[0]
     return first + math.fsum(v - first for v in values) / len(values)
+
+
+DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
+_DATE_UTC = re.compile(
+    r"\[\s*Date\.UTC\(\s*(\d{4})\s*,\s*(\d{1,2})\s*,\s*(\d{1,2})\s*,\s*(\d{1,2})\s*,"
+    r"\s*(\d{1,2})\s*,\s*(\d{1,2})\s*\)\s*,\s*(-?\d+(?:\.\d+)?(?:[eE]-?\d+)?)\s*\]"
+)
+
+
+def parse_day_ahead_body(text: str, local_day: date) -> list[HourlyPrice]:
+    """Day-ahead feed (`rrtp/ServletFeed?type=daynexttoday|daynexttomorrow`) → hourly prices.
+
+    Wire format (FACTS.md): `[[Date.UTC(2025,10,2,0,0,0), 4.3], …]` — JavaScript-like text, the
+    month zero-based, and the fields Chicago wall-clock hour starts despite `Date.UTC`. `[]`
+    means "not published yet" and gives an empty list. Every entry must parse, belong to
+    `local_day`, fall on a whole hour and appear once, or the whole body is rejected. DST: on the
+    25-hour day the feed has 24 entries, so the price of the repeated 01:00 wall-clock hour is
+    used for both of its UTC hours; on the 23-hour day an entry for the missing 02:00 is dropped.
+    """
+    body = text.strip()
+    if not (body.startswith("[") and body.endswith("]")):
+        raise PriceFeedMalformed(f"expected a day-ahead price array, got {body[:60]!r}")
+    inner = body[1:-1].strip()
+    if not inner:
+        return []
+    matches = list(_DATE_UTC.finditer(inner))
+    leftover = _DATE_UTC.sub("", inner).replace(",", "").strip()
+    if not matches or leftover or len(matches) != inner.count("Date.UTC"):
+        raise PriceFeedMalformed(f"day-ahead entries do not parse: {inner[:80]!r}")
+    prices: dict[int, float] = {}
+    for match in matches:
+        year, month0, day, hour, minute, second = (int(g) for g in match.groups()[:6])
+        price = _parse_price(match.group(7), f"day-ahead {match.group(0)[:40]}")
+        if (year, month0 + 1, day) != (local_day.year, local_day.month, local_day.day):
+            raise PriceFeedMalformed(
+                f"day-ahead entry {match.group(0)[:40]!r} is not on {local_day.isoformat()}"
+            )
+        if minute or second or not 0 <= hour <= 23:
+            raise PriceFeedMalformed(f"day-ahead entry {match.group(0)[:40]!r} is not an hour")
+        if hour in prices:
+            raise PriceFeedMalformed(f"day-ahead hour {hour}:00 appears twice")
+        prices[hour] = price
+    return _wall_clock_hours_to_utc(local_day, prices)
+
+
+def _wall_clock_hours_to_utc(local_day: date, prices: dict[int, float]) -> list[HourlyPrice]:
+    start = datetime.combine(local_day, time(0), tzinfo=CHICAGO)
+    end = datetime.combine(local_day + timedelta(days=1), time(0), tzinfo=CHICAGO)
+    points = []
+    for hour_start_utc in range(int(start.timestamp()), int(end.timestamp()), HOUR_S):
+        local_hour = datetime.fromtimestamp(hour_start_utc, UTC).astimezone(CHICAGO).hour
+        if local_hour in prices:
+            points.append(HourlyPrice(hour_start_utc, prices[local_hour]))
+    return points

@@ -94,20 +94,26 @@ class Planner:
             raise ValueError(f"charge {charge_kwh} kWh is not a reachable level")
         return int(matches[0])
 
-    def _rewards(self, previous_price: float, price: float) -> NDArray[np.float64]:
+    def step_rewards(self, previous_price: float, price: float) -> NDArray[np.float64]:
+        """Reward of every (level, action) in an hour priced `price` after `previous_price`."""
         holding = self.holding_kwh * (price - previous_price)
         return holding + self.loss_kwh * price - self.cycle_cents
+
+    def q_table(self, previous_price: float, prices: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Best total reward of each (start level, first action), given the hours ahead."""
+        value = np.zeros(len(self.levels_kwh))
+        q = np.zeros_like(self.next_state, dtype=np.float64)
+        for t in range(len(prices) - 1, -1, -1):
+            before = prices[t - 1] if t > 0 else previous_price
+            q = self.step_rewards(before, prices[t]) + value[self.next_state]
+            value = q.max(axis=1)
+        return q
 
     def q_values(
         self, previous_price: float, prices: NDArray[np.float64], start_charge_kwh: float
     ) -> NDArray[np.float64]:
         """Best total reward of each first action, given prices of the hours ahead."""
-        value = np.zeros(len(self.levels_kwh))
-        q = np.zeros_like(self.next_state, dtype=np.float64)
-        for t in range(len(prices) - 1, -1, -1):
-            before = prices[t - 1] if t > 0 else previous_price
-            q = self._rewards(before, prices[t]) + value[self.next_state]
-            value = q.max(axis=1)
+        q = self.q_table(previous_price, prices)
         return np.asarray(q[self.state_of(start_charge_kwh)])
 
     def first_action(
@@ -124,7 +130,7 @@ class Planner:
         value = np.zeros(n_states)
         for t in range(n - 1, -1, -1):
             before = prices[t - 1] if t > 0 else previous_price
-            q = self._rewards(before, prices[t]) + value[self.next_state]
+            q = self.step_rewards(before, prices[t]) + value[self.next_state]
             choice[t] = q.argmax(axis=1)
             value = q.max(axis=1)
         state = self.state_of(self.spec.initial_charge_kwh)

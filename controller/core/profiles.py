@@ -8,10 +8,22 @@ general code paths; its DP is still exact (the reachable set stays finite, see o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
-from controller.core.observation import PAPER_OBSERVATION, TOD_OBSERVATION, ObservationSpec
+from controller.core.observation import (
+    DAY_AHEAD_NO_HINT_OBSERVATION,
+    DAY_AHEAD_OBSERVATION,
+    HIST_OBSERVATION,
+    PAPER_OBSERVATION,
+    TOD_OBSERVATION,
+    ObservationSpec,
+)
+
+LOSSY_BATTERY = BatterySpec(
+    round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35
+)
 
 
 @dataclass(frozen=True)
@@ -21,16 +33,18 @@ class Profile:
     name: str
     battery: BatterySpec
     observation: ObservationSpec
+    training: dict[str, Any] = field(default_factory=dict)
+    """Trainer settings that differ from the paper's protocol (simulator.fast_dqn.DqnSettings)."""
 
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", PAPER_BATTERY, PAPER_OBSERVATION),
     "tod": Profile("tod", PAPER_BATTERY, TOD_OBSERVATION),
-    "lossy": Profile(
-        "lossy",
-        BatterySpec(round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35),
-        PAPER_OBSERVATION,
-    ),
+    "lossy": Profile("lossy", LOSSY_BATTERY, PAPER_OBSERVATION),
+    "hist": Profile("hist", PAPER_BATTERY, HIST_OBSERVATION),
+    "da": Profile("da", PAPER_BATTERY, DAY_AHEAD_OBSERVATION),
+    "da-nohint": Profile("da-nohint", PAPER_BATTERY, DAY_AHEAD_NO_HINT_OBSERVATION),
+    "da-lossy": Profile("da-lossy", LOSSY_BATTERY, DAY_AHEAD_OBSERVATION),
 }
 
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from controller.core.accounting import rollout
+from controller.core.market import Market, Period
 from controller.core.profiles import PROFILES
 from simulator.battery_env import BatteryEnv
 from tests.conftest import random_series
@@ -12,9 +13,15 @@ def test_env_passes_gymnasium_and_sb3_checks(profile: str) -> None:
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    env = BatteryEnv(random_series(200, 0), PROFILES[profile])
-    gym_check(env, skip_render_check=True)
-    sb3_check(BatteryEnv(random_series(200, 0), PROFILES[profile]), warn=True)
+    series = random_series(200, 0)
+    period = Period(Market(series, series), 48, len(series))  # a day-ahead-priced market
+    gym_check(BatteryEnv(period, PROFILES[profile]), skip_render_check=True)
+    sb3_check(BatteryEnv(period, PROFILES[profile]), warn=True)
+
+
+def test_day_ahead_profile_without_day_ahead_prices_is_refused() -> None:
+    with pytest.raises(ValueError, match="observes day-ahead prices"):
+        BatteryEnv(random_series(200, 0), PROFILES["da"])
 
 
 def _run(env: BatteryEnv, actions: np.ndarray, seed: int) -> tuple[list[np.ndarray], list[float]]:

@@ -1,0 +1,70 @@
+"""Day-ahead prices: when they are known, and the window the policy sees.
+
+ComEd publishes tomorrow's day-ahead prices (Chicago calendar day) at about 16:30 Chicago time
+(FACTS.md). We take a decision made at the start of a Chicago hour >= 17:00 to know them and an
+earlier one not to: the daemon decides at HH:02…HH:14, so 17:02 is the first decision that can
+rely on the 16:30 publication. Today's prices are always known. Trainer, replay and daemon all
+use `published_until_utc`, so what an agent saw in training is what the daemon can see live.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, time, timedelta
+from zoneinfo import ZoneInfo
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.prices import HourlyPriceSeries
+from controller.core.timestamps import HOUR_S
+
+CHICAGO = ZoneInfo("America/Chicago")
+PUBLISHED_FROM_LOCAL_HOUR = 17
+"""From this Chicago hour on, tomorrow's day-ahead prices count as published."""
+WINDOW_HOURS = 48
+"""Day-ahead hours handed to observations and planners (more than can ever be published)."""
+
+
+def local_day_bounds_utc(day: datetime) -> tuple[int, int]:
+    """UTC [start, end) of the Chicago calendar day containing `day` (23, 24 or 25 hours)."""
+    local = day.astimezone(CHICAGO).date()
+    start = datetime.combine(local, time(0), tzinfo=CHICAGO)
+    end = datetime.combine(local + timedelta(days=1), time(0), tzinfo=CHICAGO)
+    return int(start.timestamp()), int(end.timestamp())
+
+
+def published_until_utc(decision_hour_utc: int) -> int:
+    """Exclusive UTC end of the day-ahead hours known when deciding the hour starting then."""
+    local = datetime.fromtimestamp(decision_hour_utc, UTC).astimezone(CHICAGO)
+    last_known_day = local + timedelta(days=1) if local.hour >= PUBLISHED_FROM_LOCAL_HOUR else local
+    return local_day_bounds_utc(last_known_day)[1]
+
+
+def publication_time_utc(hour_start_utc: int) -> int:
+    """UTC instant from which the day-ahead price of this hour counts as published."""
+    day_start, _ = local_day_bounds_utc(datetime.fromtimestamp(hour_start_utc, UTC))
+    previous_day = datetime.fromtimestamp(day_start, UTC).astimezone(CHICAGO) - timedelta(hours=12)
+    local_day = previous_day.date()
+    published = datetime.combine(local_day, time(PUBLISHED_FROM_LOCAL_HOUR), tzinfo=CHICAGO)
+    return int(published.timestamp())
+
+
+def day_ahead_window(
+    day_ahead: HourlyPriceSeries, decision_hour_utc: int, hours: int
+) -> NDArray[np.float64]:
+    """Day-ahead prices of hours h … h+hours-1 as known at the decision; NaN = not known yet.
+
+    Hours outside the series, gaps, and hours not yet published are all NaN: the observation
+    masks them, and a NaN for hour h itself is a guardrail fallback in the daemon.
+    """
+    window = np.full(hours, np.nan)
+    until = published_until_utc(decision_hour_utc)
+    first = (decision_hour_utc - day_ahead.start_utc) // HOUR_S
+    prices = day_ahead.prices_cents_per_kwh
+    for k in range(hours):
+        index = first + k
+        if decision_hour_utc + k * HOUR_S >= until:
+            break
+        if 0 <= index < len(prices):
+            window[k] = prices[index]
+    return window

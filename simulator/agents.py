@@ -1,0 +1,176 @@
+"""Train a named agent (a profile) on one period, choosing its checkpoint on another.
+
+An agent is a profile: battery + observation spec + trainer settings (`Profile.training`),
+recorded in the bundle's manifest. Training uses the fast trainer (`fast_dqn`); profiles with
+a plan hint use the `PlanHintDQNPolicy` Q-network. The checkpoint with the best greedy reward
+on the validation period is kept — the test period is never looked at.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from controller.core.actions import ACTION_TABLE
+from controller.core.market import Period
+from controller.core.observation import ObservationBuilder
+from controller.core.observation_table import build_table
+from controller.core.profiles import Profile, get_profile
+from controller.core.timestamps import format_iso_utc
+from controller.model_bundle import (
+    MANIFEST_FILE,
+    MANIFEST_SCHEMA,
+    POLICY_FILE,
+    Manifest,
+    sha256_file,
+)
+from controller.price_files import atomic_write_text
+from simulator.battery_env import BatteryEnv
+from simulator.fast_dqn import DqnSettings, train_dqn
+from simulator.numpy_mlp import NumpyMlp
+from simulator.train import library_versions
+
+PAPER_STEPS = 200_000
+PAPER_EVAL_EVERY = 10_000
+
+
+@dataclass(frozen=True)
+class AgentRun:
+    """What to train: profile, periods, seed, budget."""
+
+    profile: str
+    train: Period
+    validation: Period
+    seed: int
+    steps: int = PAPER_STEPS
+    eval_every: int = PAPER_EVAL_EVERY
+    training_sha256: str = ""
+
+
+def settings_for(profile: Profile) -> DqnSettings:
+    """The profile's trainer settings (paper defaults plus its overrides)."""
+    overrides = dict(profile.training)
+    if "net_arch" in overrides:
+        overrides["net_arch"] = tuple(overrides["net_arch"])
+    return DqnSettings(**overrides)
+
+
+def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: int) -> Any:
+    """An SB3 DQN holding the initial weights (and, later, the trained ones) for saving."""
+    from stable_baselines3 import DQN
+
+    from controller.adapters.plan_hint_policy import PlanHintDQNPolicy
+
+    policy: Any = PlanHintDQNPolicy if profile.observation.hint != "none" else "MlpPolicy"
+    return DQN(
+        policy,
+        env,
+        learning_rate=settings.learning_rate,
+        buffer_size=1,  # the fast trainer keeps its own replay buffer
+        learning_starts=settings.learning_starts,
+        batch_size=settings.batch_size,
+        gamma=settings.gamma,
+        train_freq=settings.train_freq,
+        target_update_interval=settings.target_update_interval,
+        exploration_fraction=settings.exploration_fraction,
+        max_grad_norm=settings.max_grad_norm,
+        policy_kwargs={"net_arch": list(settings.net_arch)},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def train_agent(run: AgentRun, out: Path) -> Manifest:
+    """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`."""
+    import torch
+
+    torch.set_num_threads(1)
+    started = time.monotonic()
+    profile = get_profile(run.profile)
+    settings = settings_for(profile)
+    builder = ObservationBuilder(profile.observation, profile.battery)
+    train_table = build_table(run.train, builder)
+    validation_table = build_table(run.validation, builder)
+    model = new_model(profile, BatteryEnv(run.train, profile), settings, run.seed)
+    best_flat, curve = train_dqn(
+        model, train_table, validation_table, settings, run.steps, run.eval_every, run.seed
+    )
+    mlp = NumpyMlp.from_torch(model.q_net)
+    mlp.store_torch(model.q_net, best_flat)
+    mlp.store_torch(model.q_net_target, best_flat)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / POLICY_FILE)
+    best = max(curve, key=lambda p: p.reward_cents)
+    prices = run.train.market.prices
+    manifest = Manifest.model_validate(
+        {
+            "schema": MANIFEST_SCHEMA,
+            "name": out.name,
+            "profile": profile.name,
+            "algorithm": "DQN",
+            "observation": profile.observation.as_dict(),
+            "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
+            "battery": profile.battery.as_dict(),
+            "training_series": {
+                "name": run.train.label,
+                "sha256": run.training_sha256,
+                "start_utc": format_iso_utc(prices.hour_start_utc(run.train.first_index)),
+                "end_utc": format_iso_utc(prices.hour_start_utc(run.train.last_index)),
+                "hours": run.train.hours,
+            },
+            "hyperparameters": settings.as_dict() | {"trainer": "simulator.fast_dqn"},
+            "seed": run.seed,
+            "steps": run.steps,
+            "evaluation": {
+                "every_steps": run.eval_every,
+                "validation_period": run.validation.label,
+                "best_step": best.step,
+                "best_validation_usd": best.reward_cents / 100,
+                "train_wall_s": time.monotonic() - started,
+            },
+            "library_versions": library_versions(),
+            "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "policy_sha256": sha256_file(out / POLICY_FILE),
+        }
+    )
+    atomic_write_text(out / MANIFEST_FILE, manifest.dump())
+    return manifest
+
+
+def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
+    """The paper protocol on stock SB3 (`DQN.learn`, per-step greedy evaluation): wall seconds.
+
+    The reference the fast trainer is timed against: same steps, same gradient updates, same
+    checkpoint rule (best greedy reward on the validation period).
+    """
+    import shutil
+    import tempfile
+
+    import torch
+    from stable_baselines3 import DQN
+
+    from controller.core.optimum import Planner
+    from simulator.train import TrainConfig, make_callback
+
+    torch.set_num_threads(1)
+    started = time.monotonic()
+    profile = get_profile(run.profile)
+    env = BatteryEnv(run.train, profile)
+    model = DQN("MlpPolicy", env, learning_rate=1e-4, seed=run.seed, device="cpu", verbose=0)
+    prices = run.validation.market.prices.prices_cents_per_kwh
+    optimum = Planner(profile.battery).solve(
+        float(prices[run.validation.first_index - 1]),
+        prices[run.validation.first_index : run.validation.last_index],
+    )
+    config = TrainConfig(prices=Path("-"), out=out, steps=run.steps, seed=run.seed, progress=False)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out) as scratch:
+        best_path = Path(scratch) / POLICY_FILE
+        callback = make_callback(run.validation, profile, config, optimum.value_usd, best_path, [])
+        model.learn(total_timesteps=run.steps, callback=callback)
+        shutil.move(str(best_path), out / POLICY_FILE)
+    return time.monotonic() - started

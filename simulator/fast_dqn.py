@@ -1,0 +1,256 @@
+"""Fast DQN over an observation table — SB3's DQN algorithm with its per-step overhead removed.
+
+Reads top to bottom like CleanRL's dqn.py. Same algorithm and defaults as SB3's `DQN` (the
+paper protocol): linear epsilon schedule (1 → 0.05 over the first 10 %), random actions for
+the first `learning_starts` steps, one gradient step of batch 32 every 4 environment steps,
+Huber loss, Adam, gradient-norm clip 10, hard target update every 10,000 steps. What makes it
+fast, with the same number of environment steps and gradient updates:
+
+- the environment is a table lookup (`observation_table`): no observation is built per step;
+- the replay buffer stores (hour, level) indices, not observations;
+- the greedy action is read from one batched forward pass per block of `train_freq` steps (the
+  network does not change inside a block, so this equals a forward pass per step);
+- the greedy evaluation is one batched forward pass over the whole validation table.
+
+The networks and optimizer are SB3's own (a `DQN` object built for the env), so the result is
+saved as an ordinary SB3 `policy.zip` that `Sb3DqnPolicy` loads. Options beyond the paper:
+Double DQN targets, n-step returns, other target intervals, exploration and network sizes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.observation_table import ObservationTable
+from simulator.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
+
+
+@dataclass(frozen=True)
+class DqnSettings:
+    """DQN hyperparameters; defaults are SB3 2.x's with the paper's learning rate."""
+
+    learning_rate: float = 1e-4
+    buffer_size: int = 1_000_000
+    learning_starts: int = 100
+    batch_size: int = 32
+    gamma: float = 0.99
+    train_freq: int = 4
+    gradient_steps: int = 1
+    target_update_interval: int = 10_000
+    exploration_fraction: float = 0.1
+    exploration_initial_eps: float = 1.0
+    exploration_final_eps: float = 0.05
+    max_grad_norm: float = 10.0
+    net_arch: tuple[int, ...] = (64, 64)
+    double_dqn: bool = False
+    n_step: int = 1
+
+    def as_dict(self) -> dict[str, Any]:
+        """Manifest form."""
+        values = asdict(self)
+        values["net_arch"] = list(self.net_arch)
+        return values
+
+
+@dataclass
+class EvalPoint:
+    """One greedy evaluation on the validation table."""
+
+    step: int
+    reward_cents: float
+    elapsed_s: float
+
+
+class _Replay:
+    """Transitions as table indices: (hour, level) -> action, n-step return -> (hour', level')."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.hour = np.zeros(size, dtype=np.int64)
+        self.state = np.zeros(size, dtype=np.int64)
+        self.action = np.zeros(size, dtype=np.int64)
+        self.reward = np.zeros(size, dtype=np.float32)
+        self.next_hour = np.zeros(size, dtype=np.int64)
+        self.next_state = np.zeros(size, dtype=np.int64)
+        self.discount = np.zeros(size, dtype=np.float32)  # gamma^n, 0 when the episode ended
+        self.count = 0
+
+    def add(self, *values: float) -> None:
+        slot = self.count % self.size
+        for column, value in zip(
+            (
+                self.hour,
+                self.state,
+                self.action,
+                self.reward,
+                self.next_hour,
+                self.next_state,
+                self.discount,
+            ),
+            values,
+            strict=True,
+        ):
+            column[slot] = value
+        self.count += 1
+
+    def sample(self, rng: np.random.Generator, batch: int) -> NDArray[np.int64]:
+        return rng.integers(0, min(self.count, self.size), size=batch)
+
+
+class _GreedyBlocks:
+    """Greedy actions for the next `train_freq` hours from one batched forward pass.
+
+    The network is fixed until the next gradient step, so this equals a forward per step.
+    """
+
+    def __init__(
+        self, mlp: NumpyMlp, rows: NDArray[np.float32], n_hours: int, n_levels: int, size: int
+    ) -> None:
+        self.mlp, self.rows, self.n_hours, self.n_levels, self.size = (
+            mlp,
+            rows,
+            n_hours,
+            n_levels,
+            size,
+        )
+        self.start = -1
+        self.actions: NDArray[np.int64] = np.zeros((0, n_levels), dtype=np.int64)
+
+    def invalidate(self) -> None:
+        self.start = -1
+
+    def action(self, hour: int, state: int) -> int:
+        if not self.start <= hour < self.start + len(self.actions):
+            self.start = hour
+            end = min(self.n_hours, hour + self.size)
+            q = self.mlp.forward(self.rows[hour * self.n_levels : end * self.n_levels])
+            self.actions = q.argmax(axis=1).reshape(-1, self.n_levels)
+        return int(self.actions[hour - self.start, state])
+
+
+def greedy_actions(mlp: NumpyMlp, table: ObservationTable) -> NDArray[np.int64]:
+    """argmax-Q action for every (hour, level) of a table in one batched forward pass."""
+    q = mlp.forward(table.rows.reshape(-1, table.rows.shape[-1]))
+    return np.asarray(q.argmax(axis=1).reshape(table.rows.shape[:2]), dtype=np.int64)
+
+
+def train_dqn(
+    model: Any,
+    train_table: ObservationTable,
+    validation_table: ObservationTable,
+    settings: DqnSettings,
+    steps: int,
+    eval_every: int,
+    seed: int,
+    on_step: Callable[[int], None] | None = None,
+) -> tuple[NDArray[np.float32], list[EvalPoint]]:
+    """Train from `model.q_net`'s initial weights; returns the best validation weights + curve.
+
+    The returned flat vector goes back into the SB3 model with `NumpyMlp.store_torch`.
+    """
+    rng = np.random.default_rng(seed)
+    online = NumpyMlp.from_torch(model.q_net)
+    target_flat = online.flat.copy()
+    adam = Adam(online.flat, settings.learning_rate)
+    rows = train_table.rows.reshape(-1, train_table.rows.shape[-1])
+    n_hours, n_levels = train_table.rows.shape[:2]
+    next_state = train_table.planner.next_state
+    rewards = train_table.rewards_cents
+    replay = _Replay(min(settings.buffer_size, steps))
+    pending: list[tuple[int, int, int, float]] = []  # the last n steps, for n-step returns
+    best: tuple[float, NDArray[np.float32]] = (float("-inf"), online.flat.copy())
+    curve: list[EvalPoint] = []
+    started = time.monotonic()
+    hour, state = 0, train_table.initial_state
+    greedy = _GreedyBlocks(online, rows, n_hours, n_levels, settings.train_freq)
+    explore_steps = settings.exploration_fraction * steps
+    eps_span = settings.exploration_final_eps - settings.exploration_initial_eps
+
+    def evaluate(step: int) -> None:
+        nonlocal best
+        _, reward = validation_table.greedy_states(greedy_actions(online, validation_table))
+        curve.append(EvalPoint(step, reward, time.monotonic() - started))
+        if reward > best[0]:
+            best = (reward, online.flat.copy())
+
+    evaluate(0)  # the untrained network is a candidate too (the planner, for hint profiles)
+    for step in range(1, steps + 1):
+        # epsilon-greedy (SB3: random before learning_starts, then a linear schedule)
+        eps = settings.exploration_initial_eps + min(1.0, (step - 1) / explore_steps) * eps_span
+        if step <= settings.learning_starts or rng.random() < eps:
+            action = int(rng.integers(0, 3))
+        else:
+            action = greedy.action(hour, state)
+        following = int(next_state[state, action])
+        done = hour + 1 >= n_hours
+        pending.append((hour, state, action, float(rewards[hour, state, action])))
+        if len(pending) == settings.n_step or done:
+            _flush(replay, pending, settings, hour + 1, following, done)
+        hour, state = (0, train_table.initial_state) if done else (hour + 1, following)
+        if step > settings.learning_starts and step % settings.train_freq == 0:
+            greedy.invalidate()  # the network changes: greedy actions must be recomputed
+            for _ in range(settings.gradient_steps):
+                _gradient_step(online, target_flat, adam, rows, n_levels, replay, rng, settings)
+        if done:
+            greedy.invalidate()
+        if step % settings.target_update_interval == 0:
+            target_flat[...] = online.flat
+        if step % eval_every == 0 or step == steps:
+            evaluate(step)
+        if on_step is not None:
+            on_step(step)
+    return best[1], curve
+
+
+def _flush(
+    replay: _Replay,
+    pending: list[tuple[int, int, int, float]],
+    settings: DqnSettings,
+    next_hour: int,
+    next_state: int,
+    done: bool,
+) -> None:
+    """Turn the oldest pending step into an n-step transition (all of them at episode end)."""
+    while pending:
+        ret = 0.0
+        for k, (_, _, _, reward) in enumerate(pending):
+            ret += settings.gamma**k * reward
+        hour, state, action, _ = pending[0]
+        discount = 0.0 if done else settings.gamma ** len(pending)
+        replay.add(hour, state, action, ret, next_hour, next_state, discount)
+        pending.pop(0)
+        if not done:
+            return
+
+
+def _gradient_step(
+    online: NumpyMlp,
+    target_flat: NDArray[np.float32],
+    adam: Adam,
+    rows: NDArray[np.float32],
+    n_levels: int,
+    replay: _Replay,
+    rng: np.random.Generator,
+    settings: DqnSettings,
+) -> None:
+    """SB3's DQN.train for one batch: TD target, Huber loss, norm clip, Adam."""
+    index = replay.sample(rng, settings.batch_size)
+    observations = rows[replay.hour[index] * n_levels + replay.state[index]]
+    next_hour = np.minimum(replay.next_hour[index], rows.shape[0] // n_levels - 1)
+    next_rows = rows[next_hour * n_levels + replay.next_state[index]]
+    next_q = online.forward(next_rows, target_flat)
+    if settings.double_dqn:
+        chosen = online.forward(next_rows).argmax(axis=1)
+        next_value = next_q[np.arange(len(chosen)), chosen]
+    else:
+        next_value = next_q.max(axis=1)
+    target = replay.reward[index] + replay.discount[index] * next_value
+    _, grad = online.loss_gradient(observations, replay.action[index], target.astype(np.float32))
+    clip_grad_norm(grad, settings.max_grad_norm)
+    adam.step(grad)
