@@ -20,11 +20,15 @@ if TYPE_CHECKING:
 def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "train",
-        help="train a DQN agent on a price series (paper protocol)",
-        description="Train an SB3 DQN agent with the paper protocol: SB3 defaults, "
-        "lr 1e-4, the series on a loop, greedy full-series evaluation every "
-        "--eval-every steps, best evaluation kept. Writes a model bundle "
-        "OUT/{policy.zip,manifest.json,training_curve.csv}.",
+        help="train a DQN agent on a price series (paper protocol or a better profile)",
+        description="Train a DQN agent. --profile paper (default) with --trainer sb3 is the "
+        "paper protocol on stock SB3: SB3 defaults, lr 1e-4, the series on a loop, greedy "
+        "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
+        "runs the same algorithm ~9x faster (simulator/fast_dqn.py) and is the only trainer "
+        "for the other profiles (hist, da, da-nohint, da-lossy; see "
+        "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
+        "hours from then on (to --validate-until) and training uses the hours before. "
+        "Writes a model bundle OUT/{policy.zip,manifest.json}.",
     )
     p.add_argument("--prices", type=Path, required=True, help="training price CSV (gap-free)")
     p.add_argument("--out", type=Path, required=True, help="bundle directory to write")
@@ -37,7 +41,22 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="greedy evaluation interval in steps (default 10000)",
     )
     p.add_argument("--learning-rate", type=float, default=1e-4, help="Adam lr (default 1e-4)")
-    p.add_argument("--profile", default="paper", help="MDP profile: paper (default) or lossy")
+    p.add_argument(
+        "--profile", default="paper", help="MDP profile: paper (default), hist, da, … or lossy"
+    )
+    p.add_argument(
+        "--trainer",
+        choices=("sb3", "fast"),
+        help="sb3 = stock SB3 DQN.learn (paper profile only); fast = the same algorithm on "
+        "observation tables (default for every profile but paper)",
+    )
+    p.add_argument(
+        "--day-ahead",
+        type=Path,
+        help="day-ahead price CSV for day-ahead profiles ('same' = a day-ahead-priced series)",
+    )
+    p.add_argument("--validate-from", help="ISO UTC start of the validation hours (fast trainer)")
+    p.add_argument("--validate-until", help="ISO UTC end of the validation hours (default: end)")
     p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_train)
@@ -46,6 +65,14 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 def _cmd_train(args: argparse.Namespace) -> int:
     from simulator.train import TrainConfig, train
 
+    trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
+    if trainer == "fast":
+        return _train_fast(args)
+    if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
+        raise ValueError(
+            "--trainer sb3 runs the paper protocol on one whole series; use --trainer fast "
+            "for other profiles, --day-ahead and --validate-from"
+        )
     manifest = train(
         TrainConfig(
             prices=args.prices,
@@ -68,6 +95,41 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_fast(args: argparse.Namespace) -> int:
+    from controller.core.market import Market
+    from controller.price_files import load_price_file, price_file_sha256
+    from simulator.agents import AgentRun, train_agent
+    from simulator.markets import period
+
+    series = load_price_file(args.prices)
+    day_ahead = None
+    if args.day_ahead is not None:
+        day_ahead = series if str(args.day_ahead) == "same" else load_price_file(args.day_ahead)
+    market = Market(series, day_ahead, series.name)
+    if args.validate_from:
+        train_period = period(market, None, args.validate_from)
+        validation = period(market, args.validate_from, args.validate_until)
+    else:
+        train_period = validation = period(market, None, None)
+    run = AgentRun(
+        args.profile,
+        train_period,
+        validation,
+        args.seed,
+        args.steps,
+        args.eval_every,
+        price_file_sha256(args.prices),
+    )
+    manifest = train_agent(run, args.out, progress=not args.no_progress)
+    ev = manifest.evaluation
+    print(
+        f"wrote {args.out}: profile {args.profile}, best validation "
+        f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
+        f"(trained in {ev['train_wall_s']:.0f} s)"
+    )
+    return 0
+
+
 def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "evaluate",
@@ -79,6 +141,13 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     p.add_argument("--prices", type=Path, nargs="+", required=True, help="price CSV file(s)")
     p.add_argument("--models", type=Path, nargs="*", default=[], help="model bundle dir(s)")
+    p.add_argument(
+        "--day-ahead",
+        type=Path,
+        nargs="+",
+        help="day-ahead price CSV per --prices file ('same' = the series is day-ahead-priced); "
+        "adds the day-ahead MPC baseline and is required by day-ahead profiles (da)",
+    )
     p.add_argument("--profile", default="paper", help="MDP profile (default paper)")
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--markdown", type=Path, help="write the table as Markdown here")
@@ -96,7 +165,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from simulator import evaluate as ev
 
     profile = get_profile(args.profile)
-    report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile)
+    report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile, args.day_ahead)
     print(ev.format_table(report))
     if args.json:
         ev.write_json(report, args.json)
@@ -122,7 +191,13 @@ def _add_prices(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         description="Download ComEd Hourly Pricing 5-minute prices (type=5minutefeed with "
         "datestart/dateend in America/Chicago time) for local days START..END inclusive, month by "
         "month, average them to hourly prices and write OUT/comed_hourly_START_END.csv. Complete "
-        "months are cached under OUT/cache (or --cache-dir), so a re-run downloads nothing.",
+        "months are cached under OUT/cache (or --cache-dir), so a re-run downloads nothing. "
+        "With --day-ahead it downloads ComEd's day-ahead prices instead (rrtp/ServletFeed "
+        "type=daynexttoday, one request per day) into OUT/comed_day_ahead_hourly_START_END.csv "
+        "— the input of the day-ahead profiles (da).",
+    )
+    f.add_argument(
+        "--day-ahead", action="store_true", help="fetch the day-ahead prices of those days"
     )
     f.add_argument("--start", required=True, help="first local day, YYYY-MM-DD")
     f.add_argument("--end", required=True, help="last local day, YYYY-MM-DD (inclusive)")
@@ -146,9 +221,10 @@ def _add_prices(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 
 def _cmd_prices_fetch(args: argparse.Namespace) -> int:
-    from controller.price_archive import FetchOptions, fetch_to_csv
+    from controller.price_archive import FetchOptions, fetch_day_ahead_to_csv, fetch_to_csv
 
-    path = fetch_to_csv(
+    fetch = fetch_day_ahead_to_csv if args.day_ahead else fetch_to_csv
+    path = fetch(
         FetchOptions(
             start_day=args.start,
             end_day=args.end,
@@ -236,7 +312,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     print(json.dumps(settings.masked(), indent=2))
     bundle = settings.policy.model_dir
     manifest = read_manifest(bundle)
-    check_compatible(manifest, get_profile(settings.policy.profile), str(bundle))
+    check_compatible(manifest, get_profile(settings.policy.resolved_profile()), str(bundle))
     verify_policy_file(bundle, manifest)
     print(
         f"model bundle {bundle}: ok ({manifest.name}, profile {manifest.profile}, sha256 "
@@ -326,6 +402,12 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     bat.add_argument("--time-scale", type=float, default=1.0, help="simulated s per real s")
     bat.add_argument("--metrics-port", type=int, default=9465, help="/metrics port (0: off)")
     rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
+    rep.add_argument(
+        "--day-ahead",
+        type=Path,
+        help="day-ahead price CSV served on rrtp/ServletFeed (needed by day-ahead profiles; "
+        "the same file as --prices for a day-ahead-priced series)",
+    )
     rep.add_argument("--start", help="first hour to decide, ISO UTC (default: the 49th hour)")
     rep.add_argument("--end", help="end (exclusive), ISO UTC (default: the series end)")
     rep.add_argument("--summary", type=Path, required=True, help="summary JSON path")
@@ -387,7 +469,7 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
     from simulator.realtime_battery import RealtimeBattery
 
     settings = _sim_settings(args)
-    device = BatteryDevice(get_profile(settings.policy.profile).battery, args.state_dir)
+    device = BatteryDevice(get_profile(settings.policy.resolved_profile()).battery, args.state_dir)
     sim = RealtimeBattery(
         device,
         settings.mqtt,
@@ -418,7 +500,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     from simulator.replay import Replay, replay_config, wait_for_controller
 
     settings = _sim_settings(args)
-    profile = get_profile(settings.policy.profile)
+    profile = get_profile(settings.policy.resolved_profile())
     series = load_price_file(args.prices)
     series.require_no_gaps()
 
@@ -449,6 +531,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
             attempt_wait_s=args.attempt_wait_s,
             progress=not args.no_progress,
             faults=FaultSchedule.load(args.faults) if args.faults else None,
+            day_ahead=load_price_file(args.day_ahead) if args.day_ahead else None,
         )
     )
     replay.start()
@@ -476,6 +559,11 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default="comed:last-30d",
         help="FILE | synthetic | comed:last-30d (default; falls back to synthetic "
         "when ComEd is unreachable)",
+    )
+    p.add_argument(
+        "--day-ahead",
+        help="day-ahead price CSV for a --prices FILE (default: FILE itself, as for a "
+        "day-ahead-priced series)",
     )
     p.add_argument("--days", type=int, default=30, help="days to replay (default 30)")
     p.add_argument("--broker", help="use this broker, mqtt://HOST:PORT (default: embedded)")
@@ -505,6 +593,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             comed_base_url=args.comed_base_url,
             seed=args.seed,
             progress=not args.no_progress,
+            day_ahead=args.day_ahead,
         )
     )
     return 0 if result.missed_hours == 0 else 1

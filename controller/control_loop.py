@@ -3,10 +3,11 @@
 For the hour starting at `now` (floored to the hour):
 1. if the hour is already decided, republish that very command (same decision_id) and stop;
 2. refresh prices: the live feed, plus a `datestart/dateend` backfill when the 48-hour window
-   has holes older than the live feed covers; fetch failures are counted, logged once and
-   otherwise survived;
-3. if the window is still incomplete and the decide-by deadline has not passed, return
-   "pending" (the scheduler retries within the hour);
+   has holes older than the live feed covers, and — for profiles that observe them — the
+   day-ahead prices the decision may know (today's; tomorrow's from 17:00 Chicago); fetch
+   failures are counted, logged once and otherwise survived;
+3. if the window (or the published day-ahead prices) is still incomplete and the decide-by
+   deadline has not passed, return "pending" (the scheduler retries within the hour);
 4. decide with the core (guardrails, observation, policy), record in the ledger (first
    decision wins), publish retained/QoS 1, mark published.
 
@@ -19,25 +20,58 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
+from functools import partial
+from typing import TypeVar
 from zoneinfo import ZoneInfo
+
+import numpy as np
+from numpy.typing import NDArray
 
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.comed_feed import PricePoint
+from controller.core.day_ahead import WINDOW_HOURS, local_day_bounds_utc, published_until_utc
 from controller.core.decision import Decision, decide
 from controller.core.guardrails import GuardrailLimits
+from controller.core.observation import ObservationBuilder
+from controller.core.prices import HourlyPrice
 from controller.core.profiles import Profile
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
-from controller.errors import PriceFeedError
+from controller.day_ahead_store import DayAheadStore
+from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.ledger import Ledger
 from controller.messages import BatteryCommand
-from controller.ports import BatteryStateSource, CommandSink, Metrics, Policy, PriceSource
+from controller.ports import (
+    BatteryStateSource,
+    CommandSink,
+    DayAheadSource,
+    Metrics,
+    Policy,
+    PriceSource,
+)
 from controller.price_store import PriceStore
 
 log = logging.getLogger(__name__)
 CHICAGO = ZoneInfo("America/Chicago")
 LIVE_FEED_COVERS_S = 23 * HOUR_S
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class DayAheadFeed:
+    """Where day-ahead prices come from and where they are kept."""
+
+    source: DayAheadSource
+    store: DayAheadStore
+
+
+def _published(source: DayAheadSource, today: date, tomorrow: bool) -> list[HourlyPrice]:
+    prices = source.day_ahead(today, tomorrow)
+    if not prices:
+        day = "tomorrow" if tomorrow else "today"
+        raise PriceFeedEmpty(f"no day-ahead prices for {day} yet", today.isoformat())
+    return prices
 
 
 @dataclass(frozen=True)
@@ -104,6 +138,7 @@ class ControlLoop:
         metrics: Metrics,
         limits: GuardrailLimits,
         decide_by_s: float,
+        day_ahead: DayAheadFeed | None = None,
     ) -> None:
         self.site_id = site_id
         self.profile = profile
@@ -116,14 +151,15 @@ class ControlLoop:
         self.metrics = metrics
         self.limits = limits
         self.decide_by_s = decide_by_s
+        self.day_ahead = day_ahead
+        self.builder = ObservationBuilder(profile.observation, profile.battery)
         self._logged_failures: set[tuple[int, str]] = set()
 
     # -- prices -----------------------------------------------------------------------------
-    def _fetch(
-        self, hour_start: int, now_utc: float, what: str, call: Callable[[], list[PricePoint]]
-    ) -> None:
+    def _attempt(self, hour_start: int, what: str, call: Callable[[], T]) -> T | None:
+        """Run a fetch; a PriceFeedError is counted, logged once per hour and kind, and None."""
         try:
-            points = call()
+            return call()
         except PriceFeedError as error:
             self.metrics.price_fetch_failed(error.kind)
             key = (hour_start, f"{what}:{error.kind}")
@@ -132,12 +168,48 @@ class ControlLoop:
                 self._logged_failures = {k for k in self._logged_failures if k[0] == hour_start}
                 self._logged_failures.add(key)
                 log.warning("price fetch (%s) failed: %s", what, error)
+            return None
+
+    def _fetch(
+        self, hour_start: int, now_utc: float, what: str, call: Callable[[], list[PricePoint]]
+    ) -> None:
+        points = self._attempt(hour_start, what, call)
+        if points is None:
             return
         result = self.store.add_prints(points, received_at_utc=now_utc)
         if result.conflicts:
             log.warning(
                 "%d re-published prints differ from stored ones; kept the first", result.conflicts
             )
+
+    def refresh_day_ahead(self, hour_start: int, now_utc: float) -> NDArray[np.float64] | None:
+        """Fetch the day-ahead days the decision may know and return its published window.
+
+        Today's prices are always needed; tomorrow's from 17:00 Chicago on (see
+        core/day_ahead.py). A day already stored in full is not fetched again.
+        """
+        feed = self.day_ahead
+        if feed is None:
+            return None
+        today = datetime.fromtimestamp(hour_start, tz=CHICAGO).date()
+        days = [(False, hour_start)]
+        _, today_end = local_day_bounds_utc(datetime.fromtimestamp(hour_start, tz=UTC))
+        if published_until_utc(hour_start) > today_end:
+            days.append((True, today_end))
+        for tomorrow, moment in days:
+            if feed.store.has_day(moment):
+                continue
+            what = "day-ahead tomorrow" if tomorrow else "day-ahead today"
+            fetch = partial(_published, feed.source, today, tomorrow)
+            prices = self._attempt(hour_start, what, fetch)
+            if prices:
+                result = feed.store.add(prices, received_at_utc=now_utc)
+                if result.conflicts:
+                    log.warning(
+                        "%d re-published day-ahead prices differ; kept the first",
+                        result.conflicts,
+                    )
+        return feed.store.window(hour_start, WINDOW_HOURS)
 
     def refresh_prices(self, hour_start: int, now_utc: float) -> list[float | None]:
         """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""
@@ -199,11 +271,16 @@ class ControlLoop:
         window = self.refresh_prices(hour_start, now_utc)
         self._update_pnl(hour_start, window)
         complete = all(p is not None for p in window)
-        if not complete and now_utc < hour_start + self.decide_by_s:
-            missing = sum(p is None for p in window)
-            return TickResult(
-                None, False, new=False, pending_detail=f"{missing} hour(s) incomplete; retrying"
-            )
+        day_ahead = (
+            self.refresh_day_ahead(hour_start, now_utc)
+            if self.profile.observation.needs_day_ahead
+            else None
+        )
+        waiting = "" if complete else f"{sum(p is None for p in window)} hour(s) incomplete"
+        if day_ahead is not None and not self._day_ahead_complete(hour_start, day_ahead):
+            waiting = waiting or "day-ahead prices not published yet"
+        if waiting and now_utc < hour_start + self.decide_by_s:
+            return TickResult(None, False, new=False, pending_detail=f"{waiting}; retrying")
         state = self.battery_state.latest_state()
         charge = (
             charge_kwh_override
@@ -225,10 +302,11 @@ class ControlLoop:
             newest_print_utc=self.store.newest_print_utc(),
             charge_kwh=charge,
             battery_as_of_utc=as_of,
-            observation=self.profile.observation,
+            observation=self.builder,
             policy=self.policy.decide,
             model_id=self.policy.model_id,
             limits=self.limits,
+            day_ahead_cents_per_kwh=day_ahead,
         )
         stored = self.ledger.record(decision)
         new = stored == decision
@@ -245,6 +323,12 @@ class ControlLoop:
                 f": {stored.detail}" if stored.detail else "",
             )
         return TickResult(stored, published, new=new)
+
+    @staticmethod
+    def _day_ahead_complete(hour_start: int, day_ahead: NDArray[np.float64]) -> bool:
+        """Every hour the publication rule says is known is there (none missing mid-way)."""
+        known = (published_until_utc(hour_start) - hour_start) // HOUR_S
+        return bool(np.isfinite(day_ahead[:known]).all())
 
     def needs_tick(self, now: datetime) -> bool:
         """False once the current hour is decided and published (retries can skip)."""

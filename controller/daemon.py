@@ -20,9 +20,10 @@ from controller.adapters.mqtt_client import ControllerBus, Topics
 from controller.adapters.prometheus_metrics import ControllerMetrics
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.adapters.systemd_notify import SystemdNotifier, watchdog_interval_s
-from controller.control_loop import ControlLoop
+from controller.control_loop import ControlLoop, DayAheadFeed
 from controller.core.guardrails import GuardrailLimits
 from controller.core.profiles import get_profile
+from controller.day_ahead_store import DayAheadStore
 from controller.ledger import Ledger
 from controller.messages import BatteryState
 from controller.price_store import PriceStore
@@ -49,11 +50,14 @@ class Parts:
     bus: ControllerBus | None
     store: PriceStore
     ledger: Ledger
+    day_ahead_store: DayAheadStore | None = None
 
     def close(self) -> None:
         """Close the databases."""
         self.store.close()
         self.ledger.close()
+        if self.day_ahead_store is not None:
+            self.day_ahead_store.close()
 
 
 def comed_client(settings: ControllerSettings) -> ComedClient:
@@ -61,6 +65,7 @@ def comed_client(settings: ControllerSettings) -> ComedClient:
     c = settings.comed
     return ComedClient(
         base_url=c.base_url,
+        day_ahead_url=c.resolved_day_ahead_url(),
         connect_timeout_s=c.connect_timeout_s,
         read_timeout_s=c.read_timeout_s,
         max_attempts=c.max_attempts,
@@ -79,7 +84,7 @@ def build(
     on_sim_clock: Callable[[datetime], None] | None = None,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
-    profile = get_profile(settings.policy.profile)
+    profile = get_profile(settings.policy.resolved_profile())
     policy = Sb3DqnPolicy.load(settings.policy.model_dir, profile)
     metrics = ControllerMetrics(clock)
     assert policy.manifest is not None
@@ -104,6 +109,10 @@ def build(
         )
     metrics.mqtt_state(False)
     g = settings.guardrails
+    day_ahead = None
+    if profile.observation.needs_day_ahead:
+        day_ahead_store = DayAheadStore(settings.state_dir / "day_ahead.sqlite3")
+        day_ahead = DayAheadFeed(comed_client(settings), day_ahead_store)
     loop = ControlLoop(
         site_id=settings.site_id,
         profile=profile,
@@ -116,8 +125,9 @@ def build(
         metrics=metrics,
         limits=GuardrailLimits(g.max_price_age_s, g.max_battery_state_age_s),
         decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
+        day_ahead=day_ahead,
     )
-    return Parts(loop, metrics, bus, store, ledger)
+    return Parts(loop, metrics, bus, store, ledger, day_ahead.store if day_ahead else None)
 
 
 class SimClockTicker:

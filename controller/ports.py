@@ -6,7 +6,7 @@ or, for faults a real part cannot produce on demand, small fakes.
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import date, datetime
 from typing import Protocol
 
 import numpy as np
@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from controller.core.comed_feed import PricePoint
 from controller.core.decision import PolicyDecision
+from controller.core.prices import HourlyPrice
 from controller.messages import BatteryCommand, BatteryState
 
 
@@ -26,6 +27,14 @@ class PriceSource(Protocol):
 
     def five_minute_range(self, start_local: datetime, end_local: datetime) -> list[PricePoint]:
         """America/Chicago wall-clock range, both ends inclusive."""
+        ...
+
+
+class DayAheadSource(Protocol):
+    """ComEd day-ahead hourly prices of a Chicago calendar day."""
+
+    def day_ahead(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
+        """Today's (or tomorrow's) prices; empty when not published yet."""
         ...
 
 

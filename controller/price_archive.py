@@ -24,12 +24,14 @@ from controller.core.comed_feed import (
     COMED_API_URL,
     IntervalStamp,
     PricePoint,
+    day_ahead_url_beside,
     hour_of_print,
     hourly_means,
     merge_points,
 )
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
 from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.errors import PriceFeedEmpty
 from controller.price_files import atomic_write_text, save_price_file
 
 CHICAGO = ZoneInfo("America/Chicago")
@@ -51,6 +53,8 @@ class FetchOptions:
     progress: bool = True
     now_utc: float = field(default_factory=time.time)
     client: ComedClient | None = None
+    day_ahead_url: str | None = None
+    """Day-ahead feed URL (default: beside `base_url`, as in the controller's settings)."""
 
 
 def _local_midnight_utc(day: date) -> int:
@@ -161,3 +165,30 @@ def hourly_series(
         for hour in range(start_utc, end_utc, HOUR_S)
     ]
     return HourlyPriceSeries.from_points(rows, name=f"comed_{format_iso_utc(start_utc)}")
+
+
+def fetch_day_ahead_to_csv(options: FetchOptions) -> Path:
+    """Fetch ComEd's day-ahead prices of local days start..end (inclusive) into a CSV.
+
+    One `type=daynexttoday&date=…` request per Chicago day (see `ComedClient.day_ahead`). A day
+    the feed answers with no prices is a `PriceFeedEmpty`: the CSV is written only when every
+    day is there, so a day-ahead file never silently misses a day.
+    """
+    first, last = date.fromisoformat(options.start_day), date.fromisoformat(options.end_day)
+    if last < first:
+        raise ValueError(f"--end {last} is before --start {first}")
+    client = options.client or ComedClient(
+        base_url=options.base_url, read_timeout_s=options.read_timeout_s
+    )
+    client.day_ahead_url = options.day_ahead_url or day_ahead_url_beside(options.base_url)
+    days = [first + timedelta(days=k) for k in range((last - first).days + 1)]
+    rows: list[HourlyPrice] = []
+    for day in tqdm(days, desc="day-ahead fetch", unit="day", disable=not options.progress):
+        prices = client.day_ahead(day, tomorrow=False)
+        if not prices:
+            raise PriceFeedEmpty("ComEd returned no day-ahead prices", day.isoformat())
+        rows.extend(prices)
+    series = HourlyPriceSeries.from_points(rows, name=f"comed_day_ahead_{first:%Y%m%d}")
+    out = options.out_dir / f"comed_day_ahead_hourly_{first:%Y%m%d}_{last:%Y%m%d}.csv"
+    save_price_file(out, series)
+    return out

@@ -21,7 +21,7 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from controller.core.comed_feed import COMED_API_URL
+from controller.core.comed_feed import COMED_API_URL, DAY_AHEAD_FEED_URL, day_ahead_url_beside
 from controller.errors import RtpBatteryError
 
 CONFIG_ENV = "RTP_BATTERY_CONFIG"
@@ -70,6 +70,16 @@ class ComedSettings(_Section):
     """ComEd Hourly Pricing API (or the simulator's compatible API)."""
 
     base_url: str = Field(COMED_API_URL, description="API base URL")
+    day_ahead_url: str | None = Field(
+        None,
+        description="day-ahead feed, for profiles that observe it; default: base_url with "
+        f"/api replaced by /rrtp/ServletFeed ({DAY_AHEAD_FEED_URL})",
+    )
+
+    def resolved_day_ahead_url(self) -> str:
+        """The day-ahead feed URL: set, or beside the 5-minute API (ComEd or the replay)."""
+        return self.day_ahead_url or day_ahead_url_beside(self.base_url)
+
     connect_timeout_s: float = Field(5.0, gt=0, le=120, description="TCP connect timeout")
     read_timeout_s: float = Field(20.0, gt=0, le=300, description="read timeout per request")
     max_attempts: int = Field(3, ge=1, le=10, description="attempts per request (5xx, timeouts)")
@@ -86,7 +96,17 @@ class PolicySettings(_Section):
     """Which trained model decides."""
 
     model_dir: Path = Field(Path("models/default"), description="model bundle directory")
-    profile: str = Field("paper", description="MDP profile the bundle must match")
+    profile: str | None = Field(
+        None, description="MDP profile the bundle must match (default: the bundle's own)"
+    )
+
+    def resolved_profile(self) -> str:
+        """The profile to serve: the configured one, or the one the bundle was trained for."""
+        if self.profile:
+            return self.profile
+        from controller.model_bundle import read_manifest
+
+        return read_manifest(self.model_dir).profile
 
 
 class GuardrailSettings(_Section):

@@ -84,9 +84,10 @@ def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: in
     )
 
 
-def train_agent(run: AgentRun, out: Path) -> Manifest:
+def train_agent(run: AgentRun, out: Path, progress: bool = False) -> Manifest:
     """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`."""
     import torch
+    from tqdm import tqdm
 
     torch.set_num_threads(1)
     started = time.monotonic()
@@ -96,9 +97,17 @@ def train_agent(run: AgentRun, out: Path) -> Manifest:
     train_table = build_table(run.train, builder)
     validation_table = build_table(run.validation, builder)
     model = new_model(profile, BatteryEnv(run.train, profile), settings, run.seed)
-    best_flat, curve = train_dqn(
-        model, train_table, validation_table, settings, run.steps, run.eval_every, run.seed
-    )
+    with tqdm(total=run.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
+        best_flat, curve = train_dqn(
+            model,
+            train_table,
+            validation_table,
+            settings,
+            run.steps,
+            run.eval_every,
+            run.seed,
+            on_step=lambda step: bar.update(1000) if step % 1000 == 0 else None,
+        )
     mlp = NumpyMlp.from_torch(model.q_net)
     mlp.store_torch(model.q_net, best_flat)
     mlp.store_torch(model.q_net_target, best_flat)

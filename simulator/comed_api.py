@@ -3,29 +3,38 @@
 `GET /api?type=5minutefeed[&datestart=YYYYMMDDhhmm&dateend=YYYYMMDDhhmm][&format=json|text]`
 and `?type=currenthouraverage`: string fields, newest first, `Content-Type: text/html`. Only
 prints stamped at or before `now_utc()` are revealed, so the replay can play a historic year
-without leaking the future. A fault hook lets tests make it misbehave on demand (5xx, HTML,
-truncated JSON, delays); an unknown `type` answers 200 with ComEd's plain-text banner.
+without leaking the future. With a day-ahead series, `GET /rrtp/ServletFeed?type=daynexttoday
+&date=YYYYMMDD` (that Chicago day) and `type=daynexttomorrow&date=YYYYMMDD` (the day after)
+answer ComEd's JavaScript-like text, and only from 16:30 Chicago time the day before the
+priced day on; earlier they answer `[]`, as ComEd does. A fault hook lets tests make it
+misbehave on demand (5xx, HTML, truncated JSON, delays); an unknown `type` answers 200 with
+ComEd's plain-text banner.
 """
 
 from __future__ import annotations
 
 import bisect
 import json
+import math
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, date, datetime, timedelta
+from datetime import time as dt_time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 from zoneinfo import ZoneInfo
 
 from controller.core.comed_feed import PricePoint, merge_points, parse_feed_body
+from controller.core.prices import HourlyPriceSeries
 
 CHICAGO = ZoneInfo("America/Chicago")
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
 DAY_MS = 24 * 3600 * 1000
+PUBLISHED_AT_LOCAL = dt_time(16, 30)
+"""ComEd publishes tomorrow's day-ahead prices at about 16:30 Chicago time (FACTS.md)."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +47,30 @@ class Fault:
 
 
 FaultHook = Callable[[dict[str, str]], Fault | None]
+
+
+def format_day_ahead_body(day_ahead: HourlyPriceSeries, day: date) -> str:
+    """ComEd's day-ahead text for one Chicago day: one entry per wall-clock hour, month 0-based.
+
+    The 25-hour day has 24 entries (the repeated 01:00 hour once, its first occurrence); the
+    23-hour day has 23. Hours missing from the series are left out.
+    """
+    start = int(datetime.combine(day, dt_time(0), CHICAGO).timestamp())
+    end = int(datetime.combine(day + timedelta(days=1), dt_time(0), CHICAGO).timestamp())
+    entries: dict[int, float] = {}
+    for hour_utc in range(start, end, 3600):
+        local = datetime.fromtimestamp(hour_utc, UTC).astimezone(CHICAGO)
+        offset = (hour_utc - day_ahead.start_utc) // 3600
+        if local.hour in entries or not 0 <= offset < len(day_ahead):
+            continue
+        price = float(day_ahead.prices_cents_per_kwh[offset])
+        if math.isfinite(price):
+            entries[local.hour] = price
+    rows = [
+        f"[Date.UTC({day.year},{day.month - 1},{day.day},{hour},0,0), {price}]"
+        for hour, price in entries.items()
+    ]
+    return "[" + ", ".join(rows) + "]"
 
 
 def load_text_recording(path: Path) -> list[PricePoint]:
@@ -63,7 +96,9 @@ class ComedApiServer:
         fault: FaultHook | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
+        day_ahead: HourlyPriceSeries | None = None,
     ) -> None:
+        self.day_ahead = day_ahead
         self._millis = [p.millis_utc for p in sorted(points)]
         self._prices = [p.price_cents_per_kwh for p in sorted(points)]
         self.now_utc = now_utc
@@ -78,6 +113,24 @@ class ComedApiServer:
         host, port = self._httpd.server_address[:2]
         return f"http://{host!s}:{port}/api"
 
+    @property
+    def day_ahead_url(self) -> str:
+        """URL of the day-ahead feed (ComEd's `rrtp/ServletFeed`)."""
+        host, port = self._httpd.server_address[:2]
+        return f"http://{host!s}:{port}/rrtp/ServletFeed"
+
+    def _day_ahead_body(self, params: dict[str, str], now_utc: float) -> str:
+        try:
+            day = datetime.strptime(params.get("date", ""), "%Y%m%d").date()
+        except ValueError:
+            return "[]"
+        if params["type"] == "daynexttomorrow":
+            day += timedelta(days=1)
+        published = datetime.combine(day - timedelta(days=1), PUBLISHED_AT_LOCAL, CHICAGO)
+        if self.day_ahead is None or now_utc < published.timestamp():
+            return "[]"
+        return format_day_ahead_body(self.day_ahead, day)
+
     def _window(self, lo_ms: int, hi_ms: int) -> list[tuple[int, float]]:
         lo = bisect.bisect_left(self._millis, lo_ms)
         hi = bisect.bisect_right(self._millis, hi_ms)
@@ -87,6 +140,8 @@ class ComedApiServer:
         """Status and body for a query at `now_utc` (default: the server's clock)."""
         now_ms = int((self.now_utc() if now_utc is None else now_utc) * 1000)
         kind = params.get("type", "")
+        if kind in ("daynexttoday", "daynexttomorrow"):
+            return 200, self._day_ahead_body(params, now_ms / 1000)
         if kind == "5minutefeed":
             if "datestart" in params and "dateend" in params:
                 try:

@@ -6,8 +6,10 @@ the replay (ComEd-compatible API + simulated clock + battery) and the real contr
 summary next to the baselines and the offline evaluation of the same model, and writes a PNG.
 
 Prices: `comed:last-30d` (default) downloads the last days from ComEd through the real client
-and cache; when ComEd is unreachable it says so and falls back to the seeded synthetic series
-(`synthetic`, see synthetic.py); or a price CSV.
+and cache, with ComEd's day-ahead prices of the same days (the bundled model observes them);
+when ComEd is unreachable it says so and falls back to the seeded synthetic series and its
+day-ahead twin (`synthetic`, see synthetic.py); or a price CSV (its own day-ahead prices, as
+for a day-ahead-priced series, unless `--day-ahead` gives a file).
 """
 
 from __future__ import annotations
@@ -29,12 +31,17 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
 from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
-from controller.price_archive import CHICAGO, FetchOptions, fetch_to_csv
+from controller.price_archive import (
+    CHICAGO,
+    FetchOptions,
+    fetch_day_ahead_to_csv,
+    fetch_to_csv,
+)
 from controller.price_files import load_price_file, save_price_file
 from controller.settings import load_settings
 from controller.shared_data import REPO_ROOT
 from simulator.replay import Replay, ReplayResult, replay_config, wait_for_controller
-from simulator.synthetic import synthetic_series
+from simulator.synthetic import synthetic_day_ahead, synthetic_series
 
 log = logging.getLogger(__name__)
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
@@ -54,6 +61,16 @@ class DemoOptions:
     comed_base_url: str = COMED_API_URL
     seed: int = 0
     progress: bool = True
+    day_ahead: str | None = None
+
+
+@dataclass(frozen=True)
+class DemoPrices:
+    """The series to replay, its day-ahead prices, and where they came from."""
+
+    series: HourlyPriceSeries
+    day_ahead: HourlyPriceSeries
+    source: str
 
 
 def _cache_dir() -> Path:
@@ -61,29 +78,30 @@ def _cache_dir() -> Path:
     return Path(base) / "rtp-battery" / "comed"
 
 
-def resolve_prices(options: DemoOptions, work: Path) -> tuple[HourlyPriceSeries, str]:
-    """The series to replay (history + days) and a sentence saying where it came from."""
+def resolve_prices(options: DemoOptions, work: Path) -> DemoPrices:
+    """The series to replay (history + days), its day-ahead prices, and their source."""
     hours = HISTORY_HOURS + options.days * 24
     if options.prices.startswith("comed:"):
         today = datetime.now(CHICAGO).date()
         first = today - timedelta(days=options.days + 3)
+        fetch = FetchOptions(
+            start_day=first.isoformat(),
+            end_day=(today - timedelta(days=1)).isoformat(),
+            out_dir=work,
+            base_url=options.comed_base_url,
+            cache_dir=_cache_dir(),
+            read_timeout_s=10,
+            progress=options.progress,
+        )
         try:
-            path = fetch_to_csv(
-                FetchOptions(
-                    start_day=first.isoformat(),
-                    end_day=(today - timedelta(days=1)).isoformat(),
-                    out_dir=work,
-                    base_url=options.comed_base_url,
-                    cache_dir=_cache_dir(),
-                    read_timeout_s=10,
-                    progress=options.progress,
-                )
-            )
+            path = fetch_to_csv(fetch)
             series = load_price_file(path)
             if series.gaps():
                 raise PriceFeedError(f"{len(series.gaps())} gap(s) in the downloaded prices")
-            return (
+            day_ahead = load_price_file(fetch_day_ahead_to_csv(fetch))
+            return DemoPrices(
                 series.slice_utc(series.end_utc - hours * 3600, None),
+                day_ahead,
                 f"ComEd real-time prices, {first} to {today - timedelta(days=1)}",
             )
         except PriceFeedError as error:
@@ -97,12 +115,15 @@ def resolve_prices(options: DemoOptions, work: Path) -> tuple[HourlyPriceSeries,
             int(datetime.combine(date(2025, 6, 1), datetime.min.time(), tzinfo=CHICAGO).timestamp())
             - HISTORY_HOURS * 3600
         )
-        return (
+        return DemoPrices(
             synthetic_series(start, hours, seed=options.seed),
+            synthetic_day_ahead(start, hours),
             f"synthetic ComEd-like prices (seed {options.seed})",
         )
     series = load_price_file(options.prices)
-    return series.slice_utc(None, series.hour_start_utc(min(len(series), hours))), options.prices
+    series = series.slice_utc(None, series.hour_start_utc(min(len(series), hours)))
+    day_ahead = load_price_file(options.day_ahead) if options.day_ahead else series
+    return DemoPrices(series, day_ahead, options.prices)
 
 
 def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
@@ -117,19 +138,23 @@ def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
     return "127.0.0.1", port, EmbeddedBroker(port).start()
 
 
-def _baselines(series: HourlyPriceSeries, profile_name: str) -> dict[str, float]:
+def _baselines(prices: DemoPrices, profile_name: str) -> dict[str, float]:
     profile = get_profile(profile_name)
+    found = all_baselines(profile.battery, prices.series, prices.day_ahead)
     return {
-        name: rollout(series, profile.battery, decide, first_index=HISTORY_HOURS).profit_usd
-        for name, decide in all_baselines(profile.battery).items()
+        name: rollout(prices.series, profile.battery, decide, HISTORY_HOURS).profit_usd
+        for name, decide in found.items()
     }
 
 
-def _offline_profit(series_path: Path, model_dir: Path, profile_name: str) -> float:
+def _offline_profit(
+    series_path: Path, day_ahead_path: Path, model_dir: Path, profile_name: str
+) -> float:
     from simulator.evaluate import evaluate, load_models
 
     profile = get_profile(profile_name)
-    report = evaluate([series_path], load_models([model_dir], profile), profile)
+    models = load_models([model_dir], profile)
+    report = evaluate([series_path], models, profile, [day_ahead_path])
     return next(e.profit_usd for e in report.series[0].entries if e.kind == "model")
 
 
@@ -139,9 +164,12 @@ def run_demo(options: DemoOptions) -> ReplayResult:
 
     with tempfile.TemporaryDirectory(prefix="rtp-battery-demo-") as scratch:
         work = Path(scratch)
-        series, source = resolve_prices(options, work)
+        prices = resolve_prices(options, work)
+        series, source = prices.series, prices.source
         series_path = work / "replay_prices.csv"
         save_price_file(series_path, series)
+        day_ahead_path = work / "replay_day_ahead.csv"
+        save_price_file(day_ahead_path, prices.day_ahead)
         host, port, embedded = _broker_address(options)
         from simulator.embedded_broker import free_port
 
@@ -157,7 +185,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
             metrics={"enabled": False},
             log_level="WARNING",
         )
-        profile = get_profile(settings.policy.profile)
+        profile = get_profile(settings.policy.resolved_profile())
         replay = Replay(
             replay_config(
                 settings,
@@ -168,6 +196,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
                 summary_path=options.summary,
                 http_port=api_port,
                 progress=options.progress,
+                day_ahead=prices.day_ahead,
             )
         )
         stop = threading.Event()
@@ -186,8 +215,8 @@ def run_demo(options: DemoOptions) -> ReplayResult:
             replay.stop()
             if embedded is not None:
                 embedded.stop()  # type: ignore[attr-defined]
-        offline_usd = _offline_profit(series_path, options.model_dir, profile.name)
-        baselines = _baselines(series, profile.name)
+        offline_usd = _offline_profit(series_path, day_ahead_path, options.model_dir, profile.name)
+        baselines = _baselines(prices, profile.name)
         _print_summary(result, source, baselines, offline_usd, time.monotonic() - started)
         plots.replay_plot(series, result.ledger_rows, options.plot, title=f"Demo replay: {source}")
         print(

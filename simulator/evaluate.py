@@ -17,12 +17,16 @@ from typing import Any
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.core.accounting import RolloutResult, rollout
 from controller.core.baselines import all_baselines
+from controller.core.market import Market, Period
 from controller.core.optimum import OptimumResult, perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import load_price_file, price_file_sha256
 from simulator.policy_rollout import evaluate_policy
+
+SAME_SERIES = "same"
+"""`--day-ahead same`: the traded series is itself day-ahead-priced."""
 
 
 @dataclass
@@ -108,14 +112,48 @@ def load_models(model_dirs: Sequence[Path], profile: Profile) -> list[LoadedMode
     return models
 
 
+def _day_ahead_for(
+    series: HourlyPriceSeries, path: Path | None, first: int
+) -> HourlyPriceSeries | None:
+    """The day-ahead series for a traded series; it must cover every evaluated hour."""
+    if path is None:
+        return None
+    day_ahead = series if str(path) == SAME_SERIES else load_price_file(path)
+    if day_ahead.start_utc > series.hour_start_utc(first) or day_ahead.end_utc < series.end_utc:
+        raise ValueError(
+            f"day-ahead prices {path} ({format_iso_utc(day_ahead.start_utc)} … "
+            f"{format_iso_utc(day_ahead.end_utc)}) do not cover the evaluated hours of "
+            f"{series.name} ({format_iso_utc(series.hour_start_utc(first))} … "
+            f"{format_iso_utc(series.end_utc)}); cut the series to the day-ahead range"
+        )
+    return day_ahead
+
+
 def evaluate(
-    series_paths: Sequence[Path], models: Sequence[LoadedModel], profile: Profile
+    series_paths: Sequence[Path],
+    models: Sequence[LoadedModel],
+    profile: Profile,
+    day_ahead_paths: Sequence[Path | None] | None = None,
 ) -> Evaluation:
-    """Evaluate everything on everything."""
+    """Evaluate everything on everything.
+
+    `day_ahead_paths` (one per series; `same` = the series is its own day-ahead price) feeds
+    the day-ahead MPC baseline and the profiles that observe day-ahead prices.
+    """
     report = Evaluation(profile=profile.name, series=[])
     first = profile.observation.n_prices
-    for path in series_paths:
+    day_ahead_paths = day_ahead_paths or [None] * len(series_paths)
+    if len(day_ahead_paths) != len(series_paths):
+        raise ValueError("give one day-ahead file (or 'same') per price series")
+    for path, day_ahead_path in zip(series_paths, day_ahead_paths, strict=True):
         series = load_price_file(path)
+        day_ahead = _day_ahead_for(series, day_ahead_path, first)
+        if profile.observation.needs_day_ahead and day_ahead is None:
+            raise ValueError(
+                f"profile {profile.name!r} observes day-ahead prices: give --day-ahead for "
+                f"{path} ('same' for a day-ahead-priced series)"
+            )
+        market = Market(series, day_ahead, series.name)
         sha = price_file_sha256(path)
         optimum = perfect_foresight(series, profile.battery, first)
         entry_report = SeriesReport(
@@ -129,7 +167,7 @@ def evaluate(
         )
         report.optima[series.name] = optimum
         report.loaded[series.name] = series
-        for name, decide in all_baselines(profile.battery).items():
+        for name, decide in all_baselines(profile.battery, series, day_ahead).items():
             result = rollout(series, profile.battery, decide, first_index=first)
             report.rollouts[(series.name, name)] = result
             entry_report.entries.append(
@@ -137,7 +175,8 @@ def evaluate(
                     name, "baseline", result.profit_usd, _pct(result.profit_usd, optimum.value_usd)
                 )
             )
-        model_results = {m.name: evaluate_policy(m.policy, series, profile) for m in models}
+        period = Period(market, first, len(series))
+        model_results = {m.name: evaluate_policy(m.policy, period, profile) for m in models}
         native = next((m for m in models if m.training_sha256 == sha), None)
         native_usd = model_results[native.name].profit_usd if native else None
         for model in models:

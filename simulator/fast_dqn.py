@@ -83,19 +83,16 @@ class _Replay:
 
     def add(self, *values: float) -> None:
         slot = self.count % self.size
-        for column, value in zip(
-            (
-                self.hour,
-                self.state,
-                self.action,
-                self.reward,
-                self.next_hour,
-                self.next_state,
-                self.discount,
-            ),
-            values,
-            strict=True,
-        ):
+        columns: tuple[NDArray[Any], ...] = (
+            self.hour,
+            self.state,
+            self.action,
+            self.reward,
+            self.next_hour,
+            self.next_state,
+            self.discount,
+        )
+        for column, value in zip(columns, values, strict=True):
             column[slot] = value
         self.count += 1
 

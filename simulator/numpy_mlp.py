@@ -46,7 +46,7 @@ class NumpyMlp:
 
         linears = [m for m in q_net.q_net if isinstance(m, torch.nn.Linear)]
         hint = hasattr(q_net, "hint_weight")
-        mlp = cls([tuple(m.weight.shape) for m in linears], hint)
+        mlp = cls([(int(m.weight.shape[0]), int(m.weight.shape[1])) for m in linears], hint)
         mlp.load_torch(q_net)
         return mlp
 

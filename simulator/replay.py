@@ -103,6 +103,8 @@ class ReplayConfig:
     client_id: str = "rtp-battery-replay"
     faults: FaultSchedule | None = None
     """Price-feed faults to serve (process faults are the fault harness's job)."""
+    day_ahead: HourlyPriceSeries | None = None
+    """Day-ahead prices to serve on `rrtp/ServletFeed` (needed by day-ahead profiles)."""
 
 
 def replay_config(
@@ -116,7 +118,7 @@ def replay_config(
     """A replay on the controller's own settings (same broker, credentials, site, profile)."""
     return ReplayConfig(
         series=series,
-        profile=get_profile(settings.policy.profile),
+        profile=get_profile(settings.policy.resolved_profile()),
         mqtt=settings.mqtt,
         topic_prefix=settings.topic_prefix,
         first_index=first_index,
@@ -183,7 +185,14 @@ class Replay:
             now_utc=lambda: self.sim_now_utc,
             host=config.http_host,
             port=config.http_port,
+            day_ahead=config.day_ahead,
         )
+        if config.profile.observation.needs_day_ahead and config.day_ahead is None:
+            raise ValueError(
+                f"profile {config.profile.name!r} observes day-ahead prices: give the replay "
+                "the day-ahead series (--day-ahead FILE; for a day-ahead-priced series, the "
+                "same file as --prices)"
+            )
         if config.faults is not None:
             self.api.fault = self._fault_hook(config.faults)
         self.device = BatteryDevice(config.profile.battery, config.state_dir)

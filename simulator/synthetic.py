@@ -12,6 +12,9 @@ Price in ¢/kWh at hour t (America/Chicago local hour-of-day h, day-of-week d):
   `spike_median_cents` = 12 ¢) decaying by half each hour; night hours dip below zero with
   probability `negative_probability` = 0.01 (down to −3 ¢), as real-time prices do.
 
+Its day-ahead twin (`synthetic_day_ahead`) is the expected part, `base × daily(h) × weekly(d)`:
+what a day-ahead market would clear without the noise and spikes only real time reveals.
+
 Same seed → same series. It is for demos and tests, not for judging policies.
 """
 
@@ -49,6 +52,21 @@ def _daily(hour: int) -> float:
     return 1.0 + evening + morning + trough
 
 
+def _shape(hour_start_utc: int, params: SyntheticParams) -> float:
+    local = datetime.fromtimestamp(hour_start_utc, UTC).astimezone(CHICAGO)
+    weekly = 0.85 if local.weekday() >= 5 else 1.0
+    return params.base_cents_per_kwh * _daily(local.hour) * weekly
+
+
+def synthetic_day_ahead(
+    start_utc: int, n_hours: int, params: SyntheticParams = SyntheticParams()
+) -> HourlyPriceSeries:
+    """The day-ahead twin of `synthetic_series` over the same hours (no randomness)."""
+    start = floor_hour(start_utc)
+    prices = [round(_shape(start + t * HOUR_S, params), 4) for t in range(n_hours)]
+    return HourlyPriceSeries(start, prices, name="synthetic_day_ahead")
+
+
 def synthetic_series(
     start_utc: int, n_hours: int, seed: int = 0, params: SyntheticParams = SyntheticParams()
 ) -> HourlyPriceSeries:
@@ -59,12 +77,11 @@ def synthetic_series(
     noise = spike = 0.0
     for t in range(n_hours):
         local = datetime.fromtimestamp(start + t * HOUR_S, UTC).astimezone(CHICAGO)
-        weekly = 0.85 if local.weekday() >= 5 else 1.0
         noise = params.ar_coefficient * noise + rng.normal(0, params.noise_cents)
         spike *= 0.5
         if rng.random() < params.spike_probability:
             spike += params.spike_median_cents * math.exp(rng.normal(0, 0.6))
-        price = params.base_cents_per_kwh * _daily(local.hour) * weekly + noise + spike
+        price = _shape(start + t * HOUR_S, params) + noise + spike
         if local.hour < 6 and rng.random() < params.negative_probability:
             price = -3.0 * rng.random()
         prices[t] = round(price, 4)

@@ -48,6 +48,12 @@ def comed_rt_2024_csv(comed_dir: Path) -> Path:
 
 
 @pytest.fixture
+def comed_da_2024_csv(comed_dir: Path) -> Path:
+    """PJM day-ahead prices at the COMED zone, Jun–Jul 2024 (the real-time file's twin)."""
+    return _require(comed_dir / "pjm_comed_dayahead_hourly_2024_jun_jul.csv")
+
+
+@pytest.fixture
 def comed_raw_2024(comed_dir: Path) -> Path:
     """The raw 5-minute feed recording behind the 2024 hourly file."""
     return _require(comed_dir / "raw" / "comed_5minute_2024_may_jul.txt")

@@ -12,12 +12,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime
+from datetime import date, datetime, timedelta
 
 import requests
 
 import controller
-from controller.core.comed_feed import COMED_API_URL, PricePoint, parse_feed_body
+from controller.core.comed_feed import (
+    COMED_API_URL,
+    DAY_AHEAD_FEED_URL,
+    PricePoint,
+    parse_day_ahead_body,
+    parse_feed_body,
+)
+from controller.core.prices import HourlyPrice
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
 
 DEFAULT_BASE_URL = COMED_API_URL
@@ -37,6 +44,7 @@ class ComedClient:
     """Blocking client; one instance per base URL."""
 
     base_url: str = DEFAULT_BASE_URL
+    day_ahead_url: str = DAY_AHEAD_FEED_URL
     connect_timeout_s: float = 5.0
     read_timeout_s: float = 30.0
     max_attempts: int = 3
@@ -44,14 +52,14 @@ class ComedClient:
     sleep: Callable[[float], None] = time.sleep
     session: requests.Session = field(default_factory=requests.Session)
 
-    def _get(self, params: dict[str, str], label: str) -> str:
+    def _get(self, params: dict[str, str], label: str, url: str | None = None) -> str:
         problem = ""
         for attempt in range(self.max_attempts):
             if attempt:
                 self.sleep(self.backoff_s * 2 ** (attempt - 1))
             try:
                 response = self.session.get(
-                    self.base_url,
+                    url or self.base_url,
                     params=params,
                     headers={"User-Agent": USER_AGENT},
                     timeout=(self.connect_timeout_s, self.read_timeout_s),
@@ -105,3 +113,20 @@ class ComedClient:
         if not points:
             raise PriceFeedEmpty("ComEd API returned no prices for the last 24 h", "latest 24 h")
         return points
+
+    def day_ahead(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
+        """Day-ahead hourly prices of today (or tomorrow), Chicago calendar days.
+
+        `type=daynexttoday&date=<today>` and `type=daynexttomorrow&date=<today>`. An empty list
+        means "not published yet" (tomorrow's appear ≈ 16:30 Chicago time); the caller decides
+        whether that is a fault. A malformed body is `PriceFeedMalformed`.
+        """
+        kind = "daynexttomorrow" if tomorrow else "daynexttoday"
+        day = today_local + timedelta(days=1) if tomorrow else today_local
+        label = f"day-ahead {day.isoformat()} America/Chicago"
+        params = {"type": kind, "date": today_local.strftime("%Y%m%d")}
+        body = self._get(params, label, self.day_ahead_url)
+        try:
+            return parse_day_ahead_body(body, day)
+        except PriceFeedMalformed as error:
+            raise PriceFeedMalformed(str(error), label) from None

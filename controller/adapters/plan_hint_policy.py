@@ -41,9 +41,10 @@ class PlanHintQNetwork(QNetwork):
         nn.init.zeros_(output.weight)
         nn.init.zeros_(output.bias)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor | dict[str, torch.Tensor]) -> torch.Tensor:
         """Hint-weighted planner values plus the MLP's correction."""
-        out = self.q_net(self.extract_features(obs, self.features_extractor))
+        assert isinstance(obs, torch.Tensor)  # a Box observation, never a Dict
+        out: torch.Tensor = self.q_net(self.extract_features(obs, self.features_extractor))
         value, advantage = out[:, :1], out[:, 1:]
         centred = advantage - advantage.mean(dim=1, keepdim=True)
         return value + centred + self.hint_weight * obs[:, -HINT_SIZE:]

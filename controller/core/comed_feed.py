@@ -164,6 +164,13 @@ def _mean(values: list[float]) -> float:
 
 
 DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
+
+
+def day_ahead_url_beside(base_url: str) -> str:
+    """The day-ahead feed next to a 5-minute API base URL (ComEd's, or the replay's)."""
+    return base_url.rstrip("/").removesuffix("/api") + "/rrtp/ServletFeed"
+
+
 _DATE_UTC = re.compile(
     r"\[\s*Date\.UTC\(\s*(\d{4})\s*,\s*(\d{1,2})\s*,\s*(\d{1,2})\s*,\s*(\d{1,2})\s*,"
     r"\s*(\d{1,2})\s*,\s*(\d{1,2})\s*\)\s*,\s*(-?\d+(?:\.\d+)?(?:[eE]-?\d+)?)\s*\]"

@@ -18,10 +18,11 @@ from controller.core.actions import Action
 from controller.core.guardrails import (
     REASON_POLICY,
     REASON_POLICY_ERROR,
+    REASON_STALE_DAY_AHEAD,
     GuardrailLimits,
     check_inputs,
 )
-from controller.core.observation import ObservationSpec, build_observation
+from controller.core.observation import ObservationBuilder
 from controller.core.timestamps import HOUR_S, format_iso_utc
 
 
@@ -72,12 +73,17 @@ def decide(
     newest_print_utc: float | None,
     charge_kwh: float | None,
     battery_as_of_utc: float | None,
-    observation: ObservationSpec,
+    observation: ObservationBuilder,
     policy: PolicyFn,
     model_id: str,
     limits: GuardrailLimits,
+    day_ahead_cents_per_kwh: NDArray[np.float64] | None = None,
 ) -> Decision:
-    """Guardrails first; the policy only sees a complete, fresh window and a known charge."""
+    """Guardrails first; the policy only sees a complete, fresh window and a known charge.
+
+    A policy that observes day-ahead prices also needs the decided hour's day-ahead price
+    (published the afternoon before); without it the decision is idle, `stale_day_ahead`.
+    """
     verdict = check_inputs(
         window_cents_per_kwh,
         newest_print_utc,
@@ -103,9 +109,17 @@ def decide(
     if verdict.reason is not None:
         return result(Action.IDLE, verdict.reason, None, verdict.detail)
     assert charge_kwh is not None
+    if observation.spec.needs_day_ahead and (
+        day_ahead_cents_per_kwh is None
+        or len(day_ahead_cents_per_kwh) == 0
+        or not np.isfinite(day_ahead_cents_per_kwh[0])
+    ):
+        detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
+        return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, detail)
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
     try:
-        answer = policy(build_observation(observation, prices, charge_kwh, hour_start_utc))
+        obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
+        answer = policy(obs)
     except Exception as error:  # a broken model must not stop the hourly loop
         return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
     return result(answer.action, REASON_POLICY, answer.q_values, "")

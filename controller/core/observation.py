@@ -156,7 +156,7 @@ class ObservationBuilder:
             hour_start_utc,
             day_ahead_cents_per_kwh,
         )
-        return rows[0]
+        return np.asarray(rows[0], dtype=np.float32)
 
     def build_levels(
         self,
@@ -252,7 +252,7 @@ class ObservationBuilder:
         states = np.abs(levels[None, :] - np.asarray(charges_kwh)[:, None]).argmin(axis=1)
         relative = q[states] - q[states].max(axis=1, keepdims=True)
         unit = scale * self.battery.max_energy_per_hour_kwh
-        return np.clip(relative / unit, -SCALED_LIMIT, 0.0)
+        return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0), dtype=np.float64)
 
 
 def build_observation(

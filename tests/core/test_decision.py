@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from controller.core.actions import Action
+from controller.core.battery import PAPER_BATTERY
 from controller.core.decision import PolicyDecision, decide, decision_id
 from controller.core.guardrails import GuardrailLimits
-from controller.core.observation import PAPER_OBSERVATION
+from controller.core.observation import PAPER_OBSERVATION, ObservationBuilder
 
 HOUR = 1_748_797_200  # 2025-06-01T17:00:00Z
 NOW = HOUR + 120
@@ -30,7 +31,7 @@ def _decide(window=WINDOW, newest=NOW - 120, charge=5.0, as_of=NOW - 60, policy=
         newest_print_utc=newest,
         charge_kwh=charge,
         battery_as_of_utc=as_of,
-        observation=PAPER_OBSERVATION,
+        observation=ObservationBuilder(PAPER_OBSERVATION, PAPER_BATTERY),
         policy=policy or charge_policy,
         model_id="m@1",
         limits=GuardrailLimits(),

@@ -164,7 +164,8 @@ def test_corrupted_zips_are_bundle_errors(
     zip_path = work / "b" / "policy.zip"
     data = bytearray(zip_path.read_bytes())
     offset %= len(data)
-    data[offset : offset + len(junk)] = junk
+    for k, byte in enumerate(junk[: len(data) - offset]):
+        data[offset + k] ^= byte or 0xFF  # every touched byte really changes
     zip_path.write_bytes(bytes(data))
     with pytest.raises(ModelBundleError, match="sha256"):
         Sb3DqnPolicy.load(work / "b", PROFILES["paper"])

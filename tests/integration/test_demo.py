@@ -46,11 +46,13 @@ def test_demo_downloads_recent_comed_prices_when_reachable(tmp_path: Path) -> No
 
     from simulator.comed_api import ComedApiServer
     from simulator.replay import prints_for_hours
-    from simulator.synthetic import synthetic_series
+    from simulator.synthetic import synthetic_day_ahead, synthetic_series
 
     start = int(time.time()) - 40 * 86_400
     recent = synthetic_series(start, 40 * 24 + 1, seed=9)
-    with ComedApiServer(prints_for_hours(recent)) as server:  # a ComEd stand-in, real "now"
+    day_ahead = synthetic_day_ahead(start, 42 * 24)
+    # a ComEd stand-in with real "now": 5-minute prints and the day-ahead feed
+    with ComedApiServer(prints_for_hours(recent), day_ahead=day_ahead) as server:
         result = subprocess.run(
             [
                 sys.executable,

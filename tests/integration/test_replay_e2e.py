@@ -3,7 +3,10 @@
 30 days of real ComEd prices replayed through the real controller process (clock = "mqtt")
 and the real replay process, over a real mosquitto and real HTTP, with the bundled SB3 model,
 make exactly the hour-by-hour actions and the profit (to the cent) of `rtp-battery evaluate`
-on the same hours.
+on the same hours. The bundled model observes day-ahead prices, so the replay also serves
+ComEd's day-ahead feed (published 16:30 the day before) and the controller fetches, stores and
+masks it live; the offline side builds the same observations from the CSV. A paper-profile
+bundle (history only) is replayed too, so both observation paths are proven.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.core.profiles import PROFILES
+from controller.core.profiles import get_profile
+from controller.model_bundle import read_manifest
 from controller.price_files import load_price_file, save_price_file
 from controller.shared_data import REPO_ROOT
 from simulator import evaluate as ev
@@ -23,6 +27,7 @@ from tests.conftest import Broker, free_port, run_cli
 
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 DAYS = 30
+HISTORY_HOURS = 48
 
 
 def _controller_config(tmp_path: Path, broker: Broker, api_port: int, model: Path) -> Path:
@@ -36,24 +41,18 @@ def _controller_config(tmp_path: Path, broker: Broker, api_port: int, model: Pat
     return path
 
 
-def test_replayed_month_matches_offline_evaluation_hour_by_hour(
-    tmp_path: Path, mosquitto: Broker, comed_rt_2024_csv: Path
-) -> None:
-    if not (DEFAULT_MODEL / "manifest.json").is_file():
-        pytest.fail(f"the bundled model {DEFAULT_MODEL} is missing")
-    series = load_price_file(comed_rt_2024_csv)
-    month = series.slice_utc(series.start_utc, series.hour_start_utc(48 + DAYS * 24))
-    prices = tmp_path / "month.csv"
-    save_price_file(prices, month)
+def _replay(tmp_path: Path, broker: Broker, model: Path, prices: Path, day_ahead: Path | None):
     api_port = free_port()
-    config = _controller_config(tmp_path, mosquitto, api_port, DEFAULT_MODEL)
+    config = _controller_config(tmp_path, broker, api_port, model)
     controller = run_cli("controller", "run", "--config", str(config))
+    extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
     try:
         replay = run_cli(
             "simulator",
             "replay",
             "--prices",
             str(prices),
+            *extra,
             "--config",
             str(config),
             "--summary",
@@ -72,17 +71,60 @@ def test_replayed_month_matches_offline_evaluation_hour_by_hour(
     assert controller.returncode == 0, controller_err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
-    assert (summary["hours"], summary["missed_hours"]) == (DAYS * 24, 0)
+    return summary
+
+
+def _assert_live_equals_offline(
+    summary: dict, model: Path, prices: Path, day_ahead: Path | None, hours: int
+) -> None:
+    assert (summary["hours"], summary["missed_hours"]) == (hours, 0)
     with open(summary["ledger"], newline="") as handle:
         ledger = list(csv.DictReader(handle))
     assert {row["reason"] for row in ledger} == {"policy"}
-
-    profile = PROFILES["paper"]
-    report = ev.evaluate([prices], ev.load_models([DEFAULT_MODEL], profile), profile)
-    offline = report.rollouts[(report.series[0].name, "default")]
+    profile = get_profile(read_manifest(model).profile)
+    report = ev.evaluate(
+        [prices], ev.load_models([model], profile), profile, [day_ahead] if day_ahead else None
+    )
+    offline = report.rollouts[(report.series[0].name, read_manifest(model).name)]
     assert [row["action"] for row in ledger] == [
         ("idle", "charge", "discharge")[a] for a in offline.actions
     ]
+    assert len(set(offline.actions.tolist())) == 3  # the month exercises every action
     assert [float(row["charge_before_kwh"]) for row in ledger] == list(offline.charge_before_kwh)
     assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
     assert summary["optimum_usd"] == pytest.approx(report.series[0].optimum_usd, abs=1e-9)
+
+
+def test_bundled_day_ahead_model_live_matches_offline_hour_by_hour(
+    tmp_path: Path, mosquitto: Broker, comed_rt_2024_csv: Path, comed_da_2024_csv: Path
+) -> None:
+    if not (DEFAULT_MODEL / "manifest.json").is_file():
+        pytest.fail(f"the bundled model {DEFAULT_MODEL} is missing")
+    profile = get_profile(read_manifest(DEFAULT_MODEL).profile)
+    assert profile.observation.needs_day_ahead, "the bundled model is the day-ahead agent"
+    series = load_price_file(comed_rt_2024_csv)
+    day_ahead = load_price_file(comed_da_2024_csv)
+    start = day_ahead.start_utc - HISTORY_HOURS * 3600  # the first decision has day-ahead prices
+    month = series.slice_utc(start, start + (HISTORY_HOURS + DAYS * 24) * 3600)
+    prices = tmp_path / "month.csv"
+    save_price_file(prices, month)
+    summary = _replay(tmp_path, mosquitto, DEFAULT_MODEL, prices, comed_da_2024_csv)
+    _assert_live_equals_offline(summary, DEFAULT_MODEL, prices, comed_da_2024_csv, DAYS * 24)
+    stored = (tmp_path / "controller" / "day_ahead.sqlite3").is_file()
+    assert stored, "the controller keeps the day-ahead prices it fetched in SQLite"
+
+
+PAPER_MODEL = (
+    REPO_ROOT / "benchmarks" / "results" / "paper_protocol_models" / "pjm_rto_rt_hourly_2016"
+)
+
+
+def test_history_only_model_live_matches_offline_hour_by_hour(
+    tmp_path: Path, mosquitto: Broker, comed_rt_2024_csv: Path
+) -> None:
+    series = load_price_file(comed_rt_2024_csv)
+    week = series.slice_utc(series.start_utc, series.hour_start_utc(HISTORY_HOURS + 7 * 24))
+    prices = tmp_path / "week.csv"
+    save_price_file(prices, week)
+    summary = _replay(tmp_path, mosquitto, PAPER_MODEL, prices, None)
+    _assert_live_equals_offline(summary, PAPER_MODEL, prices, None, 7 * 24)
