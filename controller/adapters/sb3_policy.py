@@ -55,6 +55,11 @@ class Sb3DqnPolicy:
             )
         return cls(model, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
 
+    @property
+    def q_network(self) -> object:
+        """The torch Q-network (for batched evaluation of whole tables)."""
+        return self._model.q_net  # type: ignore[attr-defined]
+
     def q_values(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
         """Q-value per action for one observation."""
         policy = self._model.policy  # type: ignore[attr-defined]

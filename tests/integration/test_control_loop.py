@@ -24,6 +24,7 @@ from controller.core import battery
 from controller.core.actions import Action
 from controller.core.comed_feed import PricePoint
 from controller.core.observation import build_observation
+from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import PROFILES
 from controller.daemon import Parts, build
 from controller.messages import BatteryState, parse_command
@@ -101,9 +102,10 @@ def make_stack(
     points: list[PricePoint],
     clock: Clock,
     fault: Any = None,
+    day_ahead: HourlyPriceSeries | None = None,
     **comed: object,
 ) -> Stack:
-    server = ComedApiServer(points, now_utc=clock.epoch, fault=fault).start()
+    server = ComedApiServer(points, now_utc=clock.epoch, fault=fault, day_ahead=day_ahead).start()
     settings = load_settings(
         None,
         site_id="test",
