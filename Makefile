@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper replay-speed clean
+.PHONY: install check test lint demo paper agents train-speed default-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,23 @@ demo: install
 
 paper: install
 	$(BIN)/python benchmarks/paper_protocol.py
+
+agents: install
+	$(BIN)/python benchmarks/agents.py --seeds 3 --realism
+
+train-speed: install
+	$(BIN)/python benchmarks/train_speed.py
+
+# The bundled model: the day-ahead agent (profile da) of the real-time group of
+# benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint chosen on Sep–Oct.
+DATA ?= $(or $(RTP_BATTERY_DATA_DIR),../shared/data)/comed
+default-model: install
+	rm -rf models/default
+	$(BIN)/rtp-battery train --profile da --seed 0 \
+		--prices $(DATA)/pjm_rto_rt_hourly_2016.csv \
+		--day-ahead $(DATA)/pjm_rto_dayahead_hourly_2016.csv \
+		--validate-from 2016-09-01T05:00 --validate-until 2016-11-01T05:00 \
+		--out models/default
 
 replay-speed: install
 	$(BIN)/python benchmarks/replay_speed.py

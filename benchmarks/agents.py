@@ -26,7 +26,6 @@ import json
 import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,52 +43,15 @@ from simulator import markets
 from simulator.agents import AgentRun, train_agent, train_vanilla_sb3
 from simulator.fast_dqn import greedy_actions
 from simulator.numpy_mlp import NumpyMlp
+from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
-SPLIT_TRAIN_END = "2016-09-01T05:00"
-SPLIT_VALIDATION_END = "2016-11-01T05:00"
 AGENTS = ("paper-sb3", "paper", "hist", "da-nohint", "da")
 BASELINES = ("idle", "threshold", "persistence_mpc", "median7_mpc", "day_ahead_mpc")
 
 
-@dataclass(frozen=True)
-class Group:
-    """One training market and the test periods its agents are scored on."""
-
-    name: str
-    market: str
-    tests: tuple[tuple[str, str | None, str | None], ...]  # (market, start, end)
-
-
-GROUPS = (
-    Group(
-        "real-time",
-        "pjm_rt_2016",
-        (("pjm_rt_2016", SPLIT_VALIDATION_END, None), ("comed_rt_2024", None, None)),
-    ),
-    Group(
-        "day-ahead",
-        "pjm_da_2016",
-        (
-            ("pjm_da_2016", SPLIT_VALIDATION_END, None),
-            ("pjm_da_2017", None, None),
-            ("comed_da_2019", None, None),
-            ("comed_da_2025", None, None),
-        ),
-    ),
-)
-
-
-def _periods(group: Group) -> tuple[Period, Period, list[Period]]:
-    market = markets.load_market(group.market)
-    train = markets.period(market, None, SPLIT_TRAIN_END)
-    validation = markets.period(market, SPLIT_TRAIN_END, SPLIT_VALIDATION_END)
-    tests = [markets.period(markets.load_market(m), a, b) for m, a, b in group.tests]
-    return train, validation, tests
-
-
 def _train_job(agent: str, group: Group, seed: int, steps: int, out: Path) -> tuple[str, float]:
-    train, validation, _ = _periods(group)
+    train, validation, _ = group_periods(group)
     if agent == "paper-sb3":
         seconds = train_vanilla_sb3(AgentRun("paper", train, validation, seed, steps), out)
         return str(out), seconds
@@ -153,7 +115,7 @@ def run_group(
     group: Group, agents: tuple[str, ...], seeds: int, results: dict[str, Any], battery: str
 ) -> list[str]:
     """Score trained bundles and baselines of one group; returns Markdown table lines."""
-    _, _, tests = _periods(group)
+    _, _, tests = group_periods(group)
     cache: dict[Any, Any] = {}
     header = ["test period", "optimum $", *BASELINES, *agents]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

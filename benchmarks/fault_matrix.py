@@ -17,8 +17,8 @@ from pathlib import Path
 from controller.price_files import load_price_file, save_price_file
 from controller.shared_data import REPO_ROOT, shared_data_dir
 from simulator.fault_harness import ScenarioResult, run_scenario
-from simulator.fault_scenarios import SCENARIOS
-from simulator.faults import FaultSchedule
+from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS
+from simulator.faults import FaultSchedule, FaultSpec
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 MODEL = REPO_ROOT / "models" / "default"
@@ -54,20 +54,36 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
         series = load_price_file(comed / "comed_rt_hourly_2024_may_jul.csv")
+        day_ahead = comed / "pjm_comed_dayahead_hourly_2024_jun_jul.csv"
+        start = load_price_file(day_ahead).start_utc - 48 * 3600
         prices = work / "week.csv"
-        save_price_file(
-            prices, series.slice_utc(series.start_utc, series.hour_start_utc(48 + 24 * args.days))
-        )
+        save_price_file(prices, series.slice_utc(start, start + (48 + 24 * args.days) * 3600))
         baseline = run_scenario(
-            "none (fault-free)", prices, FaultSchedule([]), work / "none", MODEL
+            "none (fault-free)",
+            prices,
+            FaultSchedule([]),
+            work / "none",
+            MODEL,
+            day_ahead=day_ahead,
         )
         rows = [_row(baseline, None)]
         for scenario in SCENARIOS:
             result = run_scenario(
-                scenario.name, prices, scenario.schedule, work / scenario.name, MODEL
+                scenario.name,
+                prices,
+                scenario.schedule,
+                work / scenario.name,
+                MODEL,
+                day_ahead=day_ahead,
             )
             rows.append(_row(result, baseline))
             print(rows[-1], flush=True)
+        outage = FaultSchedule([FaultSpec("day_ahead_down", FAULT_HOUR, 26)])
+        result = run_scenario(
+            "day_ahead_down (26 h)", prices, outage, work / "day_ahead", MODEL, day_ahead=day_ahead
+        )
+        rows.append(_row(result, baseline))
+        print(rows[-1], flush=True)
         matrix = HEADER + "\n" + "\n".join(rows)
         soak = ""
         if not args.no_soak:
@@ -82,6 +98,7 @@ def main() -> None:
                 work / "soak",
                 MODEL,
                 deadline_s=3600,
+                day_ahead=comed / "pjm_rto_dayahead_hourly_2016.csv",
             )
             kinds = sorted({f.kind for f in schedule.faults})
             soak = (

@@ -21,6 +21,7 @@ from controller.core.observation_table import build_table
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.model_bundle import (
+    CURVE_FILE,
     MANIFEST_FILE,
     MANIFEST_SCHEMA,
     POLICY_FILE,
@@ -146,6 +147,10 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False) -> Manifest:
             "policy_sha256": sha256_file(out / POLICY_FILE),
         }
     )
+    curve_rows = ["step,validation_usd,elapsed_s"] + [
+        f"{p.step},{p.reward_cents / 100:.6f},{p.elapsed_s:.2f}" for p in curve
+    ]
+    atomic_write_text(out / CURVE_FILE, "\n".join(curve_rows) + "\n")
     atomic_write_text(out / MANIFEST_FILE, manifest.dump())
     return manifest
 

@@ -35,7 +35,7 @@ from controller.ledger import Ledger
 from controller.messages import parse_sim_clock
 from controller.price_files import load_price_file
 from simulator.embedded_broker import free_port
-from simulator.faults import API_FAULTS, FaultSchedule, FaultSpec
+from simulator.faults import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
 from simulator.mosquitto_process import MosquittoBroker
 from simulator.replay import HourRecord, LedgerFile
 
@@ -134,7 +134,7 @@ class ScenarioResult:
         """Worst hours from a price fault's end to the next policy decision."""
         worst = 0
         for fault in self.schedule.faults:
-            if fault.kind not in API_FAULTS:
+            if fault.kind not in API_FAULTS + DAY_AHEAD_FAULTS:
                 continue
             end = fault.hour + fault.hours
             later = [
@@ -191,6 +191,7 @@ class Stack:
         model_dir: Path,
         schedule: FaultSchedule,
         hour_timeout_s: float,
+        day_ahead: Path | None = None,
     ) -> None:
         self.work = work
         self.broker = MosquittoBroker.start_in(work / "broker", persistence=True)
@@ -229,6 +230,7 @@ class Stack:
             "--attempt-wait-s",
             "0.5",
             "--no-progress",
+            *(["--day-ahead", str(day_ahead)] if day_ahead else []),
         ]
         self.controller = self._spawn(
             ["controller", "run", "--config", str(self.config)], "controller"
@@ -294,12 +296,13 @@ def run_scenario(
     model_dir: Path,
     hour_timeout_s: float = 30.0,
     deadline_s: float = 1800.0,
+    day_ahead: Path | None = None,
 ) -> ScenarioResult:
     """Run one scenario to the end of the series and collect what both sides recorded."""
     work.mkdir(parents=True, exist_ok=True)
     series = load_price_file(prices)
     started = time.monotonic()
-    stack = Stack(work, prices, model_dir, schedule, hour_timeout_s)
+    stack = Stack(work, prices, model_dir, schedule, hour_timeout_s, day_ahead)
     watcher = _ClockWatcher(stack.broker)
     done: set[int] = set()
     performed: list[str] = []

@@ -26,6 +26,8 @@ from simulator.comed_api import Fault
 
 API_FAULTS = ("http_500", "timeout", "html", "empty", "truncated", "missing_intervals", "frozen")
 PROCESS_FAULTS = ("broker_restart", "controller_kill", "battery_kill", "controller_pause")
+DAY_AHEAD_FAULTS = ("day_ahead_down",)
+"""The day-ahead feed answers HTTP 500 (the 5-minute API is fine)."""
 TIMEOUT_DELAY_S = 1.5
 
 
@@ -39,10 +41,9 @@ class FaultSpec:
     seconds: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.kind not in API_FAULTS + PROCESS_FAULTS:
-            raise ValueError(
-                f"unknown fault kind {self.kind!r}; expected one of {API_FAULTS + PROCESS_FAULTS}"
-            )
+        kinds = API_FAULTS + PROCESS_FAULTS + DAY_AHEAD_FAULTS
+        if self.kind not in kinds:
+            raise ValueError(f"unknown fault kind {self.kind!r}; expected one of {kinds}")
         if self.hour < 0 or self.hours < 1 or self.seconds < 0:
             raise ValueError(f"fault {self.kind}: hour >= 0, hours >= 1, seconds >= 0")
 
@@ -70,9 +71,10 @@ class FaultSchedule:
             json.dumps({"seed": self.seed, "faults": [asdict(f) for f in self.faults]}, indent=2)
         )
 
-    def api_fault_at(self, offset: int) -> FaultSpec | None:
-        """The price-feed fault covering decided hour `offset`, if any."""
-        return next((f for f in self.faults if f.kind in API_FAULTS and f.covers(offset)), None)
+    def api_fault_at(self, offset: int, day_ahead: bool = False) -> FaultSpec | None:
+        """The 5-minute (or, with `day_ahead`, day-ahead) feed fault covering hour `offset`."""
+        kinds = DAY_AHEAD_FAULTS if day_ahead else API_FAULTS
+        return next((f for f in self.faults if f.kind in kinds and f.covers(offset)), None)
 
     def process_faults_at(self, offset: int) -> list[FaultSpec]:
         """Process faults to perform when hour `offset` begins."""
@@ -112,7 +114,7 @@ def api_fault(
     spec: FaultSpec, params: dict[str, str], answer: Answer, now_utc: float, fault_start_utc: float
 ) -> Fault:
     """The misbehaving answer for a request during `spec`."""
-    if spec.kind == "http_500":
+    if spec.kind in ("http_500", "day_ahead_down"):
         return Fault(500, "Internal Server Error")
     if spec.kind == "timeout":
         return Fault(200, "[]", delay_s=TIMEOUT_DELAY_S)

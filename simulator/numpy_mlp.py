@@ -122,6 +122,15 @@ class NumpyMlp:
         loss = float(np.mean(np.where(absolute < 1, 0.5 * diff * diff, absolute - 0.5)))
         grad_q = np.zeros_like(q)
         grad_q[rows, actions] = np.clip(diff, -1, 1) / F32(len(actions))
+        return loss, self.backward(x, activations, grad_q)
+
+    def backward(
+        self,
+        x: NDArray[np.float32],
+        activations: list[NDArray[np.float32]],
+        grad_q: NDArray[np.float32],
+    ) -> NDArray[np.float32]:
+        """Gradient of the parameters given dLoss/dQ for a batch (activations from _forward)."""
         grad = np.zeros_like(self.flat)
         grad_views = self._views_of(grad)
         upstream = grad_q
@@ -136,7 +145,7 @@ class NumpyMlp:
             grad_bias[...] = upstream.sum(axis=0)
             if i:
                 upstream = (upstream @ weight) * (activations[i] > 0)
-        return loss, grad
+        return grad
 
 
 class Adam:

@@ -210,7 +210,8 @@ class Replay:
     def _fault_hook(self, schedule: FaultSchedule) -> FaultHook:
         def hook(params: dict[str, str]) -> Fault | None:
             c = self.config
-            spec = schedule.api_fault_at(self.current_index - c.first_index)
+            day_ahead = params.get("type", "").startswith("daynext")
+            spec = schedule.api_fault_at(self.current_index - c.first_index, day_ahead)
             if spec is None:
                 return None
             start = c.series.hour_start_utc(c.first_index + spec.hour) + c.attempt_offsets_s[0]
