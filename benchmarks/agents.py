@@ -178,7 +178,8 @@ def main() -> None:
         out_lines += run_group(group, agents, args.seeds, results, "paper")
         out_lines.append("")
     if args.realism:
-        out_lines += ["### realism: lossy battery (90 % round trip, 1 ¢/kWh cycle cost)", ""]
+        realism = "### realism: lossy battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve)"
+        out_lines += [realism, ""]
         for group in GROUPS:
             out_lines += run_group(group, ("da-lossy",), args.seeds, results, "lossy")
             out_lines.append("")

@@ -33,6 +33,7 @@ from controller.core.accounting import step_reward_cents
 from controller.core.comed_feed import PricePoint
 from controller.core.day_ahead import WINDOW_HOURS, local_day_bounds_utc, published_until_utc
 from controller.core.decision import Decision, decide
+from controller.core.forecasts import known_day_ahead_run
 from controller.core.guardrails import GuardrailLimits
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
@@ -209,7 +210,9 @@ class ControlLoop:
                         "%d re-published day-ahead prices differ; kept the first",
                         result.conflicts,
                     )
-        return feed.store.window(hour_start, WINDOW_HOURS)
+        window = feed.store.window(hour_start, WINDOW_HOURS)
+        self.metrics.day_ahead_known(len(known_day_ahead_run(window)))
+        return window
 
     def refresh_prices(self, hour_start: int, now_utc: float) -> list[float | None]:
         """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""

@@ -93,3 +93,6 @@ class Metrics(Protocol):
 
     def mark_to_market(self, pnl_cents: float) -> None:
         """The running P&L in cents."""
+
+    def day_ahead_known(self, hours: int) -> None:
+        """How many consecutive day-ahead hours the decision could see."""

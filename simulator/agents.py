@@ -49,6 +49,8 @@ class AgentRun:
     steps: int = PAPER_STEPS
     eval_every: int = PAPER_EVAL_EVERY
     training_sha256: str = ""
+    settings: DqnSettings | None = None
+    """Trainer settings instead of the profile's (ablations); recorded in the manifest."""
 
 
 def settings_for(profile: Profile) -> DqnSettings:
@@ -93,7 +95,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False) -> Manifest:
     torch.set_num_threads(1)
     started = time.monotonic()
     profile = get_profile(run.profile)
-    settings = settings_for(profile)
+    settings = run.settings or settings_for(profile)
     builder = ObservationBuilder(profile.observation, profile.battery)
     train_table = build_table(run.train, builder)
     validation_table = build_table(run.validation, builder)

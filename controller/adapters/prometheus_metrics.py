@@ -44,6 +44,11 @@ class ControllerMetrics:
             registry=r,
         )
         self.price_age.set_function(lambda: self._clock() - self._newest_print_utc)
+        self.day_ahead_hours = Gauge(
+            f"{PREFIX}_day_ahead_hours_known",
+            "Consecutive published day-ahead hours from the decided hour on (day-ahead profiles)",
+            registry=r,
+        )
         self.fetch_failures = Counter(
             f"{PREFIX}_price_fetch_failures", "Failed price fetches", ["kind"], registry=r
         )
@@ -151,3 +156,7 @@ class ControllerMetrics:
     def mark_to_market(self, pnl_cents: float) -> None:
         """Running P&L."""
         self.pnl.set(pnl_cents)
+
+    def day_ahead_known(self, hours: int) -> None:
+        """Consecutive day-ahead hours known from the decided hour on (0: none, not fresh)."""
+        self.day_ahead_hours.set(hours)

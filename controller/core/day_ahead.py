@@ -40,15 +40,6 @@ def published_until_utc(decision_hour_utc: int) -> int:
     return local_day_bounds_utc(last_known_day)[1]
 
 
-def publication_time_utc(hour_start_utc: int) -> int:
-    """UTC instant from which the day-ahead price of this hour counts as published."""
-    day_start, _ = local_day_bounds_utc(datetime.fromtimestamp(hour_start_utc, UTC))
-    previous_day = datetime.fromtimestamp(day_start, UTC).astimezone(CHICAGO) - timedelta(hours=12)
-    local_day = previous_day.date()
-    published = datetime.combine(local_day, time(PUBLISHED_FROM_LOCAL_HOUR), tzinfo=CHICAGO)
-    return int(published.timestamp())
-
-
 def day_ahead_window(
     day_ahead: HourlyPriceSeries, decision_hour_utc: int, hours: int
 ) -> NDArray[np.float64]:

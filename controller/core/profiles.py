@@ -1,9 +1,13 @@
-"""Named profiles: a battery spec plus an observation spec.
+"""Named profiles: a battery spec, an observation spec and trainer settings — an *agent*.
 
-`paper` is the paper's MDP bit for bit and the default for reproductions. `tod` (experimental)
-is the paper battery with the local hour of day and a weekend flag in the observation. `lossy` is a
-realistic variant (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
-general code paths; its DP is still exact (the reachable set stays finite, see optimum.py).
+`paper` is the paper's MDP bit for bit and the default for reproductions. `tod` (experiment)
+adds the local hour of day and a weekend flag. `hist` observes history only, scaled, with a plan
+hint on a 7-day-median forecast; `da-nohint` adds the published day-ahead prices; `da` (the
+bundled model) adds a plan hint on them (observation.py says what each feature is). `lossy` is a
+realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the general
+code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the reachable set
+stays finite, see optimum.py). A bundle records its profile; the daemon serves it only with
+the same observation spec and battery.
 """
 
 from __future__ import annotations

@@ -14,7 +14,6 @@ from controller.core.comed_feed import parse_day_ahead_body
 from controller.core.day_ahead import (
     WINDOW_HOURS,
     day_ahead_window,
-    publication_time_utc,
     published_until_utc,
 )
 from controller.core.market import Market, Period
@@ -39,8 +38,7 @@ def test_tomorrow_counts_as_published_from_the_17_00_chicago_decision_on() -> No
     # 2024-06-10 16:00 CDT = 21:00Z: only today (ends 2024-06-11 05:00Z) is known
     assert published_until_utc(utc(2024, 6, 10, 21)) == utc(2024, 6, 11, 5)
     assert published_until_utc(utc(2024, 6, 10, 22)) == utc(2024, 6, 12, 5)
-    # the hours of 2024-06-11 are published at 16:30 CDT the day before → 17:00 counts
-    assert publication_time_utc(utc(2024, 6, 11, 12)) == utc(2024, 6, 10, 22)
+    assert published_until_utc(utc(2024, 6, 11, 4)) == utc(2024, 6, 12, 5)  # 23:00 CDT
 
 
 def test_dst_days_have_23_and_25_published_hours() -> None:

@@ -91,6 +91,8 @@ def test_day_ahead_observation_is_the_offline_one_before_and_after_publication(
         assert store.store.has_day(hour_start + 86_400) == tomorrow_known
         obs = builder.build(np.array(decision.prices_cents_per_kwh), 5.0, hour_start, offline)
         assert decision.action == policy.decide(obs).action
+        known = stack.metric("rtp_battery_day_ahead_hours_known")
+        assert known == (31 if tomorrow_known else 8)  # 17:00–24:00 + tomorrow; 16:00–24:00
 
 
 def test_day_ahead_feed_down_waits_then_idles_with_stale_day_ahead(
@@ -115,6 +117,7 @@ def test_day_ahead_feed_down_waits_then_idles_with_stale_day_ahead(
         )
         failures = stack.metric("rtp_battery_price_fetch_failures_total", kind="unavailable")
         assert failures is not None and failures >= 2
+        assert stack.metric("rtp_battery_day_ahead_hours_known") == 0
     finally:
         stack.close()
 
