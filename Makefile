@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper agents train-speed default-model replay-speed clean
+.PHONY: install check test lint demo paper agents ablations train-speed default-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,9 @@ paper: install
 
 agents: install
 	$(BIN)/python benchmarks/agents.py --seeds 3 --realism
+
+ablations: install
+	$(BIN)/python benchmarks/ablations.py
 
 train-speed: install
 	$(BIN)/python benchmarks/train_speed.py

@@ -21,7 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from controller.core.profiles import PROFILES
+from controller.core.profiles import get_profile
+from controller.model_bundle import read_manifest
 from controller.shared_data import REPO_ROOT, shared_data_dir
 from simulator import evaluate as ev
 from simulator.embedded_broker import free_port
@@ -42,8 +43,16 @@ def main() -> None:
     parser.add_argument(
         "--prices", type=Path, default=shared_data_dir() / "comed" / "pjm_rto_rt_hourly_2016.csv"
     )
+    parser.add_argument(
+        "--day-ahead",
+        type=Path,
+        default=shared_data_dir() / "comed" / "pjm_rto_dayahead_hourly_2016.csv",
+        help="day-ahead prices for a day-ahead model (the default model is one)",
+    )
     parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "default")
     args = parser.parse_args()
+    profile = get_profile(read_manifest(args.model).profile)
+    day_ahead = [args.day_ahead] if profile.observation.needs_day_ahead else None
     with tempfile.TemporaryDirectory() as scratch:
         tmp = Path(scratch)
         broker = MosquittoBroker.start_in(tmp / "broker")
@@ -68,6 +77,7 @@ def main() -> None:
                     "replay",
                     "--prices",
                     str(args.prices),
+                    *(["--day-ahead", str(args.day_ahead)] if day_ahead else []),
                     "--config",
                     str(config),
                     "--summary",
@@ -88,8 +98,7 @@ def main() -> None:
         summary = json.loads(summary_path.read_text())
         with open(summary["ledger"], newline="") as handle:
             actions = [row["action"] for row in csv.DictReader(handle)]
-    profile = PROFILES["paper"]
-    report = ev.evaluate([args.prices], ev.load_models([args.model], profile), profile)
+    report = ev.evaluate([args.prices], ev.load_models([args.model], profile), profile, day_ahead)
     offline = report.rollouts[(report.series[0].name, report.series[0].entries[-1].name)]
     same_actions = actions == [("idle", "charge", "discharge")[a] for a in offline.actions]
     same_profit = round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)

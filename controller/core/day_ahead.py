@@ -47,15 +47,27 @@ def day_ahead_window(
 
     Hours outside the series, gaps, and hours not yet published are all NaN: the observation
     masks them, and a NaN for hour h itself is a guardrail fallback in the daemon.
+
+    The window is what ComEd's feed can say: its 25-hour day has one entry for the repeated
+    01:00 wall-clock hour, so the second 01:00 hour gets the first one's price here too — the
+    same in training (from a CSV with 25 distinct prices) as live (from the feed).
     """
     window = np.full(hours, np.nan)
     until = published_until_utc(decision_hour_utc)
     first = (decision_hour_utc - day_ahead.start_utc) // HOUR_S
     prices = day_ahead.prices_cents_per_kwh
     for k in range(hours):
+        hour_utc = decision_hour_utc + k * HOUR_S
         index = first + k
-        if decision_hour_utc + k * HOUR_S >= until:
+        if hour_utc >= until:
             break
+        if _repeated_wall_clock_hour(hour_utc):
+            index -= 1  # the feed's one entry for this wall-clock hour is the first one's
         if 0 <= index < len(prices):
             window[k] = prices[index]
     return window
+
+
+def _repeated_wall_clock_hour(hour_start_utc: int) -> bool:
+    """True for the second of the two UTC hours that share a wall-clock hour (fall back)."""
+    return datetime.fromtimestamp(hour_start_utc, UTC).astimezone(CHICAGO).fold == 1

@@ -62,6 +62,17 @@ def test_window_masks_unpublished_and_missing_hours() -> None:
     assert np.isnan(day_ahead_window(series, start + 3 * 3600, 4)[0])
 
 
+def test_window_gives_the_repeated_fall_back_hour_the_feeds_one_price() -> None:
+    # 2025-11-02: 01:00 CDT is 06:00Z, 01:00 CST is 07:00Z; the feed has one 01:00 entry
+    start = utc(2025, 11, 2, 5)
+    series = HourlyPriceSeries(start, np.arange(25, dtype=np.float64))
+    window = day_ahead_window(series, start, 25)
+    assert list(window[:4]) == [0.0, 1.0, 1.0, 3.0]
+    fed = parse_day_ahead_body(_body(2025, 10, 2, range(24)), date(2025, 11, 2))
+    from_feed = HourlyPriceSeries.from_points(fed)
+    assert np.array_equal(day_ahead_window(from_feed, start, 3), [0.5, 1.5, 1.5])
+
+
 def _body(year: int, month0: int, day: int, hours: range, price: str = "{h}.5") -> str:
     rows = [f"[Date.UTC({year},{month0},{day},{h},0,0), {price.format(h=h)}]" for h in hours]
     return "[" + ", ".join(rows) + "]"
