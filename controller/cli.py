@@ -96,9 +96,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _train_fast(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from controller.core.market import Market
+    from controller.core.profiles import get_profile
     from controller.price_files import load_price_file, price_file_sha256
-    from simulator.agents import AgentRun, train_agent
+    from simulator.agents import AgentRun, settings_for, train_agent
     from simulator.markets import period
 
     series = load_price_file(args.prices)
@@ -119,6 +122,9 @@ def _train_fast(args: argparse.Namespace) -> int:
         args.steps,
         args.eval_every,
         price_file_sha256(args.prices),
+        dataclasses.replace(
+            settings_for(get_profile(args.profile)), learning_rate=args.learning_rate
+        ),
     )
     manifest = train_agent(run, args.out, progress=not args.no_progress)
     ev = manifest.evaluation

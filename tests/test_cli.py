@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -25,3 +26,33 @@ def test_train_defaults_are_the_paper_protocol() -> None:
         1e-4,
         "paper",
     )
+
+
+def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from controller.cli import main
+    from controller.model_bundle import read_manifest
+    from controller.price_files import save_price_file
+    from tests.conftest import random_series
+
+    prices = tmp_path / "prices.csv"
+    series = random_series(24 * 14, 8)
+    save_price_file(prices, series)
+    validate_from = series.hour_start_utc(24 * 10)
+    from controller.core.timestamps import format_iso_utc
+
+    out = tmp_path / "da"
+    common = ["--prices", str(prices), "--day-ahead", "same"]
+    assert main(["train", "--profile", "da", *common, "--out", str(out), "--steps", "1500",
+                 "--eval-every", "500", "--no-progress",
+                 "--validate-from", format_iso_utc(validate_from)]) == 0  # fmt: skip
+    manifest = read_manifest(out)
+    assert manifest.profile == "da" and manifest.hyperparameters["trainer"] == "simulator.fast_dqn"
+    assert manifest.evaluation["validation_period"].endswith(f"{format_iso_utc(validate_from)}:]")
+    assert main(["evaluate", *common, "--models", str(out), "--profile", "da"]) == 0
+    table = capsys.readouterr().out
+    assert "baseline: day_ahead_mpc" in table and "model: da" in table
+    missing = ["evaluate", "--prices", str(prices), "--models", str(out), "--profile", "da"]
+    assert main(missing) == 2
+    assert "observes day-ahead prices" in capsys.readouterr().err
