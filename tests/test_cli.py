@@ -32,6 +32,7 @@ def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from controller.cli import main
+    from controller.core.timestamps import format_iso_utc
     from controller.model_bundle import read_manifest
     from controller.price_files import save_price_file
     from tests.conftest import random_series
@@ -40,13 +41,12 @@ def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(
     series = random_series(24 * 14, 8)
     save_price_file(prices, series)
     validate_from = series.hour_start_utc(24 * 10)
-    from controller.core.timestamps import format_iso_utc
-
     out = tmp_path / "da"
     common = ["--prices", str(prices), "--day-ahead", "same"]
-    assert main(["train", "--profile", "da", *common, "--out", str(out), "--steps", "1500",
-                 "--eval-every", "500", "--no-progress",
-                 "--validate-from", format_iso_utc(validate_from)]) == 0  # fmt: skip
+    budget = ["--steps", "1500", "--eval-every", "500", "--no-progress"]
+    validation = ["--validate-from", format_iso_utc(validate_from)]
+    train = ["train", "--profile", "da", *common, "--out", str(out), *budget, *validation]
+    assert main(train) == 0
     manifest = read_manifest(out)
     assert manifest.profile == "da" and manifest.hyperparameters["trainer"] == "simulator.fast_dqn"
     assert manifest.evaluation["validation_period"].endswith(f"{format_iso_utc(validate_from)}:]")
