@@ -5,7 +5,7 @@ the most to learn). Each variant changes one DQN setting from the paper protocol
 defaults), then all together; 3 seeds each, both groups of simulator/splits.py, scored out of
 sample in % of perfect foresight (mean ± sd over seeds, per test period).
 
-    python benchmarks/ablations.py [--seeds 3] [--jobs 2]
+    python benchmarks/ablations.py [--seeds 3] [--jobs 2] [--steps 200000]
 
 Writes benchmarks/results/ablations.md.
 """
@@ -21,15 +21,17 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from controller.core.observation import ObservationBuilder
-from controller.core.observation_table import build_table
-from controller.core.optimum import Planner
 from controller.core.profiles import get_profile
 from controller.shared_data import REPO_ROOT
 from simulator import markets
-from simulator.agents import AgentRun, train_agent
-from simulator.fast_dqn import DqnSettings, greedy_actions
-from simulator.numpy_mlp import NumpyMlp
+from simulator.agents import (
+    AgentRun,
+    greedy_reward_cents,
+    load_q_network,
+    optimum_cents,
+    train_agent,
+)
+from simulator.fast_dqn import DqnSettings
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
@@ -55,24 +57,18 @@ VARIANTS: dict[str, DqnSettings] = {
 }
 
 
-def _job(variant: str, group: Group, seed: int, out: Path) -> tuple[str, str, list[float]]:
+def _job(
+    variant: str, group: Group, seed: int, steps: int, out: Path
+) -> tuple[str, str, list[float]]:
     train, validation, tests = group_periods(group)
-    run = AgentRun(PROFILE, train, validation, seed, settings=VARIANTS[variant])
+    run = AgentRun(PROFILE, train, validation, seed, steps, settings=VARIANTS[variant])
     train_agent(run, out)
-    from stable_baselines3 import DQN
-
-    mlp = NumpyMlp.from_torch(DQN.load(out / "policy.zip", device="cpu").q_net)
     profile = get_profile(PROFILE)
-    builder = ObservationBuilder(profile.observation, profile.battery)
-    scores = []
-    for period in tests:
-        table = build_table(period, builder)
-        _, reward_cents = table.greedy_states(greedy_actions(mlp, table))
-        prices = period.market.prices.prices_cents_per_kwh
-        optimum = Planner(profile.battery).solve(
-            float(prices[period.first_index - 1]), prices[period.first_index : period.last_index]
-        )
-        scores.append(100 * reward_cents / optimum.value_cents)
+    q_network = load_q_network(out, profile)
+    scores = [
+        100 * greedy_reward_cents(q_network, period, profile) / optimum_cents(period, profile)
+        for period in tests
+    ]
     return variant, group.name, scores
 
 
@@ -80,13 +76,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=200_000, help="environment steps per agent")
     args = parser.parse_args()
     if not markets.available():
         raise SystemExit("the shared price data is missing; set RTP_BATTERY_DATA_DIR")
     results: dict[tuple[str, str], list[list[float]]] = {}
     with tempfile.TemporaryDirectory() as scratch, ProcessPoolExecutor(args.jobs) as pool:
         futures = [
-            pool.submit(_job, v, g, s, Path(scratch) / f"{i}_{g.name}_{s}")
+            pool.submit(_job, v, g, s, args.steps, Path(scratch) / f"{i}_{g.name}_{s}")
             for i, v in enumerate(VARIANTS)
             for g in GROUPS
             for s in range(args.seeds)

@@ -36,13 +36,17 @@ from controller.core.baselines import all_baselines
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
-from controller.core.optimum import Planner
 from controller.core.profiles import get_profile
 from controller.shared_data import REPO_ROOT
 from simulator import markets
-from simulator.agents import AgentRun, train_agent, train_vanilla_sb3
-from simulator.fast_dqn import greedy_actions
-from simulator.numpy_mlp import NumpyMlp
+from simulator.agents import (
+    AgentRun,
+    greedy_reward_cents,
+    load_q_network,
+    optimum_cents,
+    train_agent,
+    train_vanilla_sb3,
+)
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
@@ -60,39 +64,18 @@ def _train_job(agent: str, group: Group, seed: int, steps: int, out: Path) -> tu
     return str(out), time.monotonic() - started
 
 
-def _load_q_net(out: Path, agent: str) -> NumpyMlp:
-    from stable_baselines3 import DQN
-
-    from controller.adapters.plan_hint_policy import PlanHintDQNPolicy
-
-    custom = (
-        {"policy_class": PlanHintDQNPolicy}
-        if get_profile(_profile(agent)).observation.hint != "none"
-        else {}
-    )
-    model = DQN.load(out / "policy.zip", device="cpu", custom_objects=custom)
-    return NumpyMlp.from_torch(model.q_net)
-
-
 def _profile(agent: str) -> str:
     return "paper" if agent == "paper-sb3" else agent
 
 
-def _optimum_usd(period: Period, profile_name: str) -> float:
-    prices = period.market.prices.prices_cents_per_kwh
-    planner = Planner(get_profile(profile_name).battery)
-    start, end = period.first_index, period.last_index
-    return planner.solve(float(prices[start - 1]), prices[start:end]).value_usd
-
-
-def _agent_usd(mlp: NumpyMlp, period: Period, profile_name: str, cache: dict[Any, Any]) -> float:
-    key = (period.label, profile_name)
+def _agent_usd(bundle: Path, agent: str, period: Period, cache: dict[Any, Any]) -> float:
+    profile = get_profile(_profile(agent))
+    key = (period.label, profile.name)
     if key not in cache:
-        profile = get_profile(profile_name)
-        cache[key] = build_table(period, ObservationBuilder(profile.observation, profile.battery))
-    table = cache[key]
-    _, reward_cents = table.greedy_states(greedy_actions(mlp, table))
-    return reward_cents / 100
+        builder = ObservationBuilder(profile.observation, profile.battery)
+        cache[key] = build_table(period, builder)
+    q_network = load_q_network(bundle, profile)
+    return greedy_reward_cents(q_network, period, profile, cache[key]) / 100
 
 
 def _baselines_usd(period: Period, profile_name: str) -> dict[str, float]:
@@ -120,7 +103,7 @@ def run_group(
     header = ["test period", "optimum $", *BASELINES, *agents]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for period in tests:
-        optimum = _optimum_usd(period, battery)
+        optimum = optimum_cents(period, get_profile(battery)) / 100
         baselines = _baselines_usd(period, battery)
         row = [period.label, f"{optimum:.2f}"]
         row += [f"{100 * baselines[b] / optimum:.1f}" if b in baselines else "—" for b in BASELINES]
@@ -130,7 +113,7 @@ def run_group(
             profits = []
             for seed in range(seeds):
                 out = _bundle_dir(group, agent, seed)
-                usd = _agent_usd(_load_q_net(out, agent), period, _profile(agent), cache)
+                usd = _agent_usd(out, agent, period, cache)
                 profits.append(usd)
                 pcts.append(100 * usd / optimum)
             entry["agents"][agent] = {"profit_usd": profits, "pct_of_optimum": pcts}

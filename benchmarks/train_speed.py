@@ -20,15 +20,17 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from controller.core.observation import ObservationBuilder
-from controller.core.observation_table import build_table
-from controller.core.optimum import Planner
 from controller.core.profiles import get_profile
 from controller.shared_data import REPO_ROOT
 from simulator import markets
-from simulator.agents import AgentRun, train_agent, train_vanilla_sb3
-from simulator.fast_dqn import greedy_actions
-from simulator.numpy_mlp import NumpyMlp
+from simulator.agents import (
+    AgentRun,
+    greedy_reward_cents,
+    load_q_network,
+    optimum_cents,
+    train_agent,
+    train_vanilla_sb3,
+)
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
@@ -47,20 +49,11 @@ def _train(trainer: str, group: Group, seed: int, steps: int, out: Path) -> floa
 
 
 def _score(out: Path, group: Group) -> list[float]:
-    from stable_baselines3 import DQN
-
-    mlp = NumpyMlp.from_torch(DQN.load(out / "policy.zip", device="cpu").q_net)
-    builder = ObservationBuilder(PAPER.observation, PAPER.battery)
-    scores = []
-    for period in group_periods(group)[2]:
-        table = build_table(period, builder)
-        _, reward_cents = table.greedy_states(greedy_actions(mlp, table))
-        prices = period.market.prices.prices_cents_per_kwh
-        optimum = Planner(PAPER.battery).solve(
-            float(prices[period.first_index - 1]), prices[period.first_index : period.last_index]
-        )
-        scores.append(100 * reward_cents / optimum.value_cents)
-    return scores
+    q_network = load_q_network(out, PAPER)
+    return [
+        100 * greedy_reward_cents(q_network, period, PAPER) / optimum_cents(period, PAPER)
+        for period in group_periods(group)[2]
+    ]
 
 
 def main() -> None:

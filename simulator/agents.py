@@ -17,7 +17,8 @@ from typing import Any
 from controller.core.actions import ACTION_TABLE
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
-from controller.core.observation_table import build_table
+from controller.core.observation_table import ObservationTable, build_table
+from controller.core.optimum import Planner
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.model_bundle import (
@@ -30,7 +31,7 @@ from controller.model_bundle import (
 )
 from controller.price_files import atomic_write_text
 from simulator.battery_env import BatteryEnv
-from simulator.fast_dqn import DqnSettings, train_dqn
+from simulator.fast_dqn import DqnSettings, greedy_actions, train_dqn
 from simulator.numpy_mlp import NumpyMlp
 from simulator.train import library_versions
 
@@ -169,7 +170,6 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
     import torch
     from stable_baselines3 import DQN
 
-    from controller.core.optimum import Planner
     from simulator.train import TrainConfig, make_callback
 
     torch.set_num_threads(1)
@@ -177,16 +177,41 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
     profile = get_profile(run.profile)
     env = BatteryEnv(run.train, profile)
     model = DQN("MlpPolicy", env, learning_rate=1e-4, seed=run.seed, device="cpu", verbose=0)
-    prices = run.validation.market.prices.prices_cents_per_kwh
-    optimum = Planner(profile.battery).solve(
-        float(prices[run.validation.first_index - 1]),
-        prices[run.validation.first_index : run.validation.last_index],
-    )
+    optimum_usd = optimum_cents(run.validation, profile) / 100
     config = TrainConfig(prices=Path("-"), out=out, steps=run.steps, seed=run.seed, progress=False)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out) as scratch:
         best_path = Path(scratch) / POLICY_FILE
-        callback = make_callback(run.validation, profile, config, optimum.value_usd, best_path, [])
+        callback = make_callback(run.validation, profile, config, optimum_usd, best_path, [])
         model.learn(total_timesteps=run.steps, callback=callback)
         shutil.move(str(best_path), out / POLICY_FILE)
     return time.monotonic() - started
+
+
+def load_q_network(bundle: Path, profile: Profile) -> NumpyMlp:
+    """The Q-network of a bundle's `policy.zip` (with or without a manifest), as numpy."""
+    from stable_baselines3 import DQN
+
+    from controller.adapters.plan_hint_policy import PlanHintDQNPolicy
+
+    hint = profile.observation.hint != "none"
+    custom = {"policy_class": PlanHintDQNPolicy} if hint else {}
+    model = DQN.load(bundle / POLICY_FILE, device="cpu", custom_objects=custom)
+    return NumpyMlp.from_torch(model.q_net)
+
+
+def optimum_cents(period: Period, profile: Profile) -> float:
+    """Perfect-foresight optimum of a period (as `accounting.rollout` would score it)."""
+    prices = period.market.prices.prices_cents_per_kwh
+    planner = Planner(profile.battery)
+    start, end = period.first_index, period.last_index
+    return planner.solve(float(prices[start - 1]), prices[start:end]).value_cents
+
+
+def greedy_reward_cents(
+    q_network: NumpyMlp, period: Period, profile: Profile, table: ObservationTable | None = None
+) -> float:
+    """Greedy total reward of a Q-network over a period (batched; equals the per-step path)."""
+    if table is None:
+        table = build_table(period, ObservationBuilder(profile.observation, profile.battery))
+    return table.greedy_states(greedy_actions(q_network, table))[1]
