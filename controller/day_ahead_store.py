@@ -72,18 +72,23 @@ class DayAheadStore:
         return int(rows[0]["n"]) == (end - start) // HOUR_S
 
     def window(self, decision_hour_utc: int, hours: int) -> NDArray[np.float64]:
-        """Day-ahead prices of hours h … h+hours-1 as published by then; NaN = not known."""
+        """Day-ahead prices of hours h … h+hours-1 as published by then; NaN = not known.
+
+        The stored hours are read from h-1 on: `day_ahead_window` gives the repeated fall-back
+        hour the previous hour's price, and that hour may be h itself.
+        """
+        first_utc = decision_hour_utc - HOUR_S
         rows = self._db.query(
             "SELECT hour_start_utc, price_cents_per_kwh FROM day_ahead "
             "WHERE hour_start_utc >= ? AND hour_start_utc < ? ORDER BY hour_start_utc",
-            (decision_hour_utc, decision_hour_utc + hours * HOUR_S),
+            (first_utc, decision_hour_utc + hours * HOUR_S),
         )
-        prices = np.full(hours, np.nan)
+        prices = np.full(hours + 1, np.nan)
         for row in rows:
-            prices[(int(row["hour_start_utc"]) - decision_hour_utc) // HOUR_S] = float(
+            prices[(int(row["hour_start_utc"]) - first_utc) // HOUR_S] = float(
                 row["price_cents_per_kwh"]
             )
-        series = HourlyPriceSeries(decision_hour_utc, prices)
+        series = HourlyPriceSeries(first_utc, prices)
         return day_ahead_window(series, decision_hour_utc, hours)
 
     def close(self) -> None:

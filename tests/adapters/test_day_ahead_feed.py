@@ -71,3 +71,21 @@ def test_store_keeps_the_first_price_and_masks_what_was_not_yet_published(
     reopened = DayAheadStore(tmp_path / "day_ahead.sqlite3")  # survives a restart
     assert reopened.window(JUNE_10_UTC, 1)[0] == 0.0
     reopened.close()
+
+
+def test_store_window_at_the_repeated_fall_back_hour_equals_the_offline_window(
+    tmp_path: Path,
+) -> None:
+    from controller.core.day_ahead import day_ahead_window
+
+    start = int(datetime(2025, 11, 2, 5, tzinfo=UTC).timestamp())  # Chicago midnight, 25 h day
+    prices = np.arange(25, dtype=np.float64)
+    store = DayAheadStore(tmp_path / "day_ahead.sqlite3")
+    store.add([HourlyPrice(start + h * 3600, float(h)) for h in range(25)], 0.0)
+    offline = HourlyPriceSeries(start, prices)
+    for hour in range(25):  # hour 2 is the second 01:00: the feed's one price is hour 1's
+        decided = start + hour * 3600
+        live = store.window(decided, 4)
+        assert np.array_equal(live, day_ahead_window(offline, decided, 4), equal_nan=True)
+    assert store.window(start + 2 * 3600, 1)[0] == 1.0
+    store.close()
