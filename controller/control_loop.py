@@ -31,7 +31,12 @@ from numpy.typing import NDArray
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.comed_feed import PricePoint
-from controller.core.day_ahead import WINDOW_HOURS, local_day_bounds_utc, published_until_utc
+from controller.core.day_ahead import (
+    WINDOW_HOURS,
+    chicago_day,
+    local_day_bounds_utc,
+    published_until_utc,
+)
 from controller.core.decision import Decision, decide
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.guardrails import GuardrailLimits
@@ -192,9 +197,9 @@ class ControlLoop:
         feed = self.day_ahead
         if feed is None:
             return None
-        today = datetime.fromtimestamp(hour_start, tz=CHICAGO).date()
+        today = chicago_day(hour_start)
         days = [(False, hour_start)]
-        _, today_end = local_day_bounds_utc(datetime.fromtimestamp(hour_start, tz=UTC))
+        _, today_end = local_day_bounds_utc(today)
         if published_until_utc(hour_start) > today_end:
             days.append((True, today_end))
         for tomorrow, moment in days:

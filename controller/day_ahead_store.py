@@ -9,13 +9,12 @@ early (a test, a manual import) can never reach a decision before it could have 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.core.day_ahead import day_ahead_window, local_day_bounds_utc
+from controller.core.day_ahead import chicago_day, day_ahead_window, local_day_bounds_utc
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
 from controller.core.timestamps import HOUR_S
 from controller.price_store import StoreResult
@@ -64,7 +63,7 @@ class DayAheadStore:
 
     def has_day(self, moment_utc: int) -> bool:
         """True when every hour of the Chicago day containing `moment_utc` is stored."""
-        start, end = local_day_bounds_utc(datetime.fromtimestamp(moment_utc, UTC))
+        start, end = local_day_bounds_utc(chicago_day(moment_utc))
         rows = self._db.query(
             "SELECT COUNT(*) AS n FROM day_ahead WHERE hour_start_utc >= ? AND hour_start_utc < ?",
             (start, end),

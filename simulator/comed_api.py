@@ -28,6 +28,7 @@ from urllib.parse import parse_qs, urlparse
 from zoneinfo import ZoneInfo
 
 from controller.core.comed_feed import PricePoint, merge_points, parse_feed_body
+from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
 
 CHICAGO = ZoneInfo("America/Chicago")
@@ -55,8 +56,7 @@ def format_day_ahead_body(day_ahead: HourlyPriceSeries, day: date) -> str:
     The 25-hour day has 24 entries (the repeated 01:00 hour once, its first occurrence); the
     23-hour day has 23. Hours missing from the series are left out.
     """
-    start = int(datetime.combine(day, dt_time(0), CHICAGO).timestamp())
-    end = int(datetime.combine(day + timedelta(days=1), dt_time(0), CHICAGO).timestamp())
+    start, end = local_day_bounds_utc(day)
     entries: dict[int, float] = {}
     for hour_utc in range(start, end, 3600):
         local = datetime.fromtimestamp(hour_utc, UTC).astimezone(CHICAGO)

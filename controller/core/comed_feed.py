@@ -18,16 +18,15 @@ import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, date, datetime, time, timedelta
+from datetime import UTC, date, datetime
 from typing import Literal
-from zoneinfo import ZoneInfo
 
+from controller.core.day_ahead import CHICAGO, local_day_bounds_utc
 from controller.core.prices import HourlyPrice
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, floor_hour
 from controller.errors import PriceFeedMalformed
 
 COMED_API_URL = "https://hourlypricing.comed.com/api"
-CHICAGO = ZoneInfo("America/Chicago")
 IntervalStamp = Literal["end", "start"]
 PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
 PRINTS_PER_HOUR = 12
@@ -214,10 +213,9 @@ def parse_day_ahead_body(text: str, local_day: date) -> list[HourlyPrice]:
 
 
 def _wall_clock_hours_to_utc(local_day: date, prices: dict[int, float]) -> list[HourlyPrice]:
-    start = datetime.combine(local_day, time(0), tzinfo=CHICAGO)
-    end = datetime.combine(local_day + timedelta(days=1), time(0), tzinfo=CHICAGO)
+    start, end = local_day_bounds_utc(local_day)
     points = []
-    for hour_start_utc in range(int(start.timestamp()), int(end.timestamp()), HOUR_S):
+    for hour_start_utc in range(start, end, HOUR_S):
         local_hour = datetime.fromtimestamp(hour_start_utc, UTC).astimezone(CHICAGO).hour
         if local_hour in prices:
             points.append(HourlyPrice(hour_start_utc, prices[local_hour]))

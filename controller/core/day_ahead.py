@@ -9,7 +9,7 @@ use `published_until_utc`, so what an agent saw in training is what the daemon c
 
 from __future__ import annotations
 
-from datetime import UTC, datetime, time, timedelta
+from datetime import UTC, date, datetime, time, timedelta
 from zoneinfo import ZoneInfo
 
 import numpy as np
@@ -25,18 +25,22 @@ WINDOW_HOURS = 48
 """Day-ahead hours handed to observations and planners (more than can ever be published)."""
 
 
-def local_day_bounds_utc(day: datetime) -> tuple[int, int]:
-    """UTC [start, end) of the Chicago calendar day containing `day` (23, 24 or 25 hours)."""
-    local = day.astimezone(CHICAGO).date()
-    start = datetime.combine(local, time(0), tzinfo=CHICAGO)
-    end = datetime.combine(local + timedelta(days=1), time(0), tzinfo=CHICAGO)
+def chicago_day(moment_utc: int) -> date:
+    """The Chicago calendar day of a UTC instant."""
+    return datetime.fromtimestamp(moment_utc, UTC).astimezone(CHICAGO).date()
+
+
+def local_day_bounds_utc(day: date) -> tuple[int, int]:
+    """UTC [start, end) of a Chicago calendar day (23, 24 or 25 hours)."""
+    start = datetime.combine(day, time(0), tzinfo=CHICAGO)
+    end = datetime.combine(day + timedelta(days=1), time(0), tzinfo=CHICAGO)
     return int(start.timestamp()), int(end.timestamp())
 
 
 def published_until_utc(decision_hour_utc: int) -> int:
     """Exclusive UTC end of the day-ahead hours known when deciding the hour starting then."""
     local = datetime.fromtimestamp(decision_hour_utc, UTC).astimezone(CHICAGO)
-    last_known_day = local + timedelta(days=1) if local.hour >= PUBLISHED_FROM_LOCAL_HOUR else local
+    last_known_day = local.date() + timedelta(days=int(local.hour >= PUBLISHED_FROM_LOCAL_HOUR))
     return local_day_bounds_utc(last_known_day)[1]
 
 
