@@ -109,11 +109,7 @@ def decide(
     if verdict.reason is not None:
         return result(Action.IDLE, verdict.reason, None, verdict.detail)
     assert charge_kwh is not None
-    if observation.spec.needs_day_ahead and (
-        day_ahead_cents_per_kwh is None
-        or len(day_ahead_cents_per_kwh) == 0
-        or not np.isfinite(day_ahead_cents_per_kwh[0])
-    ):
+    if observation.lacks_decided_hour(day_ahead_cents_per_kwh):
         detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
         return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, detail)
     prices = np.array(window_cents_per_kwh, dtype=np.float64)

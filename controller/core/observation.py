@@ -207,10 +207,16 @@ class ObservationBuilder:
             rows[:, column:] = self._hint(known, day_ahead, charges_kwh, scale)
         return rows
 
+    def lacks_decided_hour(self, day_ahead: NDArray[np.float64] | None) -> bool:
+        """True when the spec observes day-ahead prices and the decided hour's is not known."""
+        return self.spec.needs_day_ahead and (
+            day_ahead is None or len(day_ahead) == 0 or not math.isfinite(day_ahead[0])
+        )
+
     def _day_ahead(self, day_ahead: NDArray[np.float64] | None) -> NDArray[np.float64]:
         if not self.spec.needs_day_ahead:
             return np.empty(0)
-        if day_ahead is None or len(day_ahead) == 0 or not math.isfinite(day_ahead[0]):
+        if day_ahead is None or self.lacks_decided_hour(day_ahead):
             raise ObservationError(
                 f"observation {self.spec.version} needs the day-ahead price of the decided hour"
             )
