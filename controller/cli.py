@@ -102,12 +102,12 @@ def _train_fast(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile
     from controller.price_files import load_price_file, price_file_sha256
     from simulator.agents import AgentRun, settings_for, train_agent
-    from simulator.markets import period
+    from simulator.markets import day_ahead_for, period
 
     series = load_price_file(args.prices)
     day_ahead = None
     if args.day_ahead is not None:
-        day_ahead = series if str(args.day_ahead) == "same" else load_price_file(args.day_ahead)
+        day_ahead = day_ahead_for(series, args.day_ahead)
     market = Market(series, day_ahead, series.name)
     if args.validate_from:
         train_period = period(market, None, args.validate_from)

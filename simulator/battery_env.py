@@ -51,7 +51,8 @@ class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
         profile: Profile = PROFILES["paper"],
     ) -> None:
         if isinstance(series, HourlyPriceSeries):
-            series = Period(Market(series, name=series.name), 48, len(series))
+            first = profile.observation.n_prices
+            series = Period(Market(series, name=series.name), first, len(series))
         series.market.prices.require_no_gaps()
         if profile.observation.needs_day_ahead and series.market.day_ahead is None:
             raise ValueError(

@@ -23,10 +23,8 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import load_price_file, price_file_sha256
+from simulator.markets import day_ahead_for
 from simulator.policy_rollout import evaluate_policy
-
-SAME_SERIES = "same"
-"""`--day-ahead same`: the traded series is itself day-ahead-priced."""
 
 
 @dataclass
@@ -118,7 +116,7 @@ def _day_ahead_for(
     """The day-ahead series for a traded series; it must cover every evaluated hour."""
     if path is None:
         return None
-    day_ahead = series if str(path) == SAME_SERIES else load_price_file(path)
+    day_ahead = day_ahead_for(series, path)
     if day_ahead.start_utc > series.hour_start_utc(first) or day_ahead.end_utc < series.end_utc:
         raise ValueError(
             f"day-ahead prices {path} ({format_iso_utc(day_ahead.start_utc)} … "

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from pathlib import Path
 
 from controller.core.market import Market, Period
+from controller.core.prices import HourlyPriceSeries
 from controller.price_files import load_price_file
 from controller.shared_data import shared_data_dir
 
@@ -33,7 +35,13 @@ MARKETS: dict[str, MarketFiles] = {
     "comed_da_2019": MarketFiles("comed_dayahead_hourly_2019.csv", None),
     "comed_da_2025": MarketFiles("pjm_comed_dayahead_hourly_2025_jun_sep.csv", None),
 }
-REAL_TIME_MARKETS = ("pjm_rt_2016", "comed_rt_2024")
+SAME_SERIES = "same"
+"""`--day-ahead same`: the traded series is itself day-ahead-priced."""
+
+
+def day_ahead_for(series: HourlyPriceSeries, path: Path | str) -> HourlyPriceSeries:
+    """The day-ahead series a `--day-ahead` argument names (`same`: the series itself)."""
+    return series if str(path) == SAME_SERIES else load_price_file(path)
 
 
 def available() -> bool:
