@@ -126,7 +126,7 @@ def _train_fast(args: argparse.Namespace) -> int:
             settings_for(get_profile(args.profile)), learning_rate=args.learning_rate
         ),
     )
-    manifest = train_agent(run, args.out, progress=not args.no_progress)
+    manifest = train_agent(run, args.out, progress=not args.no_progress, name=args.name)
     ev = manifest.evaluation
     print(
         f"wrote {args.out}: profile {args.profile}, best validation "

@@ -109,15 +109,16 @@ def build(
         )
     metrics.mqtt_state(False)
     g = settings.guardrails
+    comed = comed_client(settings)  # one client (one keep-alive session) for both feeds
     day_ahead = None
     if profile.observation.needs_day_ahead:
         day_ahead_store = DayAheadStore(settings.state_dir / "day_ahead.sqlite3")
-        day_ahead = DayAheadFeed(comed_client(settings), day_ahead_store)
+        day_ahead = DayAheadFeed(comed, day_ahead_store)
     loop = ControlLoop(
         site_id=settings.site_id,
         profile=profile,
         policy=policy,
-        prices=comed_client(settings),
+        prices=comed,
         store=store,
         ledger=ledger,
         sink=bus,

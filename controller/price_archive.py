@@ -178,9 +178,10 @@ def fetch_day_ahead_to_csv(options: FetchOptions) -> Path:
     if last < first:
         raise ValueError(f"--end {last} is before --start {first}")
     client = options.client or ComedClient(
-        base_url=options.base_url, read_timeout_s=options.read_timeout_s
+        base_url=options.base_url,
+        day_ahead_url=options.day_ahead_url or day_ahead_url_beside(options.base_url),
+        read_timeout_s=options.read_timeout_s,
     )
-    client.day_ahead_url = options.day_ahead_url or day_ahead_url_beside(options.base_url)
     days = [first + timedelta(days=k) for k in range((last - first).days + 1)]
     rows: list[HourlyPrice] = []
     for day in tqdm(days, desc="day-ahead fetch", unit="day", disable=not options.progress):

@@ -88,8 +88,11 @@ def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: in
     )
 
 
-def train_agent(run: AgentRun, out: Path, progress: bool = False) -> Manifest:
-    """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`."""
+def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = "") -> Manifest:
+    """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`.
+
+    `name` is the bundle's name (default: the output directory's).
+    """
     import torch
     from tqdm import tqdm
 
@@ -122,7 +125,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False) -> Manifest:
     manifest = Manifest.model_validate(
         {
             "schema": MANIFEST_SCHEMA,
-            "name": out.name,
+            "name": name or out.name,
             "profile": profile.name,
             "algorithm": "DQN",
             "observation": profile.observation.as_dict(),
