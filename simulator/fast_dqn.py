@@ -10,10 +10,13 @@ fast, with the same number of environment steps and gradient updates:
 - the replay buffer stores (hour, level) indices, not observations;
 - the greedy action is read from one batched forward pass per block of `train_freq` steps (the
   network does not change inside a block, so this equals a forward pass per step);
-- the greedy evaluation is one batched forward pass over the whole validation table.
+- the greedy evaluation is one batched forward pass over the whole validation table;
+- the network's forward, backward and Adam run in float32 numpy (`numpy_mlp`, tested equal to
+  torch), because at batch 32 a torch step is mostly per-operation overhead.
 
-The networks and optimizer are SB3's own (a `DQN` object built for the env), so the result is
-saved as an ordinary SB3 `policy.zip` that `Sb3DqnPolicy` loads. Options beyond the paper:
+Training starts from the initial weights of an SB3 `DQN` built for the env and the best weights
+are written back into it, so the result is an ordinary SB3 `policy.zip` that `Sb3DqnPolicy`
+loads. Options beyond the paper:
 Double DQN targets, n-step returns, other target intervals, exploration and network sizes.
 """
 
@@ -109,13 +112,11 @@ class _GreedyBlocks:
     def __init__(
         self, mlp: NumpyMlp, rows: NDArray[np.float32], n_hours: int, n_levels: int, size: int
     ) -> None:
-        self.mlp, self.rows, self.n_hours, self.n_levels, self.size = (
-            mlp,
-            rows,
-            n_hours,
-            n_levels,
-            size,
-        )
+        self.mlp = mlp
+        self.rows = rows
+        self.n_hours = n_hours
+        self.n_levels = n_levels
+        self.size = size
         self.start = -1
         self.actions: NDArray[np.int64] = np.zeros((0, n_levels), dtype=np.int64)
 

@@ -13,8 +13,9 @@ needs a new version):
   known at decision time (scaled the same way, 0 with a mask bit where not yet published), and
   the plan hint planned on the published day-ahead prices.
 
-The plan hint is what makes the learned agents strong: the network starts from what an exact
-planner would do with the forecast and learns when to deviate from it.
+The plan hint lets an agent start from what an exact planner would do with the forecast and
+learn when to deviate from it (benchmarks/agents.py: out of sample, no deviation learned so
+far beat the planner it started from).
 """
 
 from __future__ import annotations
