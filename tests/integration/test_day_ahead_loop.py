@@ -7,7 +7,7 @@ one built offline from the CSVs, and the guardrails when the day-ahead feed fail
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -30,38 +30,43 @@ DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 JUNE_10 = datetime(2024, 6, 10, 5, tzinfo=UTC)  # local midnight, America/Chicago (CDT)
 
 
-def _stack(
-    tmp_path: Path,
-    mosquitto: Broker,
-    subscriber: Subscriber,
-    comed_raw_2024: Path,
-    comed_da_2024_csv: Path,
-    fault: object = None,
-) -> Stack:
-    points: list[PricePoint] = load_text_recording(comed_raw_2024)
-    return make_stack(
-        tmp_path,
-        mosquitto,
-        subscriber,
-        DEFAULT_MODEL,
-        points,
-        Clock(JUNE_10 + timedelta(minutes=2)),
-        fault=fault,
-        day_ahead=load_price_file(comed_da_2024_csv),
-    )
+StackFactory = Callable[..., Stack]
 
 
 @pytest.fixture
-def stack(
+def make(
     tmp_path: Path,
     mosquitto: Broker,
     subscriber: Subscriber,
     comed_raw_2024: Path,
     comed_da_2024_csv: Path,
-) -> Iterator[Stack]:
-    s = _stack(tmp_path, mosquitto, subscriber, comed_raw_2024, comed_da_2024_csv)
-    yield s
-    s.close()
+) -> Iterator[StackFactory]:
+    """Build the stack with an optional fault hook on the ComEd stand-in; closed at teardown."""
+    built: list[Stack] = []
+
+    def build(fault: object = None) -> Stack:
+        points: list[PricePoint] = load_text_recording(comed_raw_2024)
+        stack = make_stack(
+            tmp_path,
+            mosquitto,
+            subscriber,
+            DEFAULT_MODEL,
+            points,
+            Clock(JUNE_10 + timedelta(minutes=2)),
+            fault=fault,
+            day_ahead=load_price_file(comed_da_2024_csv),
+        )
+        built.append(stack)
+        return stack
+
+    yield build
+    for stack in built:
+        stack.close()
+
+
+@pytest.fixture
+def stack(make: StackFactory) -> Stack:
+    return make()
 
 
 def _tick_at(stack: Stack, local_hour: int, minute: int = 2, charge: float = 5.0):  # type: ignore[no-untyped-def]
@@ -95,51 +100,28 @@ def test_day_ahead_observation_is_the_offline_one_before_and_after_publication(
         assert known == (31 if tomorrow_known else 8)  # 17:00–24:00 + tomorrow; 16:00–24:00
 
 
-def test_day_ahead_feed_down_waits_then_idles_with_stale_day_ahead(
-    tmp_path: Path,
-    mosquitto: Broker,
-    subscriber: Subscriber,
-    comed_raw_2024: Path,
-    comed_da_2024_csv: Path,
-) -> None:
+def test_day_ahead_feed_down_waits_then_idles_with_stale_day_ahead(make: StackFactory) -> None:
     def down(params: dict[str, str]) -> Fault | None:
         return Fault(503, "busy") if params.get("type", "").startswith("daynext") else None
 
-    stack = _stack(tmp_path, mosquitto, subscriber, comed_raw_2024, comed_da_2024_csv, down)
-    try:
-        early = _tick_at(stack, 9, minute=2)
-        assert early.decision is None and "day-ahead" in early.pending_detail
-        late = _tick_at(stack, 9, minute=14)
-        assert late.decision is not None and late.published
-        assert (late.decision.action.wire_name, late.decision.reason) == (
-            "idle",
-            "stale_day_ahead",
-        )
-        failures = stack.metric("rtp_battery_price_fetch_failures_total", kind="unavailable")
-        assert failures is not None and failures >= 2
-        assert stack.metric("rtp_battery_day_ahead_hours_known") == 0
-    finally:
-        stack.close()
+    stack = make(down)
+    early = _tick_at(stack, 9, minute=2)
+    assert early.decision is None and "day-ahead" in early.pending_detail
+    late = _tick_at(stack, 9, minute=14)
+    assert late.decision is not None and late.published
+    assert (late.decision.action.wire_name, late.decision.reason) == ("idle", "stale_day_ahead")
+    failures = stack.metric("rtp_battery_price_fetch_failures_total", kind="unavailable")
+    assert failures is not None and failures >= 2
+    assert stack.metric("rtp_battery_day_ahead_hours_known") == 0
 
 
-def test_tomorrow_not_published_waits_then_decides_on_what_is_known(
-    tmp_path: Path,
-    mosquitto: Broker,
-    subscriber: Subscriber,
-    comed_raw_2024: Path,
-    comed_da_2024_csv: Path,
-) -> None:
+def test_tomorrow_not_published_waits_then_decides_on_what_is_known(make: StackFactory) -> None:
     def late_tomorrow(params: dict[str, str]) -> Fault | None:
         return Fault(200, "[]") if params.get("type") == "daynexttomorrow" else None
 
-    stack = _stack(
-        tmp_path, mosquitto, subscriber, comed_raw_2024, comed_da_2024_csv, late_tomorrow
-    )
-    try:
-        early = _tick_at(stack, 18, minute=2)
-        assert early.decision is None and "not published" in early.pending_detail
-        late = _tick_at(stack, 18, minute=14)
-        assert late.decision is not None and late.decision.reason == "policy"
-        assert stack.metric("rtp_battery_price_fetch_failures_total", kind="empty")
-    finally:
-        stack.close()
+    stack = make(late_tomorrow)
+    early = _tick_at(stack, 18, minute=2)
+    assert early.decision is None and "not published" in early.pending_detail
+    late = _tick_at(stack, 18, minute=14)
+    assert late.decision is not None and late.decision.reason == "policy"
+    assert stack.metric("rtp_battery_price_fetch_failures_total", kind="empty")
