@@ -102,7 +102,8 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     settings = run.settings or settings_for(profile)
     builder = ObservationBuilder(profile.observation, profile.battery)
     train_table = build_table(run.train, builder)
-    validation_table = build_table(run.validation, builder)
+    same = run.validation == run.train  # paper style: the checkpoint is chosen on the train hours
+    validation_table = train_table if same else build_table(run.validation, builder)
     model = new_model(profile, BatteryEnv(run.train, profile), settings, run.seed)
     with tqdm(total=run.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
         best_flat, curve = train_dqn(

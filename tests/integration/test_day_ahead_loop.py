@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.control_loop import TickResult
 from controller.core.comed_feed import PricePoint
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
 from controller.core.observation import ObservationBuilder
@@ -69,7 +70,7 @@ def stack(make: StackFactory) -> Stack:
     return make()
 
 
-def _tick_at(stack: Stack, local_hour: int, minute: int = 2, charge: float = 5.0):  # type: ignore[no-untyped-def]
+def _tick_at(stack: Stack, local_hour: int, minute: int = 2, charge: float = 5.0) -> TickResult:
     stack.clock.now = JUNE_10 + timedelta(hours=local_hour, minutes=minute)
     stack.publish_state(charge)
     return stack.loop.tick(stack.clock.now)
