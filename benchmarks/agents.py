@@ -31,8 +31,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from controller.core.accounting import rollout
-from controller.core.baselines import all_baselines
+from controller.core.baselines import baseline_rollouts
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
@@ -80,12 +79,11 @@ def _agent_usd(bundle: Path, agent: str, period: Period, cache: dict[Any, Any]) 
 
 def _baselines_usd(period: Period, profile_name: str) -> dict[str, float]:
     battery = get_profile(profile_name).battery
-    prices = period.market.prices
-    found = all_baselines(battery, prices, period.market.day_ahead)
-    return {
-        name: rollout(prices, battery, decide, period.first_index, period.last_index).profit_usd
-        for name, decide in found.items()
-    }
+    market = period.market
+    found = baseline_rollouts(
+        battery, market.prices, market.day_ahead, period.first_index, period.last_index
+    )
+    return {name: result.profit_usd for name, result in found.items()}
 
 
 def _mean_spread(values: list[float]) -> str:

@@ -24,8 +24,7 @@ from datetime import date, datetime, timedelta
 from pathlib import Path
 from urllib.parse import urlparse
 
-from controller.core.accounting import rollout
-from controller.core.baselines import all_baselines
+from controller.core.baselines import baseline_rollouts
 from controller.core.comed_feed import COMED_API_URL
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
@@ -140,11 +139,8 @@ def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
 
 def _baselines(prices: DemoPrices, profile_name: str) -> dict[str, float]:
     profile = get_profile(profile_name)
-    found = all_baselines(profile.battery, prices.series, prices.day_ahead)
-    return {
-        name: rollout(prices.series, profile.battery, decide, HISTORY_HOURS).profit_usd
-        for name, decide in found.items()
-    }
+    found = baseline_rollouts(profile.battery, prices.series, prices.day_ahead, HISTORY_HOURS)
+    return {name: result.profit_usd for name, result in found.items()}
 
 
 def _offline_profit(

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from controller.adapters.sb3_policy import Sb3DqnPolicy
-from controller.core.accounting import RolloutResult, rollout
-from controller.core.baselines import all_baselines
+from controller.core.accounting import RolloutResult
+from controller.core.baselines import baseline_rollouts
 from controller.core.market import Market, Period
 from controller.core.optimum import OptimumResult, perfect_foresight
 from controller.core.prices import HourlyPriceSeries
@@ -165,8 +165,8 @@ def evaluate(
         )
         report.optima[series.name] = optimum
         report.loaded[series.name] = series
-        for name, decide in all_baselines(profile.battery, series, day_ahead).items():
-            result = rollout(series, profile.battery, decide, first_index=first)
+        baselines = baseline_rollouts(profile.battery, series, day_ahead, first)
+        for name, result in baselines.items():
             report.rollouts[(series.name, name)] = result
             entry_report.entries.append(
                 Entry(

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.core.accounting import DecideFn
+from controller.core.accounting import DecideFn, RolloutResult, rollout
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
@@ -106,4 +106,18 @@ def all_baselines(
         "persistence_mpc": mpc(spec, persistence_forecast),
         "median7_mpc": mpc(spec, median7_forecast),
         "threshold": threshold(),
+    }
+
+
+def baseline_rollouts(
+    spec: BatterySpec,
+    series: HourlyPriceSeries,
+    day_ahead: HourlyPriceSeries | None = None,
+    first_index: int = 48,
+    last_index: int | None = None,
+) -> dict[str, RolloutResult]:
+    """Every baseline rolled over hours [first_index, last_index) of a gap-free series."""
+    return {
+        name: rollout(series, spec, decide, first_index, last_index)
+        for name, decide in all_baselines(spec, series, day_ahead).items()
     }
