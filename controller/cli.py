@@ -154,7 +154,11 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help="day-ahead price CSV per --prices file ('same' = the series is day-ahead-priced); "
         "adds the day-ahead MPC baseline and is required by day-ahead profiles (da)",
     )
-    p.add_argument("--profile", default="paper", help="MDP profile (default paper)")
+    p.add_argument(
+        "--profile",
+        help="MDP profile (default: the one the --models bundles were trained for, as the "
+        "daemon does; paper without --models)",
+    )
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--markdown", type=Path, help="write the table as Markdown here")
     p.add_argument("--plots", type=Path, help="write PNG figures into this directory")
@@ -170,7 +174,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile
     from simulator import evaluate as ev
 
-    profile = get_profile(args.profile)
+    profile = get_profile(args.profile or _bundles_profile(args.models))
     report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile, args.day_ahead)
     print(ev.format_table(report))
     if args.json:
@@ -186,6 +190,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         for path in plots.write_all(report, args.models, args.plots, args.day):
             print(f"wrote {path}")
     return 0
+
+
+def _bundles_profile(bundles: Sequence[Path]) -> str:
+    """The profile every bundle's manifest names (paper when there are none)."""
+    from controller.model_bundle import read_manifest
+
+    profiles = {read_manifest(bundle).profile for bundle in bundles}
+    if len(profiles) > 1:
+        raise ValueError(
+            f"the --models bundles were trained for different profiles {sorted(profiles)}; "
+            "evaluate one profile at a time (or pass --profile)"
+        )
+    return profiles.pop() if profiles else "paper"
 
 
 def _add_prices(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -311,18 +328,19 @@ def _cmd_controller_run(args: argparse.Namespace) -> int:
 def _cmd_check_config(args: argparse.Namespace) -> int:
     import json
 
+    from controller.adapters.sb3_policy import Sb3DqnPolicy
     from controller.core.profiles import get_profile
-    from controller.model_bundle import check_compatible, read_manifest, verify_policy_file
 
     settings = _settings(args)
     print(json.dumps(settings.masked(), indent=2))
     bundle = settings.policy.model_dir
-    manifest = read_manifest(bundle)
-    check_compatible(manifest, get_profile(settings.policy.resolved_profile()), str(bundle))
-    verify_policy_file(bundle, manifest)
+    policy = Sb3DqnPolicy.load(bundle, get_profile(settings.policy.resolved_profile()))
+    manifest = policy.manifest
+    assert manifest is not None
     print(
-        f"model bundle {bundle}: ok ({manifest.name}, profile {manifest.profile}, sha256 "
-        f"{manifest.policy_sha256[:12]}…)"
+        f"model bundle {bundle}: ok ({manifest.name}, profile {manifest.profile}, network "
+        f"{manifest.resolved_network(get_profile(manifest.profile)).kind}, sha256 "
+        f"{manifest.policy_sha256[:12]}…, weights loaded)"
     )
     return 0
 

@@ -3,16 +3,23 @@
 The manifest is what lets the daemon refuse a model it cannot serve correctly: it records the
 profile, observation spec, action table and battery spec the policy was trained with, the
 training series and its sha256, hyperparameters, seed, steps, evaluation results, library
-versions, and the sha256 of `policy.zip` (SB3 zips are unpickled on load, so a changed file
-must be refused before it is opened). See models/README.md.
+versions, the Q-network's kind and layer sizes, and the sha256 of `policy.zip`.
+
+Loading never unpickles objects: the sha256 only detects accidents (anyone who can change the
+zip can recompute it), so the network is built from the manifest's `network` entry — a kind
+from an allow-list of this project's own classes — and only the weights (`policy.pth`, tensors
+read with `torch.load(weights_only=True)`) come from the zip. Bundles written before `network`
+existed get it from their profile and hyperparameters (`resolved_network`). See
+models/README.md.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -33,6 +40,26 @@ class ObservationManifest(BaseModel):
     version: str
     length: int
     features: list[str]
+
+
+NetworkKind = Literal["mlp_q", "plan_hint_q"]
+"""The allow-list: SB3's plain MLP Q-network, or the plan-hint network of plan_hint_policy.py."""
+DEFAULT_NET_ARCH = (64, 64)
+
+
+class NetworkManifest(BaseModel):
+    """Which of the project's own Q-network classes to build, and its hidden layer sizes."""
+
+    model_config = ConfigDict(extra="forbid")
+    kind: NetworkKind
+    net_arch: list[Annotated[int, Field(ge=1, le=4096)]] = Field(min_length=1, max_length=8)
+    activation: Literal["relu"] = "relu"
+
+
+def network_for(profile: Profile, net_arch: Sequence[int] = DEFAULT_NET_ARCH) -> NetworkManifest:
+    """The network a trainer builds for a profile: plan-hint profiles get the hint network."""
+    kind: NetworkKind = "plan_hint_q" if profile.observation.hint != "none" else "mlp_q"
+    return NetworkManifest(kind=kind, net_arch=list(net_arch))
 
 
 class TrainingSeriesManifest(BaseModel):
@@ -65,10 +92,25 @@ class Manifest(BaseModel):
     library_versions: dict[str, str]
     created_utc: str
     policy_sha256: str
+    network: NetworkManifest | None = None
+
+    def resolved_network(self, profile: Profile) -> NetworkManifest:
+        """The recorded network, or (bundles from before it was recorded) the profile's."""
+        if self.network is not None:
+            return self.network
+        net_arch = self.hyperparameters.get("net_arch", list(DEFAULT_NET_ARCH))
+        try:
+            return network_for(profile, net_arch)
+        except (ValidationError, TypeError) as error:
+            raise ModelBundleError(
+                f"bundle {self.name!r}: hyperparameters.net_arch {net_arch!r} is not a list of "
+                f"layer sizes ({error})"
+            ) from None
 
     def dump(self) -> str:
-        """JSON text with the wire name `schema`."""
-        return json.dumps(self.model_dump(by_alias=True), indent=2) + "\n"
+        """JSON text with the wire name `schema` (no `network` key when it is not set)."""
+        skip = {"network"} if self.network is None else None
+        return json.dumps(self.model_dump(by_alias=True, exclude=skip), indent=2) + "\n"
 
 
 def sha256_file(path: Path) -> str:

@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.core.actions import ACTION_TABLE
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
@@ -27,11 +28,12 @@ from controller.model_bundle import (
     MANIFEST_SCHEMA,
     POLICY_FILE,
     Manifest,
+    network_for,
     sha256_file,
 )
 from controller.price_files import atomic_write_text
 from simulator.battery_env import BatteryEnv
-from simulator.fast_dqn import DqnSettings, greedy_actions, train_dqn
+from simulator.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
 from simulator.numpy_mlp import NumpyMlp
 from simulator.train import library_versions
 
@@ -152,6 +154,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
             "library_versions": library_versions(),
             "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "policy_sha256": sha256_file(out / POLICY_FILE),
+            "network": network_for(profile, settings.net_arch).model_dump(),
         }
     )
     curve_rows = ["step,validation_usd,elapsed_s"] + [
@@ -192,16 +195,9 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
     return time.monotonic() - started
 
 
-def load_q_network(bundle: Path, profile: Profile) -> NumpyMlp:
-    """The Q-network of a bundle's `policy.zip` (with or without a manifest), as numpy."""
-    from stable_baselines3 import DQN
-
-    from controller.adapters.plan_hint_policy import PlanHintDQNPolicy
-
-    hint = profile.observation.hint != "none"
-    custom = {"policy_class": PlanHintDQNPolicy} if hint else {}
-    model = DQN.load(bundle / POLICY_FILE, device="cpu", custom_objects=custom)
-    return NumpyMlp.from_torch(model.q_net)
+def load_q_network(bundle: Path, profile: Profile) -> Sb3DqnPolicy:
+    """A bundle's verified policy (the daemon's loader and forward pass, batched here)."""
+    return Sb3DqnPolicy.load(bundle, profile)
 
 
 def optimum_cents(period: Period, profile: Profile) -> float:
@@ -213,7 +209,7 @@ def optimum_cents(period: Period, profile: Profile) -> float:
 
 
 def greedy_reward_cents(
-    q_network: NumpyMlp, period: Period, profile: Profile, table: ObservationTable | None = None
+    q_network: BatchedQ, period: Period, profile: Profile, table: ObservationTable | None = None
 ) -> float:
     """Greedy total reward of a Q-network over a period (batched; equals the per-step path)."""
     if table is None:

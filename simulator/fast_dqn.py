@@ -25,7 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,7 +132,16 @@ class _GreedyBlocks:
         return int(self.actions[hour - self.start, state])
 
 
-def greedy_actions(mlp: NumpyMlp, table: ObservationTable) -> NDArray[np.int64]:
+class BatchedQ(Protocol):
+    """A Q-network evaluated on many rows at once: the trainer's numpy copy, or a loaded bundle
+    (`Sb3DqnPolicy`, the daemon's own forward pass)."""
+
+    def forward(self, rows: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Q-values, one row per observation."""
+        ...
+
+
+def greedy_actions(mlp: BatchedQ, table: ObservationTable) -> NDArray[np.int64]:
     """argmax-Q action for every (hour, level) of a table in one batched forward pass."""
     q = mlp.forward(table.rows.reshape(-1, table.rows.shape[-1]))
     return np.asarray(q.argmax(axis=1).reshape(table.rows.shape[:2]), dtype=np.int64)

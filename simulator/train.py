@@ -31,6 +31,7 @@ from controller.model_bundle import (
     MANIFEST_SCHEMA,
     POLICY_FILE,
     Manifest,
+    network_for,
     sha256_file,
 )
 from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
@@ -160,7 +161,7 @@ def make_callback(
             )
 
         def _evaluate(self) -> None:
-            policy = Sb3DqnPolicy(self.model, "training")
+            policy = Sb3DqnPolicy(self.model.q_net, "training")  # type: ignore[attr-defined]
             profit = evaluate_policy(policy, series, profile).profit_usd
             if profit > self.best_profit_usd:
                 self.best_profit_usd = profit
@@ -251,6 +252,7 @@ def train(config: TrainConfig) -> Manifest:
             "library_versions": library_versions(),
             "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "policy_sha256": sha256_file(config.out / POLICY_FILE),
+            "network": network_for(profile, list(model.policy.net_arch)).model_dump(),
         }
     )
     atomic_write_text(config.out / CURVE_FILE, _curve_csv(curve))

@@ -1,13 +1,26 @@
-"""SB3 DQN policy adapter: loads a verified bundle and answers argmax-Q with the Q-values.
+"""The one loader and forward pass of a model bundle, for the daemon, evaluation and benchmarks.
 
-One class serves offline evaluation and the live daemon, so both make the decision through
-the same code: `torch.no_grad()` forward of the Q-network on one float32 observation, then
-argmax — exactly what `DQN.predict(obs, deterministic=True)` does (a test checks that).
+Loading never unpickles an object. `DQN.load` would: SB3 stores the policy class as a pickled
+reference inside the zip's `data`, and a crafted zip with a recomputed manifest sha256 would run
+its code. Instead the Q-network is *built* from the manifest's `network` entry — a kind from the
+allow-list `NETWORK_BUILDERS` of this project's own classes — and only its weights are read
+from the zip's `policy.pth` with `torch.load(weights_only=True)`, strictly (every tensor, every
+shape). Anything else is a ModelBundleError.
+
+The forward pass is `torch.no_grad()` of that network on float32 observations, then argmax —
+what `DQN.predict(obs, deterministic=True)` does (a test checks it). `q_values_batch` runs the
+same network on many rows at once for the benchmarks' whole-table evaluation, so live, offline
+and benchmark decisions come from the same weights through the same module.
 """
 
 from __future__ import annotations
 
+import io
+import math
+import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,59 +29,159 @@ from controller.core.actions import Action
 from controller.core.decision import PolicyDecision
 from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
-from controller.model_bundle import Manifest, check_compatible, read_manifest, verify_policy_file
+from controller.model_bundle import (
+    Manifest,
+    NetworkManifest,
+    check_compatible,
+    read_manifest,
+    verify_policy_file,
+)
+
+WEIGHTS_MEMBER = "policy.pth"
+"""SB3's policy state dict inside policy.zip (tensors only)."""
+ONLINE_PREFIX = "q_net."
+"""Keys of the online Q-network in SB3's DQNPolicy state dict (`q_net_target.` is not served)."""
+MAX_WEIGHTS_BYTES = 64 * 1024 * 1024
+
+
+def _spaces(obs_length: int) -> tuple[Any, Any]:
+    from gymnasium import spaces
+
+    box = spaces.Box(-np.inf, np.inf, shape=(obs_length,), dtype=np.float32)
+    return box, spaces.Discrete(len(Action))
+
+
+def _build_mlp_q(obs_length: int, net_arch: list[int]) -> Any:
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+    from stable_baselines3.dqn.policies import QNetwork
+
+    box, actions = _spaces(obs_length)
+    return QNetwork(box, actions, FlattenExtractor(box), obs_length, net_arch)
+
+
+def _build_plan_hint_q(obs_length: int, net_arch: list[int]) -> Any:
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    from controller.adapters.plan_hint_policy import PlanHintQNetwork
+
+    box, actions = _spaces(obs_length)
+    return PlanHintQNetwork(box, actions, FlattenExtractor(box), obs_length, net_arch)
+
+
+NETWORK_BUILDERS: dict[str, Callable[[int, list[int]], Any]] = {
+    "mlp_q": _build_mlp_q,
+    "plan_hint_q": _build_plan_hint_q,
+}
+
+
+def read_weights(path: Path) -> dict[str, Any]:
+    """The online Q-network's tensors from policy.zip's `policy.pth` (no objects unpickled)."""
+    import torch
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            info = archive.getinfo(WEIGHTS_MEMBER)
+            if info.file_size > MAX_WEIGHTS_BYTES:
+                raise ModelBundleError(f"{path}: {WEIGHTS_MEMBER} is {info.file_size} bytes")
+            data = archive.read(info)
+        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except ModelBundleError:
+        raise
+    except KeyError:
+        raise ModelBundleError(f"{path} has no {WEIGHTS_MEMBER}: not an SB3 DQN bundle") from None
+    except Exception as error:  # zipfile, torch and pickle raise many kinds of error
+        raise ModelBundleError(
+            f"{path} could not be loaded ({type(error).__name__}: {error}); the file is "
+            "corrupt or not a weights-only checkpoint — restore the bundle or retrain"
+        ) from None
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise ModelBundleError(f"{path}: {WEIGHTS_MEMBER} is not a dict of named tensors")
+    return {k[len(ONLINE_PREFIX) :]: v for k, v in state.items() if k.startswith(ONLINE_PREFIX)}
+
+
+def build_q_network(spec: NetworkManifest, obs_length: int, weights: dict[str, Any]) -> Any:
+    """Build the allow-listed network and load `weights` into it, strictly and finite."""
+    import torch
+
+    builder = NETWORK_BUILDERS.get(spec.kind)
+    if builder is None:  # the manifest model forbids it already; kept for a hand-made spec
+        raise ModelBundleError(
+            f"network kind {spec.kind!r} is not one of {sorted(NETWORK_BUILDERS)}"
+        )
+    network = builder(obs_length, list(spec.net_arch))
+    try:
+        network.load_state_dict(weights, strict=True)
+    except RuntimeError as error:
+        first = str(error).splitlines()[0:3]
+        raise ModelBundleError(
+            f"weights do not fit a {spec.kind} network {spec.net_arch} on {obs_length} inputs: "
+            + " ".join(first)
+        ) from None
+    if not all(bool(torch.isfinite(t).all()) for t in network.state_dict().values()):
+        raise ModelBundleError("weights contain NaN or infinity; retrain the model")
+    network.eval()
+    return network
 
 
 class Sb3DqnPolicy:
-    """A loaded DQN; `model_id` is `<name>@<sha256 prefix>` for ledgers and metrics."""
+    """A loaded Q-network; `model_id` is `<name>@<sha256 prefix>` for ledgers and metrics."""
 
-    def __init__(self, model: object, model_id: str, manifest: Manifest | None = None) -> None:
+    def __init__(self, q_network: Any, model_id: str, manifest: Manifest | None = None) -> None:
         import torch
 
         torch.set_num_threads(1)
         self._torch = torch
-        self._model = model
+        self._q_net = q_network
         self.model_id = model_id
         self.manifest = manifest
 
     @classmethod
     def load(cls, bundle_dir: Path, profile: Profile) -> Sb3DqnPolicy:
-        """Verify manifest and sha256, then load. Every failure is a ModelBundleError."""
+        """Verify manifest and sha256, build the network, load its weights.
+
+        Every failure is a ModelBundleError that names the bundle.
+        """
+        bundle_dir = Path(bundle_dir)
         manifest = read_manifest(bundle_dir)
         check_compatible(manifest, profile, str(bundle_dir))
         path = verify_policy_file(bundle_dir, manifest)
-        from stable_baselines3 import DQN
-
+        spec = manifest.resolved_network(profile)
+        weights = read_weights(path)
         try:
-            model = DQN.load(path, device="cpu")
-        except Exception as error:  # a corrupt zip raises many kinds of error
-            raise ModelBundleError(
-                f"{path} could not be loaded by stable-baselines3: {error}"
-            ) from None
-        shape = getattr(model.observation_space, "shape", None)
-        if shape != (profile.observation.length,) or getattr(model.action_space, "n", 0) != len(
-            Action
-        ):
-            raise ModelBundleError(
-                f"{path}: spaces {shape} / {model.action_space} do not match "
-                f"the manifest's observation length {manifest.observation.length}"
-            )
-        return cls(model, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
+            network = build_q_network(spec, profile.observation.length, weights)
+        except ModelBundleError as error:
+            raise ModelBundleError(f"{bundle_dir}: {error}") from None
+        return cls(network, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
 
     @property
-    def q_network(self) -> object:
-        """The torch Q-network (for batched evaluation of whole tables)."""
-        return self._model.q_net  # type: ignore[attr-defined]
+    def q_network(self) -> Any:
+        """The torch Q-network (for copying into the fast trainer's numpy network)."""
+        return self._q_net
+
+    def q_values_batch(self, observations: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Q-value per action for each row of a 2-D float32 array."""
+        with self._torch.no_grad():
+            tensor = self._torch.as_tensor(np.asarray(observations, dtype=np.float32))
+            values = self._q_net(tensor)
+        return np.asarray(values.cpu().numpy(), dtype=np.float32)
+
+    def forward(self, observations: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Alias of `q_values_batch` with the numpy network's name (whole-table evaluation)."""
+        return self.q_values_batch(observations)
 
     def q_values(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
         """Q-value per action for one observation."""
-        policy = self._model.policy  # type: ignore[attr-defined]
-        with self._torch.no_grad():
-            tensor, _ = policy.obs_to_tensor(np.asarray(observation, dtype=np.float32))
-            values = policy.q_net(tensor)
-        return np.asarray(values.cpu().numpy()[0], dtype=np.float32)
+        rows = np.asarray(observation, dtype=np.float32).reshape(1, -1)
+        return np.asarray(self.q_values_batch(rows)[0], dtype=np.float32)
 
     def decide(self, observation: NDArray[np.float32]) -> PolicyDecision:
-        """Greedy action (first index wins ties, as torch.argmax does)."""
+        """Greedy action (first index wins ties, as torch.argmax does).
+
+        Non-finite Q-values raise: the core turns that into a `policy_error` idle.
+        """
         values = self.q_values(observation)
+        if not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f"Q-values are not finite: {values.tolist()}")
         return PolicyDecision(Action(int(np.argmax(values))), tuple(float(v) for v in values))
