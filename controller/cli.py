@@ -14,6 +14,8 @@ from controller.core.comed_feed import COMED_API_URL
 from controller.errors import RtpBatteryError
 
 if TYPE_CHECKING:
+    from datetime import datetime
+
     from controller.settings import ControllerSettings
 
 
@@ -287,19 +289,33 @@ def _add_controller(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     once.add_argument("--now", help="ISO 8601 time with offset (default: now)")
     once.add_argument(
         "--charge-kwh",
-        type=float,
-        help="battery charge to assume (default: wait for …/battery/state)",
+        type=_finite_float,
+        help="battery charge to assume, in [0, the profile's capacity] (default: wait for "
+        "…/battery/state)",
     )
     once.add_argument("--dry-run", action="store_true", help="publish nothing, need no broker")
     once.add_argument(
         "--wait-state-s",
-        type=float,
+        type=_finite_float,
         default=5.0,
         help="how long to wait for the battery state (default 5 s)",
     )
     run.set_defaults(func=_cmd_controller_run)
     check.set_defaults(func=_cmd_check_config)
     once.set_defaults(func=_cmd_decide_once)
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite number (nan and inf are usage errors, not inputs)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
 
 
 def _settings(args: argparse.Namespace) -> ControllerSettings:
@@ -319,10 +335,11 @@ def _cmd_controller_run(args: argparse.Namespace) -> int:
     from controller.daemon import run
 
     settings = _settings(args)
-    stop = threading.Event()
+    stop, reload = threading.Event(), threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    return run(settings, stop)
+    signal.signal(signal.SIGHUP, lambda *_: reload.set())  # systemctl reload: a new bundle
+    return run(settings, stop, reload)
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
@@ -330,9 +347,12 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
     from controller.adapters.sb3_policy import Sb3DqnPolicy
     from controller.core.profiles import get_profile
+    from controller.state_dir import check_state_dir
 
     settings = _settings(args)
     print(json.dumps(settings.masked(), indent=2))
+    check_state_dir(settings.state_dir)
+    print(f"state dir {settings.state_dir}: ok (a writable directory)")
     bundle = settings.policy.model_dir
     policy = Sb3DqnPolicy.load(bundle, get_profile(settings.policy.resolved_profile()))
     manifest = policy.manifest
@@ -346,12 +366,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
 
 def _cmd_decide_once(args: argparse.Namespace) -> int:
-    import json
-    import time
     from datetime import UTC, datetime
-
-    from controller.control_loop import decision_record
-    from controller.daemon import build
 
     settings = _settings(args)
     now = (
@@ -361,6 +376,20 @@ def _cmd_decide_once(args: argparse.Namespace) -> int:
     )
     if now.tzinfo is None:
         raise ValueError("--now needs a UTC offset, e.g. 2025-06-01T17:02:00Z")
+    if args.dry_run:
+        return _decide_once(args, settings, now)
+    from controller.instance_lock import acquire_instance_lock
+
+    with acquire_instance_lock(settings.state_dir):  # never beside a running daemon
+        return _decide_once(args, settings, now)
+
+
+def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: datetime) -> int:
+    import json
+
+    from controller.control_loop import decision_record
+    from controller.daemon import build
+
     parts = build(
         settings,
         with_bus=not args.dry_run,
@@ -368,17 +397,21 @@ def _cmd_decide_once(args: argparse.Namespace) -> int:
         ledger_path=Path(":memory:") if args.dry_run else None,
         one_off=True,
     )
+    capacity_kwh = parts.loop.profile.battery.capacity_kwh
+    if args.charge_kwh is not None and not 0 <= args.charge_kwh <= capacity_kwh:
+        parts.close()
+        raise UsageError(
+            f"--charge-kwh {args.charge_kwh}: must lie in [0, {capacity_kwh}] (the capacity of "
+            f"profile {parts.loop.profile.name!r})"
+        )
     try:
         if parts.bus is not None:
             parts.bus.start()
-            parts.bus.connected.wait(args.wait_state_s)
-            deadline = time.monotonic() + args.wait_state_s
-            while (
-                args.charge_kwh is None
-                and parts.bus.latest_state() is None
-                and time.monotonic() < deadline
-            ):
-                time.sleep(0.05)
+            if args.charge_kwh is None:
+                parts.bus.wait_ready(args.wait_state_s)
+            else:
+                parts.bus.connected.wait(args.wait_state_s)
+        parts.comed.begin_tick(settings.comed.tick_deadline_s)
         result = parts.loop.tick(now, charge_kwh_override=args.charge_kwh)
         assert result.decision is not None
         record = decision_record(result.decision) | {
@@ -639,6 +672,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulator(sub)
     _add_demo(sub)
     return parser
+
+
+class UsageError(ValueError):
+    """A command-line value that parses but cannot be used (argparse's own errors exit 2 too)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

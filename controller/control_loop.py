@@ -6,8 +6,9 @@ For the hour starting at `now` (floored to the hour):
    has holes older than the live feed covers, and — for profiles that observe them — the
    day-ahead prices the decision may know (today's; tomorrow's from 17:00 Chicago); fetch
    failures are counted, logged once and otherwise survived;
-3. if the window (or the published day-ahead prices) is still incomplete and the decide-by
-   deadline has not passed, return "pending" (the scheduler retries within the hour);
+3. if the window (or the published day-ahead prices) is still incomplete, or any guardrail
+   (stale prices, no fresh battery state) would idle, and the decide-by deadline has not
+   passed, return "pending" (the scheduler retries within the hour);
 4. decide with the core (guardrails, observation, policy), record in the ledger (first
    decision wins), publish retained/QoS 1, mark published.
 
@@ -17,6 +18,7 @@ The clock is never read here: the scheduler or the replay passes `now`.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,7 +41,7 @@ from controller.core.day_ahead import (
 )
 from controller.core.decision import Decision, decide
 from controller.core.forecasts import known_day_ahead_run
-from controller.core.guardrails import GuardrailLimits
+from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
 from controller.core.profiles import Profile
@@ -160,6 +162,16 @@ class ControlLoop:
         self.day_ahead = day_ahead
         self.builder = ObservationBuilder(profile.observation, profile.battery)
         self._logged_failures: set[tuple[int, str]] = set()
+        self._policy_lock = threading.Lock()
+
+    def replace_policy(self, policy: Policy) -> str:
+        """Swap the model between ticks (SIGHUP reload); returns the old model id.
+
+        A tick holds the lock while it decides, so one decision never mixes two models.
+        """
+        with self._policy_lock:
+            old, self.policy = self.policy.model_id, policy
+        return old
 
     # -- prices -----------------------------------------------------------------------------
     def _attempt(self, hour_start: int, what: str, call: Callable[[], T]) -> T | None:
@@ -302,20 +314,13 @@ class ControlLoop:
         )
         self.metrics.battery_charge(charge, as_of)
 
-        decision = decide(
-            site_id=self.site_id,
-            hour_start_utc=hour_start,
-            now_utc=now_utc,
-            window_cents_per_kwh=window,
-            newest_print_utc=self.store.newest_print_utc(),
-            charge_kwh=charge,
-            battery_as_of_utc=as_of,
-            observation=self.builder,
-            policy=self.policy.decide,
-            model_id=self.policy.model_id,
-            limits=self.limits,
-            day_ahead_cents_per_kwh=day_ahead,
-        )
+        with self._policy_lock:
+            decision = self._decide(hour_start, now_utc, window, charge, as_of, day_ahead)
+        if decision.reason in GUARDRAIL_REASONS and now_utc < hour_start + self.decide_by_s:
+            # a guardrail idle before the decide-by minute is not the hour's decision: the
+            # input it lacks (a battery state, a print) may still arrive, and the first
+            # decision recorded wins the hour
+            return TickResult(None, False, new=False, pending_detail=f"{decision.detail}; retrying")
         stored = self.ledger.record(decision)
         new = stored == decision
         published = self.publish(stored, now_utc)
@@ -331,6 +336,31 @@ class ControlLoop:
                 f": {stored.detail}" if stored.detail else "",
             )
         return TickResult(stored, published, new=new)
+
+    def _decide(
+        self,
+        hour_start: int,
+        now_utc: float,
+        window: list[float | None],
+        charge_kwh: float | None,
+        as_of_utc: float | None,
+        day_ahead: NDArray[np.float64] | None,
+    ) -> Decision:
+        """The core's decision on these inputs with the current model."""
+        return decide(
+            site_id=self.site_id,
+            hour_start_utc=hour_start,
+            now_utc=now_utc,
+            window_cents_per_kwh=window,
+            newest_print_utc=self.store.newest_print_utc(),
+            charge_kwh=charge_kwh,
+            battery_as_of_utc=as_of_utc,
+            observation=self.builder,
+            policy=self.policy.decide,
+            model_id=self.policy.model_id,
+            limits=self.limits,
+            day_ahead_cents_per_kwh=day_ahead,
+        )
 
     @staticmethod
     def _day_ahead_complete(hour_start: int, day_ahead: NDArray[np.float64]) -> bool:

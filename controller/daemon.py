@@ -1,7 +1,17 @@
 """Wiring: build the concrete adapters from settings and run the controller.
 
-The only place that knows about every adapter. `run` blocks until `stop` is set (SIGTERM),
-then lets the tick in progress finish, publishes `offline`, and returns.
+The only place that knows about every adapter. `run`:
+
+1. connects to the broker and waits (bounded, `schedule.startup_wait_s`) for the connection and
+   the retained battery state *before* the first tick — a tick without them would idle the
+   hour as `stale_battery_state`, and the first decision wins the hour;
+2. starts the ticker (UTC cron with a start-up run, or the replay's simulated clock), tells
+   systemd READY, and pings the watchdog while the ticker and the MQTT loop live;
+3. on SIGHUP (`reload` event) re-resolves `policy.model_dir` (a retrain may have switched a
+   symlink), verifies and loads the new bundle and swaps it in; a bundle that fails keeps the
+   old one;
+4. on SIGTERM (`stop`) aborts the ComEd request in flight, lets the tick finish, publishes
+   `offline`, and returns 0.
 """
 
 from __future__ import annotations
@@ -21,9 +31,13 @@ from controller.adapters.prometheus_metrics import ControllerMetrics
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.adapters.systemd_notify import SystemdNotifier, watchdog_interval_s
 from controller.control_loop import ControlLoop, DayAheadFeed
-from controller.core.guardrails import GuardrailLimits
-from controller.core.profiles import get_profile
+from controller.core.comed_feed import PricePoint
+from controller.core.guardrails import GuardrailLimits, battery_state_problem
+from controller.core.profiles import Profile, get_profile
+from controller.core.timestamps import HOUR_S
 from controller.day_ahead_store import DayAheadStore
+from controller.errors import RtpBatteryError
+from controller.instance_lock import acquire_instance_lock
 from controller.ledger import Ledger
 from controller.messages import BatteryState
 from controller.price_store import PriceStore
@@ -31,6 +45,49 @@ from controller.scheduler import build_scheduler
 from controller.settings import ControllerSettings
 
 log = logging.getLogger(__name__)
+
+
+class DroppedPrints:
+    """Counts and logs each implausible print once (the live feed repeats a print for 24 h)."""
+
+    def __init__(self, metrics: ControllerMetrics) -> None:
+        self.metrics = metrics
+        self._seen: set[int] = set()
+
+    def report(self, points: list[PricePoint]) -> None:
+        """Called by the ComEd client with the prints it dropped from one response."""
+        new = [p for p in points if p.millis_utc not in self._seen]
+        if not new:
+            return
+        newest_ms = max(p.millis_utc for p in points)
+        self._seen = {m for m in self._seen if m > newest_ms - 2 * 24 * HOUR_S * 1000}
+        for point in new:
+            self._seen.add(point.millis_utc)
+            self.metrics.print_dropped()
+            log.warning(
+                "dropped an implausible ComEd print: %r ¢/kWh at millisUTC %d (its hour is "
+                "complete only with >= the configured prints of 12)",
+                point.price_cents_per_kwh,
+                point.millis_utc,
+            )
+
+
+def state_check(
+    profile: Profile, settings: ControllerSettings
+) -> Callable[[BatteryState], str | None]:
+    """The battery-state check against the profile's battery (see core/guardrails.py)."""
+    tolerance = settings.battery.spec_tolerance_percent / 100
+
+    def check(state: BatteryState) -> str | None:
+        return battery_state_problem(
+            state.charge_kwh,
+            state.capacity_kwh,
+            state.max_energy_per_hour_kwh,
+            profile.battery,
+            tolerance,
+        )
+
+    return check
 
 
 class NoBatteryState:
@@ -50,7 +107,13 @@ class Parts:
     bus: ControllerBus | None
     store: PriceStore
     ledger: Ledger
+    comed: ComedClient
     day_ahead_store: DayAheadStore | None = None
+
+    def tick(self, now: datetime, budget_s: float | None) -> None:
+        """One tick with the ComEd requests sharing `budget_s` (None: no deadline)."""
+        self.comed.begin_tick(budget_s)
+        self.loop.tick(now)
 
     def close(self) -> None:
         """Close the databases."""
@@ -60,10 +123,14 @@ class Parts:
             self.day_ahead_store.close()
 
 
-def comed_client(settings: ControllerSettings) -> ComedClient:
+def comed_client(
+    settings: ControllerSettings,
+    on_implausible: Callable[[list[PricePoint]], None] = lambda points: None,
+) -> ComedClient:
     """The ComEd client from settings."""
     c = settings.comed
     return ComedClient(
+        on_implausible=on_implausible,
         base_url=c.base_url,
         day_ahead_url=c.resolved_day_ahead_url(),
         connect_timeout_s=c.connect_timeout_s,
@@ -86,15 +153,16 @@ def build(
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
     profile = get_profile(settings.policy.resolved_profile())
     policy = Sb3DqnPolicy.load(settings.policy.model_dir, profile)
-    metrics = ControllerMetrics(clock)
+    metrics = ControllerMetrics(clock, day_ahead=profile.observation.needs_day_ahead)
     assert policy.manifest is not None
     metrics.model_loaded(policy.model_id, profile.name, policy.manifest.observation.version)
+    # the ledger first: a corrupt one refuses the start before any cache is opened
+    ledger = Ledger(ledger_path or settings.state_dir / "ledger.sqlite3")
     store = PriceStore(
         settings.state_dir / "prices.sqlite3",
         settings.comed.interval_stamp,
         settings.comed.min_prints_per_hour,
     )
-    ledger = Ledger(ledger_path or settings.state_dir / "ledger.sqlite3")
     bus = None
     if with_bus:
         client_id = settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}"
@@ -106,10 +174,15 @@ def build(
             on_connection=metrics.mqtt_state,
             announce=not one_off,
             on_sim_clock=on_sim_clock,
+            state_check=state_check(profile, settings),
+            on_state=lambda state: metrics.battery_charge(
+                state.charge_kwh, state.as_of_utc.timestamp()
+            ),
         )
     metrics.mqtt_state(False)
     g = settings.guardrails
-    comed = comed_client(settings)  # one client (one keep-alive session) for both feeds
+    # one client (one keep-alive session) for both feeds
+    comed = comed_client(settings, DroppedPrints(metrics).report)
     day_ahead = None
     if profile.observation.needs_day_ahead:
         day_ahead_store = DayAheadStore(settings.state_dir / "day_ahead.sqlite3")
@@ -124,11 +197,13 @@ def build(
         sink=bus,
         battery_state=bus or NoBatteryState(),
         metrics=metrics,
-        limits=GuardrailLimits(g.max_price_age_s, g.max_battery_state_age_s),
+        limits=GuardrailLimits(
+            g.max_price_age_s, g.max_battery_state_age_s, g.max_battery_state_future_s
+        ),
         decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
         day_ahead=day_ahead,
     )
-    return Parts(loop, metrics, bus, store, ledger, day_ahead.store if day_ahead else None)
+    return Parts(loop, metrics, bus, store, ledger, comed, day_ahead.store if day_ahead else None)
 
 
 class SimClockTicker:
@@ -204,8 +279,55 @@ class SystemTicker:
         self.scheduler.shutdown(wait=True)
 
 
-def run(settings: ControllerSettings, stop: threading.Event) -> int:
-    """Run until `stop` is set; returns the exit code."""
+def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
+    """SIGHUP: load `policy.model_dir` afresh and swap it in; on any failure keep the old one."""
+    bundle = settings.policy.model_dir
+    try:
+        resolved = bundle.resolve(strict=True)  # a retrain may have switched a symlink
+        policy = Sb3DqnPolicy.load(resolved, parts.loop.profile)
+    except (RtpBatteryError, OSError) as error:
+        parts.metrics.model_reloaded(False)
+        log.error("reload refused, keeping model %s: %s", parts.loop.policy.model_id, error)
+        return False
+    old = parts.loop.replace_policy(policy)
+    assert policy.manifest is not None
+    parts.metrics.model_loaded(
+        policy.model_id, parts.loop.profile.name, policy.manifest.observation.version
+    )
+    parts.metrics.model_reloaded(True)
+    log.info("reloaded model bundle %s: %s (was %s)", resolved, policy.model_id, old)
+    return True
+
+
+def _await_bus(bus: ControllerBus, settings: ControllerSettings, stop: threading.Event) -> None:
+    """Before the first tick: the broker connection and the retained battery state (bounded)."""
+    wait_s = settings.schedule.startup_wait_s
+    if bus.wait_ready(wait_s, stop):
+        log.info("MQTT connected and battery state received; first tick")
+    elif not stop.is_set():
+        what = "battery state" if bus.connected.is_set() else "MQTT connection"
+        log.warning(
+            "no %s after %.0f s; ticking anyway (a guardrail idle before the decide-by minute "
+            "stays pending, so the hour is retried)",
+            what,
+            wait_s,
+        )
+
+
+def run(
+    settings: ControllerSettings, stop: threading.Event, reload: threading.Event | None = None
+) -> int:
+    """Run until `stop` is set; `reload` (SIGHUP) reloads the model; returns the exit code.
+
+    One daemon per state dir: a second one fails at once, naming the holder's pid.
+    """
+    with acquire_instance_lock(settings.state_dir):
+        return _run_locked(settings, stop, reload)
+
+
+def _run_locked(
+    settings: ControllerSettings, stop: threading.Event, reload: threading.Event | None
+) -> int:
     simulated = settings.clock == "mqtt"
     sim = SimClockTicker() if simulated else None
     parts = build(
@@ -216,10 +338,11 @@ def run(settings: ControllerSettings, stop: threading.Event) -> int:
     assert parts.bus is not None
     bus = parts.bus
     loop = parts.loop
+    budget_s = None if simulated else settings.comed.tick_deadline_s
 
     def job(now: datetime) -> None:
         if simulated or loop.needs_tick(now):  # a replayed hour is re-ticked after a restart
-            loop.tick(now)
+            parts.tick(now, budget_s)
 
     ticker: SimClockTicker | SystemTicker
     if sim is not None:
@@ -231,8 +354,9 @@ def run(settings: ControllerSettings, stop: threading.Event) -> int:
     if settings.metrics.enabled:
         _, port = parts.metrics.serve(settings.metrics.host, settings.metrics.port)
         log.info("metrics on http://%s:%d/metrics", settings.metrics.host, port)
-    ticker.start()
     bus.start()
+    _await_bus(bus, settings, stop)
+    ticker.start()
     notifier.ready(f"model {loop.policy.model_id}")
     log.info(
         "controller running: site %s, model %s, clock %s",
@@ -240,16 +364,39 @@ def run(settings: ControllerSettings, stop: threading.Event) -> int:
         loop.policy.model_id,
         settings.clock,
     )
-    interval = watchdog_interval_s() or 10.0
-    while not stop.wait(interval):
-        if ticker.alive() and bus.loop_alive():
-            notifier.watchdog()
-        else:
-            log.error("scheduler or MQTT loop is not alive; withholding the watchdog ping")
-    log.info("stopping: finishing the tick in progress")
+    _serve(parts, settings, ticker, notifier, stop, reload or threading.Event())
+    log.info("stopping: aborting ComEd requests, finishing the tick in progress")
     notifier.stopping()
+    parts.comed.abort()
     ticker.shutdown()
     bus.stop()
     parts.close()
     log.info("stopped")
     return 0
+
+
+def _serve(
+    parts: Parts,
+    settings: ControllerSettings,
+    ticker: SimClockTicker | SystemTicker,
+    notifier: SystemdNotifier,
+    stop: threading.Event,
+    reload: threading.Event,
+) -> None:
+    """Watchdog pings and SIGHUP reloads until `stop`."""
+    interval_s = watchdog_interval_s() or 10.0
+    next_ping = time.monotonic()
+    while not stop.is_set():
+        if reload.is_set():
+            reload.clear()
+            notifier.reloading()
+            reload_policy(parts, settings)
+            notifier.ready(f"model {parts.loop.policy.model_id}")
+        if time.monotonic() >= next_ping:
+            next_ping = time.monotonic() + interval_s
+            assert parts.bus is not None
+            if ticker.alive() and parts.bus.loop_alive():
+                notifier.watchdog()
+            else:
+                log.error("scheduler or MQTT loop is not alive; withholding the watchdog ping")
+        stop.wait(min(0.2, interval_s))

@@ -18,7 +18,7 @@ from controller.core.day_ahead import chicago_day, day_ahead_window, local_day_b
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
 from controller.core.timestamps import HOUR_S
 from controller.price_store import StoreResult
-from controller.sqlite_db import Database
+from controller.sqlite_db import open_cache
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS day_ahead (
@@ -30,10 +30,14 @@ CREATE TABLE IF NOT EXISTS day_ahead (
 
 
 class DayAheadStore:
-    """Stored day-ahead prices and the published window for a decision."""
+    """Stored day-ahead prices and the published window for a decision.
+
+    A cache like the price store: a corrupt file is moved aside and started empty (see
+    `open_cache`); the day-ahead feed fetches the days again.
+    """
 
     def __init__(self, path: Path) -> None:
-        self._db = Database(path, SCHEMA)
+        self._db = open_cache(path, SCHEMA)
 
     def add(self, prices: Sequence[HourlyPrice], received_at_utc: float) -> StoreResult:
         """Insert new hours; a known hour keeps its first price (a conflict is counted)."""

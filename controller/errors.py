@@ -58,3 +58,114 @@ class PriceFeedEmpty(PriceFeedError):
 
 class ModelBundleError(RtpBatteryError):
     """A model bundle is missing, corrupted, or does not match the profile it is used with."""
+
+
+class StateDirError(RtpBatteryError):
+    """The state directory cannot hold the controller's files: a file, read-only, /proc, …."""
+
+    def __init__(self, path: str, problem: str) -> None:
+        super().__init__(f"state dir {path}: {problem}")
+        self.path = path
+        self.problem = problem
+
+
+class InstanceLockedError(RtpBatteryError):
+    """Another controller holds the state directory's lock, so this one must not run."""
+
+    def __init__(self, state_dir: str, holder_pid: int | None, pid_file: str) -> None:
+        holder = f"pid {holder_pid}" if holder_pid is not None else "a process still starting"
+        stop_hint = (
+            f"`kill {holder_pid}`" if holder_pid is not None else f"`fuser -v {pid_file}` finds it"
+        )
+        super().__init__(
+            f"another rtp-battery controller ({holder}) is running on state dir {state_dir} "
+            f"(lock {pid_file}); stop it first (systemctl stop, or {stop_hint}), give this one "
+            "another state_dir, or use `rtp-battery controller decide-once --dry-run`, which "
+            "needs no lock"
+        )
+        self.state_dir = state_dir
+        self.holder_pid = holder_pid
+        self.pid_file = pid_file
+
+
+class StateFileError(RtpBatteryError):
+    """A SQLite file under the state directory cannot be opened (locked, unreadable, I/O)."""
+
+    def __init__(self, path: str, problem: str, advice: str = "") -> None:
+        super().__init__(f"{path}: {problem}" + (f"; {advice}" if advice else ""))
+        self.path = path
+        self.problem = problem
+
+
+class CorruptDatabaseError(StateFileError):
+    """A state file exists but is not a usable database: corrupt, not SQLite, empty, wrong schema.
+
+    Cache stores move such a file aside and start empty; the ledger refuses to start instead.
+    """
+
+
+class LedgerError(StateFileError):
+    """The decision ledger exists but is unusable; it is never recreated behind the user's back.
+
+    Recreating it would lose the history and let an hour already decided be decided again.
+    """
+
+    def __init__(self, path: str, problem: str) -> None:
+        super().__init__(
+            path,
+            problem,
+            "the decision ledger is not recreated automatically, because its history would be "
+            "lost and hours already decided would be decided again: stop the controller, then "
+            f"restore the file from a backup, or move it aside deliberately (`mv {path} "
+            f"{path}.old`) to start a new, empty history",
+        )
+
+
+class PriceSeriesTooShortError(PriceFileError):
+    """A valid price file has fewer hours than a use needs (observation history + decided hours).
+
+    A subclass of PriceFileError so callers that report bad price files report this one too;
+    `hours_found` and `hours_needed` let a caller say how much more to fetch.
+    """
+
+    def __init__(self, path: str, hours_found: int, hours_needed: int, problem: str) -> None:
+        super().__init__(path, None, problem)
+        self.hours_found = hours_found
+        self.hours_needed = hours_needed
+
+
+class PortBindError(RtpBatteryError):
+    """A TCP port could not be listened on: outside 0..65535, already in use, or not permitted.
+
+    Raised instead of the bare OSError/OverflowError so the CLI prints one line (which server,
+    which address, what to do) rather than a traceback.
+    """
+
+    def __init__(self, what: str, host: str, port: int, problem: str) -> None:
+        super().__init__(f"{what}: cannot listen on {host}:{port}: {problem}")
+        self.what = what
+        self.host = host
+        self.port = port
+        self.problem = problem
+
+    @classmethod
+    def from_os_error(
+        cls, what: str, host: str, port: int, error: OSError | OverflowError
+    ) -> PortBindError:
+        """Translate the error `socket.bind` raised into a message that says what to do."""
+        import errno
+
+        if isinstance(error, OverflowError):
+            problem = "the port must be 0..65535 (0 picks a free port)"
+        elif error.errno == errno.EADDRINUSE:
+            problem = (
+                "the port is already in use by another process; stop that process or choose "
+                "another port (0 picks a free port)"
+            )
+        elif error.errno == errno.EACCES:
+            problem = "permission denied (ports below 1024 need root); choose a port above 1024"
+        elif error.errno == errno.EADDRNOTAVAIL:
+            problem = "that address is not on this machine; check the host name or IP"
+        else:
+            problem = f"{error.strerror or error}; check the host and port"
+        return cls(what, host, port, problem)

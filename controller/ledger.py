@@ -14,6 +14,7 @@ from pathlib import Path
 
 from controller.core.actions import Action
 from controller.core.decision import Decision
+from controller.errors import CorruptDatabaseError, LedgerError
 from controller.sqlite_db import Database
 
 SCHEMA = """
@@ -52,10 +53,18 @@ def _to_decision(row: sqlite3.Row) -> Decision:
 
 
 class Ledger:
-    """`ledger.sqlite3` under the state directory."""
+    """`ledger.sqlite3` under the state directory.
+
+    A missing file is created (first start); an existing but unusable one (corrupt, not SQLite,
+    0 bytes, no `decisions` table) raises `LedgerError` and is left untouched, because a fresh
+    ledger would decide again hours that were already decided and published.
+    """
 
     def __init__(self, path: Path) -> None:
-        self._db = Database(path, SCHEMA)
+        try:
+            self._db = Database(path, SCHEMA)
+        except CorruptDatabaseError as error:
+            raise LedgerError(str(path), error.problem) from error
 
     def record(self, decision: Decision) -> Decision:
         """Store `decision` unless its hour is decided already; return the stored one."""

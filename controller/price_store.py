@@ -15,7 +15,7 @@ from pathlib import Path
 from controller.core.comed_feed import PRINTS_PER_HOUR, IntervalStamp, PricePoint, hourly_means
 from controller.core.prices import HourlyPrice
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S
-from controller.sqlite_db import Database
+from controller.sqlite_db import open_cache
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS prints (
@@ -42,12 +42,16 @@ class StoreResult:
 
 
 class PriceStore:
-    """`prices.sqlite3` under the state directory."""
+    """`prices.sqlite3` under the state directory.
+
+    A cache of the ComEd feed: a corrupt file is moved aside and started empty (see
+    `open_cache`), since the daemon's backfill refetches what was lost.
+    """
 
     def __init__(
         self, path: Path, interval_stamp: IntervalStamp = "end", min_prints: int = 10
     ) -> None:
-        self._db = Database(path, SCHEMA)
+        self._db = open_cache(path, SCHEMA)
         self.interval_stamp: IntervalStamp = interval_stamp
         self.min_prints = min_prints
 

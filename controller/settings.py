@@ -9,15 +9,27 @@ lists every key.
 
 from __future__ import annotations
 
+import ipaddress
 import os
+import re
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SecretStr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
     SettingsConfigDict,
+    SettingsError,
     TomlConfigSettingsSource,
 )
 
@@ -32,13 +44,51 @@ class ConfigError(RtpBatteryError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # no inf/NaN anywhere: `max_price_age_s = inf` would silently switch a guardrail off
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+_HOST_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+MAX_CLIENT_ID_CHARS = 128
+"""MQTT 3.1.1 only guarantees 23; brokers accept more, but not tens of thousands."""
+
+
+def check_host(host: str) -> str:
+    """A syntactically valid host name or IP address (never resolved: a daemon may start
+    before the network, and ComEd's name does not resolve on every machine)."""
+    text = host.strip("[]")
+    try:
+        ipaddress.ip_address(text)
+        return host
+    except ValueError:
+        pass
+    labels = text.rstrip(".").split(".")
+    if not text or len(text) > 253 or not all(_HOST_LABEL.match(label) for label in labels):
+        raise ValueError(f"{host!r} is not a valid host name or IP address")
+    return host
+
+
+def check_http_url(url: str) -> str:
+    """An http(s) URL with a syntactically valid host and, if given, a valid port."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https"):
+        raise ValueError(f"{url!r} is not an http:// or https:// URL")
+    try:
+        port = parts.port
+    except ValueError:
+        raise ValueError(f"{url!r} has an invalid port") from None
+    if not parts.hostname:
+        raise ValueError(f"{url!r} has no host")
+    check_host(parts.hostname)
+    if port is not None and not 1 <= port <= 65535:
+        raise ValueError(f"{url!r} has an invalid port")
+    return url
 
 
 class MqttSettings(_Section):
     """Broker connection and topics."""
 
-    host: str = Field("127.0.0.1", description="MQTT broker host")
+    host: str = Field("127.0.0.1", description="MQTT broker host (name or IP; not resolved)")
     port: int = Field(1883, ge=1, le=65535, description="MQTT broker port (8883 for TLS)")
     username: str | None = Field(None, description="broker username (none: anonymous)")
     password: SecretStr | None = Field(None, description="broker password (never logged)")
@@ -48,12 +98,30 @@ class MqttSettings(_Section):
     key_file: Path | None = Field(None, description="client key for mutual TLS")
     topic_prefix: str = Field("", description="topic prefix; empty = rtp-battery/<site_id>")
     client_id: str = Field(
-        "", description="MQTT client id; empty = rtp-battery-controller-<site_id>"
+        "",
+        max_length=MAX_CLIENT_ID_CHARS,
+        pattern=r"^[\x21-\x7e]*$",
+        description="MQTT client id (printable ASCII, at most 128 characters); empty = "
+        "rtp-battery-controller-<site_id>",
     )
     keepalive_s: int = Field(60, ge=5, le=3600, description="MQTT keepalive in seconds")
     max_queued_messages: int = Field(
         100, ge=1, le=100_000, description="bound on messages queued while disconnected"
     )
+
+    _host = field_validator("host")(check_host)
+
+    @field_validator("topic_prefix")
+    @classmethod
+    def _topic_prefix(cls, prefix: str) -> str:
+        if any(c in prefix for c in "+#\x00") or prefix.startswith("$"):
+            raise ValueError(
+                f"{prefix!r}: a topic prefix may not contain the wildcards + or #, a NUL, "
+                "or start with $ (reserved by the broker)"
+            )
+        if len(prefix.encode()) > 1024:
+            raise ValueError("topic prefix longer than 1024 bytes")
+        return prefix
 
     @model_validator(mode="after")
     def _tls_files_exist(self) -> MqttSettings:
@@ -80,10 +148,22 @@ class ComedSettings(_Section):
         """The day-ahead feed URL: set, or beside the 5-minute API (ComEd or the replay)."""
         return self.day_ahead_url or day_ahead_url_beside(self.base_url)
 
+    @field_validator("base_url", "day_ahead_url")
+    @classmethod
+    def _http_url(cls, url: str | None) -> str | None:
+        return None if url is None else check_http_url(url)
+
     connect_timeout_s: float = Field(5.0, gt=0, le=120, description="TCP connect timeout")
     read_timeout_s: float = Field(20.0, gt=0, le=300, description="read timeout per request")
     max_attempts: int = Field(3, ge=1, le=10, description="attempts per request (5xx, timeouts)")
     backoff_s: float = Field(2.0, ge=0, le=60, description="first retry delay; doubles each time")
+    tick_deadline_s: float = Field(
+        45,
+        gt=0,
+        le=600,
+        description="all fetches of one tick share this budget: each request's timeout is cut "
+        "to what is left, so a hanging API cannot hold a tick (or a shutdown) for minutes",
+    )
     interval_stamp: Literal["end", "start"] = Field(
         "end", description="whether a print's millisUTC marks its interval's end or start"
     )
@@ -118,6 +198,26 @@ class GuardrailSettings(_Section):
     max_battery_state_age_s: float = Field(
         900, gt=0, description="battery state older than this → idle (stale_battery_state)"
     )
+    max_battery_state_future_s: float = Field(
+        120,
+        ge=0,
+        le=3600,
+        description="battery state stamped further in the future than this (clock skew) is "
+        "refused → idle (stale_battery_state)",
+    )
+
+
+class BatterySettings(_Section):
+    """How far the battery's own report may differ from the profile the model was trained for."""
+
+    spec_tolerance_percent: float = Field(
+        10,
+        ge=0,
+        le=50,
+        description="a state whose capacity_kwh or max_energy_per_hour_kwh differs from the "
+        "profile's by more than this is refused (a real gateway reports its own, slightly "
+        "different capacity); the charge must lie in [0, the profile's capacity]",
+    )
 
 
 class ScheduleSettings(_Section):
@@ -129,6 +229,13 @@ class ScheduleSettings(_Section):
         14, ge=0, le=50, description="decide with the guardrail if prices are still incomplete"
     )
     misfire_grace_s: int = Field(900, ge=1, description="run a late job if at most this late")
+    startup_wait_s: float = Field(
+        30,
+        ge=0,
+        le=80,
+        description="at start, wait this long for the broker and the retained battery state "
+        "before the first tick (systemd's start timeout is 90 s)",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> ScheduleSettings:
@@ -167,6 +274,7 @@ class ControllerSettings(BaseSettings):
     comed: ComedSettings = Field(default_factory=ComedSettings)  # type: ignore[arg-type]
     policy: PolicySettings = Field(default_factory=PolicySettings)  # type: ignore[arg-type]
     guardrails: GuardrailSettings = Field(default_factory=GuardrailSettings)  # type: ignore[arg-type]
+    battery: BatterySettings = Field(default_factory=BatterySettings)  # type: ignore[arg-type]
     schedule: ScheduleSettings = Field(default_factory=ScheduleSettings)  # type: ignore[arg-type]
     metrics: MetricsSettings = Field(default_factory=MetricsSettings)  # type: ignore[arg-type]
 
@@ -217,6 +325,15 @@ def _unknown_env_vars() -> list[str]:
     return unknown
 
 
+def _env_culprit(error: SettingsError) -> str:
+    """Name the RTP_BATTERY_* variable pydantic-settings could not parse."""
+    match = re.search(r'field "(\w+)"', str(error))
+    field = match.group(1) if match else ""
+    names = sorted(n for n in os.environ if n.upper().startswith(f"RTP_BATTERY_{field.upper()}"))
+    culprit = ", ".join(names) if names else "RTP_BATTERY_*"
+    return f'{culprit}: {error} (a section variable holds JSON, e.g. \'{{"host": "broker"}}\')'
+
+
 def load_settings(config_file: Path | None = None, **overrides: Any) -> ControllerSettings:
     """Load and validate; a ConfigError names the first bad field and what is wrong."""
     path = config_file or (Path(os.environ[CONFIG_ENV]) if os.environ.get(CONFIG_ENV) else None)
@@ -235,6 +352,8 @@ def load_settings(config_file: Path | None = None, **overrides: Any) -> Controll
     )
     try:
         return from_file(**overrides)
+    except SettingsError as error:  # a bad value in an environment variable, not in the file
+        raise ConfigError(f"invalid environment variable: {_env_culprit(error)}") from None
     except ValidationError as error:
         problems = []
         for item in error.errors():

@@ -2,6 +2,13 @@
 
 - connect/read timeouts on every request; bounded retries with exponential backoff for what
   is worth retrying (timeouts, connection errors, HTTP 5xx) and for nothing else;
+- one tick's requests share a deadline (`begin_tick`): each request's timeouts and each backoff
+  are cut to what is left of it, so a server that accepts connections and never answers holds a
+  tick for at most that budget, not attempts × timeout;
+- `abort()` (SIGTERM) ends the wait at once: each request runs in a daemon thread that the
+  caller waits for in short slices, because a read stuck in its socket timeout cannot be
+  interrupted from another thread; an aborted request is abandoned (it dies with its timeout
+  or with the process), and no further attempt or backoff starts;
 - the body is parsed whatever the content type says (ComEd labels JSON as text/html);
 - failures are typed (`PriceFeedUnavailable`, `PriceFeedMalformed`, `PriceFeedEmpty`) and name
   the requested range.
@@ -9,6 +16,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,7 +30,7 @@ from controller.core.comed_feed import (
     DAY_AHEAD_FEED_URL,
     PricePoint,
     parse_day_ahead_body,
-    parse_feed_body,
+    parse_feed,
 )
 from controller.core.prices import HourlyPrice
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
@@ -49,21 +57,72 @@ class ComedClient:
     read_timeout_s: float = 30.0
     max_attempts: int = 3
     backoff_s: float = 2.0
-    sleep: Callable[[float], None] = time.sleep
+    sleep: Callable[[float], None] | None = None
+    """Backoff wait (tests); default: a wait that `abort()` ends early."""
     session: requests.Session = field(default_factory=requests.Session)
+    on_implausible: Callable[[list[PricePoint]], None] = lambda points: None
+    """Told about prints dropped as implausible (the caller counts and logs them once)."""
+    _stop: threading.Event = field(default_factory=threading.Event, init=False, repr=False)
+    _deadline: float | None = field(default=None, init=False, repr=False)
+
+    def begin_tick(self, budget_s: float | None) -> None:
+        """Start a tick's shared request budget (None: no deadline, e.g. `prices fetch`)."""
+        self._deadline = None if budget_s is None else time.monotonic() + budget_s
+
+    def abort(self) -> None:
+        """Stop: the request in flight is abandoned and no new attempt or backoff starts."""
+        self._stop.set()
+
+    def _left_s(self, label: str) -> float:
+        if self._stop.is_set():
+            raise PriceFeedUnavailable("shutting down: request not made", label)
+        if self._deadline is None:
+            return float("inf")
+        left = self._deadline - time.monotonic()
+        if left <= 0:
+            raise PriceFeedUnavailable("the tick's request deadline has passed", label)
+        return left
+
+    def _wait(self, seconds: float, label: str) -> None:
+        if self.sleep is not None:
+            self.sleep(seconds)
+        elif self._stop.wait(min(seconds, self._left_s(label))):
+            raise PriceFeedUnavailable("shutting down during backoff", label)
+
+    def _send(self, url: str, params: dict[str, str], label: str) -> requests.Response:
+        """One GET in a daemon thread, waited for in slices so `abort()` can end the wait."""
+        left = self._left_s(label)
+        timeout = (min(self.connect_timeout_s, left), min(self.read_timeout_s, left))
+        outcome: list[requests.Response | BaseException] = []
+        done = threading.Event()
+
+        def call() -> None:
+            try:
+                outcome.append(
+                    self.session.get(
+                        url, params=params, headers={"User-Agent": USER_AGENT}, timeout=timeout
+                    )
+                )
+            except BaseException as error:  # handed to the waiting thread
+                outcome.append(error)
+            done.set()
+
+        threading.Thread(target=call, name="comed-request", daemon=True).start()
+        while not done.wait(0.1):
+            if self._stop.is_set():
+                raise PriceFeedUnavailable("shutting down: request abandoned", label)
+        result = outcome[0]
+        if isinstance(result, BaseException):
+            raise result
+        return result
 
     def _get(self, params: dict[str, str], label: str, url: str | None = None) -> str:
         problem = ""
         for attempt in range(self.max_attempts):
             if attempt:
-                self.sleep(self.backoff_s * 2 ** (attempt - 1))
+                self._wait(self.backoff_s * 2 ** (attempt - 1), label)
             try:
-                response = self.session.get(
-                    url or self.base_url,
-                    params=params,
-                    headers={"User-Agent": USER_AGENT},
-                    timeout=(self.connect_timeout_s, self.read_timeout_s),
-                )
+                response = self._send(url or self.base_url, params, label)
             except requests.Timeout:
                 problem = "ComEd API timed out"
                 continue
@@ -83,9 +142,12 @@ class ComedClient:
     def _points(self, params: dict[str, str], label: str) -> list[PricePoint]:
         body = self._get(params, label)
         try:
-            return parse_feed_body(body)
+            feed = parse_feed(body)
         except PriceFeedMalformed as error:
             raise PriceFeedMalformed(str(error), label) from None
+        if feed.implausible:
+            self.on_implausible(list(feed.implausible))
+        return list(feed.points)
 
     def five_minute_range(self, start_local: datetime, end_local: datetime) -> list[PricePoint]:
         """Prints between two America/Chicago wall-clock times (both inclusive), oldest first.

@@ -6,8 +6,10 @@
   published by hand before a clean disconnect (the will is not sent then);
 - `…/battery/state` is subscribed in `on_connect`, so the subscription survives reconnects;
 - commands are retained, QoS 1; the in-memory queue is bounded;
-- callbacks run in paho's thread and never block: a state payload is parsed, validated and
-  stored; a bad one is counted and logged, and the previous state stays.
+- callbacks run in paho's thread and never block: a state payload is parsed, validated (its
+  shape here, its values against the profile's battery by `state_check`) and stored; a bad one
+  is counted, logged once per kind of problem until a good one arrives, and the previous state
+  stays.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import logging
 import socket
 import ssl
 import threading
+import time
 from collections.abc import Callable
 from datetime import datetime
 from typing import Any
@@ -106,6 +109,8 @@ class ControllerBus:
         on_connection: Callable[[bool], None] = lambda connected: None,
         announce: bool = True,
         on_sim_clock: Callable[[datetime], None] | None = None,
+        state_check: Callable[[BatteryState], str | None] = lambda state: None,
+        on_state: Callable[[BatteryState], None] = lambda state: None,
     ) -> None:
         self.settings = settings
         self.topics = topics
@@ -114,6 +119,10 @@ class ControllerBus:
         self._on_state_rejected = on_state_rejected
         self._on_connection = on_connection
         self.connected = threading.Event()
+        self.state_received = threading.Event()
+        self._state_check = state_check
+        self._on_state = on_state
+        self._logged_rejections: set[str] = set()
         self.announce = announce
         self._on_sim_clock = on_sim_clock
         self.client = make_client(
@@ -166,12 +175,33 @@ class ControllerBus:
             return
         try:
             state = parse_state(bytes(message.payload))
+            problem = self._state_check(state)
+            if problem:
+                raise PayloadError(f"battery state rejected: {problem}")
         except PayloadError as error:
             self._on_state_rejected()
-            log.warning("%s", error)
+            kind = str(error).partition("rejected: ")[2].split(" ")[0].rstrip(":")
+            if kind not in self._logged_rejections:  # a spoofer repeating itself: log once
+                self._logged_rejections.add(kind)
+                log.warning("%s (further rejections of this kind are only counted)", error)
             return
         with self._lock:
             self._state = state
+        self._logged_rejections.clear()
+        self.state_received.set()
+        self._on_state(state)
+
+    def wait_ready(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Wait until connected and a valid (retained) battery state is in, or the timeout.
+
+        `stop` ends the wait early (SIGTERM during start-up). True when both arrived.
+        """
+        deadline = time.monotonic() + timeout_s
+        for event in (self.connected, self.state_received):
+            while not event.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
+                if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
+                    return False
+        return True
 
     def latest_state(self) -> BatteryState | None:
         """The last valid battery state (None before the first)."""

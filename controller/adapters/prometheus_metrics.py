@@ -23,7 +23,10 @@ class ControllerMetrics:
     """Every controller metric; implements the `Metrics` port."""
 
     def __init__(
-        self, clock: Callable[[], float], registry: CollectorRegistry | None = None
+        self,
+        clock: Callable[[], float],
+        registry: CollectorRegistry | None = None,
+        day_ahead: bool = True,
     ) -> None:
         self.registry = registry or CollectorRegistry()
         r = self.registry
@@ -44,11 +47,26 @@ class ControllerMetrics:
             registry=r,
         )
         self.price_age.set_function(lambda: self._clock() - self._newest_print_utc)
-        self.day_ahead_hours = Gauge(
-            f"{PREFIX}_day_ahead_hours_known",
-            "Consecutive published day-ahead hours from the decided hour on (day-ahead profiles)",
+        # only for profiles that observe day-ahead prices: a 0 elsewhere would read as an outage
+        self.day_ahead_hours = (
+            Gauge(
+                f"{PREFIX}_day_ahead_hours_known",
+                "Consecutive published day-ahead hours from the decided hour on",
+                registry=r,
+            )
+            if day_ahead
+            else None
+        )
+        self.prints_dropped = Counter(
+            f"{PREFIX}_price_prints_dropped",
+            "5-minute prints dropped as implausible (non-finite or beyond ±1000 ¢/kWh), once each",
             registry=r,
         )
+        self.reloads = Counter(
+            f"{PREFIX}_model_reloads", "SIGHUP model reloads by result", ["result"], registry=r
+        )
+        for result in ("ok", "failed"):
+            self.reloads.labels(result)
         self.fetch_failures = Counter(
             f"{PREFIX}_price_fetch_failures", "Failed price fetches", ["kind"], registry=r
         )
@@ -159,4 +177,13 @@ class ControllerMetrics:
 
     def day_ahead_known(self, hours: int) -> None:
         """Consecutive day-ahead hours known from the decided hour on (0: none, not fresh)."""
-        self.day_ahead_hours.set(hours)
+        if self.day_ahead_hours is not None:
+            self.day_ahead_hours.set(hours)
+
+    def print_dropped(self) -> None:
+        """Count one implausible print (each stamp once)."""
+        self.prints_dropped.inc()
+
+    def model_reloaded(self, ok: bool) -> None:
+        """Count a SIGHUP reload attempt."""
+        self.reloads.labels("ok" if ok else "failed").inc()

@@ -15,7 +15,7 @@ log = logging.getLogger(__name__)
 
 
 class SystemdNotifier:
-    """READY=1, WATCHDOG=1, STOPPING=1, STATUS=…"""
+    """READY=1, WATCHDOG=1, RELOADING=1, STOPPING=1, STATUS=…"""
 
     def __init__(self, socket_path: str | None = None) -> None:
         self.address = socket_path if socket_path is not None else os.environ.get("NOTIFY_SOCKET")
@@ -46,6 +46,10 @@ class SystemdNotifier:
     def watchdog(self) -> bool:
         """Still alive (only call after checking the loops are)."""
         return self.notify("WATCHDOG=1")
+
+    def reloading(self) -> bool:
+        """A SIGHUP reload started (READY=1 follows when it is done)."""
+        return self.notify("RELOADING=1")
 
     def stopping(self) -> bool:
         """Shutting down."""

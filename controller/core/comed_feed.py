@@ -2,8 +2,11 @@
 
 Wire formats (FACTS.md): JSON `[{"millisUTC": "1717218000000", "price": "2.3"}, …]` (strings,
 newest first, served as text/html) or text `millisUTC:price,millisUTC:price,…`. Every row is
-validated and a bad row rejects the whole body: a mixed batch never half-applies. Prices may be
-negative.
+validated and a structurally bad row (wrong fields, a stamp or a price that is not a number)
+rejects the whole body: a mixed batch never half-applies. A single *implausible* price — a
+number that is not finite or lies beyond ±`PRINT_LIMIT_CENTS_PER_KWH` — is dropped alone and
+reported (`FeedParse.implausible`); its hour is then judged by the ≥ 10-of-12 rule like any
+hour with a missing print. Prices may be negative.
 
 Bucketing: whether `millisUTC` marks the end or the start of a 5-minute interval is
 undocumented; `interval_stamp="end"` (default) puts prints stamped H+5 … H+60 min into the hour
@@ -58,15 +61,27 @@ def _parse_millis(value: object, where: str) -> int:
 
 
 def _parse_price(value: object, where: str) -> float:
+    """A number (maybe implausible: `plausible` decides); anything else is malformed."""
     if isinstance(value, bool) or not isinstance(value, str | int | float):
         raise PriceFeedMalformed(f"{where}: price {value!r} is not a number")
     try:
-        price = float(value)
+        return float(value)
     except ValueError:
         raise PriceFeedMalformed(f"{where}: price {value!r} is not a number") from None
-    if not math.isfinite(price) or abs(price) > PRINT_LIMIT_CENTS_PER_KWH:
-        raise PriceFeedMalformed(f"{where}: price {value!r} is not a plausible ¢/kWh value")
-    return price
+
+
+def plausible(point: PricePoint) -> bool:
+    """A finite print within ±1000 ¢/kWh (the program caps the hour at 370 ¢)."""
+    price = point.price_cents_per_kwh
+    return math.isfinite(price) and abs(price) <= PRINT_LIMIT_CENTS_PER_KWH
+
+
+@dataclass(frozen=True)
+class FeedParse:
+    """A parsed body: the plausible prints (oldest first) and the ones dropped."""
+
+    points: tuple[PricePoint, ...]
+    implausible: tuple[PricePoint, ...] = ()
 
 
 def _from_json(data: object) -> list[PricePoint]:
@@ -98,10 +113,15 @@ def _from_text(body: str) -> list[PricePoint]:
 
 
 def parse_feed_body(body: str) -> list[PricePoint]:
-    """Parse a 5minutefeed body (JSON or text format) into prints, oldest first.
+    """The plausible prints of a 5minutefeed body, oldest first (see `parse_feed`)."""
+    return list(parse_feed(body).points)
+
+
+def parse_feed(body: str) -> FeedParse:
+    """Parse a 5minutefeed body (JSON or text format); implausible prints are set aside.
 
     Raises PriceFeedMalformed for HTML, non-JSON text, bad rows or duplicate stamps. An empty
-    array parses to `[]`; whether that is acceptable is the caller's call.
+    array parses to no prints; whether that is acceptable is the caller's call.
     """
     text = body.strip().lstrip("\ufeff")
     if not text:
@@ -121,7 +141,10 @@ def parse_feed_body(body: str) -> list[PricePoint]:
     stamps = [p.millis_utc for p in points]
     if len(set(stamps)) != len(stamps):
         raise PriceFeedMalformed("duplicate millisUTC stamps in one response")
-    return sorted(points)
+    ordered = sorted(points)
+    return FeedParse(
+        tuple(p for p in ordered if plausible(p)), tuple(p for p in ordered if not plausible(p))
+    )
 
 
 def merge_points(batches: Iterable[Sequence[PricePoint]]) -> list[PricePoint]:
@@ -199,7 +222,10 @@ def parse_day_ahead_body(text: str, local_day: date) -> list[HourlyPrice]:
     prices: dict[int, float] = {}
     for match in matches:
         year, month0, day, hour, minute, second = (int(g) for g in match.groups()[:6])
-        price = _parse_price(match.group(7), f"day-ahead {match.group(0)[:40]}")
+        where = f"day-ahead {match.group(0)[:40]}"
+        price = _parse_price(match.group(7), where)
+        if abs(price) > PRINT_LIMIT_CENTS_PER_KWH:  # an hourly feed: no print to drop alone
+            raise PriceFeedMalformed(f"{where}: price {price!r} is not a plausible ¢/kWh value")
         if (year, month0 + 1, day) != (local_day.year, local_day.month, local_day.day):
             raise PriceFeedMalformed(
                 f"day-ahead entry {match.group(0)[:40]!r} is not on {local_day.isoformat()}"

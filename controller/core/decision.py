@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -115,7 +116,29 @@ def decide(
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
     try:
         obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
+        problem = _absurd(obs, "observation")
+        if problem:
+            return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
         answer = policy(obs)
     except Exception as error:  # a broken model must not stop the hourly loop
         return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
+    problem = _absurd(np.asarray(answer.q_values, dtype=np.float64), "Q-values")
+    if problem:
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
     return result(answer.action, REASON_POLICY, answer.q_values, "")
+
+
+MAX_ABS_OBSERVATION = 1e4
+"""No feature of any profile comes near this (raw prices are capped at 370 ¢/kWh, scaled ones
+are O(1)); beyond it the input is corrupt and a network's answer meaningless."""
+MAX_ABS_Q_VALUE = 1e9
+
+
+def _absurd(values: NDArray[np.floating[Any]], what: str) -> str:
+    """Why these numbers must not become a decision ("" if they may)."""
+    limit = MAX_ABS_OBSERVATION if what == "observation" else MAX_ABS_Q_VALUE
+    if not np.isfinite(values).all():
+        return f"{what} not finite: {np.count_nonzero(~np.isfinite(values))} NaN/inf value(s)"
+    if values.size and float(np.abs(values).max()) > limit:
+        return f"{what} absurd: |value| {float(np.abs(values).max()):.3g} > {limit:g}"
+    return ""

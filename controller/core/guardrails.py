@@ -11,6 +11,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from controller.core.battery import BatterySpec
+
 REASON_POLICY = "policy"
 REASON_STALE_PRICES = "stale_prices"
 REASON_STALE_BATTERY_STATE = "stale_battery_state"
@@ -23,14 +25,55 @@ REASONS = (
     REASON_POLICY_ERROR,
     REASON_STALE_DAY_AHEAD,
 )
+GUARDRAIL_REASONS = frozenset(
+    {REASON_STALE_PRICES, REASON_STALE_BATTERY_STATE, REASON_STALE_DAY_AHEAD}
+)
+"""Reasons that depend on inputs which may still arrive within the hour (retried until the
+decide-by minute); `policy_error` does not: a broken model stays broken."""
+
+
+MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH = 1000.0
+"""An hourly mean beyond ±1000 ¢/kWh (the program caps at 370 ¢) is corrupt data, not a price."""
 
 
 @dataclass(frozen=True)
 class GuardrailLimits:
-    """Age limits in seconds."""
+    """Age limits in seconds; a battery state stamped further ahead than the skew is refused."""
 
     max_price_age_s: float = 1800.0
     max_battery_state_age_s: float = 900.0
+    max_battery_state_future_s: float = 120.0
+
+
+def battery_state_problem(
+    charge_kwh: float,
+    capacity_kwh: float,
+    max_energy_per_hour_kwh: float,
+    spec: BatterySpec,
+    tolerance_fraction: float,
+) -> str | None:
+    """Why a reported battery state cannot be trusted for this profile (None: it can).
+
+    The policy was trained for `spec`; the check uses the *profile's* capacity, never the
+    payload's own, so a state cannot make the policy decide on a charge its battery cannot hold.
+    A real gateway reports its own, slightly different capacity and power: those may differ
+    from the profile's by `tolerance_fraction`.
+    """
+    values = (charge_kwh, capacity_kwh, max_energy_per_hour_kwh)
+    if not all(math.isfinite(v) for v in values):
+        return f"non-finite value in {values}"
+    if not 0.0 <= charge_kwh <= spec.capacity_kwh:
+        return f"charge_kwh {charge_kwh} is outside [0, {spec.capacity_kwh}] (the profile's)"
+    for name, reported, expected in (
+        ("capacity_kwh", capacity_kwh, spec.capacity_kwh),
+        ("max_energy_per_hour_kwh", max_energy_per_hour_kwh, spec.max_energy_per_hour_kwh),
+    ):
+        if abs(reported - expected) > tolerance_fraction * expected:
+            return (
+                f"{name} {reported} differs from the profile's {expected} by more than "
+                f"{100 * tolerance_fraction:g} %"
+            )
+    return None
 
 
 @dataclass(frozen=True)
@@ -49,14 +92,19 @@ def check_inputs(
     limits: GuardrailLimits,
 ) -> GuardrailVerdict:
     """Prices first (a complete, fresh window), then the battery state's age."""
-    missing = [i for i, p in enumerate(window_cents_per_kwh) if p is None or not math.isfinite(p)]
+    missing = [
+        i
+        for i, p in enumerate(window_cents_per_kwh)
+        if p is None or not math.isfinite(p) or abs(p) > MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH
+    ]
     if missing:
         lags = sorted(len(window_cents_per_kwh) - i for i in missing)
         return GuardrailVerdict(
             REASON_STALE_PRICES,
             f"{len(missing)} of "
             f"{len(window_cents_per_kwh)} hourly prices missing "
-            f"(hours ago: {lags[:6]}{'…' if len(lags) > 6 else ''})",
+            f"(hours ago: {lags[:6]}{'…' if len(lags) > 6 else ''}; or beyond "
+            f"±{MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH:g} ¢/kWh)",
         )
     if newest_print_utc is None or now_utc - newest_print_utc > limits.max_price_age_s:
         age = "none" if newest_print_utc is None else f"{now_utc - newest_print_utc:.0f} s old"
@@ -67,6 +115,12 @@ def check_inputs(
     if battery_as_of_utc is None:
         return GuardrailVerdict(REASON_STALE_BATTERY_STATE, "no battery state received")
     age_s = now_utc - battery_as_of_utc
+    if -age_s > limits.max_battery_state_future_s:
+        return GuardrailVerdict(
+            REASON_STALE_BATTERY_STATE,
+            f"battery state is stamped {-age_s:.0f} s in the future (limit "
+            f"{limits.max_battery_state_future_s:.0f} s): check the battery's clock",
+        )
     if age_s > limits.max_battery_state_age_s:
         return GuardrailVerdict(
             REASON_STALE_BATTERY_STATE,

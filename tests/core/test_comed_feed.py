@@ -11,6 +11,7 @@ from controller.core.comed_feed import (
     hour_of_print,
     hourly_means,
     merge_points,
+    parse_feed,
     parse_feed_body,
 )
 from controller.errors import PriceFeedMalformed
@@ -41,7 +42,6 @@ BAD_BODIES = {
     '[{"millisUTC":"abc","price":"2.3"}]': "digits",
     '[{"millisUTC":"1717200301000","price":"2.3"}]': "5-minute",
     json.dumps([{"millisUTC": "1717200300000", "price": "2.3"}] * 2): "duplicate",
-    '[{"millisUTC":"1717200300000","price":"NaN"}]': "plausible",
     '{"millisUTC":"1717200300000","price":"2.3"}': "JSON array",
     "[1, 2]": "expected keys",
 }
@@ -51,6 +51,15 @@ BAD_BODIES = {
 def test_bad_bodies_are_malformed(body: str, message: str) -> None:
     with pytest.raises(PriceFeedMalformed, match=message):
         parse_feed_body(body)
+
+
+def test_an_implausible_print_is_dropped_alone_and_reported() -> None:
+    rows = [("1717200300000", "2.3"), ("1717200600000", "1000.1"), ("1717200900000", "NaN")]
+    rows += [("1717201200000", "-inf"), ("1717201500000", "-3.5")]
+    feed = parse_feed(_json(rows))
+    assert [p.price_cents_per_kwh for p in feed.points] == [2.3, -3.5]
+    assert [p.millis_utc for p in feed.implausible] == [1717200600000, 1717200900000, 1717201200000]
+    assert parse_feed_body(_json(rows)) == list(feed.points)
 
 
 @given(st.binary(max_size=200))

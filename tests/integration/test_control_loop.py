@@ -220,6 +220,10 @@ def test_rerun_for_the_same_hour_republishes_the_same_decision(stack: Stack) -> 
 
 
 def test_no_battery_state_idles_with_stale_battery_state(stack: Stack) -> None:
+    pending = stack.loop.tick(stack.clock.now)  # before the decide-by minute: not the decision
+    assert pending.decision is None and "no battery state" in pending.pending_detail
+    assert stack.parts.ledger.all() == [] and stack.command() is None
+    stack.clock.now += timedelta(minutes=12)  # HH:14
     result = stack.loop.tick(stack.clock.now)
     assert result.decision is not None
     assert (result.decision.action, result.decision.reason) == (Action.IDLE, "stale_battery_state")
@@ -229,9 +233,20 @@ def test_no_battery_state_idles_with_stale_battery_state(stack: Stack) -> None:
 
 def test_old_battery_state_idles_with_stale_battery_state(stack: Stack) -> None:
     stack.publish_state(5.0, as_of=stack.clock.now - timedelta(hours=1))
+    assert stack.loop.tick(stack.clock.now).decision is None  # pending until HH:14
+    stack.clock.now += timedelta(minutes=12)
     result = stack.loop.tick(stack.clock.now)
     assert result.decision is not None and result.decision.reason == "stale_battery_state"
-    assert "3600 s old" in result.decision.detail
+    assert "4320 s old" in result.decision.detail
+
+
+def test_a_battery_state_that_arrives_after_a_pending_tick_decides_by_policy(
+    stack: Stack,
+) -> None:
+    assert stack.loop.tick(stack.clock.now).decision is None  # HH:02, no state yet
+    stack.publish_state(5.0)
+    result = stack.loop.tick(stack.clock.now + timedelta(minutes=2))
+    assert result.decision is not None and result.decision.reason == "policy"
 
 
 def test_incomplete_prices_are_pending_until_the_deadline_then_idle(
