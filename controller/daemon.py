@@ -73,9 +73,13 @@ class DroppedPrints:
 
 
 def state_check(
-    profile: Profile, settings: ControllerSettings
+    profile: Profile, settings: ControllerSettings, clock: Callable[[], float] | None
 ) -> Callable[[BatteryState], str | None]:
-    """The battery-state check against the profile's battery (see core/guardrails.py)."""
+    """The battery-state check against the profile's battery (see core/guardrails.py).
+
+    With the system clock a state stamped in the future is refused on receipt; the replay's
+    simulated clock lags the state it publishes, so there the decision-time guardrail checks.
+    """
     tolerance = settings.battery.spec_tolerance_percent / 100
 
     def check(state: BatteryState) -> str | None:
@@ -85,6 +89,8 @@ def state_check(
             state.max_energy_per_hour_kwh,
             profile.battery,
             tolerance,
+            None if clock is None else state.as_of_utc.timestamp() - clock(),
+            settings.guardrails.max_battery_state_future_s,
         )
 
     return check
@@ -174,7 +180,7 @@ def build(
             on_connection=metrics.mqtt_state,
             announce=not one_off,
             on_sim_clock=on_sim_clock,
-            state_check=state_check(profile, settings),
+            state_check=state_check(profile, settings, None if on_sim_clock is not None else clock),
             on_state=lambda state: metrics.battery_charge(
                 state.charge_kwh, state.as_of_utc.timestamp()
             ),

@@ -114,6 +114,9 @@ def decide(
         detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
         return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, detail)
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
+    if float(np.abs(prices).max(initial=0.0)) > MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH:
+        detail = f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, detail)
     try:
         obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
         problem = _absurd(obs, "observation")
@@ -128,6 +131,8 @@ def decide(
     return result(answer.action, REASON_POLICY, answer.q_values, "")
 
 
+MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH = 1000.0
+"""Beyond ±1000 ¢/kWh (the program caps the hour at 370 ¢) a stored price is corrupt data."""
 MAX_ABS_OBSERVATION = 1e4
 """No feature of any profile comes near this (raw prices are capped at 370 ¢/kWh, scaled ones
 are O(1)); beyond it the input is corrupt and a network's answer meaningless."""

@@ -32,10 +32,6 @@ GUARDRAIL_REASONS = frozenset(
 decide-by minute); `policy_error` does not: a broken model stays broken."""
 
 
-MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH = 1000.0
-"""An hourly mean beyond ±1000 ¢/kWh (the program caps at 370 ¢) is corrupt data, not a price."""
-
-
 @dataclass(frozen=True)
 class GuardrailLimits:
     """Age limits in seconds; a battery state stamped further ahead than the skew is refused."""
@@ -51,14 +47,19 @@ def battery_state_problem(
     max_energy_per_hour_kwh: float,
     spec: BatterySpec,
     tolerance_fraction: float,
+    future_s: float | None = None,
+    max_future_s: float = 120.0,
 ) -> str | None:
     """Why a reported battery state cannot be trusted for this profile (None: it can).
 
     The policy was trained for `spec`; the check uses the *profile's* capacity, never the
     payload's own, so a state cannot make the policy decide on a charge its battery cannot hold.
     A real gateway reports its own, slightly different capacity and power: those may differ
-    from the profile's by `tolerance_fraction`.
+    from the profile's by `tolerance_fraction`. `future_s` (how far `as_of_utc` lies ahead of
+    the receiver's clock, when it has one) beyond `max_future_s` is a spoofed or broken clock.
     """
+    if future_s is not None and future_s > max_future_s:
+        return f"as_of_utc is {future_s:.0f} s in the future (limit {max_future_s:.0f} s)"
     values = (charge_kwh, capacity_kwh, max_energy_per_hour_kwh)
     if not all(math.isfinite(v) for v in values):
         return f"non-finite value in {values}"
@@ -92,19 +93,14 @@ def check_inputs(
     limits: GuardrailLimits,
 ) -> GuardrailVerdict:
     """Prices first (a complete, fresh window), then the battery state's age."""
-    missing = [
-        i
-        for i, p in enumerate(window_cents_per_kwh)
-        if p is None or not math.isfinite(p) or abs(p) > MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH
-    ]
+    missing = [i for i, p in enumerate(window_cents_per_kwh) if p is None or not math.isfinite(p)]
     if missing:
         lags = sorted(len(window_cents_per_kwh) - i for i in missing)
         return GuardrailVerdict(
             REASON_STALE_PRICES,
             f"{len(missing)} of "
             f"{len(window_cents_per_kwh)} hourly prices missing "
-            f"(hours ago: {lags[:6]}{'…' if len(lags) > 6 else ''}; or beyond "
-            f"±{MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH:g} ¢/kWh)",
+            f"(hours ago: {lags[:6]}{'…' if len(lags) > 6 else ''})",
         )
     if newest_print_utc is None or now_utc - newest_print_utc > limits.max_price_age_s:
         age = "none" if newest_print_utc is None else f"{now_utc - newest_print_utc:.0f} s old"

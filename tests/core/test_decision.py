@@ -74,3 +74,25 @@ def test_a_failing_policy_idles_with_policy_error() -> None:
     decision, _ = _decide(policy=broken)
     assert (decision.action, decision.reason) == (Action.IDLE, "policy_error")
     assert "torch exploded" in decision.detail
+
+
+@pytest.mark.parametrize(
+    "q_values", [(float("nan"), 1.0, 0.0), (float("inf"), 0.0, 0.0), (1e300, 0.0, 0.0)]
+)
+def test_non_finite_or_absurd_q_values_idle_with_policy_error(q_values) -> None:  # type: ignore[no-untyped-def]
+    decision, _ = _decide(policy=lambda obs: PolicyDecision(Action.CHARGE, q_values))
+    assert (decision.action, decision.reason) == (Action.IDLE, "policy_error")
+    assert "Q-values" in decision.detail
+
+
+def test_an_absurd_price_in_the_window_idles_with_policy_error_before_the_policy() -> None:
+    window = [*WINDOW[:-1], 1e307]  # what a 1e308 print averages to in the store
+    decision, seen = _decide(window=window)
+    assert (decision.action, decision.reason) == (Action.IDLE, "policy_error") and not seen
+    assert "absurd hourly price" in decision.detail
+
+
+def test_a_battery_state_stamped_in_the_future_is_not_fresh() -> None:
+    decision, seen = _decide(as_of=NOW + 3600 * 24 * 365 * 70)  # 2099
+    assert (decision.reason, seen) == ("stale_battery_state", [])
+    assert "in the future" in decision.detail

@@ -1,0 +1,479 @@
+"""Does the shipped mosquitto ACL keep forged commands away from the battery?
+
+`run_acl_check` starts a real mosquitto on 127.0.0.1 with `deploy/mosquitto.acl` and a password
+file holding one account per role, connects the real controller adapter (`ControllerBus`) as
+`controller` and the real simulated battery (`RealtimeBattery` + `BatteryDevice`) as
+`battery`, and then lets every other account try what the ACL is meant to stop:
+
+- `dashboard`, `home-assistant`, `other` (an account with no ACL lines) and a second client
+  logged in as `battery` each publish a valid, retained command for the current hour with a
+  decision id of their own;
+- the controller account publishes a forged `…/battery/state`.
+
+It reports which decision ids the battery received and applied, what the dashboard read, and
+which command a fresh subscriber finds retained. Used by tests/integration/test_mqtt_acl.py and
+by the "acl" row of benchmarks/fault_matrix.py.
+
+No wait depends on a clock: a forged message cannot be waited for (it must never come), so
+each probe is followed by a barrier — a later, legitimate message on the same path. Mosquitto
+queues a QoS 1 message to its subscribers before it acknowledges it, and delivers to one
+subscriber in queue order, so once the barrier has arrived a forged message that got through
+would already have arrived too. Every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import shutil
+import stat
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import paho.mqtt.client as mqtt
+
+from controller.adapters.mqtt_client import ControllerBus, Topics, make_client
+from controller.core.battery import BatterySpec
+from controller.core.timestamps import HOUR_S, floor_hour
+from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
+from controller.settings import MqttSettings
+from controller.shared_data import REPO_ROOT
+from simulator.battery_device import BatteryDevice
+from simulator.mosquitto_process import MosquittoBroker
+from simulator.realtime_battery import RealtimeBattery
+
+SHIPPED_ACL = REPO_ROOT / "deploy" / "mosquitto.acl"
+SITE_ID = "acl-check"
+# every account the shipped ACL names that a deployment creates, plus one it does not name
+ACCOUNTS = ("controller", "battery", "dashboard", "home-assistant", "other")
+# accounts that try to command the battery; "battery" publishes from a second client
+FORGERS = ("dashboard", "home-assistant", "other", "battery")
+
+
+@dataclass(frozen=True)
+class AclCheckResult:
+    """What the battery and the dashboard saw; `summary()` is the one-line table cell."""
+
+    acl: str  # the ACL file used, or "none"
+    controller_ids: tuple[str, ...]  # the controller's commands, in publish order
+    forged_ids: dict[str, str]  # account → decision id of its forged command
+    received_ids: tuple[str, ...]  # decision ids that reached the battery's client
+    applied_ids: tuple[str, ...]  # decision ids the battery applied
+    retained_id: str | None  # the command a fresh subscriber finds retained after the forgery
+    dashboard_topics: frozenset[str]  # topic suffixes the dashboard read
+    dashboard_states: tuple[str | None, ...]  # applied_decision_id of each state it read
+    forged_state_id: str  # applied_decision_id of the controller's forged state
+    controller_read_state: bool  # the controller account received the battery's state
+    denied_publishes: int  # "Denied PUBLISH" lines in the broker log
+    elapsed_s: float
+
+    @property
+    def controller_applied(self) -> bool:
+        """Every command of the controller account was applied (the ACL lets it through)."""
+        return all(i in self.applied_ids for i in self.controller_ids)
+
+    @property
+    def forged_applied(self) -> tuple[str, ...]:
+        """Accounts whose forged command the battery applied (empty when the ACL holds)."""
+        return tuple(a for a, i in self.forged_ids.items() if i in self.applied_ids)
+
+    @property
+    def forged_received(self) -> tuple[str, ...]:
+        """Accounts whose forged command even reached the battery's client."""
+        return tuple(a for a, i in self.forged_ids.items() if i in self.received_ids)
+
+    @property
+    def forged_retained(self) -> bool:
+        """The broker kept a forged command as the retained one (a later subscriber obeys it)."""
+        return self.retained_id in self.forged_ids.values()
+
+    @property
+    def dashboard_can_read(self) -> bool:
+        """The read-only account received the battery state and the controller's decision."""
+        return {"battery/state", "controller/decision"} <= self.dashboard_topics
+
+    @property
+    def forged_state_seen(self) -> bool:
+        """A state the controller account forged reached a reader of `…/battery/state`."""
+        return self.forged_state_id in self.dashboard_states
+
+    @property
+    def ok(self) -> bool:
+        """The ACL does its job: forgeries stopped, legitimate traffic intact."""
+        return (
+            self.controller_applied
+            and not self.forged_applied
+            and not self.forged_received
+            and not self.forged_retained
+            and not self.forged_state_seen
+            and self.dashboard_can_read
+            and self.controller_read_state
+        )
+
+    def summary(self) -> str:
+        """One line for a results table."""
+        applied = sum(i in self.applied_ids for i in self.controller_ids)
+        return (
+            f"forged commands applied {len(self.forged_applied)}/{len(self.forged_ids)}, "
+            f"retained {'yes' if self.forged_retained else 'no'}; controller's applied "
+            f"{applied}/{len(self.controller_ids)}; dashboard reads "
+            f"{'yes' if self.dashboard_can_read else 'NO'}; forged state seen "
+            f"{'yes' if self.forged_state_seen else 'no'}"
+        )
+
+
+def _wait(predicate: Callable[[], object], timeout_s: float) -> bool:
+    """Poll a network event until it holds or the deadline passes (never waits for a clock)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@dataclass
+class AccountClient:
+    """A plain client logged in as one account, recording what it receives by topic."""
+
+    client: mqtt.Client
+    connected: threading.Event = field(default_factory=threading.Event)
+    subscribed: threading.Event = field(default_factory=threading.Event)
+    messages: list[tuple[str, bytes]] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @classmethod
+    def connect(
+        cls, settings: MqttSettings, client_id: str, subscribe: str | None, timeout_s: float
+    ) -> AccountClient:
+        """Log in (and subscribe), waiting at most `timeout_s` for each; a refused login
+        leaves `connected` clear rather than raising, so a probe reports it as lost traffic."""
+        rec = cls(make_client(settings, client_id, will_topic=None))
+
+        def on_connect(c: mqtt.Client, u: Any, f: Any, reason: Any, p: Any) -> None:
+            if reason.is_failure:
+                return
+            rec.connected.set()
+            if subscribe is not None:
+                c.subscribe(subscribe, qos=1)
+
+        def on_message(c: mqtt.Client, u: Any, message: mqtt.MQTTMessage) -> None:
+            with rec.lock:
+                rec.messages.append((message.topic, bytes(message.payload)))
+
+        rec.client.on_connect = on_connect
+        rec.client.on_subscribe = lambda c, u, mid, codes, p: rec.subscribed.set()
+        rec.client.on_message = on_message
+        rec.client.connect(settings.host, settings.port)
+        rec.client.loop_start()
+        rec.connected.wait(timeout_s)
+        if subscribe is not None:
+            rec.subscribed.wait(timeout_s)
+        return rec
+
+    def payloads(self, topic: str) -> list[bytes]:
+        """Everything received on `topic`, oldest first."""
+        with self.lock:
+            return [payload for t, payload in self.messages if t == topic]
+
+    def publish(self, topic: str, payload: bytes, timeout_s: float) -> None:
+        """Retained, QoS 1; returns once the broker acknowledged it (or the deadline passed)."""
+        info = self.client.publish(topic, payload, qos=1, retain=True)
+        # not connected or queue full: the probe simply did not go out
+        with contextlib.suppress(RuntimeError, ValueError):
+            info.wait_for_publish(timeout_s)
+
+    def close(self) -> None:
+        """Disconnect cleanly (no will) and stop the network thread."""
+        self.client.disconnect()
+        self.client.loop_stop()
+
+
+class _RecordingBattery(RealtimeBattery):
+    """The simulated battery, also noting every command that reaches its client."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.received: list[str] = []
+        super().__init__(*args, **kwargs)
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
+        self.received.append(_decision_id(bytes(message.payload)) or "<unparsable>")
+        super()._on_message(client, userdata, message)
+
+
+def _decision_id(payload: bytes) -> str | None:
+    try:
+        value = json.loads(payload).get("decision_id")
+    except (ValueError, AttributeError):
+        return None
+    return value if isinstance(value, str) else None
+
+
+def _state_id(payload: bytes) -> str | None:
+    try:
+        return parse_state(payload).applied_decision_id
+    except PayloadError:
+        return None
+
+
+def _command(now_s: float, action: str, decision_id: str) -> BatteryCommand:
+    """A command the battery would apply now: this hour, valid to its end, unique id."""
+    hour = floor_hour(int(now_s))
+    return BatteryCommand.model_validate(
+        {
+            "schema": 1,
+            "hour_start_utc": datetime.fromtimestamp(hour, UTC),
+            "action": action,
+            "decision_id": decision_id,
+            "issued_at_utc": datetime.fromtimestamp(now_s, UTC),
+            "valid_until_utc": datetime.fromtimestamp(hour + HOUR_S, UTC),
+            "reason": "policy",
+            "model_id": "acl-check",
+        }
+    )
+
+
+def write_password_file(path: Path, accounts: tuple[str, ...] = ACCOUNTS) -> dict[str, str]:
+    """A mosquitto password file with a fresh random password per account (returned)."""
+    if shutil.which("mosquitto_passwd") is None:
+        raise RuntimeError("mosquitto_passwd not found: apt-get install mosquitto")
+    passwords = {account: secrets.token_urlsafe(16) for account in accounts}
+    path.unlink(missing_ok=True)
+    for index, (account, password) in enumerate(passwords.items()):
+        create = ["-c"] if index == 0 else []
+        subprocess.run(
+            ["mosquitto_passwd", *create, "-b", str(path), account, password],
+            check=True,
+            capture_output=True,
+        )
+    path.chmod(0o644)  # the broker reads it after dropping to the mosquitto user
+    return passwords
+
+
+def run_acl_check(
+    work: Path, acl: Path | None = SHIPPED_ACL, timeout_s: float = 5.0
+) -> AclCheckResult:
+    """Run the forgery probes against a throwaway broker under `work` (see the module doc).
+
+    `acl=None` starts the broker without an `acl_file` — the state before this ACL shipped —
+    which shows the probes do detect forgery. `work` and its parents must be traversable by
+    the `mosquitto` user (mosquitto started as root drops to it before reading the files).
+    `timeout_s` bounds each wait; a run where everything is denied takes a few of them.
+    """
+    started = time.monotonic()
+    work.mkdir(parents=True, exist_ok=True)
+    work.chmod(0o755)
+    _require_traversable(work)
+    passwd = work / "passwd"
+    passwords = write_password_file(passwd)
+    extra = f"password_file {passwd}\nlog_type all\n"
+    if acl is not None:
+        acl_copy = work / "mosquitto.acl"
+        acl_copy.write_text(acl.read_text(encoding="utf-8"), encoding="utf-8")
+        acl_copy.chmod(0o644)
+        extra += f"acl_file {acl_copy}\n"
+    broker = MosquittoBroker.start_in(work / "broker", extra, anonymous=False)
+    try:
+        result = check_broker(broker, passwords, "none" if acl is None else str(acl), timeout_s)
+    finally:
+        broker.stop()
+    # the broker's log is complete only once it has exited
+    return replace(
+        result, denied_publishes=_denied_publishes(broker), elapsed_s=time.monotonic() - started
+    )
+
+
+def check_broker(
+    broker: MosquittoBroker, passwords: dict[str, str], acl: str, timeout_s: float = 5.0
+) -> AclCheckResult:
+    """The probes against a running broker that knows `passwords` (account → password).
+
+    For a broker configured some other way than `run_acl_check` does, e.g. from the shipped
+    deploy/mosquitto.conf. `denied_publishes` is left 0: the log is complete only after exit.
+    """
+    started = time.monotonic()
+    probe = _Probe(broker, passwords, timeout_s)
+    try:
+        result = probe.run(acl)
+    finally:
+        probe.close()
+    return replace(result, elapsed_s=time.monotonic() - started)
+
+
+class _Probe:
+    """The clients of one check: the real controller adapter and battery, a dashboard, forgers."""
+
+    def __init__(self, broker: MosquittoBroker, passwords: dict[str, str], timeout_s: float):
+        self.broker = broker
+        self.passwords = passwords
+        self.timeout_s = timeout_s
+        self.topics = Topics(f"rtp-battery/{SITE_ID}")
+        self.run_id = secrets.token_hex(4)
+        # The battery's clock is the wall clock at the start, held there: the probes take
+        # seconds and must not straddle an hour end, after which every command is "other hour".
+        self.wall_s = time.time()
+        wall_s = self.wall_s
+        self.battery = _RecordingBattery(
+            BatteryDevice(BatterySpec(), state_dir=None),
+            self.settings("battery"),
+            self.topics,
+            f"acl-battery-{self.run_id}",
+            clock=lambda: wall_s,
+        )
+        self.bus = ControllerBus(
+            self.settings("controller"), self.topics, f"acl-controller-{self.run_id}"
+        )
+        self.clients: list[AccountClient] = []
+
+    def settings(self, account: str) -> MqttSettings:
+        return MqttSettings.model_validate(
+            {
+                "host": self.broker.host,
+                "port": self.broker.port,
+                "username": account,
+                "password": self.passwords[account],
+            }
+        )
+
+    def login(self, account: str, name: str, subscribe: str | None) -> AccountClient:
+        client_id = f"acl-{name}-{self.run_id}"
+        rec = AccountClient.connect(self.settings(account), client_id, subscribe, self.timeout_s)
+        self.clients.append(rec)
+        return rec
+
+    def wait(self, predicate: Callable[[], object]) -> bool:
+        return _wait(predicate, self.timeout_s)
+
+    def applied(self, decision_id: str) -> bool:
+        return decision_id in self.battery.device.state.applied_ids
+
+    def command(self, action: str, decision_id: str) -> BatteryCommand:
+        return _command(self.wall_s, action, decision_id)
+
+    def run(self, acl: str) -> AclCheckResult:
+        """Legitimate traffic, then the forgeries, then barriers; collect what was seen."""
+        topics, bus, battery = self.topics, self.bus, self.battery
+        battery.connect()
+        bus.start()
+        dashboard = self.login("dashboard", "dashboard", "rtp-battery/#")
+        forgers = {a: self.login(a, f"forger-{a}", None) for a in FORGERS}
+        self.wait(bus.connected.is_set)
+
+        def dashboard_saw_state(decision_id: str) -> bool:
+            return decision_id in [_state_id(p) for p in dashboard.payloads(topics.state)]
+
+        def controller_read(decision_id: str) -> bool:
+            state = bus.latest_state()
+            return state is not None and state.applied_decision_id == decision_id
+
+        # 1. the controller commands; the battery applies it and reports
+        first = self.command("charge", f"controller-1-{self.run_id}")
+        bus.publish_command(first)
+        bus.publish_decision({"decision_id": first.decision_id, "action": first.action})
+        self.wait(lambda: self.applied(first.decision_id))
+        battery.publish_state()
+        self.wait(lambda: dashboard_saw_state(first.decision_id))
+        controller_read_state = self.wait(lambda: controller_read(first.decision_id))
+
+        # 2. every other account tries to command it; the controller tries to speak for it
+        forged_ids = {account: f"forged-{account}-{self.run_id}" for account in FORGERS}
+        for account, forger in forgers.items():
+            payload = self.command("discharge", forged_ids[account]).to_json()
+            forger.publish(topics.command, payload, self.timeout_s)
+        forged_state = _forged_state(self.wall_s, f"forged-state-{self.run_id}")
+        info = bus.client.publish(topics.state, forged_state.to_json(), qos=1, retain=True)
+        with contextlib.suppress(RuntimeError, ValueError):
+            info.wait_for_publish(self.timeout_s)
+
+        # 3. what a battery connecting now would obey: the retained command
+        late = self.login("battery", "late-battery", topics.command)
+        self.wait(lambda: late.payloads(topics.command))
+        retained = late.payloads(topics.command)
+
+        # 4. barriers after every forgery: a second command from the controller, a fresh state
+        second = self.command("idle", f"controller-2-{self.run_id}")
+        bus.publish_command(second)
+        self.wait(lambda: self.applied(second.decision_id))
+        battery.publish_state()
+        self.wait(lambda: dashboard_saw_state(second.decision_id))
+
+        prefix = f"{topics.prefix}/"
+        with dashboard.lock:
+            dashboard_topics = frozenset(t.removeprefix(prefix) for t, _ in dashboard.messages)
+        return AclCheckResult(
+            acl=acl,
+            controller_ids=(first.decision_id, second.decision_id),
+            forged_ids=forged_ids,
+            received_ids=tuple(battery.received),
+            applied_ids=tuple(battery.device.state.applied_ids),
+            retained_id=_decision_id(retained[-1]) if retained else None,
+            dashboard_topics=dashboard_topics,
+            dashboard_states=tuple(_state_id(p) for p in dashboard.payloads(topics.state)),
+            forged_state_id=forged_state.applied_decision_id or "",
+            controller_read_state=controller_read_state,
+            denied_publishes=0,
+            elapsed_s=0.0,
+        )
+
+    def close(self) -> None:
+        for client in self.clients:
+            client.close()
+        for paho in (self.bus.client, self.battery.client):
+            paho.disconnect()
+            paho.loop_stop()
+
+
+def _forged_state(now_s: float, decision_id: str) -> BatteryState:
+    """A plausible `…/battery/state` (empty, discharging) that the battery never sent."""
+    return BatteryState.model_validate(
+        {
+            "schema": 1,
+            "charge_kwh": 0.0,
+            "capacity_kwh": 13.5,
+            "max_energy_per_hour_kwh": 5.0,
+            "mode": "discharge",
+            "applied_decision_id": decision_id,
+            "as_of_utc": datetime.fromtimestamp(now_s, UTC),
+        }
+    )
+
+
+def _require_traversable(work: Path) -> None:
+    """Fail with a clear message, not a broker that died reading its files as `mosquitto`."""
+    if os.geteuid() != 0:
+        return  # mosquitto keeps our uid and can read what we can
+    for directory in (work, *work.resolve().parents):
+        if not directory.stat().st_mode & stat.S_IXOTH:
+            raise ValueError(
+                f"{directory} is not traversable by the mosquitto user (mode "
+                f"{stat.S_IMODE(directory.stat().st_mode):o}): give run_acl_check a directory "
+                "under a 0755 path, e.g. tempfile.mkdtemp()"
+            )
+
+
+def _denied_publishes(broker: MosquittoBroker) -> int:
+    """How many publishes the broker logged as denied (its own evidence of the ACL at work)."""
+    if broker.log is None or not broker.log.is_file():
+        return 0
+    text = broker.log.read_text(encoding="utf-8", errors="replace")
+    return sum("Denied PUBLISH" in line for line in text.splitlines())
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="rtp-acl-") as tmp:
+        result = run_acl_check(Path(tmp))
+        print(result.summary())
+        print(
+            f"ok={result.ok} denied_publishes={result.denied_publishes} "
+            f"elapsed_s={result.elapsed_s:.2f}"
+        )

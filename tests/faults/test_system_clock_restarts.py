@@ -1,0 +1,36 @@
+"""Restart rows on the system-clock path (issue: no lost hour at start-up).
+
+Real time, a ComEd stand-in whose "now" is the real now, a real mosquitto holding the battery's
+retained state and the real wall-clock simulated battery: a start, a SIGKILL + restart, and a
+broker that is down at start-up each decide the current hour by policy, once, and the battery
+applies it. On the old daemon the start-up tick ran before MQTT connected and recorded
+`stale_battery_state` for the hour.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from controller.shared_data import REPO_ROOT
+from simulator.system_clock_faults import ROWS, run_system_clock_row
+
+pytestmark = [
+    pytest.mark.faults,
+    pytest.mark.skipif(
+        shutil.which("mosquitto") is None,
+        reason="mosquitto not installed: apt-get install mosquitto (.ci/run does)",
+    ),
+]
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_system_clock_restart_decides_the_hour_by_policy(row: str, tmp_path: Path) -> None:
+    result = run_system_clock_row(row, tmp_path, REPO_ROOT / "models" / "default")
+    log = (tmp_path / "controller.log").read_text(errors="replace")[-3000:]
+    assert result.reason() == "policy", log
+    assert result.duplicates() == 0 and result.lost() == 0, log
+    assert result.controller_exit == 0, log
+    assert result.controller_starts == (2 if row == "controller_kill" else 1)
