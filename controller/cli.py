@@ -456,8 +456,13 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
             type=Path,
             help="persist the battery's charge here (default: fresh, in memory)",
         )
-    bat.add_argument("--time-scale", type=float, default=1.0, help="simulated s per real s")
-    bat.add_argument("--metrics-port", type=int, default=9465, help="/metrics port (0: off)")
+    bat.add_argument(
+        "--time-scale",
+        type=_time_scale,
+        default=1.0,
+        help="simulated s per real s, in (0, 3600] (default 1)",
+    )
+    bat.add_argument("--metrics-port", type=_port, default=9465, help="/metrics port (0: off)")
     rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
     rep.add_argument(
         "--day-ahead",
@@ -471,7 +476,7 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     rep.add_argument("--ledger", type=Path, help="ledger CSV (default: beside the summary)")
     rep.add_argument(
         "--http-port",
-        type=int,
+        type=_port,
         default=8089,
         help="port of the ComEd-compatible API on 127.0.0.1 (default 8089)",
     )
@@ -501,6 +506,20 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     bat.set_defaults(func=_cmd_simulator_battery)
     rep.set_defaults(func=_cmd_simulator_replay)
+
+
+def _time_scale(text: str) -> float:
+    """argparse type of --time-scale (imported here so --help stays instant)."""
+    from simulator.realtime_battery import time_scale_argument
+
+    return time_scale_argument(text)
+
+
+def _port(text: str) -> int:
+    """argparse type of a port option: 0..65535 (imported here so --help stays instant)."""
+    from simulator.comed_api import port_number
+
+    return port_number(text)
 
 
 def _sim_settings(args: argparse.Namespace) -> ControllerSettings:
@@ -535,11 +554,7 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
         args.time_scale,
     )
     if args.metrics_port:
-        from prometheus_client import start_http_server
-
-        start_http_server(
-            args.metrics_port, addr=settings.metrics.host, registry=sim.metrics.registry
-        )
+        sim.serve_metrics(settings.metrics.host, args.metrics_port)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

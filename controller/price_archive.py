@@ -6,6 +6,11 @@ chunks of local days, each chunk padded by an hour on both sides and filtered by
 is complete and has ended, and only when every chunk succeeded, so the cache never holds a
 partial month and a re-run downloads nothing. Raw prints are cached rather than hourly means so
 the interval-stamp convention can be changed without downloading again.
+
+Prices are written with `FETCH_PRICE_DECIMALS` = 6 decimals (rounded half-even, trailing zeros
+dropped: `1.475`, not the float mean's `1.4749999999999999`), so the same prints always give the
+same bytes and the file's sha256 (recorded in model manifests) is reproducible. 1e-6 ¢/kWh is
+far below ComEd's 0.1 ¢ print resolution; the in-memory hourly means stay exact.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from controller.core.comed_feed import (
     hourly_means,
     merge_points,
 )
-from controller.core.prices import HourlyPrice, HourlyPriceSeries
+from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.price_files import atomic_write_text, save_price_file
@@ -151,7 +156,7 @@ def fetch_to_csv(options: FetchOptions) -> Path:
             points.extend(prints)
     series = hourly_series(points, range_start_utc, range_end_utc, options.interval_stamp)
     out = options.out_dir / f"comed_hourly_{first:%Y%m%d}_{last:%Y%m%d}.csv"
-    save_price_file(out, series)
+    save_price_file(out, series, FETCH_PRICE_DECIMALS)
     return out
 
 
@@ -191,5 +196,5 @@ def fetch_day_ahead_to_csv(options: FetchOptions) -> Path:
         rows.extend(prices)
     series = HourlyPriceSeries.from_points(rows, name=f"comed_day_ahead_{first:%Y%m%d}")
     out = options.out_dir / f"comed_day_ahead_hourly_{first:%Y%m%d}_{last:%Y%m%d}.csv"
-    save_price_file(out, series)
+    save_price_file(out, series, FETCH_PRICE_DECIMALS)
     return out

@@ -44,6 +44,10 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
-def save_price_file(path: Path, series: HourlyPriceSeries) -> None:
-    """Write a series in the CSV format, atomically."""
-    atomic_write_text(path, format_price_csv(series))
+def save_price_file(path: Path, series: HourlyPriceSeries, decimals: int | None = None) -> None:
+    """Write a series in the CSV format, atomically.
+
+    `decimals=None` writes every float losslessly; `prices fetch` passes
+    `FETCH_PRICE_DECIMALS` (see `controller.core.prices.format_price_cents`).
+    """
+    atomic_write_text(path, format_price_csv(series, decimals))

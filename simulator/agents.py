@@ -22,6 +22,7 @@ from controller.core.observation_table import ObservationTable, build_table
 from controller.core.optimum import Planner
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
+from controller.errors import PriceSeriesTooShortError
 from controller.model_bundle import (
     CURVE_FILE,
     MANIFEST_FILE,
@@ -35,7 +36,7 @@ from controller.price_files import atomic_write_text
 from simulator.battery_env import BatteryEnv
 from simulator.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
 from simulator.numpy_mlp import NumpyMlp
-from simulator.train import library_versions
+from simulator.train import MIN_TRAINING_HOURS, library_versions, warn_if_under_a_week
 
 PAPER_STEPS = 200_000
 PAPER_EVAL_EVERY = 10_000
@@ -54,6 +55,26 @@ class AgentRun:
     training_sha256: str = ""
     settings: DqnSettings | None = None
     """Trainer settings instead of the profile's (ablations); recorded in the manifest."""
+
+    def require_training_hours(self) -> None:
+        """Refuse a training period under `MIN_TRAINING_HOURS`, naming the file; warn under a week.
+
+        The period, not the file, is what is trained on: a long file cut by `--validate-from`
+        near its start trains on its first hours only.
+        """
+        train = self.train
+        prices = train.market.prices
+        if train.hours < MIN_TRAINING_HOURS:
+            raise PriceSeriesTooShortError(
+                prices.source or "<prices>",
+                train.hours,
+                MIN_TRAINING_HOURS,
+                f"{len(prices)} hours of prices leave training period {train.label or '?'} "
+                f"only {train.hours} hours after its first {train.first_index} (observation "
+                f"history), but training needs at least {MIN_TRAINING_HOURS} (one whole daily "
+                "price cycle); fetch a longer range or move --validate-from later",
+            )
+        warn_if_under_a_week(train.hours, prices.source or train.label)
 
 
 def settings_for(profile: Profile) -> DqnSettings:
@@ -98,6 +119,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     import torch
     from tqdm import tqdm
 
+    run.require_training_hours()
     torch.set_num_threads(1)
     started = time.monotonic()
     profile = get_profile(run.profile)
@@ -179,6 +201,7 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
 
     from simulator.train import TrainConfig, make_callback
 
+    run.require_training_hours()
     torch.set_num_threads(1)
     started = time.monotonic()
     profile = get_profile(run.profile)

@@ -38,6 +38,10 @@ from controller.core.market import Market, Period
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import PROFILES, Profile
+from controller.errors import PriceSeriesTooShortError
+
+MIN_EPISODE_HOURS = 2
+"""Steps an episode needs (as before): a one-hour episode ends on its first step."""
 
 
 class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
@@ -50,19 +54,30 @@ class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
         series: HourlyPriceSeries | Period,
         profile: Profile = PROFILES["paper"],
     ) -> None:
+        history_hours = profile.observation.n_prices
         if isinstance(series, HourlyPriceSeries):
-            first = profile.observation.n_prices
-            series = Period(Market(series, name=series.name), first, len(series))
+            series.require_hours(  # before Period, whose "bad period" would not name the file
+                history_hours + MIN_EPISODE_HOURS,
+                f"an episode of profile {profile.name!r} ({history_hours} hours of observation "
+                f"history, then at least {MIN_EPISODE_HOURS} hours)",
+            )
+            series = Period(Market(series, name=series.name), history_hours, len(series))
         series.market.prices.require_no_gaps()
         if profile.observation.needs_day_ahead and series.market.day_ahead is None:
             raise ValueError(
                 f"profile {profile.name!r} observes day-ahead prices: pass a Period of a Market "
                 "with day-ahead prices (simulator.markets)"
             )
-        if series.first_index < profile.observation.n_prices or series.hours < 2:
-            raise ValueError(
-                f"series has {len(series.market.prices)} hours; need more than "
-                f"{profile.observation.n_prices + 1}"
+        if series.first_index < history_hours or series.hours < MIN_EPISODE_HOURS:
+            prices = series.market.prices
+            raise PriceSeriesTooShortError(
+                prices.source or "<prices>",
+                series.hours,
+                MIN_EPISODE_HOURS,
+                f"period {series.label or '?'} [{series.first_index}, {series.last_index}) of "
+                f"{len(prices)} hours: an episode of profile {profile.name!r} starts after at "
+                f"least {history_hours} hours of history and has at least {MIN_EPISODE_HOURS} "
+                "hours",
             )
         self.period = series
         self.series = series.market.prices

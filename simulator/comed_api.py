@@ -13,6 +13,7 @@ ComEd's plain-text banner.
 
 from __future__ import annotations
 
+import argparse
 import bisect
 import json
 import math
@@ -30,6 +31,7 @@ from zoneinfo import ZoneInfo
 from controller.core.comed_feed import PricePoint, merge_points, parse_feed_body
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
+from controller.errors import PortBindError
 
 CHICAGO = ZoneInfo("America/Chicago")
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
@@ -48,6 +50,22 @@ class Fault:
 
 
 FaultHook = Callable[[dict[str, str]], Fault | None]
+MAX_PORT = 65535
+
+
+def port_number(text: str) -> int:
+    """argparse `type=` for a TCP port option: an integer in 0..65535 (0: a free port / off).
+
+    Checked while parsing, so `--http-port 99999` is a usage error (exit 2), not an
+    OverflowError from `socket.bind` minutes later.
+    """
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number (0..65535)") from None
+    if not 0 <= port <= MAX_PORT:
+        raise argparse.ArgumentTypeError(f"port {port} is outside 0..{MAX_PORT}")
+    return port
 
 
 def format_day_ahead_body(day_ahead: HourlyPriceSeries, day: date) -> str:
@@ -104,7 +122,13 @@ class ComedApiServer:
         self.now_utc = now_utc
         self.fault = fault
         self.requests: list[dict[str, str]] = []
-        self._httpd = ThreadingHTTPServer((host, port), self._handler())
+        what = "ComEd-compatible API"
+        if not 0 <= port <= MAX_PORT:
+            raise PortBindError(what, host, port, f"the port must be 0..{MAX_PORT} (0: free port)")
+        try:
+            self._httpd = ThreadingHTTPServer((host, port), self._handler())
+        except (OSError, OverflowError) as error:
+            raise PortBindError.from_os_error(what, host, port, error) from None
         self._thread: threading.Thread | None = None
 
     @property

@@ -26,6 +26,9 @@ from controller.price_files import load_price_file, price_file_sha256
 from simulator.markets import day_ahead_for
 from simulator.policy_rollout import evaluate_policy
 
+MIN_EVALUATED_HOURS = 1
+"""Decided hours a series must have after its observation history (a score needs one hour)."""
+
 
 @dataclass
 class Entry:
@@ -145,6 +148,11 @@ def evaluate(
         raise ValueError("give one day-ahead file (or 'same') per price series")
     for path, day_ahead_path in zip(series_paths, day_ahead_paths, strict=True):
         series = load_price_file(path)
+        series.require_hours(
+            first + MIN_EVALUATED_HOURS,
+            f"evaluating profile {profile.name!r} ({first} hours of observation history, then "
+            f"at least {MIN_EVALUATED_HOURS} decided hour)",
+        )
         day_ahead = _day_ahead_for(series, day_ahead_path, first)
         if profile.observation.needs_day_ahead and day_ahead is None:
             raise ValueError(

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from controller.core.market import Market, Period
 from controller.core.prices import HourlyPriceSeries
+from controller.core.timestamps import format_iso_utc
+from controller.errors import PriceSeriesTooShortError
 from controller.price_files import load_price_file
 from controller.shared_data import shared_data_dir
 
@@ -35,6 +37,8 @@ MARKETS: dict[str, MarketFiles] = {
     "comed_da_2019": MarketFiles("comed_dayahead_hourly_2019.csv", None),
     "comed_da_2025": MarketFiles("pjm_comed_dayahead_hourly_2025_jun_sep.csv", None),
 }
+HISTORY_HOURS = 48
+"""Hours of history before a period's first decision (every profile observes 48 prices)."""
 SAME_SERIES = "same"
 """`--day-ahead same`: the traded series is itself day-ahead-priced."""
 
@@ -73,15 +77,37 @@ def period(market: Market, start_iso_utc: str | None, end_iso_utc: str | None) -
     """Period of a market between two UTC instants (None = the series' first usable hour/end).
 
     The first usable hour has 48 hours of history and, for real-time markets, a day-ahead price.
+    No usable hour is a PriceSeriesTooShortError naming the file and both ends, not Period's
+    bare "bad period".
     """
-    first = 48
-    if market.day_ahead is not None and market.day_ahead is not market.prices:
-        first = max(first, (market.day_ahead.start_utc - market.prices.start_utc) // 3600)
-    last = len(market.prices)
+    prices = market.prices
+    first = HISTORY_HOURS
+    if market.day_ahead is not None and market.day_ahead is not prices:
+        first = max(first, (market.day_ahead.start_utc - prices.start_utc) // 3600)
+    last = len(prices)
     if market.day_ahead is not None:
-        last = min(last, (market.day_ahead.end_utc - market.prices.start_utc) // 3600)
+        last = min(last, (market.day_ahead.end_utc - prices.start_utc) // 3600)
     if start_iso_utc is not None:
         first = max(first, index_at(market, start_iso_utc))
     if end_iso_utc is not None:
         last = min(last, index_at(market, end_iso_utc))
-    return Period(market, first, last, f"{market.name}[{start_iso_utc or ''}:{end_iso_utc or ''}]")
+    label = f"{market.name}[{start_iso_utc or ''}:{end_iso_utc or ''}]"
+    if last <= first:
+        separate = market.day_ahead is not None and market.day_ahead is not prices
+        day_ahead = (
+            f", day-ahead prices {format_iso_utc(market.day_ahead.start_utc)} … "
+            f"{format_iso_utc(market.day_ahead.end_utc)}"
+            if separate and market.day_ahead is not None
+            else ""
+        )
+        raise PriceSeriesTooShortError(
+            prices.source or "<prices>",
+            max(0, last - first),
+            1,
+            f"no hour to decide in {label}: {len(prices)} hours of prices "
+            f"({format_iso_utc(prices.start_utc)} … {format_iso_utc(prices.end_utc)}"
+            f"{day_ahead}); a period starts after {HISTORY_HOURS} hours of history"
+            f"{' and needs day-ahead prices for its hours' if separate else ''}; fetch a longer "
+            "range or widen the period",
+        )
+    return Period(market, first, last, label)

@@ -221,8 +221,10 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
             broker.start()
         # a start past the hour's end would decide the next hour: watch the one we started in
         watcher.wait(
-            lambda w: any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions)
-            or time.time() >= hour + HOUR_S,
+            lambda w: (
+                any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions)
+                or time.time() >= hour + HOUR_S
+            ),
             90,
             "the hour's decision",
         )
@@ -257,4 +259,3 @@ def _stop(process: subprocess.Popen[bytes] | None) -> int | None:
     except subprocess.TimeoutExpired:
         process.kill()
         return None
-

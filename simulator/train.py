@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import shutil
 import tempfile
 import time
@@ -37,6 +38,30 @@ from controller.model_bundle import (
 from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
 from simulator.battery_env import BatteryEnv
 from simulator.policy_rollout import evaluate_policy
+
+log = logging.getLogger(__name__)
+
+MIN_TRAINING_HOURS = 24
+"""Decided hours training needs after the observation history: one whole day.
+
+A day is the shortest span with a full daily price cycle (a cheap night to charge in, an
+expensive afternoon to sell in); on fewer hours the greedy evaluation that picks the checkpoint
+scores next to nothing and the "trained" agent is noise. It is deliberately not a week, because
+smoke tests and the fast-trainer checks train on 6–8 days."""
+WEEK_HOURS = 7 * 24
+"""Below this many training hours a warning is logged: the agent never sees a whole week."""
+
+
+def warn_if_under_a_week(training_hours: int, what: str) -> None:
+    """Say so (on stderr, via logging) when an agent is trained on less than a week."""
+    if training_hours < WEEK_HOURS:
+        log.warning(
+            "%s: training on %d hours (under a week, %d): the agent sees no weekly cycle and "
+            "will not generalise; use months of prices for a real agent",
+            what,
+            training_hours,
+            WEEK_HOURS,
+        )
 
 
 @dataclass
@@ -202,6 +227,13 @@ def train(config: TrainConfig) -> Manifest:
     torch.set_num_threads(1)
     profile = get_profile(config.profile)
     series = load_price_file(config.prices)
+    history_hours = profile.observation.n_prices
+    series.require_hours(
+        history_hours + MIN_TRAINING_HOURS,
+        f"training profile {profile.name!r} ({history_hours} hours of observation history, "
+        f"then at least {MIN_TRAINING_HOURS} training hours: one whole daily price cycle)",
+    )
+    warn_if_under_a_week(len(series) - history_hours, str(config.prices))
     env = BatteryEnv(series, profile)
     optimum = perfect_foresight(series, profile.battery, profile.observation.n_prices)
     model = DQN(

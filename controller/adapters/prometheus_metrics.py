@@ -15,6 +15,7 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
 
 from controller.core.actions import ACTION_NAMES
 from controller.core.guardrails import REASONS
+from controller.errors import PortBindError
 
 PREFIX = "rtp_battery"
 
@@ -123,7 +124,10 @@ class ControllerMetrics:
 
     def serve(self, host: str, port: int) -> tuple[Any, int]:
         """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
-        server, _thread = start_http_server(port, addr=host, registry=self.registry)
+        try:
+            server, _thread = start_http_server(port, addr=host, registry=self.registry)
+        except (OSError, OverflowError) as error:  # in use, or not a port: one clear line
+            raise PortBindError.from_os_error("controller /metrics", host, port, error) from None
         return server, int(server.server_port)
 
     def model_loaded(self, model_id: str, profile: str, observation_version: str) -> None:

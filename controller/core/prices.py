@@ -3,7 +3,14 @@
 CSV format (DESIGN.md §3): header `hour_start_utc,price_cents_per_kwh[,n_intervals]`, ISO 8601
 UTC with `Z`, one row per hour, ascending. A gap is a row with an empty price: it is kept as
 NaN in memory and reported by `gaps()`, never filled. A literal NaN or a missing row is an
-error, because it cannot be told apart from a bug upstream.
+error, because it cannot be told apart from a bug upstream. Rows out of order are reported as
+"not ascending" at the first row that goes back in time, even when a missing hour comes first:
+a swapped pair first looks like a gap, and "write the missing hours" would be the wrong advice.
+A leading UTF-8 byte-order mark (Excel and Windows editors write one) is ignored.
+
+`format_price_csv` writes each price as the shortest text that reads back as the same float
+unless given `decimals`; `prices fetch` writes `FETCH_PRICE_DECIMALS` (6) decimals,
+rounded half-even, no trailing zeros — see `format_price_cents`.
 
 Reading and writing take/return text so this module stays pure; callers own the files.
 """
@@ -20,11 +27,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.timestamps import HOUR_S, format_iso_utc, parse_iso_utc
-from controller.errors import PriceFileError, PriceGapError
+from controller.errors import PriceFileError, PriceGapError, PriceSeriesTooShortError
 
 CSV_HEADER = ("hour_start_utc", "price_cents_per_kwh")
 CSV_HEADER_WITH_COUNTS = (*CSV_HEADER, "n_intervals")
 PRICE_LIMIT_CENTS_PER_KWH = 10_000.0  # far beyond ComEd's 370 ¢ cap: anything above is corrupt
+BYTE_ORDER_MARK = "\ufeff"
+FETCH_PRICE_DECIMALS = 6
+"""Decimals `prices fetch` writes: 1e-6 ¢/kWh, five orders below ComEd's 0.1 ¢ print step.
+
+An hourly mean of n ≤ 12 prints is k / (10 n) ¢/kWh, which has no finite decimal expansion for
+n = 3, 6, 7, 9, 11, 12 (and the float sum of prints carries binary noise such as
+1.4749999999999999): writing it rounded keeps files short, diffable and byte-for-byte
+reproducible, at most 5e-7 ¢/kWh from the exact mean (< 1e-5 ¢ on a 13.5 kWh battery)."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +60,7 @@ class HourlyPriceSeries:
         price_cents_per_kwh: Sequence[float] | NDArray[np.float64],
         n_intervals: Sequence[int] | NDArray[np.int64] | None = None,
         name: str = "",
+        source: str = "",
     ) -> None:
         if start_utc % HOUR_S:
             raise ValueError(f"series start {format_iso_utc(start_utc)} is not on a UTC hour")
@@ -64,6 +80,8 @@ class HourlyPriceSeries:
             counts.flags.writeable = False
             self.n_intervals = counts
         self.name = name
+        self.source = source or name
+        """Where the prices came from (the CSV path for a loaded file), for error messages."""
 
     def __len__(self) -> int:
         return int(self.prices_cents_per_kwh.shape[0])
@@ -110,6 +128,22 @@ class HourlyPriceSeries:
                 "fetch the missing hours or cut the series with --start/--end"
             )
 
+    def require_hours(self, hours_needed: int, purpose: str) -> None:
+        """Raise PriceSeriesTooShortError unless the series has at least `hours_needed` hours.
+
+        Callers check before indexing, so a short file fails with its name, its length and
+        the length needed (`purpose` says what for and why) instead of an IndexError or a
+        silent two-hour run.
+        """
+        if len(self) < hours_needed:
+            raise PriceSeriesTooShortError(
+                self.source or "<prices>",
+                len(self),
+                hours_needed,
+                f"{len(self)} hours of prices, but {purpose} needs at least {hours_needed}; "
+                "fetch a longer range (`rtp-battery prices fetch`) or give a longer file",
+            )
+
     def slice_utc(self, start_utc: int | None, end_utc: int | None) -> HourlyPriceSeries:
         """Hours with start in [start_utc, end_utc), clamped to the series."""
         first = 0 if start_utc is None else max(0, -(-(start_utc - self.start_utc) // HOUR_S))
@@ -125,6 +159,7 @@ class HourlyPriceSeries:
             self.prices_cents_per_kwh[first:last],
             counts,
             name=self.name,
+            source=self.source,
         )
 
     def points(self) -> Iterable[HourlyPrice]:
@@ -194,6 +229,7 @@ def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, f
 
 def parse_price_csv(text: str, path: str = "<prices>") -> HourlyPriceSeries:
     """Parse the price CSV; every problem is a PriceFileError naming file and line."""
+    text = text.removeprefix(BYTE_ORDER_MARK)
     try:
         rows = list(csv.reader(io.StringIO(text, newline="")))
     except csv.Error as error:
@@ -211,41 +247,75 @@ def parse_price_csv(text: str, path: str = "<prices>") -> HourlyPriceSeries:
     hours: list[int] = []
     prices: list[float] = []
     counts: list[int] = []
+    line_of_hour: dict[int, int] = {}
+    first_gap: PriceFileError | None = None
     for line, row in enumerate(rows[1:], start=2):
         if not row:
             continue
         hour, price, count = _parse_row(row, path, line, width)
-        if hours:
-            if hour == hours[-1]:
-                raise PriceFileError(path, line, f"duplicate hour {row[0]}")
-            if hour < hours[-1]:
-                raise PriceFileError(
-                    path, line, f"hour {row[0]} is before the previous row; rows must be ascending"
-                )
-            if hour != hours[-1] + HOUR_S:
-                raise PriceFileError(
-                    path,
-                    line,
-                    f"hours missing before {row[0]}; write missing "
-                    "hours as rows with an empty price",
-                )
+        if hour in line_of_hour:
+            raise PriceFileError(
+                path, line, f"duplicate hour {row[0]} (also at line {line_of_hour[hour]})"
+            )
+        if hours and hour < hours[-1]:
+            raise PriceFileError(
+                path,
+                line,
+                f"rows not ascending at line {line}: hour {row[0]} is before the previous row "
+                f"({format_iso_utc(hours[-1])}, line {line_of_hour[hours[-1]]}); sort the rows "
+                "by hour_start_utc",
+            )
+        if hours and hour != hours[-1] + HOUR_S and first_gap is None:
+            # reported only once every row is read: a later row going back in time means
+            # the rows are out of order, and that is the error to report
+            first_gap = PriceFileError(
+                path,
+                line,
+                f"hours missing before {row[0]}; write missing hours as rows with an empty price",
+            )
+        line_of_hour[hour] = line
         hours.append(hour)
         prices.append(price)
         counts.append(0 if count is None else count)
+    if first_gap is not None:
+        raise first_gap
     if not hours:
         raise PriceFileError(path, None, "no price rows after the header")
     name = path.rsplit("/", 1)[-1].removesuffix(".csv")
-    return HourlyPriceSeries(hours[0], prices, counts if width == 3 else None, name=name)
+    return HourlyPriceSeries(
+        hours[0], prices, counts if width == 3 else None, name=name, source=path
+    )
 
 
-def format_price_csv(series: HourlyPriceSeries) -> str:
-    """Render the series in the CSV format; gaps become empty price fields."""
+def format_price_cents(price_cents_per_kwh: float, decimals: int | None = None) -> str:
+    """One price field: "" for a gap, else the price as text.
+
+    `decimals=None` is Python's repr, the shortest text that reads back as the very same float
+    (lossless, for series computed here). With `decimals` it is a plain decimal (never exponent
+    notation) rounded half-even on the float's exact binary value — the same text on every
+    machine — without trailing zeros: 1.475, 2, -0.5, 0.00001.
+    """
+    if math.isnan(price_cents_per_kwh):
+        return ""
+    if decimals is None:
+        return repr(price_cents_per_kwh)
+    text = f"{price_cents_per_kwh:.{decimals}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
+
+
+def format_price_csv(series: HourlyPriceSeries, decimals: int | None = None) -> str:
+    """Render the series in the CSV format; gaps become empty price fields.
+
+    `decimals`: see `format_price_cents` (None = lossless shortest repr).
+    """
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     with_counts = series.n_intervals is not None
     writer.writerow(CSV_HEADER_WITH_COUNTS if with_counts else CSV_HEADER)
     for point in series.points():
-        price = "" if math.isnan(point.price_cents_per_kwh) else repr(point.price_cents_per_kwh)
+        price = format_price_cents(point.price_cents_per_kwh, decimals)
         row = [format_iso_utc(point.hour_start_utc), price]
         if with_counts:
             row.append(str(point.n_intervals))
