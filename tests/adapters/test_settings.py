@@ -69,3 +69,59 @@ def test_check_config_prints_masked_and_fails_with_the_field(
     assert "schedule.retry_every_minutes" in err
     assert main(["controller", "check-config", "--config", str(tmp_path / "nope.toml")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+BAD_VALUES = [
+    ("comed.base_url", '[comed]\nbase_url = "ftp://hourlypricing.comed.com/api"'),
+    ("comed.base_url", '[comed]\nbase_url = "http://bad host/api"'),
+    ("comed.base_url", '[comed]\nbase_url = "http://exa_mple..com/api"'),
+    ("comed.day_ahead_url", '[comed]\nday_ahead_url = "hourlypricing.comed.com"'),
+    ("mqtt.topic_prefix", '[mqtt]\ntopic_prefix = "rtp-battery/+/home"'),
+    ("mqtt.topic_prefix", '[mqtt]\ntopic_prefix = "home/#"'),
+    ("mqtt.client_id", f'[mqtt]\nclient_id = "{"x" * 70_000}"'),
+    ("mqtt.host", '[mqtt]\nhost = "broker local"'),
+    ("guardrails.max_price_age_s", "[guardrails]\nmax_price_age_s = inf"),
+    ("guardrails.max_battery_state_age_s", "[guardrails]\nmax_battery_state_age_s = nan"),
+    ("battery.spec_tolerance_percent", "[battery]\nspec_tolerance_percent = 90"),
+]
+
+
+@pytest.mark.parametrize(
+    "key,toml", BAD_VALUES, ids=[f"{k}-{i}" for i, (k, _) in enumerate(BAD_VALUES)]
+)
+def test_values_that_would_fail_at_run_time_fail_in_the_config_naming_the_key(
+    key: str, toml: str, tmp_path: Path
+) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(toml + "\n")
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_settings(path)
+
+
+def test_a_host_name_is_never_resolved(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('[comed]\nbase_url = "https://name-that-does-not-resolve.invalid/api"\n')
+    assert load_settings(path).comed.base_url.startswith("https://name-that")
+
+
+def test_bad_json_in_an_env_var_is_blamed_on_the_variable_not_the_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('site_id = "ok"\n')
+    monkeypatch.setenv("RTP_BATTERY_MQTT", "{not json")
+    with pytest.raises(ConfigError) as error:
+        load_settings(path)
+    assert "RTP_BATTERY_MQTT" in str(error.value) and str(path) not in str(error.value)
+
+
+def test_check_config_refuses_a_state_dir_that_is_a_file(tmp_path: Path) -> None:
+    from tests.conftest import run_cli
+
+    state = tmp_path / "state"
+    state.write_text("not a directory")
+    path = tmp_path / "c.toml"
+    path.write_text(f'state_dir = "{state}"\n')
+    proc = run_cli("controller", "check-config", "--config", str(path))
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and str(state) in err and "Traceback" not in err
