@@ -163,6 +163,8 @@ class ControlLoop:
         self.builder = ObservationBuilder(profile.observation, profile.battery)
         self._logged_failures: set[tuple[int, str]] = set()
         self._policy_lock = threading.Lock()
+        self.day_ahead_until_utc: float | None = None
+        """End of the replayed day-ahead series (the replay says so); None live."""
 
     def replace_policy(self, policy: Policy) -> str:
         """Swap the model between ticks (SIGHUP reload); returns the old model id.
@@ -215,7 +217,7 @@ class ControlLoop:
         if published_until_utc(hour_start) > today_end:
             days.append((True, today_end))
         for tomorrow, moment in days:
-            if feed.store.has_day(moment):
+            if feed.store.has_day(moment) or self._beyond_series(moment):
                 continue
             what = "day-ahead tomorrow" if tomorrow else "day-ahead today"
             fetch = partial(_published, feed.source, today, tomorrow)
@@ -362,10 +364,16 @@ class ControlLoop:
             day_ahead_cents_per_kwh=day_ahead,
         )
 
-    @staticmethod
-    def _day_ahead_complete(hour_start: int, day_ahead: NDArray[np.float64]) -> bool:
+    def _beyond_series(self, moment_utc: int) -> bool:
+        """A replay's day-ahead series has ended before this hour: it will never be published."""
+        return self.day_ahead_until_utc is not None and moment_utc >= self.day_ahead_until_utc
+
+    def _day_ahead_complete(self, hour_start: int, day_ahead: NDArray[np.float64]) -> bool:
         """Every hour the publication rule says is known is there (none missing mid-way)."""
-        known = (published_until_utc(hour_start) - hour_start) // HOUR_S
+        until = published_until_utc(hour_start)
+        if self.day_ahead_until_utc is not None:
+            until = min(until, int(self.day_ahead_until_utc))
+        known = max(0, (until - hour_start) // HOUR_S)
         return bool(np.isfinite(day_ahead[:known]).all())
 
     def needs_tick(self, now: datetime) -> bool:

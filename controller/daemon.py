@@ -39,7 +39,7 @@ from controller.day_ahead_store import DayAheadStore
 from controller.errors import RtpBatteryError
 from controller.instance_lock import acquire_instance_lock
 from controller.ledger import Ledger
-from controller.messages import BatteryState
+from controller.messages import BatteryState, SimClock
 from controller.price_store import PriceStore
 from controller.scheduler import build_scheduler
 from controller.settings import ControllerSettings
@@ -154,7 +154,7 @@ def build(
     decide_by_s: float | None = None,
     clock: Callable[[], float] = time.time,
     one_off: bool = False,
-    on_sim_clock: Callable[[datetime], None] | None = None,
+    on_sim_clock: Callable[[SimClock], None] | None = None,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
     profile = get_profile(settings.policy.resolved_profile())
@@ -224,9 +224,13 @@ class SimClockTicker:
         self._queue: queue.Queue[datetime | None] = queue.Queue()
         self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
         self.latest_utc = 0.0
+        self.day_ahead_until_utc: float | None = None
 
-    def offer(self, now: datetime) -> None:
+    def offer(self, clock: SimClock) -> None:
         """Called from paho's thread for each clock message."""
+        now = clock.now_utc
+        if clock.day_ahead_until_utc is not None:
+            self.day_ahead_until_utc = clock.day_ahead_until_utc.timestamp()
         self.latest_utc = max(self.latest_utc, now.timestamp())
         self._queue.put(now)
 
@@ -347,6 +351,8 @@ def _run_locked(
     budget_s = None if simulated else settings.comed.tick_deadline_s
 
     def job(now: datetime) -> None:
+        if sim is not None:
+            loop.day_ahead_until_utc = sim.day_ahead_until_utc
         if simulated or loop.needs_tick(now):  # a replayed hour is re-ticked after a restart
             parts.tick(now, budget_s)
 

@@ -113,8 +113,16 @@ class SimClock(_Wire):
 
     schema_version: Literal[1] = Field(default=1, alias="schema")
     now_utc: datetime
+    day_ahead_until_utc: datetime | None = None
+    """Where the replayed day-ahead series ends: no day later than this will ever be
+    published, so the controller neither waits for it nor warns about it."""
 
     _utc = field_validator("now_utc")(_aware_utc)
+
+    @field_validator("day_ahead_until_utc")
+    @classmethod
+    def _until_utc(cls, value: datetime | None) -> datetime | None:
+        return None if value is None else _aware_utc(value)
 
 
 def parse_sim_clock(payload: bytes) -> SimClock:

@@ -71,11 +71,12 @@ def prints_for_hours(
     return points
 
 
-def clock_payload(now_utc: float) -> bytes:
-    """`…/sim/clock` payload."""
-    return json.dumps(
-        {"schema": CLOCK_SCHEMA, "now_utc": iso_utc(datetime.fromtimestamp(now_utc, UTC))}
-    ).encode()
+def clock_payload(now_utc: float, day_ahead_until_utc: int | None = None) -> bytes:
+    """`…/sim/clock` payload; with the end of the replayed day-ahead series, when there is one."""
+    data = {"schema": CLOCK_SCHEMA, "now_utc": iso_utc(datetime.fromtimestamp(now_utc, UTC))}
+    if day_ahead_until_utc is not None:
+        data["day_ahead_until_utc"] = iso_utc(datetime.fromtimestamp(day_ahead_until_utc, UTC))
+    return json.dumps(data).encode()
 
 
 @dataclass
@@ -296,7 +297,8 @@ class Replay:
         offsets = c.attempt_offsets_s
         for attempt, offset_s in enumerate(offsets):
             self.sim_now_utc = float(hour_start_utc + offset_s)
-            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc))
+            until = None if c.day_ahead is None else c.day_ahead.end_utc
+            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc, until))
             last = attempt == len(offsets) - 1
             command = self._await_command(
                 hour_start, c.hour_timeout_s if last else c.attempt_wait_s

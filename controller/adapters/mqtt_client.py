@@ -22,7 +22,6 @@ import ssl
 import threading
 import time
 from collections.abc import Callable
-from datetime import datetime
 from typing import Any
 
 import paho.mqtt.client as mqtt
@@ -32,6 +31,7 @@ from controller.messages import (
     BatteryCommand,
     BatteryState,
     PayloadError,
+    SimClock,
     parse_sim_clock,
     parse_state,
 )
@@ -108,7 +108,7 @@ class ControllerBus:
         on_state_rejected: Callable[[], None] = lambda: None,
         on_connection: Callable[[bool], None] = lambda connected: None,
         announce: bool = True,
-        on_sim_clock: Callable[[datetime], None] | None = None,
+        on_sim_clock: Callable[[SimClock], None] | None = None,
         state_check: Callable[[BatteryState], str | None] = lambda state: None,
         on_state: Callable[[BatteryState], None] = lambda state: None,
     ) -> None:
@@ -167,7 +167,7 @@ class ControllerBus:
     def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
         if message.topic == self.topics.sim_clock and self._on_sim_clock is not None:
             try:
-                self._on_sim_clock(parse_sim_clock(bytes(message.payload)).now_utc)
+                self._on_sim_clock(parse_sim_clock(bytes(message.payload)))
             except PayloadError as error:
                 log.warning("%s", error)
             return

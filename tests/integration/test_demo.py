@@ -35,6 +35,8 @@ def test_demo_runs_the_whole_loop_and_falls_back_when_comed_is_unreachable(tmp_p
     assert result.returncode == 0, result.stderr
     assert "ComEd is unreachable" in result.stdout and "synthetic" in result.stdout
     assert "live == offline to the cent: yes" in result.stdout
+    # the end of the replayed series is a known condition, not a day-ahead outage
+    assert "no day-ahead prices" not in result.stderr, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert (summary["hours"], summary["missed_hours"]) == (48, 0)
     assert set(summary) >= {"profit_usd", "optimum_usd", "pct_of_optimum", "ledger"}
