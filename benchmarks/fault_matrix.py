@@ -1,10 +1,13 @@
 """Fault matrix and seeded soak run on the real stack (mosquitto, controller, replay).
 
 Each matrix row injects one fault into a 7-day replay of real ComEd prices; the soak run
-replays a full year with a seeded random fault schedule. Prints both tables and writes
-`benchmarks/results/fault_matrix.md`.
+replays a full year with a seeded random fault schedule; the system-clock rows start, kill and
+restart the daemon on the wall clock (simulator/system_clock_faults.py); the ACL row forges
+commands on mosquitto with deploy/mosquitto.acl (simulator/mqtt_acl_check.py). Prints the
+tables and writes `benchmarks/results/fault_matrix.md` (with `--only-new`, only the
+system-clock and ACL tables, to `fault_matrix_system_clock.md`).
 
-    python benchmarks/fault_matrix.py [--soak-seed 7] [--no-soak]
+    python benchmarks/fault_matrix.py [--soak-seed 7] [--no-soak] [--only-new]
 """
 
 from __future__ import annotations
@@ -19,6 +22,10 @@ from controller.shared_data import REPO_ROOT, shared_data_dir
 from simulator.fault_harness import ScenarioResult, run_scenario
 from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS
 from simulator.faults import FaultSchedule, FaultSpec
+from simulator.mqtt_acl_check import run_acl_check
+from simulator.system_clock_faults import HEADER as SYSTEM_CLOCK_HEADER
+from simulator.system_clock_faults import ROWS as SYSTEM_CLOCK_ROWS
+from simulator.system_clock_faults import run_system_clock_row
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 MODEL = REPO_ROOT / "models" / "default"
@@ -44,12 +51,52 @@ def _row(result: ScenarioResult, baseline: ScenarioResult | None) -> str:
     )
 
 
+def system_clock_and_acl_tables(work: Path) -> str:
+    """The restart rows on the wall clock and the ACL forgery row, as Markdown."""
+    work.chmod(0o755)  # mosquitto drops to its own user and must reach the ACL and its files
+    rows = []
+    for name in SYSTEM_CLOCK_ROWS:
+        result = run_system_clock_row(name, work / f"sysclock-{name}", MODEL)
+        rows.append(result.row())
+        print(rows[-1], flush=True)
+    started = time.monotonic()
+    acl = run_acl_check(work / "acl")
+    acl_row = (
+        "| fault | forged commands applied | controller's commands applied | dashboard reads | "
+        "wall s |\n|---|---|---|---|---|\n"
+        f"| acl: forged commands from other accounts | {len(acl.forged_applied)} | "
+        f"{'all' if acl.controller_applied else 'NOT all'} | "
+        f"{'yes' if acl.dashboard_can_read else 'no'} | {time.monotonic() - started:.0f} |"
+    )
+    print(acl_row, flush=True)
+    return (
+        "System-clock restarts (real time, ComEd stand-in at the real now, wall-clock battery):"
+        f"\n\n{SYSTEM_CLOCK_HEADER}\n"
+        + "\n".join(rows)
+        + f"\n\nMQTT ACL ({acl.summary()}):\n\n"
+        + acl_row
+        + "\n"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=int, default=7)
     parser.add_argument("--soak-seed", type=int, default=7)
     parser.add_argument("--no-soak", action="store_true")
+    parser.add_argument(
+        "--only-new", action="store_true", help="only the system-clock and ACL rows"
+    )
     args = parser.parse_args()
+    if args.only_new:
+        with tempfile.TemporaryDirectory() as scratch:
+            text = system_clock_and_acl_tables(Path(scratch))
+        print(text)
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / "fault_matrix_system_clock.md").write_text(
+            "`python benchmarks/fault_matrix.py --only-new`\n\n" + text, encoding="utf-8"
+        )
+        return
     comed = shared_data_dir() / "comed"
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
@@ -85,6 +132,7 @@ def main() -> None:
         rows.append(_row(result, baseline))
         print(rows[-1], flush=True)
         matrix = HEADER + "\n" + "\n".join(rows)
+        matrix += "\n\n" + system_clock_and_acl_tables(work)
         soak = ""
         if not args.no_soak:
             year = comed / "pjm_rto_rt_hourly_2016.csv"
