@@ -150,3 +150,57 @@ def test_a_metrics_port_in_use_is_one_clear_line(tmp_path: Path, mosquitto: Brok
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, err
     assert "Traceback" not in err and "already in use" in err
+
+
+def test_a_second_daemon_and_decide_once_are_refused_naming_the_holder(
+    tmp_path: Path, mosquitto: Broker, subscriber: Subscriber
+) -> None:
+    api = _hung_comed()
+    config = _config(tmp_path, mosquitto, api.base_url, DEFAULT, free_port())
+    first = run_cli("controller", "run", "--config", str(config))
+    try:
+        wait_until(lambda: len(api.requests) > 0, 60, "the first daemon to tick")
+        second = run_cli("controller", "run", "--config", str(config))
+        _, err = second.communicate(timeout=60)
+        assert second.returncode == 2 and str(first.pid) in err, err
+        once = run_cli("controller", "decide-once", "--config", str(config), "--charge-kwh", "1")
+        _, err = once.communicate(timeout=60)
+        assert once.returncode == 2 and str(first.pid) in err and "--dry-run" in err, err
+        assert (tmp_path / "state" / "controller.pid").read_text().strip() == str(first.pid)
+        assert first.poll() is None
+    finally:
+        first.send_signal(signal.SIGTERM)
+        first.wait(30)
+        api.stop()
+    online = subscriber.messages.get(f"{PREFIX}/controller/availability", [])
+    assert online.count(b"online") == 1, "only one daemon may announce itself"
+
+
+def test_an_emptied_ledger_refuses_the_start_naming_the_file(
+    tmp_path: Path, mosquitto: Broker
+) -> None:
+    ledger = tmp_path / "state" / "ledger.sqlite3"
+    ledger.parent.mkdir()
+    ledger.write_bytes(b"")
+    config = _config(tmp_path, mosquitto, "http://127.0.0.1:9/api", DEFAULT, free_port())
+    proc = run_cli("controller", "run", "--config", str(config))
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and str(ledger) in err and "Traceback" not in err, err
+    assert ledger.stat().st_size == 0, "the ledger must not be recreated silently"
+
+
+def test_evaluate_takes_the_profile_from_the_bundle_as_the_daemon_does(
+    tmp_path: Path, comed_rt_2024_csv: Path, comed_da_2024_csv: Path
+) -> None:
+    from controller.cli import main
+    from controller.price_files import load_price_file, save_price_file
+
+    series = load_price_file(comed_rt_2024_csv)
+    day_ahead = load_price_file(comed_da_2024_csv)
+    week = tmp_path / "week.csv"
+    start = day_ahead.start_utc - 48 * 3600
+    save_price_file(week, series.slice_utc(start, start + (48 + 24 * 7) * 3600))
+    argv = ["evaluate", "--prices", str(week), "--day-ahead", str(comed_da_2024_csv)]
+    assert main([*argv, "--models", str(DEFAULT), "--json", str(tmp_path / "r.json")]) == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["profile"] == "da"
