@@ -8,41 +8,23 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
 from datetime import timedelta
 from pathlib import Path
 
 import pytest
 
 from controller.core.comed_feed import PricePoint
-from simulator.comed_api import load_text_recording
 from tests.conftest import Broker, Subscriber, run_cli, wait_until
-from tests.integration.test_control_loop import JUNE_10, Clock, Stack, make_stack
+from tests.integration.test_control_loop import (  # the same real stack and its fixtures
+    JUNE_10,
+    Clock,
+    Stack,
+    make_stack,
+    recorded,
+    stack,
+)
 
-
-@pytest.fixture
-def recorded(comed_raw_2024: Path) -> list[PricePoint]:
-    return load_text_recording(comed_raw_2024)
-
-
-@pytest.fixture
-def stack(
-    tmp_path: Path,
-    mosquitto: Broker,
-    subscriber: Subscriber,
-    smoke_bundle: Path,
-    recorded: list[PricePoint],
-) -> Iterator[Stack]:
-    s = make_stack(
-        tmp_path,
-        mosquitto,
-        subscriber,
-        smoke_bundle,
-        recorded,
-        Clock(JUNE_10 + timedelta(minutes=2)),
-    )
-    yield s
-    s.close()
+__all__ = ["recorded", "stack"]  # fixtures, found by pytest in this module's namespace
 
 
 def _raw_state(stack: Stack, **fields: object) -> None:
