@@ -99,6 +99,7 @@ class _Watcher:
     broker: MosquittoBroker
     decisions: list[dict[str, Any]] = field(default_factory=list)
     applied: list[str] = field(default_factory=list)
+    states: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
@@ -116,7 +117,9 @@ class _Watcher:
         with self.lock:
             if message.topic.endswith("/decision"):
                 self.decisions.append(data)
-            elif data.get("applied_decision_id"):
+                return
+            self.states += 1
+            if data.get("applied_decision_id"):
                 self.applied.append(data["applied_decision_id"])
 
     def wait(self, predicate: Any, timeout_s: float, what: str) -> None:
@@ -198,20 +201,13 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
     starts = 0
     try:
         watcher.wait(lambda w: w.client.is_connected(), 10, "watcher connected")
+        # the issue's set-up: a fresh retained battery state is on the broker before the start
+        watcher.wait(lambda w: w.states > 0, 30, "the battery's first retained state")
         hour = floor_hour(int(time.time()))
         run_args = ["controller", "run", "--config", str(config)]
         if name == "controller_kill":
-            hook.hold.set()
-            first = _spawn(run_args, work / "controller.log")
+            _start_and_kill_while_ticking(run_args, work, hook)
             starts += 1
-            deadline = time.monotonic() + 60
-            while hook.requests_while_held == 0:  # its first tick is waiting on ComEd
-                if time.monotonic() > deadline or first.poll() is not None:
-                    raise RuntimeError(f"first controller never asked ComEd; see {work}")
-                time.sleep(0.05)
-            first.kill()
-            first.wait(10)
-            hook.hold.clear()
         if name == "broker_restart":
             broker.stop()
         controller = _spawn(run_args, work / "controller.log")
@@ -247,6 +243,20 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         time.monotonic() - started,
         starts,
     )
+
+
+def _start_and_kill_while_ticking(run_args: list[str], work: Path, hook: _Holdable) -> None:
+    """A daemon whose first tick hangs on ComEd is SIGKILLed: it has decided nothing."""
+    hook.hold.set()
+    first = _spawn(run_args, work / "controller.log")
+    deadline = time.monotonic() + 60
+    while hook.requests_while_held == 0:  # its first tick is waiting on ComEd
+        if time.monotonic() > deadline or first.poll() is not None:
+            raise RuntimeError(f"first controller never asked ComEd; see {work}")
+        time.sleep(0.05)
+    first.kill()
+    first.wait(10)
+    hook.hold.clear()
 
 
 def _stop(process: subprocess.Popen[bytes] | None) -> int | None:

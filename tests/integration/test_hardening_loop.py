@@ -149,3 +149,19 @@ def test_decide_once_refuses_an_impossible_charge_as_a_usage_error(
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 2 and out == "", err
     assert "--charge-kwh" in err and "Traceback" not in err
+
+
+def test_an_absurd_print_already_in_the_price_store_gives_policy_error(stack: Stack) -> None:
+    stack.publish_state(5.0)
+    now_utc = stack.clock.now.timestamp()
+    stack.loop.refresh_prices(int(now_utc) // 3600 * 3600, now_utc)  # the store has the prints
+    hour_ago_ms = int(now_utc - 62 * 60) // 300 * 300_000
+    with stack.parts.store._db.transaction() as conn:  # what a corrupted store holds
+        conn.execute(
+            "UPDATE prints SET price_cents_per_kwh = 1e308 WHERE millis_utc = ?", (hour_ago_ms,)
+        )
+        conn.execute("DELETE FROM hourly")
+    result = stack.loop.tick(stack.clock.now)
+    assert result.decision is not None
+    assert (result.decision.action.wire_name, result.decision.reason) == ("idle", "policy_error")
+    assert "absurd" in result.decision.detail
