@@ -364,7 +364,11 @@ def _run_locked(
         ticker = SystemTicker(job, settings, parts.metrics)
     notifier = SystemdNotifier()
     if settings.metrics.enabled:
-        _, port = parts.metrics.serve(settings.metrics.host, settings.metrics.port)
+        try:
+            _, port = parts.metrics.serve(settings.metrics.host, settings.metrics.port)
+        except RtpBatteryError:
+            parts.close()  # nothing started yet: close the databases, say why (exit 2)
+            raise
         log.info("metrics on http://%s:%d/metrics", settings.metrics.host, port)
     bus.start()
     _await_bus(bus, settings, stop)
