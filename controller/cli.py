@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controller.core.comed_feed import COMED_API_URL
+from controller.adapters.comed.feed import COMED_API_URL
 from controller.errors import RtpBatteryError
 
 if TYPE_CHECKING:

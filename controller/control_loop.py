@@ -25,14 +25,12 @@ from dataclasses import dataclass
 from datetime import UTC, date, datetime
 from functools import partial
 from typing import TypeVar
-from zoneinfo import ZoneInfo
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
-from controller.core.comed_feed import PricePoint
 from controller.core.day_ahead import (
     WINDOW_HOURS,
     chicago_day,
@@ -44,8 +42,9 @@ from controller.core.forecasts import known_day_ahead_run
 from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
+from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
-from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
 from controller.day_ahead_store import DayAheadStore
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.ledger import Ledger
@@ -61,7 +60,6 @@ from controller.ports import (
 from controller.price_store import PriceStore
 
 log = logging.getLogger(__name__)
-CHICAGO = ZoneInfo("America/Chicago")
 LIVE_FEED_COVERS_S = 23 * HOUR_S
 T = TypeVar("T")
 

@@ -31,8 +31,8 @@ from controller.adapters.prometheus_metrics import ControllerMetrics
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.adapters.systemd_notify import SystemdNotifier, watchdog_interval_s
 from controller.control_loop import ControlLoop, DayAheadFeed
-from controller.core.comed_feed import PricePoint
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
+from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import HOUR_S
 from controller.day_ahead_store import DayAheadStore

@@ -7,53 +7,27 @@ to do next.
 
 from __future__ import annotations
 
+from controller.core.errors import (
+    PriceFeedEmpty,
+    PriceFeedError,
+    PriceFeedMalformed,
+    PriceFeedUnavailable,
+    PriceFileError,
+    PriceGapError,
+    PriceSeriesTooShortError,
+    RtpBatteryError,
+)
 
-class RtpBatteryError(Exception):
-    """Base class of every error this project raises on purpose."""
-
-
-class PriceFileError(RtpBatteryError, ValueError):
-    """A price CSV is unreadable: wrong header, bad row, unordered or duplicate hours, NaN."""
-
-    def __init__(self, path: str, line: int | None, problem: str) -> None:
-        where = f"{path}:{line}" if line is not None else path
-        super().__init__(f"{where}: {problem}")
-        self.path = path
-        self.line = line
-        self.problem = problem
-
-
-class PriceGapError(RtpBatteryError, ValueError):
-    """A price series has missing hours where a gap-free series is required."""
-
-
-class PriceFeedError(RtpBatteryError):
-    """Base of every ComEd (or ComEd-compatible) API failure; names the requested range."""
-
-    kind = "error"
-
-    def __init__(self, message: str, requested_range: str = "") -> None:
-        text = f"{message} (range {requested_range})" if requested_range else message
-        super().__init__(text)
-        self.requested_range = requested_range
-
-
-class PriceFeedUnavailable(PriceFeedError):
-    """The API could not be reached, timed out or answered HTTP 5xx: worth retrying later."""
-
-    kind = "unavailable"
-
-
-class PriceFeedMalformed(PriceFeedError):
-    """The API answered, but the body is not a valid price feed (HTML, bad JSON, bad rows)."""
-
-    kind = "malformed"
-
-
-class PriceFeedEmpty(PriceFeedError):
-    """The API answered with no prices for a range that should have some."""
-
-    kind = "empty"
+__all__ = [
+    "PriceFeedEmpty",
+    "PriceFeedError",
+    "PriceFeedMalformed",
+    "PriceFeedUnavailable",
+    "PriceFileError",
+    "PriceGapError",
+    "PriceSeriesTooShortError",
+    "RtpBatteryError",
+]
 
 
 class ModelBundleError(RtpBatteryError):
@@ -119,19 +93,6 @@ class LedgerError(StateFileError):
             f"restore the file from a backup, or move it aside deliberately (`mv {path} "
             f"{path}.old`) to start a new, empty history",
         )
-
-
-class PriceSeriesTooShortError(PriceFileError):
-    """A valid price file has fewer hours than a use needs (observation history + decided hours).
-
-    A subclass of PriceFileError so callers that report bad price files report this one too;
-    `hours_found` and `hours_needed` let a caller say how much more to fetch.
-    """
-
-    def __init__(self, path: str, hours_found: int, hours_needed: int, problem: str) -> None:
-        super().__init__(path, None, problem)
-        self.hours_found = hours_found
-        self.hours_needed = hours_needed
 
 
 class PortBindError(RtpBatteryError):

@@ -12,9 +12,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.core.comed_feed import PricePoint
 from controller.core.decision import PolicyDecision
 from controller.core.prices import HourlyPrice
+from controller.core.prints import PricePoint
 from controller.messages import BatteryCommand, BatteryState
 
 

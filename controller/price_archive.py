@@ -20,26 +20,23 @@ import time
 from dataclasses import dataclass, field
 from datetime import date, datetime, timedelta
 from pathlib import Path
-from zoneinfo import ZoneInfo
 
 from tqdm import tqdm
 
+from controller.adapters.comed.feed import COMED_API_URL, day_ahead_url_beside
 from controller.adapters.comed_client import ComedClient
-from controller.core.comed_feed import (
-    COMED_API_URL,
+from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
+from controller.core.prints import (
     IntervalStamp,
     PricePoint,
-    day_ahead_url_beside,
     hour_of_print,
     hourly_means,
     merge_points,
 )
-from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
-from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.price_files import atomic_write_text, save_price_file
 
-CHICAGO = ZoneInfo("America/Chicago")
 CACHE_SCHEMA = 1
 
 

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.core.comed_feed import PRINTS_PER_HOUR, IntervalStamp, PricePoint, hourly_means
 from controller.core.prices import HourlyPrice
+from controller.core.prints import PRINTS_PER_HOUR, IntervalStamp, PricePoint, hourly_means
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S
 from controller.sqlite_db import open_cache
 

@@ -33,7 +33,7 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from controller.core.comed_feed import COMED_API_URL, DAY_AHEAD_FEED_URL, day_ahead_url_beside
+from controller.adapters.comed.feed import COMED_API_URL, DAY_AHEAD_FEED_URL, day_ahead_url_beside
 from controller.errors import RtpBatteryError
 
 CONFIG_ENV = "RTP_BATTERY_CONFIG"

@@ -26,14 +26,14 @@ from datetime import time as dt_time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
-from zoneinfo import ZoneInfo
 
-from controller.core.comed_feed import PricePoint, merge_points, parse_feed_body
+from controller.adapters.comed.feed import parse_feed_body
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
+from controller.core.prints import PricePoint, merge_points
+from controller.core.timestamps import CHICAGO
 from controller.errors import PortBindError
 
-CHICAGO = ZoneInfo("America/Chicago")
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
 DAY_MS = 24 * 3600 * 1000
 PUBLISHED_AT_LOCAL = dt_time(16, 30)

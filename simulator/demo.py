@@ -24,14 +24,14 @@ from datetime import date, datetime, timedelta
 from pathlib import Path
 from urllib.parse import urlparse
 
+from controller.adapters.comed.feed import COMED_API_URL
 from controller.core.baselines import baseline_rollouts
-from controller.core.comed_feed import COMED_API_URL
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
+from controller.core.timestamps import CHICAGO
 from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
 from controller.price_archive import (
-    CHICAGO,
     FetchOptions,
     fetch_day_ahead_to_csv,
     fetch_to_csv,

@@ -7,9 +7,10 @@ import csv
 from collections.abc import Sequence
 from datetime import date, datetime, timedelta
 from pathlib import Path
-from zoneinfo import ZoneInfo
 
 import matplotlib
+
+from controller.core.timestamps import CHICAGO
 
 matplotlib.use("Agg")
 import matplotlib.dates as mdates
@@ -23,7 +24,6 @@ from controller.model_bundle import CURVE_FILE, read_manifest
 from simulator.evaluate import Evaluation
 from simulator.replay import HourRecord
 
-CHICAGO = ZoneInfo("America/Chicago")
 ACTION_COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}
 
 

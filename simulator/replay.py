@@ -40,9 +40,9 @@ from controller.adapters.mqtt_client import Topics, make_client
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
-from controller.core.comed_feed import IntervalStamp, PricePoint
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
+from controller.core.prints import IntervalStamp, PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
 from controller.messages import BatteryCommand, iso_utc

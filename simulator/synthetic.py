@@ -23,14 +23,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from zoneinfo import ZoneInfo
 
 import numpy as np
 
 from controller.core.prices import HourlyPriceSeries
-from controller.core.timestamps import HOUR_S, floor_hour
-
-CHICAGO = ZoneInfo("America/Chicago")
+from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour
 
 
 @dataclass(frozen=True)

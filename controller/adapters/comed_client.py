@@ -25,14 +25,14 @@ from datetime import date, datetime, timedelta
 import requests
 
 import controller
-from controller.core.comed_feed import (
+from controller.adapters.comed.feed import (
     COMED_API_URL,
     DAY_AHEAD_FEED_URL,
-    PricePoint,
     parse_day_ahead_body,
     parse_feed,
 )
 from controller.core.prices import HourlyPrice
+from controller.core.prints import PricePoint
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
 
 DEFAULT_BASE_URL = COMED_API_URL

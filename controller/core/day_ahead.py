@@ -10,15 +10,13 @@ use `published_until_utc`, so what an agent saw in training is what the daemon c
 from __future__ import annotations
 
 from datetime import UTC, date, datetime, time, timedelta
-from zoneinfo import ZoneInfo
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.prices import HourlyPriceSeries
-from controller.core.timestamps import HOUR_S
+from controller.core.timestamps import CHICAGO, HOUR_S
 
-CHICAGO = ZoneInfo("America/Chicago")
 PUBLISHED_FROM_LOCAL_HOUR = 17
 """From this Chicago hour on, tomorrow's day-ahead prices count as published."""
 WINDOW_HOURS = 48

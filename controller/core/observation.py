@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
-from zoneinfo import ZoneInfo
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +33,7 @@ from controller.core.battery import BatterySpec
 from controller.core.forecasts import known_day_ahead_run, median7_forecast
 from controller.core.optimum import Planner
 from controller.core.prices import PRICE_LIMIT_CENTS_PER_KWH
+from controller.core.timestamps import CHICAGO
 
 SCALED_LIMIT = 20.0
 """Scaled features are clipped to ±this, so one 370 ¢ print cannot dominate the input."""
@@ -105,7 +105,6 @@ class ObservationSpec:
 
 
 TIME_FEATURES = ("hour_of_day_sin", "hour_of_day_cos", "is_weekend")
-CHICAGO = ZoneInfo("America/Chicago")
 PAPER_OBSERVATION = ObservationSpec()
 TOD_OBSERVATION = ObservationSpec(version="tod-v1", time_features=True)
 HIST_OBSERVATION = ObservationSpec(

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.core.errors import PriceFileError, PriceGapError, PriceSeriesTooShortError
 from controller.core.timestamps import HOUR_S, format_iso_utc, parse_iso_utc
-from controller.errors import PriceFileError, PriceGapError, PriceSeriesTooShortError
 
 CSV_HEADER = ("hour_start_utc", "price_cents_per_kwh")
 CSV_HEADER_WITH_COUNTS = (*CSV_HEADER, "n_intervals")

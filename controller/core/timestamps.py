@@ -7,6 +7,10 @@ Everything is bucketed by UTC instant (Chicago offsets are whole hours, and DST 
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from zoneinfo import ZoneInfo
+
+CHICAGO = ZoneInfo("America/Chicago")
+"""ComEd's wall clock: the one Chicago zone every layer uses (DST days are 23 or 25 h)."""
 
 HOUR_S = 3600
 FIVE_MINUTES_S = 300

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import itertools
 from datetime import UTC, datetime, timedelta
-from zoneinfo import ZoneInfo
 
 import pytest
 from apscheduler.events import EVENT_JOB_ERROR, EVENT_JOB_MISSED, JobExecutionEvent
 
+from controller.core.timestamps import CHICAGO
 from controller.scheduler import attempt_minutes, build_scheduler, event_listener, hourly_trigger
 from controller.settings import ScheduleSettings
-
-CHICAGO = ZoneInfo("America/Chicago")
 
 
 def _fire_times(start: datetime, end: datetime, schedule: ScheduleSettings) -> list[datetime]:

@@ -22,9 +22,9 @@ import pytest
 
 from controller import day_ahead_store, price_store
 from controller.core.actions import Action
-from controller.core.comed_feed import PricePoint
 from controller.core.decision import Decision
 from controller.core.prices import HourlyPrice
+from controller.core.prints import PricePoint
 from controller.day_ahead_store import DayAheadStore
 from controller.errors import CorruptDatabaseError, LedgerError, StateDirError, StateFileError
 from controller.ledger import Ledger

@@ -6,14 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.core.comed_feed import (
-    PricePoint,
-    hour_of_print,
-    hourly_means,
-    merge_points,
-    parse_feed,
-    parse_feed_body,
-)
+from controller.adapters.comed.feed import parse_feed, parse_feed_body
+from controller.core.prints import PricePoint, hour_of_print, hourly_means, merge_points
 from controller.errors import PriceFeedMalformed
 
 H = 1_717_200_000  # 2024-06-01T00:00:00Z

@@ -7,10 +7,10 @@ from datetime import UTC, date, datetime
 import numpy as np
 import pytest
 
+from controller.adapters.comed.feed import parse_day_ahead_body
 from controller.core.accounting import rollout
 from controller.core.baselines import day_ahead_mpc
 from controller.core.battery import PAPER_BATTERY
-from controller.core.comed_feed import parse_day_ahead_body
 from controller.core.day_ahead import (
     WINDOW_HOURS,
     day_ahead_window,

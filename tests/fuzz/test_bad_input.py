@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from controller.adapters.comed.feed import parse_feed_body
 from controller.core.battery import PAPER_BATTERY
-from controller.core.comed_feed import parse_feed_body
 from controller.core.prices import parse_price_csv
 from controller.core.profiles import PROFILES
 from controller.errors import ModelBundleError, PriceFeedMalformed, PriceFileError

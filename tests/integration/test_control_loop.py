@@ -22,9 +22,9 @@ from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.control_loop import ControlLoop
 from controller.core import battery
 from controller.core.actions import Action
-from controller.core.comed_feed import PricePoint
 from controller.core.observation import build_observation
 from controller.core.prices import HourlyPriceSeries
+from controller.core.prints import PricePoint
 from controller.core.profiles import PROFILES
 from controller.daemon import Parts, build
 from controller.messages import BatteryState, parse_command

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import requests
 
-from controller.core.comed_feed import PricePoint
+from controller.core.prints import PricePoint
 from simulator.comed_api import ComedApiServer, load_text_recording
 from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 

@@ -16,9 +16,9 @@ import pytest
 
 from controller.adapters.sb3_policy import Sb3DqnPolicy
 from controller.control_loop import TickResult
-from controller.core.comed_feed import PricePoint
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
 from controller.core.observation import ObservationBuilder
+from controller.core.prints import PricePoint
 from controller.core.profiles import get_profile
 from controller.model_bundle import read_manifest
 from controller.price_files import load_price_file

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from controller.adapters.comed_client import ComedClient
-from controller.core.comed_feed import PricePoint
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPriceSeries
+from controller.core.prints import PricePoint
 from controller.price_archive import (
     FetchOptions,
     fetch_day_ahead_to_csv,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.core.comed_feed import PricePoint
+from controller.core.prints import PricePoint
 from tests.conftest import Broker, Subscriber, run_cli, wait_until
 from tests.integration.test_control_loop import (  # the same real stack and its fixtures
     JUNE_10,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controller.adapters.comed_client import ComedClient
-from controller.core.comed_feed import PricePoint
+from controller.core.prints import PricePoint
 from controller.errors import (
     PriceFeedEmpty,
     PriceFeedError,

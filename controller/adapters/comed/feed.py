@@ -1,51 +1,35 @@
-"""ComEd 5-minute feed: wire format → validated prints → hourly means.
+"""ComEd's wire formats → validated prints and hourly day-ahead prices (the ComEd adapter).
 
-Wire formats (FACTS.md): JSON `[{"millisUTC": "1717218000000", "price": "2.3"}, …]` (strings,
-newest first, served as text/html) or text `millisUTC:price,millisUTC:price,…`. Every row is
-validated and a structurally bad row (wrong fields, a stamp or a price that is not a number)
-rejects the whole body: a mixed batch never half-applies. A single *implausible* price — a
-number that is not finite or lies beyond ±`PRINT_LIMIT_CENTS_PER_KWH` — is dropped alone and
-reported (`FeedParse.implausible`); its hour is then judged by the ≥ 10-of-12 rule like any
-hour with a missing print. Prices may be negative.
+5-minute feed (see docs/ARCHITECTURE.md): JSON `[{"millisUTC": "1717218000000", "price": "2.3"},
+…]` (strings, newest first, served as text/html) or text `millisUTC:price,…`. A structurally
+bad row (wrong fields, a stamp or a price that is not a number) rejects the whole body: a mixed
+batch never half-applies. A single *implausible* price (not finite, or beyond ±1000 ¢/kWh) is
+dropped alone and reported (`FeedParse.implausible`); its hour is then judged by the
+≥ 10-of-12 rule like any hour with a missing print. Prices may be negative.
 
-Bucketing: whether `millisUTC` marks the end or the start of a 5-minute interval is
-undocumented; `interval_stamp="end"` (default) puts prints stamped H+5 … H+60 min into the hour
-starting at H, `"start"` puts H+0 … H+55 there. The hourly price is the mean of the prints that
-exist, with their count, as PJM does.
+Day-ahead feed (`rrtp/ServletFeed`): JavaScript-like text, parsed whole (`parse_day_ahead_body`).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import re
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime
-from typing import Literal
 
-from controller.core.day_ahead import CHICAGO, local_day_bounds_utc
+from controller.core.day_ahead import local_day_bounds_utc
+from controller.core.errors import PriceFeedMalformed
 from controller.core.prices import HourlyPrice
-from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, floor_hour
-from controller.errors import PriceFeedMalformed
+from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH, PricePoint, plausible
+from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S
 
 COMED_API_URL = "https://hourlypricing.comed.com/api"
-IntervalStamp = Literal["end", "start"]
-PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
-PRINTS_PER_HOUR = 12
+DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
 
 
-@dataclass(frozen=True, order=True)
-class PricePoint:
-    """One 5-minute print."""
-
-    millis_utc: int
-    price_cents_per_kwh: float
-
-    @property
-    def epoch_s(self) -> int:
-        """Stamp in epoch seconds."""
-        return self.millis_utc // 1000
+def day_ahead_url_beside(base_url: str) -> str:
+    """The day-ahead feed next to a 5-minute API base URL (ComEd's, or the replay's)."""
+    return base_url.rstrip("/").removesuffix("/api") + "/rrtp/ServletFeed"
 
 
 def _parse_millis(value: object, where: str) -> int:
@@ -68,12 +52,6 @@ def _parse_price(value: object, where: str) -> float:
         return float(value)
     except ValueError:
         raise PriceFeedMalformed(f"{where}: price {value!r} is not a number") from None
-
-
-def plausible(point: PricePoint) -> bool:
-    """A finite print within ±1000 ¢/kWh (the program caps the hour at 370 ¢)."""
-    price = point.price_cents_per_kwh
-    return math.isfinite(price) and abs(price) <= PRINT_LIMIT_CENTS_PER_KWH
 
 
 @dataclass(frozen=True)
@@ -145,52 +123,6 @@ def parse_feed(body: str) -> FeedParse:
     return FeedParse(
         tuple(p for p in ordered if plausible(p)), tuple(p for p in ordered if not plausible(p))
     )
-
-
-def merge_points(batches: Iterable[Sequence[PricePoint]]) -> list[PricePoint]:
-    """Union of overlapping batches; the same stamp with two prices is an error."""
-    merged: dict[int, float] = {}
-    for batch in batches:
-        for point in batch:
-            known = merged.setdefault(point.millis_utc, point.price_cents_per_kwh)
-            if known != point.price_cents_per_kwh:
-                raise PriceFeedMalformed(
-                    f"stamp {point.millis_utc} has two prices: {known} and "
-                    f"{point.price_cents_per_kwh}"
-                )
-    return [PricePoint(m, p) for m, p in sorted(merged.items())]
-
-
-def hour_of_print(epoch_s: int, interval_stamp: IntervalStamp = "end") -> int:
-    """UTC start of the hour a print belongs to."""
-    return floor_hour(epoch_s - FIVE_MINUTES_S if interval_stamp == "end" else epoch_s)
-
-
-def hourly_means(
-    points: Iterable[PricePoint], interval_stamp: IntervalStamp = "end"
-) -> list[HourlyPrice]:
-    """Mean price per UTC hour with the number of prints averaged, ascending by hour."""
-    sums: dict[int, list[float]] = {}
-    for point in points:
-        sums.setdefault(hour_of_print(point.epoch_s, interval_stamp), []).append(
-            point.price_cents_per_kwh
-        )
-    return [HourlyPrice(hour, _mean(values), len(values)) for hour, values in sorted(sums.items())]
-
-
-def _mean(values: list[float]) -> float:
-    """Mean as first value + mean deviation: exact when all prints are equal (the replay
-    serves an hourly price as twelve equal prints and must read back the very same float)."""
-    first = values[0]
-    return first + math.fsum(v - first for v in values) / len(values)
-
-
-DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
-
-
-def day_ahead_url_beside(base_url: str) -> str:
-    """The day-ahead feed next to a 5-minute API base URL (ComEd's, or the replay's)."""
-    return base_url.rstrip("/").removesuffix("/api") + "/rrtp/ServletFeed"
 
 
 _DATE_UTC = re.compile(
