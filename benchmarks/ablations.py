@@ -22,7 +22,6 @@ from pathlib import Path
 from tqdm import tqdm
 
 from controller.core.profiles import get_profile
-from controller.shared_data import REPO_ROOT
 from simulator import markets
 from simulator.agents import (
     AgentRun,
@@ -32,6 +31,7 @@ from simulator.agents import (
     train_agent,
 )
 from simulator.fast_dqn import DqnSettings
+from simulator.shared_data import REPO_ROOT
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"

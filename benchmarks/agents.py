@@ -36,7 +36,6 @@ from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
 from controller.core.profiles import get_profile
-from controller.shared_data import REPO_ROOT
 from simulator import markets
 from simulator.agents import (
     AgentRun,
@@ -46,6 +45,7 @@ from simulator.agents import (
     train_agent,
     train_vanilla_sb3,
 )
+from simulator.shared_data import REPO_ROOT
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"

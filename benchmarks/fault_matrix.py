@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 
 from controller.price_files import load_price_file, save_price_file
-from controller.shared_data import REPO_ROOT, shared_data_dir
 from simulator.fault_harness import ScenarioResult, run_scenario
 from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS
 from simulator.faults import FaultSchedule, FaultSpec
 from simulator.mqtt_acl_check import run_acl_check
+from simulator.shared_data import REPO_ROOT, shared_data_dir
 from simulator.system_clock_faults import HEADER as SYSTEM_CLOCK_HEADER
 from simulator.system_clock_faults import ROWS as SYSTEM_CLOCK_ROWS
 from simulator.system_clock_faults import run_system_clock_row

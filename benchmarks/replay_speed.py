@@ -21,12 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
-from controller.model_bundle import read_manifest
-from controller.shared_data import REPO_ROOT, shared_data_dir
 from simulator import evaluate as ev
 from simulator.embedded_broker import free_port
 from simulator.mosquitto_process import MosquittoBroker
+from simulator.shared_data import REPO_ROOT, shared_data_dir
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 

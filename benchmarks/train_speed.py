@@ -21,7 +21,6 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from controller.core.profiles import get_profile
-from controller.shared_data import REPO_ROOT
 from simulator import markets
 from simulator.agents import (
     AgentRun,
@@ -31,6 +30,7 @@ from simulator.agents import (
     train_agent,
     train_vanilla_sb3,
 )
+from simulator.shared_data import REPO_ROOT
 from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"

@@ -196,7 +196,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _bundles_profile(bundles: Sequence[Path]) -> str:
     """The profile every bundle's manifest names (paper when there are none)."""
-    from controller.model_bundle import read_manifest
+    from controller.bundle import read_manifest
 
     profiles = {read_manifest(bundle).profile for bundle in bundles}
     if len(profiles) > 1:
@@ -246,7 +246,7 @@ def _add_prices(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 
 def _cmd_prices_fetch(args: argparse.Namespace) -> int:
-    from controller.price_archive import FetchOptions, fetch_day_ahead_to_csv, fetch_to_csv
+    from controller.adapters.comed.archive import FetchOptions, fetch_day_ahead_to_csv, fetch_to_csv
 
     fetch = fetch_day_ahead_to_csv if args.day_ahead else fetch_to_csv
     path = fetch(
@@ -345,9 +345,9 @@ def _cmd_controller_run(args: argparse.Namespace) -> int:
 def _cmd_check_config(args: argparse.Namespace) -> int:
     import json
 
-    from controller.adapters.sb3_policy import Sb3DqnPolicy
+    from controller.adapters.policy.loader import Sb3DqnPolicy
     from controller.core.profiles import get_profile
-    from controller.state_dir import check_state_dir
+    from controller.stores.state_dir import check_state_dir
 
     settings = _settings(args)
     print(json.dumps(settings.masked(), indent=2))
@@ -378,7 +378,7 @@ def _cmd_decide_once(args: argparse.Namespace) -> int:
         raise ValueError("--now needs a UTC offset, e.g. 2025-06-01T17:02:00Z")
     if args.dry_run:
         return _decide_once(args, settings, now)
-    from controller.instance_lock import acquire_instance_lock
+    from controller.stores.instance_lock import acquire_instance_lock
 
     with acquire_instance_lock(settings.state_dir):  # never beside a running daemon
         return _decide_once(args, settings, now)
@@ -539,7 +539,7 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from controller.adapters.mqtt_client import Topics
+    from controller.adapters.mqtt.bus import Topics
     from controller.core.profiles import get_profile
     from simulator.battery_device import BatteryDevice
     from simulator.realtime_battery import RealtimeBattery

@@ -45,9 +45,7 @@ from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
 from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
-from controller.day_ahead_store import DayAheadStore
 from controller.errors import PriceFeedEmpty, PriceFeedError
-from controller.ledger import Ledger
 from controller.messages import BatteryCommand
 from controller.ports import (
     BatteryStateSource,
@@ -57,7 +55,9 @@ from controller.ports import (
     Policy,
     PriceSource,
 )
-from controller.price_store import PriceStore
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
 
 log = logging.getLogger(__name__)
 LIVE_FEED_COVERS_S = 23 * HOUR_S

@@ -25,24 +25,24 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from controller.adapters.comed_client import ComedClient
-from controller.adapters.mqtt_client import ControllerBus, Topics
-from controller.adapters.prometheus_metrics import ControllerMetrics
-from controller.adapters.sb3_policy import Sb3DqnPolicy
-from controller.adapters.systemd_notify import SystemdNotifier, watchdog_interval_s
+from controller.adapters.comed.client import ComedClient
+from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.adapters.prometheus.metrics import ControllerMetrics
+from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.control_loop import ControlLoop, DayAheadFeed
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import HOUR_S
-from controller.day_ahead_store import DayAheadStore
 from controller.errors import RtpBatteryError
-from controller.instance_lock import acquire_instance_lock
-from controller.ledger import Ledger
 from controller.messages import BatteryState, SimClock
-from controller.price_store import PriceStore
 from controller.scheduler import build_scheduler
 from controller.settings import ControllerSettings
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.instance_lock import acquire_instance_lock
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
 
 log = logging.getLogger(__name__)
 

@@ -184,7 +184,7 @@ class PolicySettings(_Section):
         """The profile to serve: the configured one, or the one the bundle was trained for."""
         if self.profile:
             return self.profile
-        from controller.model_bundle import read_manifest
+        from controller.bundle import read_manifest
 
         return read_manifest(self.model_dir).profile
 

@@ -14,16 +14,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
-from controller.core.actions import ACTION_TABLE
-from controller.core.market import Period
-from controller.core.observation import ObservationBuilder
-from controller.core.observation_table import ObservationTable, build_table
-from controller.core.optimum import Planner
-from controller.core.profiles import Profile, get_profile
-from controller.core.timestamps import format_iso_utc
-from controller.errors import PriceSeriesTooShortError
-from controller.model_bundle import (
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.bundle import (
     CURVE_FILE,
     MANIFEST_FILE,
     MANIFEST_SCHEMA,
@@ -32,6 +24,14 @@ from controller.model_bundle import (
     network_for,
     sha256_file,
 )
+from controller.core.actions import ACTION_TABLE
+from controller.core.market import Period
+from controller.core.observation import ObservationBuilder
+from controller.core.observation_table import ObservationTable, build_table
+from controller.core.optimum import Planner
+from controller.core.profiles import Profile, get_profile
+from controller.core.timestamps import format_iso_utc
+from controller.errors import PriceSeriesTooShortError
 from controller.price_files import atomic_write_text
 from simulator.battery_env import BatteryEnv
 from simulator.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
@@ -89,7 +89,7 @@ def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: in
     """An SB3 DQN holding the initial weights (and, later, the trained ones) for saving."""
     from stable_baselines3 import DQN
 
-    from controller.adapters.plan_hint_policy import PlanHintDQNPolicy
+    from controller.adapters.policy.plan_hint import PlanHintDQNPolicy
 
     policy: Any = PlanHintDQNPolicy if profile.observation.hint != "none" else "MlpPolicy"
     return DQN(

@@ -24,6 +24,11 @@ from datetime import date, datetime, timedelta
 from pathlib import Path
 from urllib.parse import urlparse
 
+from controller.adapters.comed.archive import (
+    FetchOptions,
+    fetch_day_ahead_to_csv,
+    fetch_to_csv,
+)
 from controller.adapters.comed.feed import COMED_API_URL
 from controller.core.baselines import baseline_rollouts
 from controller.core.prices import HourlyPriceSeries
@@ -31,15 +36,10 @@ from controller.core.profiles import get_profile
 from controller.core.timestamps import CHICAGO
 from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
-from controller.price_archive import (
-    FetchOptions,
-    fetch_day_ahead_to_csv,
-    fetch_to_csv,
-)
 from controller.price_files import load_price_file, save_price_file
 from controller.settings import load_settings
-from controller.shared_data import REPO_ROOT
 from simulator.replay import Replay, ReplayResult, replay_config, wait_for_controller
+from simulator.shared_data import REPO_ROOT
 from simulator.synthetic import synthetic_day_ahead, synthetic_series
 
 log = logging.getLogger(__name__)

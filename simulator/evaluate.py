@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import RolloutResult
 from controller.core.baselines import baseline_rollouts
 from controller.core.market import Market, Period

@@ -31,9 +31,9 @@ from paho.mqtt.enums import CallbackAPIVersion
 from controller.core.decision import Decision
 from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import HOUR_S, parse_iso_utc
-from controller.ledger import Ledger
 from controller.messages import parse_sim_clock
 from controller.price_files import load_price_file
+from controller.stores.ledger import Ledger
 from simulator.embedded_broker import free_port
 from simulator.faults import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
 from simulator.mosquitto_process import MosquittoBroker

@@ -16,7 +16,7 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import load_price_file
-from controller.shared_data import shared_data_dir
+from simulator.shared_data import shared_data_dir
 
 
 @dataclass(frozen=True)

@@ -40,15 +40,15 @@ from typing import Any
 
 import paho.mqtt.client as mqtt
 
-from controller.adapters.mqtt_client import ControllerBus, Topics, make_client
+from controller.adapters.mqtt.bus import ControllerBus, Topics, make_client
 from controller.core.battery import BatterySpec
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
 from controller.settings import MqttSettings
-from controller.shared_data import REPO_ROOT
 from simulator.battery_device import BatteryDevice
 from simulator.mosquitto_process import MosquittoBroker
 from simulator.realtime_battery import RealtimeBattery
+from simulator.shared_data import REPO_ROOT
 
 SHIPPED_ACL = REPO_ROOT / "deploy" / "mosquitto.acl"
 SITE_ID = "acl-check"

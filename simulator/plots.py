@@ -17,10 +17,10 @@ import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
 import numpy as np
 
+from controller.bundle import CURVE_FILE, read_manifest
 from controller.core.accounting import RolloutResult
 from controller.core.actions import Action
 from controller.core.prices import HourlyPriceSeries
-from controller.model_bundle import CURVE_FILE, read_manifest
 from simulator.evaluate import Evaluation
 from simulator.replay import HourRecord
 

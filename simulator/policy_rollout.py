@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import DecideFn, RolloutResult, rollout
 from controller.core.actions import Action
 from controller.core.day_ahead import WINDOW_HOURS

@@ -28,7 +28,7 @@ from wsgiref.simple_server import WSGIServer
 import paho.mqtt.client as mqtt
 from prometheus_client import CollectorRegistry, Counter, Gauge, start_http_server
 
-from controller.adapters.mqtt_client import Topics, make_client
+from controller.adapters.mqtt.bus import Topics, make_client
 from controller.core.actions import Action
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.errors import PortBindError

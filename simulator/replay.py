@@ -36,7 +36,7 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from tqdm import tqdm
 
-from controller.adapters.mqtt_client import Topics, make_client
+from controller.adapters.mqtt.bus import Topics, make_client
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action

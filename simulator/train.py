@@ -19,14 +19,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
-from controller.core.actions import ACTION_TABLE
-from controller.core.market import Period
-from controller.core.optimum import perfect_foresight
-from controller.core.prices import HourlyPriceSeries
-from controller.core.profiles import Profile, get_profile
-from controller.core.timestamps import format_iso_utc
-from controller.model_bundle import (
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.bundle import (
     CURVE_FILE,
     MANIFEST_FILE,
     MANIFEST_SCHEMA,
@@ -35,6 +29,12 @@ from controller.model_bundle import (
     network_for,
     sha256_file,
 )
+from controller.core.actions import ACTION_TABLE
+from controller.core.market import Period
+from controller.core.optimum import perfect_foresight
+from controller.core.prices import HourlyPriceSeries
+from controller.core.profiles import Profile, get_profile
+from controller.core.timestamps import format_iso_utc
 from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
 from simulator.battery_env import BatteryEnv
 from simulator.policy_rollout import evaluate_policy

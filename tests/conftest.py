@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from controller.core.prices import HourlyPriceSeries
-from controller.shared_data import shared_data_dir
 from simulator.embedded_broker import free_port
 from simulator.mosquitto_process import MosquittoBroker
+from simulator.shared_data import shared_data_dir
 
 Broker = MosquittoBroker
 

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from controller.adapters.comed_client import ComedClient
+from controller.adapters.comed.client import ComedClient
 from controller.errors import PriceFeedUnavailable
 from simulator.comed_api import ComedApiServer, Fault
 

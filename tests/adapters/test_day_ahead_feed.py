@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import requests
 
-from controller.adapters.comed_client import ComedClient
+from controller.adapters.comed.client import ComedClient
 from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
-from controller.day_ahead_store import DayAheadStore
 from controller.errors import PriceFeedMalformed
+from controller.stores.day_ahead import DayAheadStore
 from simulator.comed_api import ComedApiServer, Fault
 
 JUNE_10_UTC = int(datetime(2024, 6, 10, 5, tzinfo=UTC).timestamp())  # Chicago midnight

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.bundle import read_manifest, sha256_file
 from controller.core.profiles import get_profile
 from controller.errors import ModelBundleError
-from controller.model_bundle import read_manifest, sha256_file
-from controller.shared_data import REPO_ROOT
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import run_cli
 
 DEFAULT = REPO_ROOT / "models" / "default"
@@ -119,7 +119,12 @@ def test_bundles_written_before_the_network_was_recorded_load_and_agree_with_sb3
     assert manifest.network is None  # written by earlier trainers
     profile = get_profile(manifest.profile)
     policy = Sb3DqnPolicy.load(bundle, profile)
-    reference = DQN.load(bundle / "policy.zip", device="cpu")  # trusted files: SB3's own loader
+    from controller.adapters.policy.plan_hint import PlanHintDQNPolicy
+
+    # trusted files: SB3's own loader (given the hint class, which has moved since they were
+    # written: our loader never follows the pickled module path)
+    custom = {"policy_class": PlanHintDQNPolicy} if profile.observation.hint != "none" else {}
+    reference = DQN.load(bundle / "policy.zip", device="cpu", custom_objects=custom)
     rows = np.random.default_rng(0).normal(0, 1, (32, profile.observation.length))
     rows = rows.astype(np.float32)
     ours = policy.q_values_batch(rows)

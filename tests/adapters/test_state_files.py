@@ -20,17 +20,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller import day_ahead_store, price_store
 from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
-from controller.day_ahead_store import DayAheadStore
 from controller.errors import CorruptDatabaseError, LedgerError, StateDirError, StateFileError
-from controller.ledger import Ledger
-from controller.price_store import PriceStore
-from controller.sqlite_db import open_cache
-from controller.state_dir import check_state_dir
+from controller.stores import day_ahead as day_ahead_store
+from controller.stores import prices as price_store
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
+from controller.stores.sqlite import open_cache
+from controller.stores.state_dir import check_state_dir
 
 REPO = Path(__file__).resolve().parents[2]
 HOUR_UTC = 1_717_200_000  # 2024-06-01T00:00:00Z
@@ -341,7 +342,7 @@ CHECK_AS_USER = """
 import os, sys, tempfile
 from pathlib import Path
 from controller.errors import StateDirError
-from controller.state_dir import check_state_dir
+from controller.stores.state_dir import check_state_dir
 if sys.argv[3] != "-":
     os.setgroups([])
     os.setgid(int(sys.argv[3]))

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.adapters.systemd_notify import SystemdNotifier, watchdog_interval_s
+from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 
 
 def test_without_notify_socket_it_is_a_no_op(monkeypatch: pytest.MonkeyPatch) -> None:

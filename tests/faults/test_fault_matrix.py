@@ -19,10 +19,10 @@ from zoneinfo import ZoneInfo
 import pytest
 
 from controller.price_files import load_price_file, save_price_file
-from controller.shared_data import REPO_ROOT
 from simulator.fault_harness import ScenarioResult, run_scenario
 from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS, Scenario
 from simulator.faults import FaultSchedule, FaultSpec
+from simulator.shared_data import REPO_ROOT
 from simulator.synthetic import synthetic_day_ahead, synthetic_series
 
 pytestmark = [

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.shared_data import REPO_ROOT
+from simulator.shared_data import REPO_ROOT
 from simulator.system_clock_faults import ROWS, run_system_clock_row
 
 pytestmark = [

@@ -7,7 +7,7 @@ import json
 import random
 from pathlib import Path
 
-from controller.adapters.mqtt_client import ControllerBus, Topics
+from controller.adapters.mqtt.bus import ControllerBus, Topics
 from controller.core.battery import PAPER_BATTERY
 from controller.settings import MqttSettings
 from simulator.battery_device import BatteryDevice

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import requests
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.control_loop import ControlLoop
 from controller.core import battery
 from controller.core.actions import Action

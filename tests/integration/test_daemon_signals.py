@@ -18,9 +18,9 @@ from pathlib import Path
 
 import requests
 
-from controller.model_bundle import sha256_file
-from controller.shared_data import REPO_ROOT
+from controller.bundle import sha256_file
 from simulator.comed_api import ComedApiServer, Fault
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 
 PREFIX = "rtp-battery/signals"

@@ -14,16 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.bundle import read_manifest
 from controller.control_loop import TickResult
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
 from controller.core.observation import ObservationBuilder
 from controller.core.prints import PricePoint
 from controller.core.profiles import get_profile
-from controller.model_bundle import read_manifest
 from controller.price_files import load_price_file
-from controller.shared_data import REPO_ROOT
 from simulator.comed_api import Fault, load_text_recording
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, Subscriber
 from tests.integration.test_control_loop import Clock, Stack, make_stack
 

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.adapters.comed_client import ComedClient
-from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPriceSeries
-from controller.core.prints import PricePoint
-from controller.price_archive import (
+from controller.adapters.comed.archive import (
     FetchOptions,
     fetch_day_ahead_to_csv,
     fetch_to_csv,
     hourly_series,
 )
+from controller.adapters.comed.client import ComedClient
+from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPriceSeries
+from controller.core.prints import PricePoint
 from controller.price_files import load_price_file
 from simulator.comed_api import ComedApiServer, load_text_recording
 

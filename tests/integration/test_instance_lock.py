@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from controller.errors import InstanceLockedError, StateDirError
-from controller.instance_lock import PID_FILE_NAME, acquire_instance_lock
+from controller.stores.instance_lock import PID_FILE_NAME, acquire_instance_lock
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -29,7 +29,7 @@ ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 HOLDER = """
 import subprocess, sys, time
 from pathlib import Path
-from controller.instance_lock import acquire_instance_lock
+from controller.stores.instance_lock import acquire_instance_lock
 lock = acquire_instance_lock(Path(sys.argv[1]))
 child = subprocess.Popen(["sleep", "60"]) if sys.argv[2] == "child" else None
 print("locked", child.pid if child else 0, flush=True)
@@ -41,7 +41,7 @@ CONTENDER = """
 import sys
 from pathlib import Path
 from controller.errors import InstanceLockedError, StateDirError
-from controller.instance_lock import acquire_instance_lock
+from controller.stores.instance_lock import acquire_instance_lock
 try:
     lock = acquire_instance_lock(Path(sys.argv[1]))
 except InstanceLockedError as error:

@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 
 from controller.settings import MqttSettings
-from controller.shared_data import REPO_ROOT
 from simulator.embedded_broker import free_port
 from simulator.mosquitto_process import MosquittoBroker
 from simulator.mqtt_acl_check import (
@@ -29,6 +28,7 @@ from simulator.mqtt_acl_check import (
     run_acl_check,
     write_password_file,
 )
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import wait_until
 
 pytestmark = pytest.mark.skipif(

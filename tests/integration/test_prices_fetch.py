@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.comed_client import ComedClient
+from controller.adapters.comed.archive import FetchOptions, fetch_to_csv
+from controller.adapters.comed.client import ComedClient
 from controller.core.prints import PricePoint
 from controller.errors import (
     PriceFeedEmpty,
@@ -17,7 +18,6 @@ from controller.errors import (
     PriceFeedMalformed,
     PriceFeedUnavailable,
 )
-from controller.price_archive import FetchOptions, fetch_to_csv
 from controller.price_files import load_price_file
 from simulator.comed_api import ComedApiServer, Fault, load_text_recording
 

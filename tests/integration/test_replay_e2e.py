@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pytest
 
+from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
-from controller.model_bundle import read_manifest
 from controller.price_files import load_price_file, save_price_file
-from controller.shared_data import REPO_ROOT
 from simulator import evaluate as ev
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, free_port, run_cli
 
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"

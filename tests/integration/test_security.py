@@ -287,7 +287,7 @@ def test_tls_with_a_throwaway_ca(
 
 
 def test_listeners_bind_to_loopback_by_default() -> None:
-    from controller.adapters.prometheus_metrics import ControllerMetrics
+    from controller.adapters.prometheus.metrics import ControllerMetrics
     from controller.settings import ControllerSettings
 
     settings = ControllerSettings()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from controller.adapters.sb3_policy import Sb3DqnPolicy
+from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import rollout
 from controller.core.baselines import day_ahead_mpc
 from controller.core.market import Market, Period

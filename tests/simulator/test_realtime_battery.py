@@ -3,7 +3,7 @@
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
-from controller.adapters.mqtt_client import Topics
+from controller.adapters.mqtt.bus import Topics
 from controller.core.battery import PAPER_BATTERY
 from controller.messages import BatteryCommand, parse_state
 from controller.settings import MqttSettings

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from prometheus_client import generate_latest
 
-from controller.adapters.mqtt_client import Topics
+from controller.adapters.mqtt.bus import Topics
 from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY, StepResult
 from controller.errors import PortBindError

@@ -31,7 +31,7 @@ from pathlib import Path
 from types import TracebackType
 
 from controller.errors import InstanceLockedError, StateDirError
-from controller.state_dir import check_state_dir
+from controller.stores.state_dir import check_state_dir
 
 log = logging.getLogger(__name__)
 

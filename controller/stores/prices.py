@@ -15,7 +15,7 @@ from pathlib import Path
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PRINTS_PER_HOUR, IntervalStamp, PricePoint, hourly_means
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S
-from controller.sqlite_db import open_cache
+from controller.stores.sqlite import open_cache
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS prints (

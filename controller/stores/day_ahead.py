@@ -17,8 +17,8 @@ from numpy.typing import NDArray
 from controller.core.day_ahead import chicago_day, day_ahead_window, local_day_bounds_utc
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
 from controller.core.timestamps import HOUR_S
-from controller.price_store import StoreResult
-from controller.sqlite_db import open_cache
+from controller.stores.prices import StoreResult
+from controller.stores.sqlite import open_cache
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS day_ahead (

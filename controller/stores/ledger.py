@@ -15,7 +15,7 @@ from pathlib import Path
 from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.errors import CorruptDatabaseError, LedgerError
-from controller.sqlite_db import Database
+from controller.stores.sqlite import Database
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS decisions (

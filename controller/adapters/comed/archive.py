@@ -23,8 +23,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from controller.adapters.comed.client import ComedClient
 from controller.adapters.comed.feed import COMED_API_URL, day_ahead_url_beside
-from controller.adapters.comed_client import ComedClient
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
 from controller.core.prints import (
     IntervalStamp,

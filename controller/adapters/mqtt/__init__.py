@@ -1,0 +1,1 @@
+"""MQTT (paho): the battery link — commands out, battery state in."""

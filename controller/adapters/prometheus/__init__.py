@@ -1,0 +1,1 @@
+"""Prometheus metrics on their own registry."""
