@@ -2,8 +2,8 @@
 
 The agent is `da-nohint` (day-ahead features, plain MLP — the profile where the trainer has
 the most to learn). Each variant changes one DQN setting from the paper protocol's (SB3
-defaults), then all together; 3 seeds each, both groups of simulator/splits.py, scored out of
-sample in % of perfect foresight (mean ± sd over seeds, per test period).
+defaults), then all together; 3 seeds each, both groups of simulator/evaluation/splits.py,
+scored out of sample in % of perfect foresight (mean ± sd over seeds, per test period).
 
     python benchmarks/ablations.py [--seeds 3] [--jobs 2] [--steps 200000]
 
@@ -22,17 +22,17 @@ from pathlib import Path
 from tqdm import tqdm
 
 from controller.core.profiles import get_profile
-from simulator import markets
-from simulator.agents import (
+from simulator.evaluation import markets
+from simulator.evaluation.splits import GROUPS, Group, group_periods
+from simulator.shared_data import REPO_ROOT
+from simulator.training.agents import (
     AgentRun,
     greedy_reward_cents,
     load_q_network,
     optimum_cents,
     train_agent,
 )
-from simulator.fast_dqn import DqnSettings
-from simulator.shared_data import REPO_ROOT
-from simulator.splits import GROUPS, Group, group_periods
+from simulator.training.fast_dqn import DqnSettings
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 PROFILE = "da-nohint"

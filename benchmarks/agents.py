@@ -36,8 +36,10 @@ from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
 from controller.core.profiles import get_profile
-from simulator import markets
-from simulator.agents import (
+from simulator.evaluation import markets
+from simulator.evaluation.splits import GROUPS, Group, group_periods
+from simulator.shared_data import REPO_ROOT
+from simulator.training.agents import (
     AgentRun,
     greedy_reward_cents,
     load_q_network,
@@ -45,8 +47,6 @@ from simulator.agents import (
     train_agent,
     train_vanilla_sb3,
 )
-from simulator.shared_data import REPO_ROOT
-from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 AGENTS = ("paper-sb3", "paper", "hist", "da-nohint", "da")

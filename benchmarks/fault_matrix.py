@@ -2,8 +2,8 @@
 
 Each matrix row injects one fault into a 7-day replay of real ComEd prices; the soak run
 replays a full year with a seeded random fault schedule; the system-clock rows start, kill and
-restart the daemon on the wall clock (simulator/system_clock_faults.py); the ACL row forges
-commands on mosquitto with deploy/mosquitto.acl (simulator/mqtt_acl_check.py). Prints the
+restart the daemon on the wall clock (simulator/faults/system_clock.py); the ACL row forges
+commands on mosquitto with deploy/mosquitto.acl (simulator/faults/acl_check.py). Prints the
 tables and writes `benchmarks/results/fault_matrix.md` (with `--only-new`, only the
 system-clock and ACL tables, to `fault_matrix_system_clock.md`).
 
@@ -18,14 +18,14 @@ import time
 from pathlib import Path
 
 from controller.price_files import load_price_file, save_price_file
-from simulator.fault_harness import ScenarioResult, run_scenario
-from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS
-from simulator.faults import FaultSchedule, FaultSpec
-from simulator.mqtt_acl_check import run_acl_check
+from simulator.faults.acl_check import run_acl_check
+from simulator.faults.harness import ScenarioResult, run_scenario
+from simulator.faults.scenarios import FAULT_HOUR, SCENARIOS
+from simulator.faults.schedule import FaultSchedule, FaultSpec
+from simulator.faults.system_clock import HEADER as SYSTEM_CLOCK_HEADER
+from simulator.faults.system_clock import ROWS as SYSTEM_CLOCK_ROWS
+from simulator.faults.system_clock import run_system_clock_row
 from simulator.shared_data import REPO_ROOT, shared_data_dir
-from simulator.system_clock_faults import HEADER as SYSTEM_CLOCK_HEADER
-from simulator.system_clock_faults import ROWS as SYSTEM_CLOCK_ROWS
-from simulator.system_clock_faults import run_system_clock_row
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 MODEL = REPO_ROOT / "models" / "default"

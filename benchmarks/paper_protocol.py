@@ -19,10 +19,10 @@ from tqdm import tqdm
 
 from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
-from simulator import evaluate as ev
-from simulator import plots
+from simulator.evaluation import evaluate as ev
+from simulator.evaluation import plots
 from simulator.shared_data import REPO_ROOT, full_year_series_paths, shared_data_dir
-from simulator.train import TrainConfig, train
+from simulator.training.train import TrainConfig, train
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 

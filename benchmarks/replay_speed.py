@@ -23,10 +23,10 @@ from pathlib import Path
 
 from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
-from simulator import evaluate as ev
-from simulator.embedded_broker import free_port
-from simulator.mosquitto_process import MosquittoBroker
+from simulator.evaluation import evaluate as ev
+from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT, shared_data_dir
+from simulator.world.embedded_broker import free_port
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 

@@ -2,8 +2,9 @@
 
 Same algorithm and budget for both (SB3 DQN defaults, lr 1e-4, 200,000 environment steps,
 49,975 gradient updates, greedy evaluation every 10,000 steps, best validation checkpoint kept),
-same splits and seeds (simulator/splits.py). Each agent is timed alone on one core (jobs=1),
-then the fast agents are trained again two at a time (jobs=2) for the protocol's wall clock.
+same splits and seeds (simulator/evaluation/splits.py). Each agent is timed alone on one core
+(jobs=1), then the fast agents are trained again two at a time (jobs=2) for the protocol's
+wall clock.
 Quality is the out-of-sample % of perfect foresight on every test period of the group.
 
     python benchmarks/train_speed.py [--seeds 2] [--steps 200000]
@@ -21,8 +22,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from controller.core.profiles import get_profile
-from simulator import markets
-from simulator.agents import (
+from simulator.evaluation import markets
+from simulator.evaluation.splits import GROUPS, Group, group_periods
+from simulator.shared_data import REPO_ROOT
+from simulator.training.agents import (
     AgentRun,
     greedy_reward_cents,
     load_q_network,
@@ -30,8 +33,6 @@ from simulator.agents import (
     train_agent,
     train_vanilla_sb3,
 )
-from simulator.shared_data import REPO_ROOT
-from simulator.splits import GROUPS, Group, group_periods
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 PAPER = get_profile("paper")
@@ -93,7 +94,7 @@ def main() -> None:
         "|---|---|---|---|",
         f"| stock SB3 `DQN.learn` | {statistics.mean(seconds['sb3']):.1f} | {sb3_total:.0f} s "
         f"| {statistics.mean(quality['sb3']):.1f} ± {statistics.stdev(quality['sb3']):.1f} |",
-        f"| fast (simulator/fast_dqn.py) | {statistics.mean(seconds['fast']):.1f} | "
+        f"| fast (simulator/training/fast_dqn.py) | {statistics.mean(seconds['fast']):.1f} | "
         f"{fast_total:.0f} s | {statistics.mean(quality['fast']):.1f} ± "
         f"{statistics.stdev(quality['fast']):.1f} |",
         f"| fast, 2 agents in parallel | — | {parallel_s:.0f} s | (same agents) |",

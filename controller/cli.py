@@ -26,8 +26,8 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         description="Train a DQN agent. --profile paper (default) with --trainer sb3 is the "
         "paper protocol on stock SB3: SB3 defaults, lr 1e-4, the series on a loop, greedy "
         "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
-        "runs the same algorithm ~9x faster (simulator/fast_dqn.py) and is the only trainer "
-        "for the other profiles (hist, da, da-nohint, da-lossy; see "
+        "runs the same algorithm ~9x faster (simulator/training/fast_dqn.py) and is the only "
+        "trainer for the other profiles (hist, da, da-nohint, da-lossy; see "
         "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
         "hours from then on (to --validate-until) and training uses the hours before. "
         "Writes a model bundle OUT/{policy.zip,manifest.json}.",
@@ -65,7 +65,7 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from simulator.train import TrainConfig, train
+    from simulator.training.train import TrainConfig, train
 
     trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
     if trainer == "fast":
@@ -103,8 +103,8 @@ def _train_fast(args: argparse.Namespace) -> int:
     from controller.core.market import Market
     from controller.core.profiles import get_profile
     from controller.price_files import load_price_file, price_file_sha256
-    from simulator.agents import AgentRun, settings_for, train_agent
-    from simulator.markets import day_ahead_for, period
+    from simulator.evaluation.markets import day_ahead_for, period
+    from simulator.training.agents import AgentRun, settings_for, train_agent
 
     series = load_price_file(args.prices)
     day_ahead = None
@@ -174,7 +174,7 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile
-    from simulator import evaluate as ev
+    from simulator.evaluation import evaluate as ev
 
     profile = get_profile(args.profile or _bundles_profile(args.models))
     report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile, args.day_ahead)
@@ -187,7 +187,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         args.markdown.write_text(ev.format_markdown(report), encoding="utf-8")
         print(f"wrote {args.markdown}")
     if args.plots:
-        from simulator import plots
+        from simulator.evaluation import plots
 
         for path in plots.write_all(report, args.models, args.plots, args.day):
             print(f"wrote {path}")
@@ -501,7 +501,7 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     rep.add_argument(
         "--faults",
         type=Path,
-        help="fault schedule JSON (simulator/faults.py): price-feed faults to serve",
+        help="fault schedule JSON (simulator/faults/schedule.py): price-feed faults to serve",
     )
     rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     bat.set_defaults(func=_cmd_simulator_battery)
@@ -510,14 +510,14 @@ def _add_simulator(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
 
 def _time_scale(text: str) -> float:
     """argparse type of --time-scale (imported here so --help stays instant)."""
-    from simulator.realtime_battery import time_scale_argument
+    from simulator.world.realtime_battery import time_scale_argument
 
     return time_scale_argument(text)
 
 
 def _port(text: str) -> int:
     """argparse type of a port option: 0..65535 (imported here so --help stays instant)."""
-    from simulator.comed_api import port_number
+    from simulator.world.comed_api import port_number
 
     return port_number(text)
 
@@ -541,8 +541,8 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
 
     from controller.adapters.mqtt.bus import Topics
     from controller.core.profiles import get_profile
-    from simulator.battery_device import BatteryDevice
-    from simulator.realtime_battery import RealtimeBattery
+    from simulator.world.battery_device import BatteryDevice
+    from simulator.world.realtime_battery import RealtimeBattery
 
     settings = _sim_settings(args)
     device = BatteryDevice(get_profile(settings.policy.resolved_profile()).battery, args.state_dir)
@@ -568,8 +568,8 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile
     from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_price_file
-    from simulator.faults import FaultSchedule
-    from simulator.replay import Replay, replay_config, wait_for_controller
+    from simulator.faults.schedule import FaultSchedule
+    from simulator.world.replay import Replay, replay_config, wait_for_controller
 
     settings = _sim_settings(args)
     profile = get_profile(settings.policy.resolved_profile())

@@ -38,9 +38,9 @@ from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
 from controller.price_files import load_price_file, save_price_file
 from controller.settings import load_settings
-from simulator.replay import Replay, ReplayResult, replay_config, wait_for_controller
 from simulator.shared_data import REPO_ROOT
-from simulator.synthetic import synthetic_day_ahead, synthetic_series
+from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
+from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
 log = logging.getLogger(__name__)
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
@@ -106,7 +106,7 @@ def resolve_prices(options: DemoOptions, work: Path) -> DemoPrices:
         except PriceFeedError as error:
             print(
                 f"ComEd is unreachable or incomplete ({error}); using the seeded synthetic "
-                "ComEd-like series instead (simulator/synthetic.py)."
+                "ComEd-like series instead (simulator/world/synthetic.py)."
             )
             options = DemoOptions(**{**options.__dict__, "prices": "synthetic"})
     if options.prices == "synthetic":
@@ -131,7 +131,7 @@ def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
         if url.scheme != "mqtt" or not url.hostname:
             raise ValueError(f"--broker {options.broker!r}: expected mqtt://HOST:PORT")
         return url.hostname, url.port or 1883, None
-    from simulator.embedded_broker import EmbeddedBroker, free_port
+    from simulator.world.embedded_broker import EmbeddedBroker, free_port
 
     port = free_port()
     return "127.0.0.1", port, EmbeddedBroker(port).start()
@@ -146,7 +146,7 @@ def _baselines(prices: DemoPrices, profile_name: str) -> dict[str, float]:
 def _offline_profit(
     series_path: Path, day_ahead_path: Path, model_dir: Path, profile_name: str
 ) -> float:
-    from simulator.evaluate import evaluate, load_models
+    from simulator.evaluation.evaluate import evaluate, load_models
 
     profile = get_profile(profile_name)
     models = load_models([model_dir], profile)
@@ -156,7 +156,7 @@ def _offline_profit(
 
 def run_demo(options: DemoOptions) -> ReplayResult:
     """Run everything; print the summary; write summary JSON and the PNG."""
-    from simulator import plots
+    from simulator.evaluation import plots
 
     with tempfile.TemporaryDirectory(prefix="rtp-battery-demo-") as scratch:
         work = Path(scratch)
@@ -167,7 +167,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
         day_ahead_path = work / "replay_day_ahead.csv"
         save_price_file(day_ahead_path, prices.day_ahead)
         host, port, embedded = _broker_address(options)
-        from simulator.embedded_broker import free_port
+        from simulator.world.embedded_broker import free_port
 
         api_port = free_port()
         settings = load_settings(

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from controller.core.prices import HourlyPriceSeries
-from simulator.embedded_broker import free_port
-from simulator.mosquitto_process import MosquittoBroker
+from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import shared_data_dir
+from simulator.world.embedded_broker import free_port
 
 Broker = MosquittoBroker
 
@@ -157,7 +157,7 @@ def subscriber(mosquitto: Broker) -> Iterator[Subscriber]:
 def smoke_bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real SB3 bundle trained for a few hundred steps on a synthetic series."""
     from controller.price_files import save_price_file
-    from simulator.train import TrainConfig, train
+    from simulator.training.train import TrainConfig, train
 
     root = tmp_path_factory.mktemp("bundle")
     prices = root / "train.csv"

@@ -48,7 +48,10 @@ def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(
     train = ["train", "--profile", "da", *common, "--out", str(out), *budget, *validation]
     assert main(train) == 0
     manifest = read_manifest(out)
-    assert manifest.profile == "da" and manifest.hyperparameters["trainer"] == "simulator.fast_dqn"
+    assert (
+        manifest.profile == "da"
+        and manifest.hyperparameters["trainer"] == "simulator.training.fast_dqn"
+    )
     assert manifest.evaluation["validation_period"].endswith(f"{format_iso_utc(validate_from)}:]")
     assert main(["evaluate", *common, "--models", str(out), "--profile", "da"]) == 0
     table = capsys.readouterr().out

@@ -38,7 +38,7 @@ class Profile:
     battery: BatterySpec
     observation: ObservationSpec
     training: dict[str, Any] = field(default_factory=dict)
-    """Trainer settings that differ from the paper's protocol (simulator.fast_dqn.DqnSettings)."""
+    """Trainer settings that differ from the paper's protocol (the fast trainer's DqnSettings)."""
 
 
 PROFILES: dict[str, Profile] = {

@@ -9,7 +9,7 @@ import pytest
 
 from controller.adapters.comed.client import ComedClient
 from controller.errors import PriceFeedUnavailable
-from simulator.comed_api import ComedApiServer, Fault
+from simulator.world.comed_api import ComedApiServer, Fault
 
 
 @pytest.fixture

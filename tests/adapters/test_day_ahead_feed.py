@@ -14,7 +14,7 @@ from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.prices import HourlyPrice, HourlyPriceSeries
 from controller.errors import PriceFeedMalformed
 from controller.stores.day_ahead import DayAheadStore
-from simulator.comed_api import ComedApiServer, Fault
+from simulator.world.comed_api import ComedApiServer, Fault
 
 JUNE_10_UTC = int(datetime(2024, 6, 10, 5, tzinfo=UTC).timestamp())  # Chicago midnight
 

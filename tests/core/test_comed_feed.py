@@ -85,7 +85,7 @@ def test_merge_rejects_conflicting_duplicates() -> None:
 def test_raw_recording_reproduces_the_shared_hourly_file(comed_raw_2024, comed_rt_2024_csv) -> None:  # type: ignore[no-untyped-def]
     from controller.adapters.comed.archive import hourly_series
     from controller.price_files import load_price_file
-    from simulator.comed_api import load_text_recording
+    from simulator.world.comed_api import load_text_recording
 
     expected = load_price_file(comed_rt_2024_csv)
     series = hourly_series(

@@ -19,11 +19,11 @@ from zoneinfo import ZoneInfo
 import pytest
 
 from controller.price_files import load_price_file, save_price_file
-from simulator.fault_harness import ScenarioResult, run_scenario
-from simulator.fault_scenarios import FAULT_HOUR, SCENARIOS, Scenario
-from simulator.faults import FaultSchedule, FaultSpec
+from simulator.faults.harness import ScenarioResult, run_scenario
+from simulator.faults.scenarios import FAULT_HOUR, SCENARIOS, Scenario
+from simulator.faults.schedule import FaultSchedule, FaultSpec
 from simulator.shared_data import REPO_ROOT
-from simulator.synthetic import synthetic_day_ahead, synthetic_series
+from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
 pytestmark = [
     pytest.mark.faults,

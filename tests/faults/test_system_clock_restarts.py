@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from simulator.faults.system_clock import ROWS, run_system_clock_row
 from simulator.shared_data import REPO_ROOT
-from simulator.system_clock_faults import ROWS, run_system_clock_row
 
 pytestmark = [
     pytest.mark.faults,

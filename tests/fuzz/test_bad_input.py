@@ -22,7 +22,7 @@ from controller.core.profiles import PROFILES
 from controller.errors import ModelBundleError, PriceFeedMalformed, PriceFileError
 from controller.messages import PayloadError, parse_command, parse_state
 from controller.settings import ConfigError, ControllerSettings, load_settings
-from simulator.battery_device import BatteryDevice
+from simulator.world.battery_device import BatteryDevice
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=20),

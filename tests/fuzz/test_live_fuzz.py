@@ -10,8 +10,8 @@ from pathlib import Path
 from controller.adapters.mqtt.bus import ControllerBus, Topics
 from controller.core.battery import PAPER_BATTERY
 from controller.settings import MqttSettings
-from simulator.battery_device import BatteryDevice
-from simulator.realtime_battery import RealtimeBattery
+from simulator.world.battery_device import BatteryDevice
+from simulator.world.realtime_battery import RealtimeBattery
 from tests.conftest import Broker, Subscriber, wait_until
 
 

@@ -30,7 +30,7 @@ from controller.daemon import Parts, build
 from controller.messages import BatteryState, parse_command
 from controller.price_files import load_price_file
 from controller.settings import load_settings
-from simulator.comed_api import ComedApiServer, Fault, load_text_recording
+from simulator.world.comed_api import ComedApiServer, Fault, load_text_recording
 from tests.conftest import Broker, Subscriber, wait_until
 
 PAPER = PROFILES["paper"]

@@ -13,7 +13,7 @@ import pytest
 import requests
 
 from controller.core.prints import PricePoint
-from simulator.comed_api import ComedApiServer, load_text_recording
+from simulator.world.comed_api import ComedApiServer, load_text_recording
 from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 
 PREFIX = "rtp-battery/daemon"

@@ -19,8 +19,8 @@ from pathlib import Path
 import requests
 
 from controller.bundle import sha256_file
-from simulator.comed_api import ComedApiServer, Fault
 from simulator.shared_data import REPO_ROOT
+from simulator.world.comed_api import ComedApiServer, Fault
 from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 
 PREFIX = "rtp-battery/signals"

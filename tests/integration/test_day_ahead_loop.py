@@ -22,8 +22,8 @@ from controller.core.observation import ObservationBuilder
 from controller.core.prints import PricePoint
 from controller.core.profiles import get_profile
 from controller.price_files import load_price_file
-from simulator.comed_api import Fault, load_text_recording
 from simulator.shared_data import REPO_ROOT
+from simulator.world.comed_api import Fault, load_text_recording
 from tests.conftest import Broker, Subscriber
 from tests.integration.test_control_loop import Clock, Stack, make_stack
 

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from simulator.embedded_broker import free_port
+from simulator.world.embedded_broker import free_port
 
 
 def test_demo_runs_the_whole_loop_and_falls_back_when_comed_is_unreachable(tmp_path: Path) -> None:
@@ -46,9 +46,9 @@ def test_demo_runs_the_whole_loop_and_falls_back_when_comed_is_unreachable(tmp_p
 def test_demo_downloads_recent_comed_prices_when_reachable(tmp_path: Path) -> None:
     import time
 
-    from simulator.comed_api import ComedApiServer
-    from simulator.replay import prints_for_hours
-    from simulator.synthetic import synthetic_day_ahead, synthetic_series
+    from simulator.world.comed_api import ComedApiServer
+    from simulator.world.replay import prints_for_hours
+    from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
     start = int(time.time()) - 40 * 86_400
     recent = synthetic_series(start, 40 * 24 + 1, seed=9)

@@ -20,7 +20,7 @@ from controller.adapters.comed.client import ComedClient
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPriceSeries
 from controller.core.prints import PricePoint
 from controller.price_files import load_price_file
-from simulator.comed_api import ComedApiServer, load_text_recording
+from simulator.world.comed_api import ComedApiServer, load_text_recording
 
 NOW = datetime(2026, 1, 1, tzinfo=UTC).timestamp()
 DAY_START_UTC = 1_717_218_000  # 2024-06-01T05:00:00Z = midnight in Chicago

@@ -2,7 +2,7 @@
 role: only the controller account can command the battery, only the battery account can speak
 for it, and the read-only accounts read but change nothing.
 
-The probes are simulator/mqtt_acl_check.py. Two controls show they are not vacuous: without
+The probes are simulator/faults/acl_check.py. Two controls show they are not vacuous: without
 the ACL every forgery gets through, and with an empty ACL the legitimate traffic is lost too —
 so the forgery tests fail if deploy/mosquitto.acl is absent, empty or not loaded.
 """
@@ -17,9 +17,7 @@ from pathlib import Path
 import pytest
 
 from controller.settings import MqttSettings
-from simulator.embedded_broker import free_port
-from simulator.mosquitto_process import MosquittoBroker
-from simulator.mqtt_acl_check import (
+from simulator.faults.acl_check import (
     FORGERS,
     SHIPPED_ACL,
     AccountClient,
@@ -28,7 +26,9 @@ from simulator.mqtt_acl_check import (
     run_acl_check,
     write_password_file,
 )
+from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT
+from simulator.world.embedded_broker import free_port
 from tests.conftest import wait_until
 
 pytestmark = pytest.mark.skipif(

@@ -16,7 +16,7 @@ import pytest
 
 from controller.adapters.mqtt.bus import Topics
 from controller.price_files import save_price_file
-from simulator.embedded_broker import free_port
+from simulator.world.embedded_broker import free_port
 from tests.conftest import Broker, Subscriber, random_series, run_cli, wait_until
 
 EXIT_DEADLINE_S = 10.0

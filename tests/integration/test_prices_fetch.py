@@ -19,7 +19,7 @@ from controller.errors import (
     PriceFeedUnavailable,
 )
 from controller.price_files import load_price_file
-from simulator.comed_api import ComedApiServer, Fault, load_text_recording
+from simulator.world.comed_api import ComedApiServer, Fault, load_text_recording
 
 NOW = datetime(2026, 1, 1).timestamp()
 

@@ -21,7 +21,7 @@ import pytest
 from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
 from controller.price_files import load_price_file, save_price_file
-from simulator import evaluate as ev
+from simulator.evaluation import evaluate as ev
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, free_port, run_cli
 

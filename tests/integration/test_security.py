@@ -18,9 +18,9 @@ import paho.mqtt.client as mqtt
 import pytest
 from paho.mqtt.enums import CallbackAPIVersion
 
-from simulator.comed_api import ComedApiServer, load_text_recording
-from simulator.embedded_broker import free_port
-from simulator.mosquitto_process import MosquittoBroker
+from simulator.faults.mosquitto_process import MosquittoBroker
+from simulator.world.comed_api import ComedApiServer, load_text_recording
+from simulator.world.embedded_broker import free_port
 from tests.conftest import run_cli, wait_until
 
 SECRET = "s3cret-Pa55-do-not-log"

@@ -9,7 +9,7 @@ from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY
 from controller.messages import BatteryCommand
-from simulator.battery_device import BatteryDevice
+from simulator.world.battery_device import BatteryDevice
 
 HOUR = datetime(2025, 6, 1, 17, tzinfo=UTC)
 

@@ -4,7 +4,7 @@ import pytest
 from controller.core.accounting import rollout
 from controller.core.market import Market, Period
 from controller.core.profiles import PROFILES
-from simulator.battery_env import BatteryEnv
+from simulator.training.battery_env import BatteryEnv
 from tests.conftest import random_series
 
 

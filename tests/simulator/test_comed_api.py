@@ -5,7 +5,7 @@ import json
 import requests
 
 from controller.core.prints import PricePoint
-from simulator.comed_api import UNKNOWN_TYPE_BANNER, ComedApiServer
+from simulator.world.comed_api import UNKNOWN_TYPE_BANNER, ComedApiServer
 
 T0 = 1_717_200_000  # 2024-06-01T00:00:00Z (2024-05-31 19:00 CDT)
 

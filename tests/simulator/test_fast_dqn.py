@@ -18,11 +18,11 @@ from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
-from simulator.agents import AgentRun, new_model, settings_for, train_agent
-from simulator.battery_env import BatteryEnv
-from simulator.fast_dqn import greedy_actions
-from simulator.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
-from simulator.policy_rollout import evaluate_policy
+from simulator.training.agents import AgentRun, new_model, settings_for, train_agent
+from simulator.training.battery_env import BatteryEnv
+from simulator.training.fast_dqn import greedy_actions
+from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
+from simulator.training.policy_rollout import evaluate_policy
 from tests.conftest import random_series
 
 
@@ -101,7 +101,7 @@ def test_same_seed_same_agent_and_the_bundle_is_an_sb3_policy(tmp_path: Path) ->
     ]
     assert np.array_equal(nets[0].flat, nets[1].flat)
     assert first.evaluation["best_step"] == second.evaluation["best_step"]
-    assert first.hyperparameters["trainer"] == "simulator.fast_dqn"
+    assert first.hyperparameters["trainer"] == "simulator.training.fast_dqn"
 
 
 def test_batched_greedy_evaluation_equals_the_per_step_daemon_path(tmp_path: Path) -> None:

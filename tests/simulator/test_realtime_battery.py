@@ -7,8 +7,8 @@ from controller.adapters.mqtt.bus import Topics
 from controller.core.battery import PAPER_BATTERY
 from controller.messages import BatteryCommand, parse_state
 from controller.settings import MqttSettings
-from simulator.battery_device import BatteryDevice
-from simulator.realtime_battery import RealtimeBattery
+from simulator.world.battery_device import BatteryDevice
+from simulator.world.realtime_battery import RealtimeBattery
 from tests.conftest import Broker, Subscriber, wait_until
 
 HOUR = datetime(2025, 6, 1, 17, tzinfo=UTC)

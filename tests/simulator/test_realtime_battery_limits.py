@@ -19,8 +19,8 @@ from controller.core.battery import PAPER_BATTERY, StepResult
 from controller.errors import PortBindError
 from controller.messages import BatteryCommand
 from controller.settings import MqttSettings
-from simulator.battery_device import BatteryDevice
-from simulator.realtime_battery import (
+from simulator.world.battery_device import BatteryDevice
+from simulator.world.realtime_battery import (
     MAX_TIME_SCALE,
     RealtimeBattery,
     check_time_scale,

@@ -14,9 +14,9 @@ from controller.cli import main
 from controller.core.market import Market, Period
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import load_price_file
-from simulator.agents import AgentRun, train_agent
-from simulator.evaluate import evaluate
-from simulator.train import MIN_TRAINING_HOURS, TrainConfig, train
+from simulator.evaluation.evaluate import evaluate
+from simulator.training.agents import AgentRun, train_agent
+from simulator.training.train import MIN_TRAINING_HOURS, TrainConfig, train
 from tests.conftest import random_series
 
 
@@ -79,6 +79,6 @@ def test_training_on_less_than_a_week_warns_and_names_the_file(
     market = Market(series, name=series.name)
     six_days = Period(market, 48, len(series))
     run = AgentRun("paper", six_days, six_days, seed=0, steps=300, eval_every=300)
-    with caplog.at_level(logging.WARNING, logger="simulator.train"):
+    with caplog.at_level(logging.WARNING, logger="simulator.training.train"):
         train_agent(run, tmp_path / "bundle")
     assert any("under a week" in r.message and str(path) in r.message for r in caplog.records)

@@ -1,6 +1,6 @@
 import numpy as np
 
-from simulator.synthetic import synthetic_series
+from simulator.world.synthetic import synthetic_series
 
 START = 1_748_736_000  # 2025-06-01T00:00:00Z
 

@@ -16,7 +16,7 @@ from controller.core.observation import build_observation
 from controller.core.profiles import PROFILES
 from controller.errors import ModelBundleError
 from controller.price_files import save_price_file
-from simulator.train import TrainConfig, train
+from simulator.training.train import TrainConfig, train
 from tests.conftest import random_series
 
 PAPER = PROFILES["paper"]
@@ -56,7 +56,7 @@ def test_trainer_writes_a_valid_bundle(bundle: Path, train_csv: Path) -> None:
 
 def test_the_kept_weights_reproduce_the_best_evaluation(bundle: Path, train_csv: Path) -> None:
     from controller.price_files import load_price_file
-    from simulator.policy_rollout import evaluate_policy
+    from simulator.training.policy_rollout import evaluate_policy
 
     policy = Sb3DqnPolicy.load(bundle, PAPER)
     result = evaluate_policy(policy, load_price_file(train_csv), PAPER)

@@ -21,8 +21,8 @@ from controller.bundle import CURVE_FILE, read_manifest
 from controller.core.accounting import RolloutResult
 from controller.core.actions import Action
 from controller.core.prices import HourlyPriceSeries
-from simulator.evaluate import Evaluation
-from simulator.replay import HourRecord
+from simulator.evaluation.evaluate import Evaluation
+from simulator.world.replay import HourRecord
 
 ACTION_COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}
 

@@ -48,9 +48,9 @@ from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, p
 from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
-from simulator.battery_device import BatteryDevice
-from simulator.comed_api import ComedApiServer, Fault, FaultHook
-from simulator.faults import FaultSchedule, api_fault
+from simulator.faults.schedule import FaultSchedule, api_fault
+from simulator.world.battery_device import BatteryDevice
+from simulator.world.comed_api import ComedApiServer, Fault, FaultHook
 
 log = logging.getLogger(__name__)
 CLOCK_SCHEMA = 1

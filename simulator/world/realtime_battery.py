@@ -33,8 +33,8 @@ from controller.core.actions import Action
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.errors import PortBindError
 from controller.settings import MqttSettings
-from simulator.battery_device import RESULTS, BatteryDevice
-from simulator.comed_api import MAX_PORT
+from simulator.world.battery_device import RESULTS, BatteryDevice
+from simulator.world.comed_api import MAX_PORT
 
 log = logging.getLogger(__name__)
 

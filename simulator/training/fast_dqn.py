@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.observation_table import ObservationTable
-from simulator.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
+from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
 
 
 @dataclass(frozen=True)

@@ -45,10 +45,10 @@ from controller.core.battery import BatterySpec
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
 from controller.settings import MqttSettings
-from simulator.battery_device import BatteryDevice
-from simulator.mosquitto_process import MosquittoBroker
-from simulator.realtime_battery import RealtimeBattery
+from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT
+from simulator.world.battery_device import BatteryDevice
+from simulator.world.realtime_battery import RealtimeBattery
 
 SHIPPED_ACL = REPO_ROOT / "deploy" / "mosquitto.acl"
 SITE_ID = "acl-check"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from simulator.faults import API_FAULTS, FaultSchedule, FaultSpec
+from simulator.faults.schedule import API_FAULTS, FaultSchedule, FaultSpec
 
 FAULT_HOUR = 10  # decided-hour offset where each scenario's fault starts
 

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from controller.core.timestamps import HOUR_S
-from simulator.comed_api import Fault
+from simulator.world.comed_api import Fault
 
 API_FAULTS = ("http_500", "timeout", "html", "empty", "truncated", "missing_intervals", "frozen")
 PROCESS_FAULTS = ("broker_restart", "controller_kill", "battery_kill", "controller_pause")

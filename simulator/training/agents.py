@@ -33,10 +33,10 @@ from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import atomic_write_text
-from simulator.battery_env import BatteryEnv
-from simulator.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
-from simulator.numpy_mlp import NumpyMlp
-from simulator.train import MIN_TRAINING_HOURS, library_versions, warn_if_under_a_week
+from simulator.training.battery_env import BatteryEnv
+from simulator.training.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
+from simulator.training.numpy_mlp import NumpyMlp
+from simulator.training.train import MIN_TRAINING_HOURS, library_versions, warn_if_under_a_week
 
 PAPER_STEPS = 200_000
 PAPER_EVAL_EVERY = 10_000
@@ -163,7 +163,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
                 "end_utc": format_iso_utc(prices.hour_start_utc(run.train.last_index)),
                 "hours": run.train.hours,
             },
-            "hyperparameters": settings.as_dict() | {"trainer": "simulator.fast_dqn"},
+            "hyperparameters": settings.as_dict() | {"trainer": "simulator.training.fast_dqn"},
             "seed": run.seed,
             "steps": run.steps,
             "evaluation": {
@@ -199,7 +199,7 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
     import torch
     from stable_baselines3 import DQN
 
-    from simulator.train import TrainConfig, make_callback
+    from simulator.training.train import TrainConfig, make_callback
 
     run.require_training_hours()
     torch.set_num_threads(1)

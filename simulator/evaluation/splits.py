@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controller.core.market import Period
-from simulator import markets
+from simulator.evaluation import markets
 
 SPLIT_TRAIN_END = "2016-09-01T05:00"
 SPLIT_VALIDATION_END = "2016-11-01T05:00"

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from simulator.embedded_broker import free_port
+from simulator.world.embedded_broker import free_port
 
 
 @dataclass

@@ -36,8 +36,8 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
-from simulator.battery_env import BatteryEnv
-from simulator.policy_rollout import evaluate_policy
+from simulator.training.battery_env import BatteryEnv
+from simulator.training.policy_rollout import evaluate_policy
 
 log = logging.getLogger(__name__)
 

@@ -33,11 +33,11 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
-from simulator.comed_api import ComedApiServer, Fault
-from simulator.embedded_broker import free_port
-from simulator.mosquitto_process import MosquittoBroker
-from simulator.replay import prints_for_hours
-from simulator.synthetic import synthetic_day_ahead, synthetic_series
+from simulator.faults.mosquitto_process import MosquittoBroker
+from simulator.world.comed_api import ComedApiServer, Fault
+from simulator.world.embedded_broker import free_port
+from simulator.world.replay import prints_for_hours
+from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
 SITE = "sysclock"
 PREFIX = f"rtp-battery/{SITE}"

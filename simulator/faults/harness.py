@@ -34,10 +34,10 @@ from controller.core.timestamps import HOUR_S, parse_iso_utc
 from controller.messages import parse_sim_clock
 from controller.price_files import load_price_file
 from controller.stores.ledger import Ledger
-from simulator.embedded_broker import free_port
-from simulator.faults import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
-from simulator.mosquitto_process import MosquittoBroker
-from simulator.replay import HourRecord, LedgerFile
+from simulator.faults.mosquitto_process import MosquittoBroker
+from simulator.faults.schedule import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
+from simulator.world.embedded_broker import free_port
+from simulator.world.replay import HourRecord, LedgerFile
 
 log = logging.getLogger(__name__)
 SITE = "faults"

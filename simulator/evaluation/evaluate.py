@@ -23,8 +23,8 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import load_price_file, price_file_sha256
-from simulator.markets import day_ahead_for
-from simulator.policy_rollout import evaluate_policy
+from simulator.evaluation.markets import day_ahead_for
+from simulator.training.policy_rollout import evaluate_policy
 
 MIN_EVALUATED_HOURS = 1
 """Decided hours a series must have after its observation history (a score needs one hour)."""

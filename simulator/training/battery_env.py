@@ -66,7 +66,7 @@ class BatteryEnv(gym.Env[NDArray[np.float32], np.int64]):
         if profile.observation.needs_day_ahead and series.market.day_ahead is None:
             raise ValueError(
                 f"profile {profile.name!r} observes day-ahead prices: pass a Period of a Market "
-                "with day-ahead prices (simulator.markets)"
+                "with day-ahead prices (simulator.evaluation.markets)"
             )
         if series.first_index < history_hours or series.hours < MIN_EPISODE_HOURS:
             prices = series.market.prices
