@@ -1,0 +1,158 @@
+"""`rtp-battery controller run | check-config | decide-once`: the live daemon and its checks."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from controller.cli.arguments import (
+    UsageError,
+    finite_float,
+    settings_from,
+)
+
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    from datetime import datetime
+
+    from controller.settings import ControllerSettings
+
+
+def add_controller(sub: Subparsers) -> None:
+    """The `controller` command group's parser."""
+    p = sub.add_parser(
+        "controller",
+        help="the live controller daemon",
+        description="The hourly controller: ComEd prices → observation → DQN "
+        "policy → MQTT command. Settings come from --config FILE (TOML, or "
+        "$RTP_BATTERY_CONFIG) and RTP_BATTERY_* environment variables; see "
+        "deploy/controller.toml.example for every key.",
+    )
+    csub = p.add_subparsers(dest="controller_command", required=True)
+    run = csub.add_parser("run", help="run the daemon (systemd: Type=notify)")
+    check = csub.add_parser("check-config", help="validate and print the effective config")
+    once = csub.add_parser(
+        "decide-once",
+        help="decide the current (or --now) hour and print why",
+        description="Decide one hour and print the decision as JSON (hour, "
+        "action, reason, model, prices used). Publishes the command unless "
+        "--dry-run; a dry run needs no broker and writes no ledger row.",
+    )
+    for q in (run, check, once):
+        q.add_argument("--config", type=Path, help="TOML config file ($RTP_BATTERY_CONFIG)")
+    once.add_argument("--now", help="ISO 8601 time with offset (default: now)")
+    once.add_argument(
+        "--charge-kwh",
+        type=finite_float,
+        help="battery charge to assume, in [0, the profile's capacity] (default: wait for "
+        "…/battery/state)",
+    )
+    once.add_argument("--dry-run", action="store_true", help="publish nothing, need no broker")
+    once.add_argument(
+        "--wait-state-s",
+        type=finite_float,
+        default=5.0,
+        help="how long to wait for the battery state (default 5 s)",
+    )
+    run.set_defaults(func=_cmd_controller_run)
+    check.set_defaults(func=_cmd_check_config)
+    once.set_defaults(func=_cmd_decide_once)
+
+
+def _cmd_controller_run(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.daemon import run
+
+    settings = settings_from(args)
+    stop, reload = threading.Event(), threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGHUP, lambda *_: reload.set())  # systemctl reload: a new bundle
+    return run(settings, stop, reload)
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    import json
+
+    from controller.adapters.policy.loader import Sb3DqnPolicy
+    from controller.core.profiles import get_profile
+    from controller.stores.state_dir import check_state_dir
+
+    settings = settings_from(args)
+    print(json.dumps(settings.masked(), indent=2))
+    check_state_dir(settings.state_dir)
+    print(f"state dir {settings.state_dir}: ok (a writable directory)")
+    bundle = settings.policy.model_dir
+    policy = Sb3DqnPolicy.load(bundle, get_profile(settings.policy.resolved_profile()))
+    manifest = policy.manifest
+    assert manifest is not None
+    print(
+        f"model bundle {bundle}: ok ({manifest.name}, profile {manifest.profile}, network "
+        f"{manifest.resolved_network(get_profile(manifest.profile)).kind}, sha256 "
+        f"{manifest.policy_sha256[:12]}…, weights loaded)"
+    )
+    return 0
+
+
+def _cmd_decide_once(args: argparse.Namespace) -> int:
+    from datetime import UTC, datetime
+
+    settings = settings_from(args)
+    now = (
+        datetime.now(UTC)
+        if args.now is None
+        else datetime.fromisoformat(args.now.replace("Z", "+00:00"))
+    )
+    if now.tzinfo is None:
+        raise ValueError("--now needs a UTC offset, e.g. 2025-06-01T17:02:00Z")
+    if args.dry_run:
+        return _decide_once(args, settings, now)
+    from controller.stores.instance_lock import acquire_instance_lock
+
+    with acquire_instance_lock(settings.state_dir):  # never beside a running daemon
+        return _decide_once(args, settings, now)
+
+
+def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: datetime) -> int:
+    import json
+
+    from controller.control_loop import decision_record
+    from controller.daemon import build
+
+    parts = build(
+        settings,
+        with_bus=not args.dry_run,
+        decide_by_s=0,
+        ledger_path=Path(":memory:") if args.dry_run else None,
+        one_off=True,
+    )
+    capacity_kwh = parts.loop.profile.battery.capacity_kwh
+    if args.charge_kwh is not None and not 0 <= args.charge_kwh <= capacity_kwh:
+        parts.close()
+        raise UsageError(
+            f"--charge-kwh {args.charge_kwh}: must lie in [0, {capacity_kwh}] (the capacity of "
+            f"profile {parts.loop.profile.name!r})"
+        )
+    try:
+        if parts.bus is not None:
+            parts.bus.start()
+            if args.charge_kwh is None:
+                parts.bus.wait_ready(args.wait_state_s)
+            else:
+                parts.bus.connected.wait(args.wait_state_s)
+        parts.comed.begin_tick(settings.comed.tick_deadline_s)
+        result = parts.loop.tick(now, charge_kwh_override=args.charge_kwh)
+        assert result.decision is not None
+        record = decision_record(result.decision) | {
+            "published": result.published,
+            "new": result.new,
+        }
+        print(json.dumps(record, indent=2))
+    finally:
+        if parts.bus is not None:
+            parts.bus.stop()
+        parts.close()
+    return 0

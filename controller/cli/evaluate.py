@@ -1,0 +1,82 @@
+"""`rtp-battery evaluate`: optimum, baselines and models on price series, with plots."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    pass
+
+
+def add_evaluate(sub: Subparsers) -> None:
+    """The `evaluate` command group's parser."""
+    p = sub.add_parser(
+        "evaluate",
+        help="compare models, baselines and the optimum",
+        description="For each price series: the perfect-foresight optimum, every "
+        "causal baseline and every model, in $ and %% of perfect, with the paper's "
+        "normalised cross-test score for models. With no --models it reports the "
+        "optimum and the baselines.",
+    )
+    p.add_argument("--prices", type=Path, nargs="+", required=True, help="price CSV file(s)")
+    p.add_argument("--models", type=Path, nargs="*", default=[], help="model bundle dir(s)")
+    p.add_argument(
+        "--day-ahead",
+        type=Path,
+        nargs="+",
+        help="day-ahead price CSV per --prices file ('same' = the series is day-ahead-priced); "
+        "adds the day-ahead MPC baseline and is required by day-ahead profiles (da)",
+    )
+    p.add_argument(
+        "--profile",
+        help="MDP profile (default: the one the --models bundles were trained for, as the "
+        "daemon does; paper without --models)",
+    )
+    p.add_argument("--json", type=Path, help="write the report as JSON here")
+    p.add_argument("--markdown", type=Path, help="write the table as Markdown here")
+    p.add_argument("--plots", type=Path, help="write PNG figures into this directory")
+    p.add_argument(
+        "--day",
+        help="local (America/Chicago) day YYYY-MM-DD for the day plot "
+        "(default: the day with the widest price range in the first series)",
+    )
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from controller.core.profiles import get_profile
+    from simulator.evaluation import evaluate as ev
+
+    profile = get_profile(args.profile or _bundles_profile(args.models))
+    report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile, args.day_ahead)
+    print(ev.format_table(report))
+    if args.json:
+        ev.write_json(report, args.json)
+        print(f"wrote {args.json}")
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(ev.format_markdown(report), encoding="utf-8")
+        print(f"wrote {args.markdown}")
+    if args.plots:
+        from simulator.evaluation import plots
+
+        for path in plots.write_all(report, args.models, args.plots, args.day):
+            print(f"wrote {path}")
+    return 0
+
+
+def _bundles_profile(bundles: Sequence[Path]) -> str:
+    """The profile every bundle's manifest names (paper when there are none)."""
+    from controller.bundle import read_manifest
+
+    profiles = {read_manifest(bundle).profile for bundle in bundles}
+    if len(profiles) > 1:
+        raise ValueError(
+            f"the --models bundles were trained for different profiles {sorted(profiles)}; "
+            "evaluate one profile at a time (or pass --profile)"
+        )
+    return profiles.pop() if profiles else "paper"

@@ -1,0 +1,199 @@
+"""`rtp-battery simulator battery | replay`: the simulated Powerwall and the historic replay."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from controller.cli.arguments import (
+    port_number,
+    settings_from,
+    time_scale,
+)
+
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    from controller.settings import ControllerSettings
+
+
+def add_simulator(sub: Subparsers) -> None:
+    """The `simulator` command group's parser."""
+    p = sub.add_parser(
+        "simulator",
+        help="the simulated Powerwall and the historic-year replay",
+        description="A Powerwall stand-in on MQTT (wall clock) and a lockstep "
+        "replay of a historic price series that plays ComEd's API, the clock and "
+        'the battery for the real controller (run it with clock = "mqtt"). '
+        "MQTT settings come from the same --config / RTP_BATTERY_* as the "
+        "controller.",
+    )
+    ssub = p.add_subparsers(dest="simulator_command", required=True)
+    bat = ssub.add_parser("battery", help="run the simulated battery on the wall clock")
+    rep = ssub.add_parser(
+        "replay",
+        help="replay a price series in lockstep with the controller",
+        description="Serve a ComEd-compatible API on 127.0.0.1 that reveals "
+        "prices up to the simulated now, advance the simulated clock one hour "
+        "at a time on …/sim/clock, apply each hour's command to the simulated "
+        "battery, then write the hour-by-hour ledger (CSV) and a summary "
+        "(JSON: profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, "
+        "ledger).",
+    )
+    for q in (bat, rep):
+        q.add_argument("--config", type=Path, help="TOML config ($RTP_BATTERY_CONFIG)")
+        q.add_argument("--broker", help="mqtt://HOST:PORT (overrides the config)")
+        q.add_argument(
+            "--state-dir",
+            type=Path,
+            help="persist the battery's charge here (default: fresh, in memory)",
+        )
+    bat.add_argument(
+        "--time-scale",
+        type=time_scale,
+        default=1.0,
+        help="simulated s per real s, in (0, 3600] (default 1)",
+    )
+    bat.add_argument(
+        "--metrics-port", type=port_number, default=9465, help="/metrics port (0: off)"
+    )
+    rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
+    rep.add_argument(
+        "--day-ahead",
+        type=Path,
+        help="day-ahead price CSV served on rrtp/ServletFeed (needed by day-ahead profiles; "
+        "the same file as --prices for a day-ahead-priced series)",
+    )
+    rep.add_argument("--start", help="first hour to decide, ISO UTC (default: the 49th hour)")
+    rep.add_argument("--end", help="end (exclusive), ISO UTC (default: the series end)")
+    rep.add_argument("--summary", type=Path, required=True, help="summary JSON path")
+    rep.add_argument("--ledger", type=Path, help="ledger CSV (default: beside the summary)")
+    rep.add_argument(
+        "--http-port",
+        type=port_number,
+        default=8089,
+        help="port of the ComEd-compatible API on 127.0.0.1 (default 8089)",
+    )
+    rep.add_argument(
+        "--hour-timeout-s",
+        type=float,
+        default=10.0,
+        help="real seconds to wait for an hour's command before idling",
+    )
+    rep.add_argument(
+        "--wait-controller-s",
+        type=float,
+        default=60.0,
+        help="wait this long for the controller to be online before starting",
+    )
+    rep.add_argument(
+        "--attempt-wait-s",
+        type=float,
+        default=2.0,
+        help="real seconds to wait for a command before the HH:14 retry",
+    )
+    rep.add_argument(
+        "--faults",
+        type=Path,
+        help="fault schedule JSON (simulator/faults/schedule.py): price-feed faults to serve",
+    )
+    rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    bat.set_defaults(func=_cmd_simulator_battery)
+    rep.set_defaults(func=_cmd_simulator_replay)
+
+
+def simulator_settings(args: argparse.Namespace) -> ControllerSettings:
+    """The settings, with `--broker mqtt://HOST:PORT` overriding the MQTT host and port."""
+    from urllib.parse import urlparse
+
+    settings = settings_from(args)
+    if args.broker:
+        url = urlparse(args.broker)
+        if url.scheme not in ("mqtt", "mqtts") or not url.hostname:
+            raise ValueError(f"--broker {args.broker!r}: expected mqtt://HOST:PORT")
+        settings.mqtt.host = url.hostname
+        settings.mqtt.port = url.port or (8883 if url.scheme == "mqtts" else 1883)
+    return settings
+
+
+def _cmd_simulator_battery(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.adapters.mqtt.bus import Topics
+    from controller.core.profiles import get_profile
+    from simulator.world.battery_device import BatteryDevice
+    from simulator.world.realtime_battery import RealtimeBattery
+
+    settings = simulator_settings(args)
+    device = BatteryDevice(get_profile(settings.policy.resolved_profile()).battery, args.state_dir)
+    sim = RealtimeBattery(
+        device,
+        settings.mqtt,
+        Topics(settings.topic_prefix),
+        f"rtp-battery-battery-{settings.site_id}",
+        args.time_scale,
+    )
+    if args.metrics_port:
+        sim.serve_metrics(settings.metrics.host, args.metrics_port)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    sim.run(stop)
+    return 0
+
+
+def _cmd_simulator_replay(args: argparse.Namespace) -> int:
+    import json
+
+    from controller.core.profiles import get_profile
+    from controller.core.timestamps import parse_iso_utc
+    from controller.price_files import load_price_file
+    from simulator.faults.schedule import FaultSchedule
+    from simulator.world.replay import Replay, replay_config, wait_for_controller
+
+    settings = simulator_settings(args)
+    profile = get_profile(settings.policy.resolved_profile())
+    series = load_price_file(args.prices)
+    series.require_no_gaps()
+
+    def index(text: str | None, default: int) -> int:
+        if text is None:
+            return default
+        moment = parse_iso_utc(text if "T" in text else f"{text}T00:00:00Z")
+        return max(0, min(len(series), -(-(moment - series.start_utc) // 3600)))
+
+    first = max(index(args.start, profile.observation.n_prices), profile.observation.n_prices)
+    last = index(args.end, len(series))
+    if last <= first:
+        raise ValueError(
+            f"nothing to replay: --start/--end select no hour after the first "
+            f"{profile.observation.n_prices} (history) hours of {args.prices}"
+        )
+    replay = Replay(
+        replay_config(
+            settings,
+            series,
+            first,
+            last,
+            args.ledger or args.summary.with_name(args.summary.stem + "_ledger.csv"),
+            summary_path=args.summary,
+            state_dir=args.state_dir,
+            http_port=args.http_port,
+            hour_timeout_s=args.hour_timeout_s,
+            attempt_wait_s=args.attempt_wait_s,
+            progress=not args.no_progress,
+            faults=FaultSchedule.load(args.faults) if args.faults else None,
+            day_ahead=load_price_file(args.day_ahead) if args.day_ahead else None,
+        )
+    )
+    replay.start()
+    print(f"ComEd-compatible API at {replay.base_url}; waiting for the controller", file=sys.stderr)
+    try:
+        wait_for_controller(replay, args.wait_controller_s)
+        result = replay.run()
+    finally:
+        replay.stop()
+    print(json.dumps(result.as_dict(), indent=2))
+    return 0

@@ -1,0 +1,131 @@
+"""`rtp-battery train`: the paper protocol on stock SB3, or a named agent on the fast trainer."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    pass
+
+
+def add_train(sub: Subparsers) -> None:
+    """The `train` command group's parser."""
+    p = sub.add_parser(
+        "train",
+        help="train a DQN agent on a price series (paper protocol or a better profile)",
+        description="Train a DQN agent. --profile paper (default) with --trainer sb3 is the "
+        "paper protocol on stock SB3: SB3 defaults, lr 1e-4, the series on a loop, greedy "
+        "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
+        "runs the same algorithm ~9x faster (simulator/training/fast_dqn.py) and is the only "
+        "trainer for the other profiles (hist, da, da-nohint, da-lossy; see "
+        "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
+        "hours from then on (to --validate-until) and training uses the hours before. "
+        "Writes a model bundle OUT/{policy.zip,manifest.json}.",
+    )
+    p.add_argument("--prices", type=Path, required=True, help="training price CSV (gap-free)")
+    p.add_argument("--out", type=Path, required=True, help="bundle directory to write")
+    p.add_argument("--steps", type=int, default=200_000, help="training steps (default 200000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=10_000,
+        help="greedy evaluation interval in steps (default 10000)",
+    )
+    p.add_argument("--learning-rate", type=float, default=1e-4, help="Adam lr (default 1e-4)")
+    p.add_argument(
+        "--profile", default="paper", help="MDP profile: paper (default), hist, da, … or lossy"
+    )
+    p.add_argument(
+        "--trainer",
+        choices=("sb3", "fast"),
+        help="sb3 = stock SB3 DQN.learn (paper profile only); fast = the same algorithm on "
+        "observation tables (default for every profile but paper)",
+    )
+    p.add_argument(
+        "--day-ahead",
+        type=Path,
+        help="day-ahead price CSV for day-ahead profiles ('same' = a day-ahead-priced series)",
+    )
+    p.add_argument("--validate-from", help="ISO UTC start of the validation hours (fast trainer)")
+    p.add_argument("--validate-until", help="ISO UTC end of the validation hours (default: end)")
+    p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from simulator.training.train import TrainConfig, train
+
+    trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
+    if trainer == "fast":
+        return _train_fast(args)
+    if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
+        raise ValueError(
+            "--trainer sb3 runs the paper protocol on one whole series; use --trainer fast "
+            "for other profiles, --day-ahead and --validate-from"
+        )
+    manifest = train(
+        TrainConfig(
+            prices=args.prices,
+            out=args.out,
+            steps=args.steps,
+            seed=args.seed,
+            eval_every=args.eval_every,
+            learning_rate=args.learning_rate,
+            profile=args.profile,
+            name=args.name,
+            progress=not args.no_progress,
+        )
+    )
+    ev = manifest.evaluation
+    print(
+        f"wrote {args.out}: best greedy evaluation ${ev['best_profit_usd']:.2f} at step "
+        f"{ev['best_step']} = {ev['best_pct_of_optimum']:.1f} % of the perfect-foresight "
+        f"optimum (${ev['optimum_usd']:.2f})"
+    )
+    return 0
+
+
+def _train_fast(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from controller.core.market import Market
+    from controller.core.profiles import get_profile
+    from controller.price_files import load_price_file, price_file_sha256
+    from simulator.evaluation.markets import day_ahead_for, period
+    from simulator.training.agents import AgentRun, settings_for, train_agent
+
+    series = load_price_file(args.prices)
+    day_ahead = None
+    if args.day_ahead is not None:
+        day_ahead = day_ahead_for(series, args.day_ahead)
+    market = Market(series, day_ahead, series.name)
+    if args.validate_from:
+        train_period = period(market, None, args.validate_from)
+        validation = period(market, args.validate_from, args.validate_until)
+    else:
+        train_period = validation = period(market, None, None)
+    run = AgentRun(
+        args.profile,
+        train_period,
+        validation,
+        args.seed,
+        args.steps,
+        args.eval_every,
+        price_file_sha256(args.prices),
+        dataclasses.replace(
+            settings_for(get_profile(args.profile)), learning_rate=args.learning_rate
+        ),
+    )
+    manifest = train_agent(run, args.out, progress=not args.no_progress, name=args.name)
+    ev = manifest.evaluation
+    print(
+        f"wrote {args.out}: profile {args.profile}, best validation "
+        f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
+        f"(trained in {ev['train_wall_s']:.0f} s)"
+    )
+    return 0
