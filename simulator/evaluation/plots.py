@@ -7,6 +7,7 @@ import csv
 from collections.abc import Sequence
 from datetime import date, datetime, timedelta
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
@@ -22,7 +23,6 @@ from controller.core.accounting import RolloutResult
 from controller.core.actions import Action
 from controller.core.prices import HourlyPriceSeries
 from simulator.evaluation.evaluate import Evaluation
-from simulator.world.replay import HourRecord
 
 ACTION_COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}
 
@@ -227,8 +227,50 @@ def _optimum_as_rollout(
     )
 
 
+class ReplayedHour(Protocol):
+    """What the replay plot reads of one replayed hour (the replay's ledger rows have it).
+
+    A structural type, so evaluation does not import the world (docs/ARCHITECTURE.md).
+    """
+
+    @property
+    def hour_start_utc(self) -> str:
+        """ISO 8601 UTC start of the hour."""
+        ...
+
+    @property
+    def price_cents_per_kwh(self) -> float:
+        """The hour's price."""
+        ...
+
+    @property
+    def action(self) -> str:
+        """Wire name of the applied action."""
+        ...
+
+    @property
+    def reward_cents(self) -> float:
+        """The hour's mark-to-market reward."""
+        ...
+
+    @property
+    def missed(self) -> bool:
+        """No command was applied."""
+        ...
+
+    @property
+    def charge_before_kwh(self) -> float:
+        """Charge at the start of the hour."""
+        ...
+
+    @property
+    def charge_after_kwh(self) -> float:
+        """Charge at its end."""
+        ...
+
+
 def replay_plot(
-    series: HourlyPriceSeries, records: Sequence[HourRecord], path: Path, title: str
+    series: HourlyPriceSeries, records: Sequence[ReplayedHour], path: Path, title: str
 ) -> Path:
     """Prices, the controller's actions and the battery's charge over a whole replay."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -76,6 +76,21 @@ class FaultSchedule:
         kinds = DAY_AHEAD_FAULTS if day_ahead else API_FAULTS
         return next((f for f in self.faults if f.kind in kinds and f.covers(offset)), None)
 
+    def fault_for(
+        self,
+        offset: int,
+        params: dict[str, str],
+        answer: Answer,
+        now_utc: float,
+        first_attempt_utc: Callable[[int], float],
+    ) -> Fault | None:
+        """The replay's `FeedFaults` injection point: the fault covering this request."""
+        day_ahead = params.get("type", "").startswith("daynext")
+        spec = self.api_fault_at(offset, day_ahead)
+        if spec is None:
+            return None
+        return api_fault(spec, params, answer, now_utc, first_attempt_utc(spec.hour))
+
     def process_faults_at(self, offset: int) -> list[FaultSpec]:
         """Process faults to perform when hour `offset` begins."""
         return [f for f in self.faults if f.kind in PROCESS_FAULTS and f.hour == offset]

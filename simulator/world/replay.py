@@ -28,10 +28,11 @@ import os
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import paho.mqtt.client as mqtt
 from tqdm import tqdm
@@ -48,7 +49,6 @@ from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, p
 from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
-from simulator.faults.schedule import FaultSchedule, api_fault
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.comed_api import ComedApiServer, Fault, FaultHook
 
@@ -79,6 +79,26 @@ def clock_payload(now_utc: float, day_ahead_until_utc: int | None = None) -> byt
     return json.dumps(data).encode()
 
 
+class FeedFaults(Protocol):
+    """The injection point for price-feed faults: the world never imports the fault schedule.
+
+    `fault_for` answers, for a request during decided hour `offset`, the misbehaving answer to
+    serve instead (None: answer normally). `answer` is the honest answer, `first_attempt_utc`
+    maps a decided-hour offset to the simulated time of its first attempt.
+    """
+
+    def fault_for(
+        self,
+        offset: int,
+        params: dict[str, str],
+        answer: Callable[[dict[str, str], float | None], tuple[int, str]],
+        now_utc: float,
+        first_attempt_utc: Callable[[int], float],
+    ) -> Fault | None:
+        """The fault to serve, if any."""
+        ...
+
+
 @dataclass
 class ReplayConfig:
     """What to replay and where the controller finds it."""
@@ -102,8 +122,9 @@ class ReplayConfig:
     interval_stamp: IntervalStamp = "end"
     progress: bool = True
     client_id: str = "rtp-battery-replay"
-    faults: FaultSchedule | None = None
-    """Price-feed faults to serve (process faults are the fault harness's job)."""
+    faults: FeedFaults | None = None
+    """Price-feed faults to serve (simulator/faults plugs in here; process faults are the fault
+    harness's job)."""
     day_ahead: HourlyPriceSeries | None = None
     """Day-ahead prices to serve on `rrtp/ServletFeed` (needed by day-ahead profiles)."""
 
@@ -208,15 +229,16 @@ class Replay:
         self.controller_online = threading.Event()
         self.rejected: dict[str, int] = {}
 
-    def _fault_hook(self, schedule: FaultSchedule) -> FaultHook:
-        def hook(params: dict[str, str]) -> Fault | None:
+    def _fault_hook(self, faults: FeedFaults) -> FaultHook:
+        def first_attempt_utc(offset: int) -> float:
             c = self.config
-            day_ahead = params.get("type", "").startswith("daynext")
-            spec = schedule.api_fault_at(self.current_index - c.first_index, day_ahead)
-            if spec is None:
-                return None
-            start = c.series.hour_start_utc(c.first_index + spec.hour) + c.attempt_offsets_s[0]
-            return api_fault(spec, params, self.api.answer, self.sim_now_utc, float(start))
+            return float(c.series.hour_start_utc(c.first_index + offset) + c.attempt_offsets_s[0])
+
+        def hook(params: dict[str, str]) -> Fault | None:
+            offset = self.current_index - self.config.first_index
+            return faults.fault_for(
+                offset, params, self.api.answer, self.sim_now_utc, first_attempt_utc
+            )
 
         return hook
 
