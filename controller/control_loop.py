@@ -44,7 +44,7 @@ from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
-from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.messages import BatteryCommand
 from controller.ports import (
@@ -73,7 +73,7 @@ class DayAheadFeed:
 
 
 def _published(source: DayAheadSource, today: date, tomorrow: bool) -> list[HourlyPrice]:
-    prices = source.day_ahead(today, tomorrow)
+    prices = source.day_ahead_prices(today, tomorrow)
     if not prices:
         day = "tomorrow" if tomorrow else "today"
         raise PriceFeedEmpty(f"no day-ahead prices for {day} yet", today.isoformat())
@@ -234,14 +234,13 @@ class ControlLoop:
     def refresh_prices(self, hour_start: int, now_utc: float) -> list[float | None]:
         """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""
         n = self.profile.observation.n_prices
-        self._fetch(hour_start, now_utc, "latest", self.prices.five_minute_latest)
+        self._fetch(hour_start, now_utc, "latest", self.prices.latest_prints)
         window = self.store.hourly_window(hour_start, n)
         missing = [hour_start - (n - i) * HOUR_S for i, h in enumerate(window) if h is None]
         if missing and missing[0] < now_utc - LIVE_FEED_COVERS_S:
-            start = datetime.fromtimestamp(missing[0] - HOUR_S, tz=CHICAGO)
-            end = datetime.fromtimestamp(min(now_utc, hour_start + HOUR_S), tz=CHICAGO)
+            start, end = missing[0] - HOUR_S, int(min(now_utc, hour_start + HOUR_S))
             self._fetch(
-                hour_start, now_utc, "backfill", lambda: self.prices.five_minute_range(start, end)
+                hour_start, now_utc, "backfill", lambda: self.prices.prints_between(start, end)
             )
             window = self.store.hourly_window(hour_start, n)
         latest = next((h for h in reversed(window) if h is not None), None)

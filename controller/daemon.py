@@ -17,18 +17,17 @@ The only place that knows about every adapter. `run`:
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 
-from controller.adapters.comed.client import ComedClient
-from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.adapters.mqtt.bus import ControllerBus
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.prometheus.metrics import ControllerMetrics
+from controller.adapters.registry import BATTERY_LINKS, PRICE_SOURCES, LinkHooks
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.control_loop import ControlLoop, DayAheadFeed
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
@@ -37,7 +36,8 @@ from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import HOUR_S
 from controller.errors import RtpBatteryError
 from controller.messages import BatteryState, SimClock
-from controller.scheduler import build_scheduler
+from controller.ports import MarketPrices
+from controller.scheduler import SimClockTicker, SystemTicker
 from controller.settings import ControllerSettings
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.instance_lock import acquire_instance_lock
@@ -113,7 +113,7 @@ class Parts:
     bus: ControllerBus | None
     store: PriceStore
     ledger: Ledger
-    comed: ComedClient
+    comed: MarketPrices
     day_ahead_store: DayAheadStore | None = None
 
     def tick(self, now: datetime, budget_s: float | None) -> None:
@@ -127,23 +127,6 @@ class Parts:
         self.ledger.close()
         if self.day_ahead_store is not None:
             self.day_ahead_store.close()
-
-
-def comed_client(
-    settings: ControllerSettings,
-    on_implausible: Callable[[list[PricePoint]], None] = lambda points: None,
-) -> ComedClient:
-    """The ComEd client from settings."""
-    c = settings.comed
-    return ComedClient(
-        on_implausible=on_implausible,
-        base_url=c.base_url,
-        day_ahead_url=c.resolved_day_ahead_url(),
-        connect_timeout_s=c.connect_timeout_s,
-        read_timeout_s=c.read_timeout_s,
-        max_attempts=c.max_attempts,
-        backoff_s=c.backoff_s,
-    )
 
 
 def build(
@@ -169,26 +152,21 @@ def build(
         settings.comed.interval_stamp,
         settings.comed.min_prints_per_hour,
     )
-    bus = None
-    if with_bus:
-        client_id = settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}"
-        bus = ControllerBus(
-            settings.mqtt,
-            Topics(settings.topic_prefix),
-            f"{client_id}-once" if one_off else client_id,
-            on_state_rejected=metrics.battery_state_rejected,
-            on_connection=metrics.mqtt_state,
-            announce=not one_off,
-            on_sim_clock=on_sim_clock,
-            state_check=state_check(profile, settings, None if on_sim_clock is not None else clock),
-            on_state=lambda state: metrics.battery_charge(
-                state.charge_kwh, state.as_of_utc.timestamp()
-            ),
-        )
+    hooks = LinkHooks(
+        on_state_rejected=metrics.battery_state_rejected,
+        on_connection=metrics.mqtt_state,
+        on_state=lambda state: metrics.battery_charge(
+            state.charge_kwh, state.as_of_utc.timestamp()
+        ),
+        state_check=state_check(profile, settings, None if on_sim_clock is not None else clock),
+        on_sim_clock=on_sim_clock,
+        announce=not one_off,
+        client_suffix="-once" if one_off else "",
+    )
+    bus = BATTERY_LINKS[settings.battery_link](settings, hooks) if with_bus else None
     metrics.mqtt_state(False)
     g = settings.guardrails
-    # one client (one keep-alive session) for both feeds
-    comed = comed_client(settings, DroppedPrints(metrics).report)
+    comed = PRICE_SOURCES[settings.price_source](settings, DroppedPrints(metrics).report)
     day_ahead = None
     if profile.observation.needs_day_ahead:
         day_ahead_store = DayAheadStore(settings.state_dir / "day_ahead.sqlite3")
@@ -210,83 +188,6 @@ def build(
         day_ahead=day_ahead,
     )
     return Parts(loop, metrics, bus, store, ledger, comed, day_ahead.store if day_ahead else None)
-
-
-class SimClockTicker:
-    """Ticks on `…/sim/clock` messages (lockstep replay) instead of the wall-clock cron.
-
-    paho's thread only enqueues; a worker thread runs the tick, so the MQTT loop never blocks.
-    """
-
-    def __init__(self) -> None:
-        self._job: Callable[[datetime], None] = lambda now: None
-        self._on_error: Callable[[], None] = lambda: None
-        self._queue: queue.Queue[datetime | None] = queue.Queue()
-        self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
-        self.latest_utc = 0.0
-        self.day_ahead_until_utc: float | None = None
-
-    def offer(self, clock: SimClock) -> None:
-        """Called from paho's thread for each clock message."""
-        now = clock.now_utc
-        if clock.day_ahead_until_utc is not None:
-            self.day_ahead_until_utc = clock.day_ahead_until_utc.timestamp()
-        self.latest_utc = max(self.latest_utc, now.timestamp())
-        self._queue.put(now)
-
-    def _work(self) -> None:
-        while (now := self._queue.get()) is not None:
-            try:
-                self._job(now)
-            except Exception:  # a failed tick is counted and logged, the loop goes on
-                self._on_error()
-                log.exception("tick for simulated time %s failed", now)
-
-    def bind(self, job: Callable[[datetime], None], on_error: Callable[[], None]) -> None:
-        """Set the tick and the error counter (the loop is built after the clock exists)."""
-        self._job, self._on_error = job, on_error
-
-    def start(self) -> None:
-        """Start the worker."""
-        self._thread.start()
-
-    def alive(self) -> bool:
-        """Whether the worker runs."""
-        return self._thread.is_alive()
-
-    def shutdown(self) -> None:
-        """Finish the tick in progress, then stop."""
-        self._queue.put(None)
-        self._thread.join()
-
-
-class SystemTicker:
-    """The UTC cron scheduler (see scheduler.py)."""
-
-    def __init__(
-        self,
-        job: Callable[[datetime], None],
-        settings: ControllerSettings,
-        metrics: ControllerMetrics,
-    ) -> None:
-        self.scheduler = build_scheduler(
-            lambda: job(datetime.now(UTC)),
-            settings.schedule,
-            metrics.scheduler_errors.inc,
-            metrics.scheduler_misfires.inc,
-        )
-
-    def start(self) -> None:
-        """Start the scheduler (one run immediately: start-up catch-up)."""
-        self.scheduler.start()
-
-    def alive(self) -> bool:
-        """Whether the scheduler runs."""
-        return bool(self.scheduler.running)
-
-    def shutdown(self) -> None:
-        """Wait for the running tick, then stop."""
-        self.scheduler.shutdown(wait=True)
 
 
 def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:

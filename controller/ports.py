@@ -6,7 +6,7 @@ or, for faults a real part cannot produce on demand, small fakes.
 
 from __future__ import annotations
 
-from datetime import date, datetime
+from datetime import date
 from typing import Protocol
 
 import numpy as np
@@ -19,23 +19,40 @@ from controller.messages import BatteryCommand, BatteryState
 
 
 class PriceSource(Protocol):
-    """ComEd 5-minute prints (¢/kWh), oldest first."""
+    """The utility's 5-minute prints (¢/kWh, oldest first): what is published by now.
 
-    def five_minute_latest(self) -> list[PricePoint]:
-        """About the last 24 h."""
+    One tick's requests share a budget (`begin_tick`), and `abort` ends any wait at once
+    (shutdown). ComEd is one implementation (adapters/comed/client.py); a second source is one
+    more module and one entry in adapters/registry.py.
+    """
+
+    def latest_prints(self) -> list[PricePoint]:
+        """The prints of about the last 24 h."""
         ...
 
-    def five_minute_range(self, start_local: datetime, end_local: datetime) -> list[PricePoint]:
-        """America/Chicago wall-clock range, both ends inclusive."""
+    def prints_between(self, start_utc: int, end_utc: int) -> list[PricePoint]:
+        """The prints stamped from `start_utc` to `end_utc`, both inclusive (a backfill)."""
+        ...
+
+    def begin_tick(self, budget_s: float | None) -> None:
+        """Start a tick's shared request budget (None: no deadline)."""
+        ...
+
+    def abort(self) -> None:
+        """Stop: end the request in flight and start no other."""
         ...
 
 
 class DayAheadSource(Protocol):
-    """ComEd day-ahead hourly prices of a Chicago calendar day."""
+    """Published day-ahead hourly prices of a local (America/Chicago) calendar day."""
 
-    def day_ahead(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
+    def day_ahead_prices(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
         """Today's (or tomorrow's) prices; empty when not published yet."""
         ...
+
+
+class MarketPrices(PriceSource, DayAheadSource, Protocol):
+    """A price source that also publishes day-ahead prices (ComEd does both)."""
 
 
 class CommandSink(Protocol):

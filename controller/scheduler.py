@@ -1,23 +1,34 @@
-"""Hourly scheduling with APScheduler 3.11, in UTC (immune to DST by construction).
+"""When ticks happen: the UTC cron (APScheduler 3.11), or the replay's simulated clock.
+
+`SystemTicker`: hourly scheduling in UTC (immune to DST by construction).
 
 A cron job fires at minutes `first_attempt, first_attempt + retry, …, decide_by` past every UTC
 hour. Each firing calls `tick` unless the hour is already decided and published; the tick
 itself decides with the guardrail once `decide_by` has passed. `misfire_grace_time` lets a late
 firing (suspend, pause) still run; `coalesce` turns a backlog into one run; `max_instances=1`
 prevents overlapping ticks. Errors and misfires are logged and counted.
+
+`SimClockTicker`: one tick per `…/sim/clock` message (lockstep replay; see docs/ARCHITECTURE.md).
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 from collections.abc import Callable
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING
 
 from apscheduler.events import EVENT_JOB_ERROR, EVENT_JOB_MISSED, JobExecutionEvent
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 
-from controller.settings import ScheduleSettings
+from controller.messages import SimClock
+from controller.settings import ControllerSettings, ScheduleSettings
+
+if TYPE_CHECKING:
+    from controller.adapters.prometheus.metrics import ControllerMetrics
 
 log = logging.getLogger(__name__)
 JOB_ID = "hourly-decision"
@@ -78,3 +89,80 @@ def build_scheduler(
         next_run_time=datetime.now(UTC) if run_now else None,
     )
     return scheduler
+
+
+class SimClockTicker:
+    """Ticks on `…/sim/clock` messages (lockstep replay) instead of the wall-clock cron.
+
+    paho's thread only enqueues; a worker thread runs the tick, so the MQTT loop never blocks.
+    """
+
+    def __init__(self) -> None:
+        self._job: Callable[[datetime], None] = lambda now: None
+        self._on_error: Callable[[], None] = lambda: None
+        self._queue: queue.Queue[datetime | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
+        self.latest_utc = 0.0
+        self.day_ahead_until_utc: float | None = None
+
+    def offer(self, clock: SimClock) -> None:
+        """Called from paho's thread for each clock message."""
+        now = clock.now_utc
+        if clock.day_ahead_until_utc is not None:
+            self.day_ahead_until_utc = clock.day_ahead_until_utc.timestamp()
+        self.latest_utc = max(self.latest_utc, now.timestamp())
+        self._queue.put(now)
+
+    def _work(self) -> None:
+        while (now := self._queue.get()) is not None:
+            try:
+                self._job(now)
+            except Exception:  # a failed tick is counted and logged, the loop goes on
+                self._on_error()
+                log.exception("tick for simulated time %s failed", now)
+
+    def bind(self, job: Callable[[datetime], None], on_error: Callable[[], None]) -> None:
+        """Set the tick and the error counter (the loop is built after the clock exists)."""
+        self._job, self._on_error = job, on_error
+
+    def start(self) -> None:
+        """Start the worker."""
+        self._thread.start()
+
+    def alive(self) -> bool:
+        """Whether the worker runs."""
+        return self._thread.is_alive()
+
+    def shutdown(self) -> None:
+        """Finish the tick in progress, then stop."""
+        self._queue.put(None)
+        self._thread.join()
+
+
+class SystemTicker:
+    """The UTC cron scheduler (see scheduler.py)."""
+
+    def __init__(
+        self,
+        job: Callable[[datetime], None],
+        settings: ControllerSettings,
+        metrics: ControllerMetrics,
+    ) -> None:
+        self.scheduler = build_scheduler(
+            lambda: job(datetime.now(UTC)),
+            settings.schedule,
+            metrics.scheduler_errors.inc,
+            metrics.scheduler_misfires.inc,
+        )
+
+    def start(self) -> None:
+        """Start the scheduler (one run immediately: start-up catch-up)."""
+        self.scheduler.start()
+
+    def alive(self) -> bool:
+        """Whether the scheduler runs."""
+        return bool(self.scheduler.running)
+
+    def shutdown(self) -> None:
+        """Wait for the running tick, then stop."""
+        self.scheduler.shutdown(wait=True)

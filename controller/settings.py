@@ -265,6 +265,12 @@ class ControllerSettings(BaseSettings):
         description="SQLite price store and decision ledger live here",
     )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="log level")
+    price_source: Literal["comed"] = Field(
+        "comed", description="where prices come from (controller/adapters/registry.py)"
+    )
+    battery_link: Literal["mqtt"] = Field(
+        "mqtt", description="how commands reach the battery (controller/adapters/registry.py)"
+    )
     clock: Literal["system", "mqtt"] = Field(
         "system",
         description="where `now` comes from: system = wall clock + UTC cron; mqtt = the "

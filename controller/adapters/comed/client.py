@@ -33,6 +33,7 @@ from controller.adapters.comed.feed import (
 )
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
+from controller.core.timestamps import CHICAGO
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
 
 DEFAULT_BASE_URL = COMED_API_URL
@@ -175,6 +176,20 @@ class ComedClient:
         if not points:
             raise PriceFeedEmpty("ComEd API returned no prices for the last 24 h", "latest 24 h")
         return points
+
+    # -- the ports (controller/ports.py): the domain's names for ComEd's requests ---------------
+    def latest_prints(self) -> list[PricePoint]:
+        """`PriceSource`: the live feed."""
+        return self.five_minute_latest()
+
+    def prints_between(self, start_utc: int, end_utc: int) -> list[PricePoint]:
+        """`PriceSource`: a backfill; ComEd wants America/Chicago wall-clock bounds."""
+        start = datetime.fromtimestamp(start_utc, tz=CHICAGO)
+        return self.five_minute_range(start, datetime.fromtimestamp(end_utc, tz=CHICAGO))
+
+    def day_ahead_prices(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
+        """`DayAheadSource`: today's or tomorrow's published day-ahead prices."""
+        return self.day_ahead(today_local, tomorrow)
 
     def day_ahead(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
         """Day-ahead hourly prices of today (or tomorrow), Chicago calendar days.

@@ -1,0 +1,74 @@
+"""Which adapter serves which port, chosen by a setting (`price_source`, `battery_link`).
+
+A new price source or battery link is one new module under `controller/adapters/` and one
+entry here (plus its `Literal` value in settings.py); the daemon asks this registry, never a
+concrete class. Today: ComEd for prices, MQTT for the battery (docs/ARCHITECTURE.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from controller.adapters.comed.client import ComedClient
+from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.core.prints import PricePoint
+from controller.messages import BatteryState, SimClock
+from controller.ports import MarketPrices
+from controller.settings import ControllerSettings
+
+
+def comed(
+    settings: ControllerSettings,
+    on_implausible: Callable[[list[PricePoint]], None],
+) -> MarketPrices:
+    """ComEd Hourly Pricing: one client (one keep-alive session) for both feeds."""
+    c = settings.comed
+    return ComedClient(
+        on_implausible=on_implausible,
+        base_url=c.base_url,
+        day_ahead_url=c.resolved_day_ahead_url(),
+        connect_timeout_s=c.connect_timeout_s,
+        read_timeout_s=c.read_timeout_s,
+        max_attempts=c.max_attempts,
+        backoff_s=c.backoff_s,
+    )
+
+
+@dataclass
+class LinkHooks:
+    """What the daemon wants told about the battery link (metrics, the state check)."""
+
+    on_state_rejected: Callable[[], None] = lambda: None
+    on_connection: Callable[[bool], None] = lambda connected: None
+    on_state: Callable[[BatteryState], None] = lambda state: None
+    state_check: Callable[[BatteryState], str | None] = lambda state: None
+    on_sim_clock: Callable[[SimClock], None] | None = None
+    announce: bool = True
+    client_suffix: str = field(default="")
+
+
+def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:
+    """The MQTT battery link (commands out, battery state in)."""
+    client_id = settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}"
+    return ControllerBus(
+        settings.mqtt,
+        Topics(settings.topic_prefix),
+        client_id + hooks.client_suffix,
+        on_state_rejected=hooks.on_state_rejected,
+        on_connection=hooks.on_connection,
+        announce=hooks.announce,
+        on_sim_clock=hooks.on_sim_clock,
+        state_check=hooks.state_check,
+        on_state=hooks.on_state,
+    )
+
+
+PRICE_SOURCES: dict[
+    str, Callable[[ControllerSettings, Callable[[list[PricePoint]], None]], MarketPrices]
+] = {
+    "comed": comed,
+}
+BATTERY_LINKS: dict[str, Callable[[ControllerSettings, LinkHooks], ControllerBus]] = {
+    "mqtt": mqtt,
+}
