@@ -24,36 +24,34 @@ would already have arrived too. Every wait has a deadline.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import secrets
-import shutil
 import stat
-import subprocess
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
-import paho.mqtt.client as mqtt
-
-from controller.adapters.mqtt.bus import ControllerBus, Topics, make_client
+from controller.adapters.mqtt.bus import ControllerBus, Topics
 from controller.core.battery import BatterySpec
-from controller.core.timestamps import HOUR_S, floor_hour
-from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_state
+from controller.messages import BatteryCommand, BatteryState
 from controller.settings import MqttSettings
+from simulator.faults.acl_accounts import (
+    AccountClient,
+    RecordingBattery,
+    applied_id_of,
+    command_now,
+    decision_id_of,
+    write_password_file,
+)
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT
 from simulator.world.battery_device import BatteryDevice
-from simulator.world.realtime_battery import RealtimeBattery
 
 SHIPPED_ACL = REPO_ROOT / "deploy" / "mosquitto.acl"
 SITE_ID = "acl-check"
 # every account the shipped ACL names that a deployment creates, plus one it does not name
-ACCOUNTS = ("controller", "battery", "dashboard", "home-assistant", "other")
 # accounts that try to command the battery; "battery" publishes from a second client
 FORGERS = ("dashboard", "home-assistant", "other", "battery")
 
@@ -140,124 +138,6 @@ def _wait(predicate: Callable[[], object], timeout_s: float) -> bool:
     return True
 
 
-@dataclass
-class AccountClient:
-    """A plain client logged in as one account, recording what it receives by topic."""
-
-    client: mqtt.Client
-    connected: threading.Event = field(default_factory=threading.Event)
-    subscribed: threading.Event = field(default_factory=threading.Event)
-    messages: list[tuple[str, bytes]] = field(default_factory=list)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    @classmethod
-    def connect(
-        cls, settings: MqttSettings, client_id: str, subscribe: str | None, timeout_s: float
-    ) -> AccountClient:
-        """Log in (and subscribe), waiting at most `timeout_s` for each; a refused login
-        leaves `connected` clear rather than raising, so a probe reports it as lost traffic."""
-        rec = cls(make_client(settings, client_id, will_topic=None))
-
-        def on_connect(c: mqtt.Client, u: Any, f: Any, reason: Any, p: Any) -> None:
-            if reason.is_failure:
-                return
-            rec.connected.set()
-            if subscribe is not None:
-                c.subscribe(subscribe, qos=1)
-
-        def on_message(c: mqtt.Client, u: Any, message: mqtt.MQTTMessage) -> None:
-            with rec.lock:
-                rec.messages.append((message.topic, bytes(message.payload)))
-
-        rec.client.on_connect = on_connect
-        rec.client.on_subscribe = lambda c, u, mid, codes, p: rec.subscribed.set()
-        rec.client.on_message = on_message
-        rec.client.connect(settings.host, settings.port)
-        rec.client.loop_start()
-        rec.connected.wait(timeout_s)
-        if subscribe is not None:
-            rec.subscribed.wait(timeout_s)
-        return rec
-
-    def payloads(self, topic: str) -> list[bytes]:
-        """Everything received on `topic`, oldest first."""
-        with self.lock:
-            return [payload for t, payload in self.messages if t == topic]
-
-    def publish(self, topic: str, payload: bytes, timeout_s: float) -> None:
-        """Retained, QoS 1; returns once the broker acknowledged it (or the deadline passed)."""
-        info = self.client.publish(topic, payload, qos=1, retain=True)
-        # not connected or queue full: the probe simply did not go out
-        with contextlib.suppress(RuntimeError, ValueError):
-            info.wait_for_publish(timeout_s)
-
-    def close(self) -> None:
-        """Disconnect cleanly (no will) and stop the network thread."""
-        self.client.disconnect()
-        self.client.loop_stop()
-
-
-class _RecordingBattery(RealtimeBattery):
-    """The simulated battery, also noting every command that reaches its client."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.received: list[str] = []
-        super().__init__(*args, **kwargs)
-
-    def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
-        self.received.append(_decision_id(bytes(message.payload)) or "<unparsable>")
-        super()._on_message(client, userdata, message)
-
-
-def _decision_id(payload: bytes) -> str | None:
-    try:
-        value = json.loads(payload).get("decision_id")
-    except (ValueError, AttributeError):
-        return None
-    return value if isinstance(value, str) else None
-
-
-def _state_id(payload: bytes) -> str | None:
-    try:
-        return parse_state(payload).applied_decision_id
-    except PayloadError:
-        return None
-
-
-def _command(now_s: float, action: str, decision_id: str) -> BatteryCommand:
-    """A command the battery would apply now: this hour, valid to its end, unique id."""
-    hour = floor_hour(int(now_s))
-    return BatteryCommand.model_validate(
-        {
-            "schema": 1,
-            "hour_start_utc": datetime.fromtimestamp(hour, UTC),
-            "action": action,
-            "decision_id": decision_id,
-            "issued_at_utc": datetime.fromtimestamp(now_s, UTC),
-            "valid_until_utc": datetime.fromtimestamp(hour + HOUR_S, UTC),
-            "reason": "policy",
-            "model_id": "acl-check",
-        }
-    )
-
-
-def write_password_file(path: Path, accounts: tuple[str, ...] = ACCOUNTS) -> dict[str, str]:
-    """A mosquitto password file with a fresh random password per account (returned)."""
-    if shutil.which("mosquitto_passwd") is None:
-        raise RuntimeError("mosquitto_passwd not found: apt-get install mosquitto")
-    passwords = {account: secrets.token_urlsafe(16) for account in accounts}
-    path.unlink(missing_ok=True)
-    for index, (account, password) in enumerate(passwords.items()):
-        create = ["-c"] if index == 0 else []
-        subprocess.run(
-            ["mosquitto_passwd", *create, "-b", str(path), account, password],
-            check=True,
-            capture_output=True,
-        )
-    path.chmod(0o644)  # the broker reads it after dropping to the mosquitto user
-    return passwords
-
-
 def run_acl_check(
     work: Path, acl: Path | None = SHIPPED_ACL, timeout_s: float = 5.0
 ) -> AclCheckResult:
@@ -321,7 +201,7 @@ class _Probe:
         # seconds and must not straddle an hour end, after which every command is "other hour".
         self.wall_s = time.time()
         wall_s = self.wall_s
-        self.battery = _RecordingBattery(
+        self.battery = RecordingBattery(
             BatteryDevice(BatterySpec(), state_dir=None),
             self.settings("battery"),
             self.topics,
@@ -356,7 +236,7 @@ class _Probe:
         return decision_id in self.battery.device.state.applied_ids
 
     def command(self, action: str, decision_id: str) -> BatteryCommand:
-        return _command(self.wall_s, action, decision_id)
+        return command_now(self.wall_s, action, decision_id)
 
     def run(self, acl: str) -> AclCheckResult:
         """Legitimate traffic, then the forgeries, then barriers; collect what was seen."""
@@ -368,7 +248,7 @@ class _Probe:
         self.wait(bus.connected.is_set)
 
         def dashboard_saw_state(decision_id: str) -> bool:
-            return decision_id in [_state_id(p) for p in dashboard.payloads(topics.state)]
+            return decision_id in [applied_id_of(p) for p in dashboard.payloads(topics.state)]
 
         def controller_read(decision_id: str) -> bool:
             state = bus.latest_state()
@@ -414,9 +294,9 @@ class _Probe:
             forged_ids=forged_ids,
             received_ids=tuple(battery.received),
             applied_ids=tuple(battery.device.state.applied_ids),
-            retained_id=_decision_id(retained[-1]) if retained else None,
+            retained_id=decision_id_of(retained[-1]) if retained else None,
             dashboard_topics=dashboard_topics,
-            dashboard_states=tuple(_state_id(p) for p in dashboard.payloads(topics.state)),
+            dashboard_states=tuple(applied_id_of(p) for p in dashboard.payloads(topics.state)),
             forged_state_id=forged_state.applied_decision_id or "",
             controller_read_state=controller_read_state,
             denied_publishes=0,

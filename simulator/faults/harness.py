@@ -37,7 +37,7 @@ from controller.stores.ledger import Ledger
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.schedule import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
 from simulator.world.embedded_broker import free_port
-from simulator.world.replay import HourRecord, LedgerFile
+from simulator.world.replay_ledger import HourRecord, LedgerFile
 
 log = logging.getLogger(__name__)
 SITE = "faults"

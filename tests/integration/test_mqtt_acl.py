@@ -17,14 +17,13 @@ from pathlib import Path
 import pytest
 
 from controller.settings import MqttSettings
+from simulator.faults.acl_accounts import AccountClient, write_password_file
 from simulator.faults.acl_check import (
     FORGERS,
     SHIPPED_ACL,
-    AccountClient,
     AclCheckResult,
     check_broker,
     run_acl_check,
-    write_password_file,
 )
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT

@@ -1,0 +1,82 @@
+"""The replay's own ledger: one CSV row per replayed hour, fsynced, readable after a kill.
+
+The controller keeps its SQLite ledger; this is the world's account of what the battery
+applied, which the fault harness and the plots compare against it (docs/ARCHITECTURE.md).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from controller.core.timestamps import parse_iso_utc
+from controller.price_files import atomic_write_text
+
+
+@dataclass
+class HourRecord:
+    """One row of the replay ledger."""
+
+    hour_start_utc: str
+    price_cents_per_kwh: float
+    action: str
+    reason: str
+    decision_id: str
+    charge_before_kwh: float
+    charge_after_kwh: float
+    grid_kwh: float
+    reward_cents: float
+    missed: bool
+
+
+class LedgerFile:
+    """The replay's hour-by-hour CSV, appended and fsynced one row at a time."""
+
+    FIELDS: tuple[str, ...] = tuple(HourRecord.__dataclass_fields__)
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+
+    def rows(self) -> list[HourRecord]:
+        """Every row so far."""
+        if not self.path.is_file():
+            return []
+        with self.path.open(newline="", encoding="utf-8") as handle:
+            return [_record(row) for row in csv.DictReader(handle)]
+
+    def keep_before(self, hour_start_utc: int) -> None:
+        """Drop rows for hours at or after `hour_start_utc` (a resumed hour is redone)."""
+        kept = [r for r in self.rows() if parse_iso_utc(r.hour_start_utc) < hour_start_utc]
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(self.FIELDS)
+        writer.writerows([getattr(r, f) for f in self.FIELDS] for r in kept)
+        atomic_write_text(self.path, out.getvalue())
+
+    def append(self, record: HourRecord) -> None:
+        """Append one row durably."""
+        with self.path.open("a", newline="", encoding="utf-8") as handle:
+            csv.writer(handle, lineterminator="\n").writerow(
+                [getattr(record, f) for f in self.FIELDS]
+            )
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+def _record(row: dict[str, str]) -> HourRecord:
+    return HourRecord(
+        row["hour_start_utc"],
+        float(row["price_cents_per_kwh"]),
+        row["action"],
+        row["reason"],
+        row["decision_id"],
+        float(row["charge_before_kwh"]),
+        float(row["charge_after_kwh"]),
+        float(row["grid_kwh"]),
+        float(row["reward_cents"]),
+        row["missed"] == "True",
+    )
