@@ -179,3 +179,66 @@ def verify_policy_file(bundle_dir: Path, manifest: Manifest) -> Path:
             "corrupted — restore it or retrain"
         )
     return path
+
+
+def library_versions() -> dict[str, str]:
+    """Versions recorded in manifests (a bundle is only trusted with the libraries it met)."""
+    import gymnasium
+    import numpy
+    import stable_baselines3
+    import torch
+
+    import controller
+
+    return {
+        "rtp_battery": controller.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": numpy.__version__,
+    }
+
+
+def write_manifest(
+    out: Path,
+    *,
+    name: str,
+    profile: Profile,
+    training_series: dict[str, Any],
+    hyperparameters: dict[str, Any],
+    seed: int,
+    steps: int,
+    evaluation: dict[str, Any],
+    net_arch: Sequence[int],
+) -> Manifest:
+    """The one writer of `manifest.json`, beside an already written `policy.zip`.
+
+    Everything the loader checks comes from the profile and the file itself (observation spec,
+    action table, battery, network, sha256); the trainer supplies what it alone knows.
+    """
+    from datetime import UTC, datetime
+
+    from controller.price_files import atomic_write_text
+
+    manifest = Manifest.model_validate(
+        {
+            "schema": MANIFEST_SCHEMA,
+            "name": name,
+            "profile": profile.name,
+            "algorithm": "DQN",
+            "observation": profile.observation.as_dict(),
+            "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
+            "battery": profile.battery.as_dict(),
+            "training_series": training_series,
+            "hyperparameters": hyperparameters,
+            "seed": seed,
+            "steps": steps,
+            "evaluation": evaluation,
+            "library_versions": library_versions(),
+            "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "policy_sha256": sha256_file(out / POLICY_FILE),
+            "network": network_for(profile, net_arch).model_dump(),
+        }
+    )
+    atomic_write_text(out / MANIFEST_FILE, manifest.dump())
+    return manifest

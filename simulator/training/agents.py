@@ -10,21 +10,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.bundle import (
     CURVE_FILE,
-    MANIFEST_FILE,
-    MANIFEST_SCHEMA,
     POLICY_FILE,
     Manifest,
-    network_for,
-    sha256_file,
+    write_manifest,
 )
-from controller.core.actions import ACTION_TABLE
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import ObservationTable, build_table
@@ -36,7 +31,7 @@ from controller.price_files import atomic_write_text
 from simulator.training.battery_env import BatteryEnv
 from simulator.training.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
 from simulator.training.numpy_mlp import NumpyMlp
-from simulator.training.train import MIN_TRAINING_HOURS, library_versions, warn_if_under_a_week
+from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
 PAPER_STEPS = 200_000
 PAPER_EVAL_EVERY = 10_000
@@ -147,43 +142,33 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     model.save(out / POLICY_FILE)
     best = max(curve, key=lambda p: p.reward_cents)
     prices = run.train.market.prices
-    manifest = Manifest.model_validate(
-        {
-            "schema": MANIFEST_SCHEMA,
-            "name": name or out.name,
-            "profile": profile.name,
-            "algorithm": "DQN",
-            "observation": profile.observation.as_dict(),
-            "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
-            "battery": profile.battery.as_dict(),
-            "training_series": {
-                "name": run.train.label,
-                "sha256": run.training_sha256,
-                "start_utc": format_iso_utc(prices.hour_start_utc(run.train.first_index)),
-                "end_utc": format_iso_utc(prices.hour_start_utc(run.train.last_index)),
-                "hours": run.train.hours,
-            },
-            "hyperparameters": settings.as_dict() | {"trainer": "simulator.training.fast_dqn"},
-            "seed": run.seed,
-            "steps": run.steps,
-            "evaluation": {
-                "every_steps": run.eval_every,
-                "validation_period": run.validation.label,
-                "best_step": best.step,
-                "best_validation_usd": best.reward_cents / 100,
-                "train_wall_s": time.monotonic() - started,
-            },
-            "library_versions": library_versions(),
-            "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "policy_sha256": sha256_file(out / POLICY_FILE),
-            "network": network_for(profile, settings.net_arch).model_dump(),
-        }
+    manifest = write_manifest(
+        out,
+        name=name or out.name,
+        profile=profile,
+        training_series={
+            "name": run.train.label,
+            "sha256": run.training_sha256,
+            "start_utc": format_iso_utc(prices.hour_start_utc(run.train.first_index)),
+            "end_utc": format_iso_utc(prices.hour_start_utc(run.train.last_index)),
+            "hours": run.train.hours,
+        },
+        hyperparameters=settings.as_dict() | {"trainer": "simulator.training.fast_dqn"},
+        seed=run.seed,
+        steps=run.steps,
+        evaluation={
+            "every_steps": run.eval_every,
+            "validation_period": run.validation.label,
+            "best_step": best.step,
+            "best_validation_usd": best.reward_cents / 100,
+            "train_wall_s": time.monotonic() - started,
+        },
+        net_arch=settings.net_arch,
     )
     curve_rows = ["step,validation_usd,elapsed_s"] + [
         f"{p.step},{p.reward_cents / 100:.6f},{p.elapsed_s:.2f}" for p in curve
     ]
     atomic_write_text(out / CURVE_FILE, "\n".join(curve_rows) + "\n")
-    atomic_write_text(out / MANIFEST_FILE, manifest.dump())
     return manifest
 
 

@@ -15,21 +15,16 @@ import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.bundle import (
     CURVE_FILE,
-    MANIFEST_FILE,
-    MANIFEST_SCHEMA,
     POLICY_FILE,
     Manifest,
-    network_for,
-    sha256_file,
+    write_manifest,
 )
-from controller.core.actions import ACTION_TABLE
 from controller.core.market import Period
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
@@ -121,24 +116,6 @@ def _hyperparameters(model: Any) -> dict[str, Any]:
     values["policy"] = "MlpPolicy"
     values["net_arch"] = list(model.policy.net_arch)
     return values
-
-
-def library_versions() -> dict[str, str]:
-    """Versions recorded in manifests (a bundle is only trusted with the libraries it met)."""
-    import gymnasium
-    import numpy
-    import stable_baselines3
-    import torch
-
-    import controller
-
-    return {
-        "rtp_battery": controller.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "numpy": numpy.__version__,
-    }
 
 
 def _curve_csv(points: list[CurvePoint]) -> str:
@@ -254,39 +231,29 @@ def train(config: TrainConfig) -> Manifest:
         model.learn(total_timesteps=config.steps, callback=callback)
         shutil.move(str(best_path), config.out / POLICY_FILE)
     best = max(curve, key=lambda p: p.profit_usd)
-    manifest = Manifest.model_validate(
-        {
-            "schema": MANIFEST_SCHEMA,
-            "name": config.name or config.out.name,
-            "profile": profile.name,
-            "algorithm": "DQN",
-            "observation": profile.observation.as_dict(),
-            "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
-            "battery": profile.battery.as_dict(),
-            "training_series": {
-                "name": series.name,
-                "sha256": price_file_sha256(config.prices),
-                "start_utc": format_iso_utc(series.start_utc),
-                "end_utc": format_iso_utc(series.end_utc),
-                "hours": len(series),
-            },
-            "hyperparameters": _hyperparameters(model) | {"extra": config.dqn_kwargs},
-            "seed": config.seed,
-            "steps": config.steps,
-            "evaluation": {
-                "every_steps": config.eval_every,
-                "best_step": best.step,
-                "best_profit_usd": best.profit_usd,
-                "optimum_usd": optimum.value_usd,
-                "best_pct_of_optimum": best.pct_of_optimum,
-                "train_wall_s": time.monotonic() - started,
-            },
-            "library_versions": library_versions(),
-            "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "policy_sha256": sha256_file(config.out / POLICY_FILE),
-            "network": network_for(profile, list(model.policy.net_arch)).model_dump(),
-        }
+    manifest = write_manifest(
+        config.out,
+        name=config.name or config.out.name,
+        profile=profile,
+        training_series={
+            "name": series.name,
+            "sha256": price_file_sha256(config.prices),
+            "start_utc": format_iso_utc(series.start_utc),
+            "end_utc": format_iso_utc(series.end_utc),
+            "hours": len(series),
+        },
+        hyperparameters=_hyperparameters(model) | {"extra": config.dqn_kwargs},
+        seed=config.seed,
+        steps=config.steps,
+        evaluation={
+            "every_steps": config.eval_every,
+            "best_step": best.step,
+            "best_profit_usd": best.profit_usd,
+            "optimum_usd": optimum.value_usd,
+            "best_pct_of_optimum": best.pct_of_optimum,
+            "train_wall_s": time.monotonic() - started,
+        },
+        net_arch=list(model.policy.net_arch),
     )
     atomic_write_text(config.out / CURVE_FILE, _curve_csv(curve))
-    atomic_write_text(config.out / MANIFEST_FILE, manifest.dump())
     return manifest
