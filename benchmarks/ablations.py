@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from controller.core.profiles import get_profile
+from controller.core.profiles import DqnSettings, get_profile
 from simulator.evaluation import markets
 from simulator.evaluation.splits import GROUPS, Group, group_periods
 from simulator.shared_data import REPO_ROOT
@@ -32,7 +32,6 @@ from simulator.training.agents import (
     optimum_cents,
     train_agent,
 )
-from simulator.training.fast_dqn import DqnSettings
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 PROFILE = "da-nohint"

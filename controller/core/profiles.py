@@ -12,7 +12,7 @@ the same observation spec and battery.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
@@ -31,14 +31,44 @@ LOSSY_BATTERY = BatterySpec(
 
 
 @dataclass(frozen=True)
+class DqnSettings:
+    """DQN hyperparameters; defaults are SB3 2.x's with the paper's learning rate.
+
+    Typed and pure, so a profile carries its trainer's settings without importing the trainer.
+    """
+
+    learning_rate: float = 1e-4
+    buffer_size: int = 1_000_000
+    learning_starts: int = 100
+    batch_size: int = 32
+    gamma: float = 0.99
+    train_freq: int = 4
+    gradient_steps: int = 1
+    target_update_interval: int = 10_000
+    exploration_fraction: float = 0.1
+    exploration_initial_eps: float = 1.0
+    exploration_final_eps: float = 0.05
+    max_grad_norm: float = 10.0
+    net_arch: tuple[int, ...] = (64, 64)
+    double_dqn: bool = False
+    n_step: int = 1
+
+    def as_dict(self) -> dict[str, Any]:
+        """Manifest form."""
+        values = asdict(self)
+        values["net_arch"] = list(self.net_arch)
+        return values
+
+
+@dataclass(frozen=True)
 class Profile:
     """Everything that defines an MDP variant."""
 
     name: str
     battery: BatterySpec
     observation: ObservationSpec
-    training: dict[str, Any] = field(default_factory=dict)
-    """Trainer settings that differ from the paper's protocol (the fast trainer's DqnSettings)."""
+    training: DqnSettings = field(default_factory=DqnSettings)
+    """The trainer's settings for this agent (the paper protocol's unless a profile says else)."""
 
 
 PROFILES: dict[str, Profile] = {

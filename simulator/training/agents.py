@@ -24,12 +24,12 @@ from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import ObservationTable, build_table
 from controller.core.optimum import Planner
-from controller.core.profiles import Profile, get_profile
+from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import atomic_write_text
 from simulator.training.battery_env import BatteryEnv
-from simulator.training.fast_dqn import BatchedQ, DqnSettings, greedy_actions, train_dqn
+from simulator.training.fast_dqn import BatchedQ, greedy_actions, train_dqn
 from simulator.training.numpy_mlp import NumpyMlp
 from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
@@ -73,11 +73,8 @@ class AgentRun:
 
 
 def settings_for(profile: Profile) -> DqnSettings:
-    """The profile's trainer settings (paper defaults plus its overrides)."""
-    overrides = dict(profile.training)
-    if "net_arch" in overrides:
-        overrides["net_arch"] = tuple(overrides["net_arch"])
-    return DqnSettings(**overrides)
+    """The profile's trainer settings (typed: `Profile.training`)."""
+    return profile.training
 
 
 def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: int) -> Any:

@@ -24,41 +24,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.observation_table import ObservationTable
+from controller.core.profiles import DqnSettings
 from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
-
-
-@dataclass(frozen=True)
-class DqnSettings:
-    """DQN hyperparameters; defaults are SB3 2.x's with the paper's learning rate."""
-
-    learning_rate: float = 1e-4
-    buffer_size: int = 1_000_000
-    learning_starts: int = 100
-    batch_size: int = 32
-    gamma: float = 0.99
-    train_freq: int = 4
-    gradient_steps: int = 1
-    target_update_interval: int = 10_000
-    exploration_fraction: float = 0.1
-    exploration_initial_eps: float = 1.0
-    exploration_final_eps: float = 0.05
-    max_grad_norm: float = 10.0
-    net_arch: tuple[int, ...] = (64, 64)
-    double_dqn: bool = False
-    n_step: int = 1
-
-    def as_dict(self) -> dict[str, Any]:
-        """Manifest form."""
-        values = asdict(self)
-        values["net_arch"] = list(self.net_arch)
-        return values
 
 
 @dataclass
