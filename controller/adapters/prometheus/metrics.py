@@ -30,10 +30,16 @@ class ControllerMetrics:
         day_ahead: bool = True,
     ) -> None:
         self.registry = registry or CollectorRegistry()
-        r = self.registry
         self._clock = clock
         self._newest_print_utc = math.nan
         self._battery_as_of_utc = math.nan
+        self._price_metrics(self.registry, day_ahead)
+        self._battery_metrics(self.registry)
+        self._decision_metrics(self.registry)
+        self._process_metrics(self.registry)
+
+    def _price_metrics(self, r: CollectorRegistry, day_ahead: bool) -> None:
+        """Prices: the latest hour, the newest print's age, fetch failures, dropped prints."""
         self.price = Gauge(
             f"{PREFIX}_price_cents_per_kwh", "Latest complete hourly price", registry=r
         )
@@ -63,16 +69,14 @@ class ControllerMetrics:
             "5-minute prints dropped as implausible (non-finite or beyond ±1000 ¢/kWh), once each",
             registry=r,
         )
-        self.reloads = Counter(
-            f"{PREFIX}_model_reloads", "SIGHUP model reloads by result", ["result"], registry=r
-        )
-        for result in ("ok", "failed"):
-            self.reloads.labels(result)
         self.fetch_failures = Counter(
             f"{PREFIX}_price_fetch_failures", "Failed price fetches", ["kind"], registry=r
         )
         for kind in ("unavailable", "malformed", "empty", "error"):
             self.fetch_failures.labels(kind)
+
+    def _battery_metrics(self, r: CollectorRegistry) -> None:
+        """The battery as last reported: charge, state age, rejected states."""
         self.charge = Gauge(
             f"{PREFIX}_battery_charge_kwh", "Battery charge last reported", registry=r
         )
@@ -86,6 +90,9 @@ class ControllerMetrics:
         self.bad_state = Counter(
             f"{PREFIX}_battery_state_rejected", "Battery state payloads rejected", registry=r
         )
+
+    def _decision_metrics(self, r: CollectorRegistry) -> None:
+        """Decisions by action and reason, their latency and publication."""
         self.decisions = Counter(
             f"{PREFIX}_decisions", "Hourly decisions", ["action", "reason"], registry=r
         )
@@ -106,6 +113,9 @@ class ControllerMetrics:
         self.published = Counter(
             f"{PREFIX}_commands_published", "Commands handed to the broker", ["result"], registry=r
         )
+
+    def _process_metrics(self, r: CollectorRegistry) -> None:
+        """The daemon itself: MQTT, the scheduler, the model and its reloads, the P&L."""
         self.mqtt_connected = Gauge(
             f"{PREFIX}_mqtt_connected", "1 while connected to the broker", registry=r
         )
@@ -121,6 +131,11 @@ class ControllerMetrics:
             "Sum of hourly rewards (cash + stored energy at the latest price)",
             registry=r,
         )
+        self.reloads = Counter(
+            f"{PREFIX}_model_reloads", "SIGHUP model reloads by result", ["result"], registry=r
+        )
+        for result in ("ok", "failed"):
+            self.reloads.labels(result)
 
     def serve(self, host: str, port: int) -> tuple[Any, int]:
         """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
