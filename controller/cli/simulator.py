@@ -30,7 +30,36 @@ def add_simulator(sub: Subparsers) -> None:
         "controller.",
     )
     ssub = p.add_subparsers(dest="simulator_command", required=True)
+    _add_battery(ssub)
+    _add_replay(ssub)
+
+
+def _common(q: argparse.ArgumentParser) -> None:
+    q.add_argument("--config", type=Path, help="TOML config ($RTP_BATTERY_CONFIG)")
+    q.add_argument("--broker", help="mqtt://HOST:PORT (overrides the config)")
+    q.add_argument(
+        "--state-dir",
+        type=Path,
+        help="persist the battery's charge here (default: fresh, in memory)",
+    )
+
+
+def _add_battery(ssub: Subparsers) -> None:
     bat = ssub.add_parser("battery", help="run the simulated battery on the wall clock")
+    _common(bat)
+    bat.add_argument(
+        "--time-scale",
+        type=time_scale,
+        default=1.0,
+        help="simulated s per real s, in (0, 3600] (default 1)",
+    )
+    bat.add_argument(
+        "--metrics-port", type=port_number, default=9465, help="/metrics port (0: off)"
+    )
+    bat.set_defaults(func=_cmd_simulator_battery)
+
+
+def _add_replay(ssub: Subparsers) -> None:
     rep = ssub.add_parser(
         "replay",
         help="replay a price series in lockstep with the controller",
@@ -41,23 +70,7 @@ def add_simulator(sub: Subparsers) -> None:
         "(JSON: profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, "
         "ledger).",
     )
-    for q in (bat, rep):
-        q.add_argument("--config", type=Path, help="TOML config ($RTP_BATTERY_CONFIG)")
-        q.add_argument("--broker", help="mqtt://HOST:PORT (overrides the config)")
-        q.add_argument(
-            "--state-dir",
-            type=Path,
-            help="persist the battery's charge here (default: fresh, in memory)",
-        )
-    bat.add_argument(
-        "--time-scale",
-        type=time_scale,
-        default=1.0,
-        help="simulated s per real s, in (0, 3600] (default 1)",
-    )
-    bat.add_argument(
-        "--metrics-port", type=port_number, default=9465, help="/metrics port (0: off)"
-    )
+    _common(rep)
     rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
     rep.add_argument(
         "--day-ahead",
@@ -99,7 +112,6 @@ def add_simulator(sub: Subparsers) -> None:
         help="fault schedule JSON (simulator/faults/schedule.py): price-feed faults to serve",
     )
     rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    bat.set_defaults(func=_cmd_simulator_battery)
     rep.set_defaults(func=_cmd_simulator_replay)
 
 
@@ -148,29 +160,16 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     import json
 
     from controller.core.profiles import get_profile
-    from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_price_file
     from simulator.faults.schedule import FaultSchedule
-    from simulator.world.replay import Replay, replay_config, wait_for_controller
+    from simulator.world.replay import Replay, decided_range, replay_config, wait_for_controller
 
     settings = simulator_settings(args)
     profile = get_profile(settings.policy.resolved_profile())
     series = load_price_file(args.prices)
     series.require_no_gaps()
 
-    def index(text: str | None, default: int) -> int:
-        if text is None:
-            return default
-        moment = parse_iso_utc(text if "T" in text else f"{text}T00:00:00Z")
-        return max(0, min(len(series), -(-(moment - series.start_utc) // 3600)))
-
-    first = max(index(args.start, profile.observation.n_prices), profile.observation.n_prices)
-    last = index(args.end, len(series))
-    if last <= first:
-        raise ValueError(
-            f"nothing to replay: --start/--end select no hour after the first "
-            f"{profile.observation.n_prices} (history) hours of {args.prices}"
-        )
+    first, last = decided_range(series, args.start, args.end, profile.observation.n_prices)
     replay = Replay(
         replay_config(
             settings,

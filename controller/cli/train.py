@@ -91,35 +91,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _train_fast(args: argparse.Namespace) -> int:
-    import dataclasses
+    from simulator.training.agents import run_from_files, train_agent
 
-    from controller.core.market import Market
-    from controller.core.profiles import get_profile
-    from controller.price_files import load_price_file, price_file_sha256
-    from simulator.evaluation.markets import day_ahead_for, period
-    from simulator.training.agents import AgentRun, settings_for, train_agent
-
-    series = load_price_file(args.prices)
-    day_ahead = None
-    if args.day_ahead is not None:
-        day_ahead = day_ahead_for(series, args.day_ahead)
-    market = Market(series, day_ahead, series.name)
-    if args.validate_from:
-        train_period = period(market, None, args.validate_from)
-        validation = period(market, args.validate_from, args.validate_until)
-    else:
-        train_period = validation = period(market, None, None)
-    run = AgentRun(
+    run = run_from_files(
         args.profile,
-        train_period,
-        validation,
-        args.seed,
-        args.steps,
-        args.eval_every,
-        price_file_sha256(args.prices),
-        dataclasses.replace(
-            settings_for(get_profile(args.profile)), learning_rate=args.learning_rate
-        ),
+        args.prices,
+        args.day_ahead,
+        (args.validate_from, args.validate_until),
+        seed=args.seed,
+        steps=args.steps,
+        eval_every=args.eval_every,
+        learning_rate=args.learning_rate,
     )
     manifest = train_agent(run, args.out, progress=not args.no_progress, name=args.name)
     ev = manifest.evaluation

@@ -72,6 +72,45 @@ class AgentRun:
         warn_if_under_a_week(train.hours, prices.source or train.label)
 
 
+def run_from_files(
+    profile_name: str,
+    prices: Path,
+    day_ahead: Path | None,
+    validation: tuple[str | None, str | None],
+    *,
+    seed: int,
+    steps: int,
+    eval_every: int,
+    learning_rate: float,
+) -> AgentRun:
+    """`rtp-battery train --trainer fast`: the periods and settings from files and options.
+
+    With a validation start the checkpoint is chosen on the hours from then on (to its end)
+    and training uses the hours before; without one, both are the whole series.
+    """
+    import dataclasses
+
+    from controller.core.market import Market
+    from controller.price_files import load_price_file, price_file_sha256
+    from simulator.evaluation.markets import day_ahead_for, period
+
+    series = load_price_file(prices)
+    market = Market(series, day_ahead_for(series, day_ahead) if day_ahead else None, series.name)
+    validate_from, validate_until = validation
+    if validate_from:
+        train_period = period(market, None, validate_from)
+        validation_period = period(market, validate_from, validate_until)
+    else:
+        train_period = validation_period = period(market, None, None)
+    settings = dataclasses.replace(
+        settings_for(get_profile(profile_name)), learning_rate=learning_rate
+    )
+    sha256 = price_file_sha256(prices)
+    return AgentRun(
+        profile_name, train_period, validation_period, seed, steps, eval_every, sha256, settings
+    )
+
+
 def settings_for(profile: Profile) -> DqnSettings:
     """The profile's trainer settings (typed: `Profile.training`)."""
     return profile.training

@@ -42,7 +42,7 @@ from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.prints import IntervalStamp, PricePoint
 from controller.core.profiles import Profile, get_profile
-from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc
+from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
 from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
@@ -387,6 +387,31 @@ class Replay:
         if c.summary_path is not None:
             atomic_write_text(c.summary_path, json.dumps(result.as_dict(), indent=2) + "\n")
         return result
+
+
+def decided_range(
+    series: HourlyPriceSeries, start: str | None, end: str | None, history_hours: int
+) -> tuple[int, int]:
+    """Indices [first, last) of the hours to decide between ISO UTC `start` and `end`.
+
+    A day (`2024-06-01`) means its UTC midnight; the first `history_hours` hours are the
+    observation's history and are never decided. ValueError when nothing is left.
+    """
+
+    def index(text: str | None, default: int) -> int:
+        if text is None:
+            return default
+        moment = parse_iso_utc(text if "T" in text else f"{text}T00:00:00Z")
+        return max(0, min(len(series), -(-(moment - series.start_utc) // HOUR_S)))
+
+    first = max(index(start, history_hours), history_hours)
+    last = index(end, len(series))
+    if last <= first:
+        raise ValueError(
+            f"nothing to replay: --start/--end select no hour after the first "
+            f"{history_hours} (history) hours of {series.name}"
+        )
+    return first, last
 
 
 def wait_for_controller(replay: Replay, timeout_s: float) -> None:
