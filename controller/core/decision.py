@@ -114,21 +114,36 @@ def decide(
         detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
         return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, detail)
     prices = np.array(window_cents_per_kwh, dtype=np.float64)
+    q, problem = _ask_policy(
+        prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh, observation, policy
+    )
+    if q is None:
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
+    return result(q.action, REASON_POLICY, q.q_values, "")
+
+
+def _ask_policy(
+    prices: NDArray[np.float64],
+    charge_kwh: float,
+    hour_start_utc: int,
+    day_ahead_cents_per_kwh: NDArray[np.float64] | None,
+    observation: ObservationBuilder,
+    policy: PolicyFn,
+) -> tuple[PolicyDecision | None, str]:
+    """The policy's answer on sane numbers, or (None, why not): absurd prices or observation,
+    a model that raises, or Q-values that are not finite."""
     if float(np.abs(prices).max(initial=0.0)) > MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH:
-        detail = f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, detail)
+        return None, f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
     try:
         obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
         problem = _absurd(obs, "observation")
         if problem:
-            return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
+            return None, problem
         answer = policy(obs)
     except Exception as error:  # a broken model must not stop the hourly loop
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
+        return None, f"{type(error).__name__}: {error}"
     problem = _absurd(np.asarray(answer.q_values, dtype=np.float64), "Q-values")
-    if problem:
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
-    return result(answer.action, REASON_POLICY, answer.q_values, "")
+    return (None, problem) if problem else (answer, "")
 
 
 MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH = 1000.0
