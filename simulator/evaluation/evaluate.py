@@ -142,65 +142,65 @@ def evaluate(
     the day-ahead MPC baseline and the profiles that observe day-ahead prices.
     """
     report = Evaluation(profile=profile.name, series=[])
-    first = profile.observation.n_prices
     day_ahead_paths = day_ahead_paths or [None] * len(series_paths)
     if len(day_ahead_paths) != len(series_paths):
         raise ValueError("give one day-ahead file (or 'same') per price series")
     for path, day_ahead_path in zip(series_paths, day_ahead_paths, strict=True):
-        series = load_price_file(path)
-        series.require_hours(
-            first + MIN_EVALUATED_HOURS,
-            f"evaluating profile {profile.name!r} ({first} hours of observation history, then "
-            f"at least {MIN_EVALUATED_HOURS} decided hour)",
-        )
-        day_ahead = _day_ahead_for(series, day_ahead_path, first)
-        if profile.observation.needs_day_ahead and day_ahead is None:
-            raise ValueError(
-                f"profile {profile.name!r} observes day-ahead prices: give --day-ahead for "
-                f"{path} ('same' for a day-ahead-priced series)"
-            )
-        market = Market(series, day_ahead, series.name)
-        sha = price_file_sha256(path)
-        optimum = perfect_foresight(series, profile.battery, first)
-        entry_report = SeriesReport(
-            series.name,
-            str(path),
-            sha,
-            format_iso_utc(series.start_utc),
-            format_iso_utc(series.end_utc),
-            len(series),
-            optimum.value_usd,
-        )
-        report.optima[series.name] = optimum
-        report.loaded[series.name] = series
-        baselines = baseline_rollouts(profile.battery, series, day_ahead, first)
-        for name, result in baselines.items():
-            report.rollouts[(series.name, name)] = result
-            entry_report.entries.append(
-                Entry(
-                    name, "baseline", result.profit_usd, _pct(result.profit_usd, optimum.value_usd)
-                )
-            )
-        period = Period(market, first, len(series))
-        model_results = {m.name: evaluate_policy(m.policy, period, profile) for m in models}
-        native = next((m for m in models if m.training_sha256 == sha), None)
-        native_usd = model_results[native.name].profit_usd if native else None
-        for model in models:
-            result = model_results[model.name]
-            report.rollouts[(series.name, model.name)] = result
-            score = result.profit_usd / native_usd if native_usd else None
-            entry_report.entries.append(
-                Entry(
-                    model.name,
-                    "model",
-                    result.profit_usd,
-                    _pct(result.profit_usd, optimum.value_usd),
-                    score,
-                    model is native,
-                )
-            )
-        report.series.append(entry_report)
+        report.series.append(_evaluate_series(report, path, day_ahead_path, models, profile))
     return report
+
+
+def _evaluate_series(
+    report: Evaluation,
+    path: Path,
+    day_ahead_path: Path | None,
+    models: Sequence[LoadedModel],
+    profile: Profile,
+) -> SeriesReport:
+    """One series: its optimum, every baseline and every model (rollouts kept in `report`)."""
+    first = profile.observation.n_prices
+    series = load_price_file(path)
+    series.require_hours(
+        first + MIN_EVALUATED_HOURS,
+        f"evaluating profile {profile.name!r} ({first} hours of observation history, then "
+        f"at least {MIN_EVALUATED_HOURS} decided hour)",
+    )
+    day_ahead = _day_ahead_for(series, day_ahead_path, first)
+    if profile.observation.needs_day_ahead and day_ahead is None:
+        raise ValueError(
+            f"profile {profile.name!r} observes day-ahead prices: give --day-ahead for "
+            f"{path} ('same' for a day-ahead-priced series)"
+        )
+    sha = price_file_sha256(path)
+    optimum = perfect_foresight(series, profile.battery, first)
+    entry_report = SeriesReport(
+        series.name,
+        str(path),
+        sha,
+        format_iso_utc(series.start_utc),
+        format_iso_utc(series.end_utc),
+        len(series),
+        optimum.value_usd,
+    )
+    report.optima[series.name] = optimum
+    report.loaded[series.name] = series
+    for name, result in baseline_rollouts(profile.battery, series, day_ahead, first).items():
+        report.rollouts[(series.name, name)] = result
+        pct = _pct(result.profit_usd, optimum.value_usd)
+        entry_report.entries.append(Entry(name, "baseline", result.profit_usd, pct))
+    period = Period(Market(series, day_ahead, series.name), first, len(series))
+    model_results = {m.name: evaluate_policy(m.policy, period, profile) for m in models}
+    native = next((m for m in models if m.training_sha256 == sha), None)
+    native_usd = model_results[native.name].profit_usd if native else None
+    for model in models:
+        result = model_results[model.name]
+        report.rollouts[(series.name, model.name)] = result
+        score = result.profit_usd / native_usd if native_usd else None
+        pct = _pct(result.profit_usd, optimum.value_usd)
+        entry_report.entries.append(
+            Entry(model.name, "model", result.profit_usd, pct, score, model is native)
+        )
+    return entry_report
 
 
 def _rows(report: Evaluation) -> list[list[str]]:
