@@ -29,7 +29,7 @@ from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import atomic_write_text
 from simulator.training.battery_env import BatteryEnv
-from simulator.training.fast_dqn import BatchedQ, greedy_actions, train_dqn
+from simulator.training.fast_dqn import BatchedQ, EvalPoint, greedy_actions, train_dqn
 from simulator.training.numpy_mlp import NumpyMlp
 from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
@@ -176,11 +176,24 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     mlp.store_torch(model.q_net_target, best_flat)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / POLICY_FILE)
+    return _write_bundle(run, out, name or out.name, profile, settings, curve, started)
+
+
+def _write_bundle(
+    run: AgentRun,
+    out: Path,
+    name: str,
+    profile: Profile,
+    settings: DqnSettings,
+    curve: list[EvalPoint],
+    started: float,
+) -> Manifest:
+    """The manifest and training curve beside the saved policy.zip."""
     best = max(curve, key=lambda p: p.reward_cents)
     prices = run.train.market.prices
     manifest = write_manifest(
         out,
-        name=name or out.name,
+        name=name,
         profile=profile,
         training_series={
             "name": run.train.label,

@@ -151,7 +151,6 @@ def train_dqn(
     hour, state = 0, train_table.initial_state
     greedy = _GreedyBlocks(online, rows, n_hours, n_levels, settings.train_freq)
     explore_steps = settings.exploration_fraction * steps
-    eps_span = settings.exploration_final_eps - settings.exploration_initial_eps
 
     def evaluate(step: int) -> None:
         nonlocal best
@@ -162,12 +161,7 @@ def train_dqn(
 
     evaluate(0)  # the untrained network is a candidate too (the planner, for hint profiles)
     for step in range(1, steps + 1):
-        # epsilon-greedy (SB3: random before learning_starts, then a linear schedule)
-        eps = settings.exploration_initial_eps + min(1.0, (step - 1) / explore_steps) * eps_span
-        if step <= settings.learning_starts or rng.random() < eps:
-            action = int(rng.integers(0, 3))
-        else:
-            action = greedy.action(hour, state)
+        action = _behaviour_action(step, hour, state, rng, settings, greedy, explore_steps)
         following = int(next_state[state, action])
         done = hour + 1 >= n_hours
         pending.append((hour, state, action, float(rewards[hour, state, action])))
@@ -187,6 +181,24 @@ def train_dqn(
         if on_step is not None:
             on_step(step)
     return best[1], curve
+
+
+def _behaviour_action(
+    step: int,
+    hour: int,
+    state: int,
+    rng: np.random.Generator,
+    settings: DqnSettings,
+    greedy: _GreedyBlocks,
+    explore_steps: float,
+) -> int:
+    """SB3's epsilon-greedy: random before `learning_starts`, then a linear schedule (the same
+    random draws in the same order, so a seed gives the same run)."""
+    eps_span = settings.exploration_final_eps - settings.exploration_initial_eps
+    eps = settings.exploration_initial_eps + min(1.0, (step - 1) / explore_steps) * eps_span
+    if step <= settings.learning_starts or rng.random() < eps:
+        return int(rng.integers(0, 3))
+    return greedy.action(hour, state)
 
 
 def _flush(
