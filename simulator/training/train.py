@@ -196,6 +196,19 @@ def make_callback(
     return GreedyEvaluation()
 
 
+def _training_series(path: Path, profile: Profile) -> HourlyPriceSeries:
+    """The training prices, long enough for the profile (a short file is refused, not used)."""
+    series = load_price_file(path)
+    history_hours = profile.observation.n_prices
+    series.require_hours(
+        history_hours + MIN_TRAINING_HOURS,
+        f"training profile {profile.name!r} ({history_hours} hours of observation history, "
+        f"then at least {MIN_TRAINING_HOURS} training hours: one whole daily price cycle)",
+    )
+    warn_if_under_a_week(len(series) - history_hours, str(path))
+    return series
+
+
 def train(config: TrainConfig) -> Manifest:
     """Train one agent and write its bundle; returns the manifest written."""
     import torch
@@ -203,14 +216,7 @@ def train(config: TrainConfig) -> Manifest:
 
     torch.set_num_threads(1)
     profile = get_profile(config.profile)
-    series = load_price_file(config.prices)
-    history_hours = profile.observation.n_prices
-    series.require_hours(
-        history_hours + MIN_TRAINING_HOURS,
-        f"training profile {profile.name!r} ({history_hours} hours of observation history, "
-        f"then at least {MIN_TRAINING_HOURS} training hours: one whole daily price cycle)",
-    )
-    warn_if_under_a_week(len(series) - history_hours, str(config.prices))
+    series = _training_series(config.prices, profile)
     env = BatteryEnv(series, profile)
     optimum = perfect_foresight(series, profile.battery, profile.observation.n_prices)
     model = DQN(
