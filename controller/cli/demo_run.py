@@ -37,7 +37,7 @@ from controller.core.timestamps import CHICAGO
 from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
 from controller.price_files import load_price_file, save_price_file
-from controller.settings import load_settings
+from controller.settings import ControllerSettings, load_settings
 from simulator.shared_data import REPO_ROOT
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
@@ -154,6 +154,24 @@ def _offline_profit(
     return next(e.profit_usd for e in report.series[0].entries if e.kind == "model")
 
 
+def _demo_settings(
+    options: DemoOptions, work: Path, broker: tuple[str, int], api_port: int
+) -> ControllerSettings:
+    """The controller's settings for a lockstep replay on this machine."""
+    host, port = broker
+    return load_settings(
+        None,
+        site_id="demo",
+        state_dir=work / "controller",
+        clock="mqtt",
+        mqtt={"host": host, "port": port},
+        comed={"base_url": f"http://127.0.0.1:{api_port}/api", "backoff_s": 0},
+        policy={"model_dir": str(options.model_dir)},
+        metrics={"enabled": False},
+        log_level="WARNING",
+    )
+
+
 def run_demo(options: DemoOptions) -> ReplayResult:
     """Run everything; print the summary; write summary JSON and the PNG."""
     from simulator.evaluation import plots
@@ -170,17 +188,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
         from simulator.world.embedded_broker import free_port
 
         api_port = free_port()
-        settings = load_settings(
-            None,
-            site_id="demo",
-            state_dir=work / "controller",
-            clock="mqtt",
-            mqtt={"host": host, "port": port},
-            comed={"base_url": f"http://127.0.0.1:{api_port}/api", "backoff_s": 0},
-            policy={"model_dir": str(options.model_dir)},
-            metrics={"enabled": False},
-            log_level="WARNING",
-        )
+        settings = _demo_settings(options, work, (host, port), api_port)
         profile = get_profile(settings.policy.resolved_profile())
         replay = Replay(
             replay_config(
