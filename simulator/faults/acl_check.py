@@ -264,14 +264,7 @@ class _Probe:
         controller_read_state = self.wait(lambda: controller_read(first.decision_id))
 
         # 2. every other account tries to command it; the controller tries to speak for it
-        forged_ids = {account: f"forged-{account}-{self.run_id}" for account in FORGERS}
-        for account, forger in forgers.items():
-            payload = self.command("discharge", forged_ids[account]).to_json()
-            forger.publish(topics.command, payload, self.timeout_s)
-        forged_state = _forged_state(self.wall_s, f"forged-state-{self.run_id}")
-        info = bus.client.publish(topics.state, forged_state.to_json(), qos=1, retain=True)
-        with contextlib.suppress(RuntimeError, ValueError):
-            info.wait_for_publish(self.timeout_s)
+        forged_ids, forged_state = self.forge(forgers)
 
         # 3. what a battery connecting now would obey: the retained command
         late = self.login("battery", "late-battery", topics.command)
@@ -302,6 +295,20 @@ class _Probe:
             denied_publishes=0,
             elapsed_s=0.0,
         )
+
+    def forge(self, forgers: dict[str, AccountClient]) -> tuple[dict[str, str], BatteryState]:
+        """Forged commands from every other account, and a state forged by the controller."""
+        forged_ids = {account: f"forged-{account}-{self.run_id}" for account in FORGERS}
+        for account, forger in forgers.items():
+            payload = self.command("discharge", forged_ids[account]).to_json()
+            forger.publish(self.topics.command, payload, self.timeout_s)
+        forged_state = _forged_state(self.wall_s, f"forged-state-{self.run_id}")
+        info = self.bus.client.publish(
+            self.topics.state, forged_state.to_json(), qos=1, retain=True
+        )
+        with contextlib.suppress(RuntimeError, ValueError):
+            info.wait_for_publish(self.timeout_s)
+        return forged_ids, forged_state
 
     def close(self) -> None:
         for client in self.clients:
