@@ -79,6 +79,56 @@ def system_clock_and_acl_tables(work: Path) -> str:
     )
 
 
+def lockstep_matrix(work: Path, comed: Path, days: int) -> str:
+    """The lockstep rows: fault-free, every scenario, and the 26 h day-ahead outage."""
+    series = load_price_file(comed / "comed_rt_hourly_2024_may_jul.csv")
+    day_ahead = comed / "pjm_comed_dayahead_hourly_2024_jun_jul.csv"
+    start = load_price_file(day_ahead).start_utc - 48 * 3600
+    prices = work / "week.csv"
+    save_price_file(prices, series.slice_utc(start, start + (48 + 24 * days) * 3600))
+    none = FaultSchedule([])
+    baseline = run_scenario(
+        "none (fault-free)", prices, none, work / "none", MODEL, day_ahead=day_ahead
+    )
+    rows = [_row(baseline, None)]
+    outage = FaultSchedule([FaultSpec("day_ahead_down", FAULT_HOUR, 26)])
+    named = [(s.name, s.schedule, s.name) for s in SCENARIOS]
+    for name, schedule, folder in [*named, ("day_ahead_down (26 h)", outage, "day_ahead")]:
+        result = run_scenario(name, prices, schedule, work / folder, MODEL, day_ahead=day_ahead)
+        rows.append(_row(result, baseline))
+        print(rows[-1], flush=True)
+    return HEADER + "\n" + "\n".join(rows)
+
+
+def soak_table(work: Path, comed: Path, seed: int) -> str:
+    """A full year with a seeded random fault schedule."""
+    year = comed / "pjm_rto_rt_hourly_2016.csv"
+    schedule = FaultSchedule.random(seed, len(load_price_file(year)) - 48)
+    started = time.monotonic()
+    day_ahead = comed / "pjm_rto_dayahead_hourly_2016.csv"
+    result = run_scenario(
+        f"soak (seed {seed})", year, schedule, work / "soak", MODEL, 30.0, 3600, day_ahead
+    )
+    kinds = sorted({f.kind for f in schedule.faults})
+    return (
+        f"\n\nSoak: {year.name}, {result.hours():,} hours, {len(schedule.faults)} "
+        f"seeded faults ({', '.join(kinds)}), {time.monotonic() - started:.0f} s\n\n"
+        "| hours | decisions | missed | duplicates | lost | stale as fresh | "
+        "expired (refused) | guardrail idles | profit $ |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+        f"| {result.hours()} | {len(result.decisions)} | {result.missed()} | "
+        f"{result.duplicates()} | {result.lost()} | {result.stale_as_fresh()} | "
+        f"{result.expired_refused()} | {len(result.affected_offsets())} | "
+        f"{result.summary['profit_usd']:.2f} |"
+    )
+
+
+def _write(name: str, text: str) -> None:
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / name).write_text(text, encoding="utf-8")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=int, default=7)
@@ -88,85 +138,24 @@ def main() -> None:
         "--only-new", action="store_true", help="only the system-clock and ACL rows"
     )
     args = parser.parse_args()
-    if args.only_new:
-        with tempfile.TemporaryDirectory() as scratch:
-            text = system_clock_and_acl_tables(Path(scratch))
-        print(text)
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "fault_matrix_system_clock.md").write_text(
-            "`python benchmarks/fault_matrix.py --only-new`\n\n" + text, encoding="utf-8"
-        )
-        return
     comed = shared_data_dir() / "comed"
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        series = load_price_file(comed / "comed_rt_hourly_2024_may_jul.csv")
-        day_ahead = comed / "pjm_comed_dayahead_hourly_2024_jun_jul.csv"
-        start = load_price_file(day_ahead).start_utc - 48 * 3600
-        prices = work / "week.csv"
-        save_price_file(prices, series.slice_utc(start, start + (48 + 24 * args.days) * 3600))
-        baseline = run_scenario(
-            "none (fault-free)",
-            prices,
-            FaultSchedule([]),
-            work / "none",
-            MODEL,
-            day_ahead=day_ahead,
-        )
-        rows = [_row(baseline, None)]
-        for scenario in SCENARIOS:
-            result = run_scenario(
-                scenario.name,
-                prices,
-                scenario.schedule,
-                work / scenario.name,
-                MODEL,
-                day_ahead=day_ahead,
-            )
-            rows.append(_row(result, baseline))
-            print(rows[-1], flush=True)
-        outage = FaultSchedule([FaultSpec("day_ahead_down", FAULT_HOUR, 26)])
-        result = run_scenario(
-            "day_ahead_down (26 h)", prices, outage, work / "day_ahead", MODEL, day_ahead=day_ahead
-        )
-        rows.append(_row(result, baseline))
-        print(rows[-1], flush=True)
-        matrix = HEADER + "\n" + "\n".join(rows)
+        if args.only_new:
+            text = system_clock_and_acl_tables(work)
+            _write("fault_matrix_system_clock.md", f"`{COMMAND} --only-new`\n\n{text}")
+            return
+        matrix = lockstep_matrix(work, comed, args.days)
         matrix += "\n\n" + system_clock_and_acl_tables(work)
-        soak = ""
-        if not args.no_soak:
-            year = comed / "pjm_rto_rt_hourly_2016.csv"
-            n_hours = len(load_price_file(year)) - 48
-            schedule = FaultSchedule.random(args.soak_seed, n_hours)
-            started = time.monotonic()
-            result = run_scenario(
-                f"soak (seed {args.soak_seed})",
-                year,
-                schedule,
-                work / "soak",
-                MODEL,
-                deadline_s=3600,
-                day_ahead=comed / "pjm_rto_dayahead_hourly_2016.csv",
-            )
-            kinds = sorted({f.kind for f in schedule.faults})
-            soak = (
-                f"\n\nSoak: {year.name}, {result.hours():,} hours, {len(schedule.faults)} "
-                f"seeded faults ({', '.join(kinds)}), {time.monotonic() - started:.0f} s\n\n"
-                "| hours | decisions | missed | duplicates | lost | stale as fresh | "
-                "expired (refused) | guardrail idles | profit $ |\n"
-                "|---|---|---|---|---|---|---|---|---|\n"
-                f"| {result.hours()} | {len(result.decisions)} | {result.missed()} | "
-                f"{result.duplicates()} | {result.lost()} | {result.stale_as_fresh()} | "
-                f"{result.expired_refused()} | {len(result.affected_offsets())} | "
-                f"{result.summary['profit_usd']:.2f} |"
-            )
-    text = (
-        f"`python benchmarks/fault_matrix.py` (each row: one fault at decided hour 10 of a "
-        f"{args.days}-day replay of real ComEd prices)\n\n{matrix}{soak}\n"
+        soak = "" if args.no_soak else soak_table(work, comed, args.soak_seed)
+    _write(
+        "fault_matrix.md",
+        f"`{COMMAND}` (each row: one fault at decided hour 10 of a {args.days}-day replay of "
+        f"real ComEd prices)\n\n{matrix}{soak}\n",
     )
-    print(text)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "fault_matrix.md").write_text(text, encoding="utf-8")
+
+
+COMMAND = "python benchmarks/fault_matrix.py"
 
 
 if __name__ == "__main__":

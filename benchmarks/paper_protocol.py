@@ -69,6 +69,24 @@ def summary_markdown(report: ev.Evaluation) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _train_all(
+    series: list[Path], bundles: dict[str, Path], args: argparse.Namespace
+) -> dict[str, float]:
+    """One agent per series, `args.jobs` at a time; wall seconds by series name."""
+    wall_s: dict[str, float] = {}
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [
+            pool.submit(
+                _train_one, p, bundles[p.stem], args.steps, args.seed, args.reuse, args.profile
+            )
+            for p in series
+        ]
+        for future in tqdm(as_completed(futures), total=len(futures), desc="agents", unit="agent"):
+            name, seconds = future.result()
+            wall_s[name] = seconds
+    return wall_s
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
@@ -94,18 +112,8 @@ def main() -> None:
             f"no full-year series under {shared_data_dir() / 'comed'}; set "
             "RTP_BATTERY_DATA_DIR to the directory holding comed/*.csv"
         )
-    wall_s: dict[str, float] = {}
     bundles = {p.stem: models_dir / p.stem for p in series}
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [
-            pool.submit(
-                _train_one, p, bundles[p.stem], args.steps, args.seed, args.reuse, args.profile
-            )
-            for p in series
-        ]
-        for future in tqdm(as_completed(futures), total=len(futures), desc="agents", unit="agent"):
-            name, seconds = future.result()
-            wall_s[name] = seconds
+    wall_s = _train_all(series, bundles, args)
     profile = get_profile(args.profile)
     report = ev.evaluate(series, ev.load_models(list(bundles.values()), profile), profile)
     table = ev.format_table(report)

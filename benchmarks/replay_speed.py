@@ -19,7 +19,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
@@ -38,6 +40,51 @@ def _peak_rss_mib(pid: int) -> float:
     return float("nan")
 
 
+@dataclass
+class LiveRun:
+    """What the lockstep replay recorded, and what it cost."""
+
+    summary: dict[str, Any]
+    actions: list[str]
+    total_s: float
+    peak_mib: float
+
+
+def replay_live(prices: Path, day_ahead: Path | None, model: Path) -> LiveRun:
+    """The real controller and replay processes over mosquitto, as a user runs them."""
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(scratch)
+        broker = MosquittoBroker.start_in(tmp / "broker")
+        api_port = free_port()
+        config = tmp / "controller.toml"
+        config.write_text(
+            f'site_id = "bench"\nstate_dir = "{tmp / "state"}"\nclock = "mqtt"\n'
+            f'log_level = "WARNING"\n[mqtt]\nhost = "127.0.0.1"\nport = {broker.port}\n'
+            f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\n'
+            f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
+        )
+        cli = [sys.executable, "-m", "controller.cli"]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        started = time.monotonic()
+        controller = subprocess.Popen([*cli, "controller", "run", "--config", str(config)], env=env)
+        summary_path = tmp / "summary.json"
+        replay = [*cli, "simulator", "replay", "--prices", str(prices), "--config", str(config)]
+        replay += ["--day-ahead", str(day_ahead)] if day_ahead else []
+        replay += ["--summary", str(summary_path), "--http-port", str(api_port)]
+        try:
+            subprocess.run(replay, env=env, check=True, stdout=subprocess.DEVNULL)
+            total_s = time.monotonic() - started
+            peak_mib = _peak_rss_mib(controller.pid)
+        finally:
+            controller.send_signal(signal.SIGTERM)
+            controller.wait(60)
+            broker.stop()
+        summary = json.loads(summary_path.read_text())
+        with open(summary["ledger"], newline="") as handle:
+            actions = [row["action"] for row in csv.DictReader(handle)]
+    return LiveRun(summary, actions, total_s, peak_mib)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -53,54 +100,11 @@ def main() -> None:
     args = parser.parse_args()
     profile = get_profile(read_manifest(args.model).profile)
     day_ahead = [args.day_ahead] if profile.observation.needs_day_ahead else None
-    with tempfile.TemporaryDirectory() as scratch:
-        tmp = Path(scratch)
-        broker = MosquittoBroker.start_in(tmp / "broker")
-        api_port = free_port()
-        config = tmp / "controller.toml"
-        config.write_text(
-            f'site_id = "bench"\nstate_dir = "{tmp / "state"}"\nclock = "mqtt"\n'
-            f'log_level = "WARNING"\n[mqtt]\nhost = "127.0.0.1"\nport = {broker.port}\n'
-            f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\n'
-            f'[policy]\nmodel_dir = "{args.model}"\n[metrics]\nenabled = false\n'
-        )
-        cli = [sys.executable, "-m", "controller.cli"]
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        started = time.monotonic()
-        controller = subprocess.Popen([*cli, "controller", "run", "--config", str(config)], env=env)
-        summary_path = tmp / "summary.json"
-        try:
-            subprocess.run(
-                [
-                    *cli,
-                    "simulator",
-                    "replay",
-                    "--prices",
-                    str(args.prices),
-                    *(["--day-ahead", str(args.day_ahead)] if day_ahead else []),
-                    "--config",
-                    str(config),
-                    "--summary",
-                    str(summary_path),
-                    "--http-port",
-                    str(api_port),
-                ],
-                env=env,
-                check=True,
-                stdout=subprocess.DEVNULL,
-            )
-            total_s = time.monotonic() - started
-            peak_mib = _peak_rss_mib(controller.pid)
-        finally:
-            controller.send_signal(signal.SIGTERM)
-            controller.wait(60)
-            broker.stop()
-        summary = json.loads(summary_path.read_text())
-        with open(summary["ledger"], newline="") as handle:
-            actions = [row["action"] for row in csv.DictReader(handle)]
+    live = replay_live(args.prices, args.day_ahead if day_ahead else None, args.model)
+    summary = live.summary
     report = ev.evaluate([args.prices], ev.load_models([args.model], profile), profile, day_ahead)
     offline = report.rollouts[(report.series[0].name, report.series[0].entries[-1].name)]
-    same_actions = actions == [("idle", "charge", "discharge")[a] for a in offline.actions]
+    same_actions = live.actions == [("idle", "charge", "discharge")[a] for a in offline.actions]
     same_profit = round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
     rows = [
         ("series", args.prices.name),
@@ -110,8 +114,8 @@ def main() -> None:
             f"{summary['wall_s']:.1f} s "
             f"({1000 * summary['wall_s'] / summary['hours']:.2f} ms/hour)",
         ),
-        ("total wall time (incl. start-up)", f"{total_s:.1f} s"),
-        ("controller peak memory (VmHWM)", f"{peak_mib:.0f} MiB"),
+        ("total wall time (incl. start-up)", f"{live.total_s:.1f} s"),
+        ("controller peak memory (VmHWM)", f"{live.peak_mib:.0f} MiB"),
         ("profit live / offline", f"${summary['profit_usd']:.2f} / ${offline.profit_usd:.2f}"),
         ("same hour-by-hour actions as evaluate", "yes" if same_actions else "NO"),
         ("same profit to the cent", "yes" if same_profit else "NO"),
