@@ -1,4 +1,4 @@
-"""MQTT wire formats (DESIGN.md §3), parsed at the edge into typed, validated objects.
+"""MQTT wire formats (docs/ARCHITECTURE.md), parsed at the edge into typed, validated objects.
 
 Every payload is JSON with a `schema` version. A payload that does not parse, has unknown or
 missing fields, or values out of range raises `PayloadError` and changes nothing.

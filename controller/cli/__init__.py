@@ -36,6 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXTRAS = {"amqtt": "sim"}
+"""Optional packages by the install extra that brings them (pyproject.toml)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rtp-battery` console script."""
     args = build_parser().parse_args(argv)
@@ -43,6 +47,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except (RtpBatteryError, ValueError, TimeoutError, ConnectionError) as error:
         print(f"rtp-battery: error: {error}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as error:
+        extra = EXTRAS.get((error.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"rtp-battery: error: this command needs the optional package {error.name!r}: "
+            f"pip install 'rtp-battery[{extra}]' (or `make install`, which installs every extra)",
+            file=sys.stderr,
+        )
         return 2
 
 

@@ -1,9 +1,9 @@
 """Day-ahead prices: when they are known, and the window the policy sees.
 
 ComEd publishes tomorrow's day-ahead prices (Chicago calendar day) at about 16:30 Chicago time
-(FACTS.md). We take a decision made at the start of a Chicago hour >= 17:00 to know them and an
-earlier one not to: the daemon decides at HH:02…HH:14, so 17:02 is the first decision that can
-rely on the 16:30 publication. Today's prices are always known. Trainer, replay and daemon all
+(docs/ARCHITECTURE.md). We take a decision made at the start of a Chicago hour >= 17:00 to know them
+and an earlier one not to: the daemon decides at HH:02…HH:14, so 17:02 is the first decision that
+can rely on the 16:30 publication. Today's prices are always known. Trainer, replay and daemon all
 use `published_until_utc`, so what an agent saw in training is what the daemon can see live.
 """
 

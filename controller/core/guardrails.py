@@ -1,7 +1,7 @@
 """Guardrails: when the controller must not trust its inputs, it idles and says why.
 
-Lessons from other controllers (FACTS.md): acting on missing, zero or stale prices and on an
-unknown battery state caused harm. Reasons are stable strings used in commands, the ledger and
+Lessons from other controllers (docs/ARCHITECTURE.md): acting on missing, zero or stale prices and
+on an unknown battery state caused harm. Reasons are stable strings used in commands, the ledger and
 metrics.
 """
 

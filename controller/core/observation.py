@@ -3,7 +3,7 @@
 Specs (a model bundle records its spec and the daemon refuses any other, so a change here
 needs a new version):
 
-- `paper-v1` (DESIGN.md §1): the 48 most recent known hourly prices in ¢/kWh, raw, oldest
+- `paper-v1` (docs/ARCHITECTURE.md): the 48 most recent known hourly prices in ¢/kWh, raw, oldest
   first, then the battery's charge in kWh — 49 float32 values.
 - `tod-v1` (experiment): paper-v1 plus the Chicago hour of day as sin/cos and a weekend flag.
 - `hist-v1`: history only, scaled: the 48 prices relative to their median in units of their

@@ -1,12 +1,12 @@
 """Hourly price series with UTC hour starts and explicit gaps, and their CSV form.
 
-CSV format (DESIGN.md §3): header `hour_start_utc,price_cents_per_kwh[,n_intervals]`, ISO 8601
-UTC with `Z`, one row per hour, ascending. A gap is a row with an empty price: it is kept as
-NaN in memory and reported by `gaps()`, never filled. A literal NaN or a missing row is an
-error, because it cannot be told apart from a bug upstream. Rows out of order are reported as
-"not ascending" at the first row that goes back in time, even when a missing hour comes first:
-a swapped pair first looks like a gap, and "write the missing hours" would be the wrong advice.
-A leading UTF-8 byte-order mark (Excel and Windows editors write one) is ignored.
+CSV format (docs/ARCHITECTURE.md): header `hour_start_utc,price_cents_per_kwh[,n_intervals]`, ISO
+8601 UTC with `Z`, one row per hour, ascending. A gap is a row with an empty price: it is kept as
+NaN in memory and reported by `gaps()`, never filled. A literal NaN or a missing row is an error,
+because it cannot be told apart from a bug upstream. Rows out of order are reported as "not
+ascending" at the first row that goes back in time, even when a missing hour comes first: a swapped
+pair first looks like a gap, and "write the missing hours" would be the wrong advice. A leading
+UTF-8 byte-order mark (Excel and Windows editors write one) is ignored.
 
 `format_price_csv` writes each price as the shortest text that reads back as the same float
 unless given `decimals`; `prices fetch` writes `FETCH_PRICE_DECIMALS` (6) decimals,

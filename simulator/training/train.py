@@ -1,6 +1,6 @@
 """DQN trainer, paper protocol by default — reads top to bottom (after CleanRL's dqn.py).
 
-Protocol (DESIGN.md §1): SB3 DQN, MlpPolicy, SB3 defaults, learning rate 1e-4; the training
+Protocol (docs/ARCHITECTURE.md): SB3 DQN, MlpPolicy, SB3 defaults, learning rate 1e-4; the training
 series on a loop for 200,000 steps; every 10,000 steps a greedy evaluation over the full series;
 the best evaluation's weights are the trained agent. Writes a bundle
 `<out>/{policy.zip, manifest.json, training_curve.csv}`.

@@ -37,7 +37,7 @@ from controller.errors import PortBindError
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
 DAY_MS = 24 * 3600 * 1000
 PUBLISHED_AT_LOCAL = dt_time(16, 30)
-"""ComEd publishes tomorrow's day-ahead prices at about 16:30 Chicago time (FACTS.md)."""
+"""ComEd publishes tomorrow's day-ahead prices at about 16:30 Chicago (docs/ARCHITECTURE.md)."""
 
 
 @dataclass(frozen=True)

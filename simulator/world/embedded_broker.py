@@ -2,7 +2,7 @@
 
 Bound to 127.0.0.1 on a given port, anonymous, in its own thread and event loop. amqtt speaks
 MQTT 3.1.1 only (our clients use 3.1.1) and has a known bug losing QoS 1/2 in-flight messages
-across reconnects of persistent sessions (FACTS.md): use mosquitto for anything real.
+across reconnects of persistent sessions (docs/ARCHITECTURE.md): use mosquitto for anything real.
 """
 
 from __future__ import annotations

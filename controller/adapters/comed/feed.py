@@ -134,9 +134,9 @@ _DATE_UTC = re.compile(
 def parse_day_ahead_body(text: str, local_day: date) -> list[HourlyPrice]:
     """Day-ahead feed (`rrtp/ServletFeed?type=daynexttoday|daynexttomorrow`) → hourly prices.
 
-    Wire format (FACTS.md): `[[Date.UTC(2025,10,2,0,0,0), 4.3], …]` — JavaScript-like text, the
-    month zero-based, and the fields Chicago wall-clock hour starts despite `Date.UTC`. `[]`
-    means "not published yet" and gives an empty list. Every entry must parse, belong to
+    Wire format (docs/ARCHITECTURE.md): `[[Date.UTC(2025,10,2,0,0,0), 4.3], …]` — JavaScript-like
+    text, the month zero-based, and the fields Chicago wall-clock hour starts despite `Date.UTC`.
+    `[]` means "not published yet" and gives an empty list. Every entry must parse, belong to
     `local_day`, fall on a whole hour and appear once, or the whole body is rejected. DST: on the
     25-hour day the feed has 24 entries, so the price of the repeated 01:00 wall-clock hour is
     used for both of its UTC hours; on the 23-hour day an entry for the missing 02:00 is dropped.

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 
 
 class Topics:
-    """Topic names under one prefix (DESIGN.md §3)."""
+    """Topic names under one prefix (docs/ARCHITECTURE.md)."""
 
     def __init__(self, prefix: str) -> None:
         self.prefix = prefix.rstrip("/")
