@@ -25,6 +25,8 @@ class EmbeddedBroker:
     """amqtt in a background thread."""
 
     def __init__(self, port: int, host: str = "127.0.0.1") -> None:
+        import amqtt  # noqa: F401  (the [sim] extra; fail before an event loop exists)
+
         self.host, self.port = host, port
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, daemon=True, name="amqtt")
