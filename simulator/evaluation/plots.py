@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
-from datetime import date, datetime, timedelta
+from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
 from typing import Protocol
 
@@ -234,8 +234,8 @@ class ReplayedHour(Protocol):
     """
 
     @property
-    def hour_start_utc(self) -> str:
-        """ISO 8601 UTC start of the hour."""
+    def hour_start_utc(self) -> int:
+        """UTC start of the hour, epoch seconds."""
         ...
 
     @property
@@ -274,10 +274,7 @@ def replay_plot(
 ) -> Path:
     """Prices, the controller's actions and the battery's charge over a whole replay."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    times = [
-        datetime.fromisoformat(r.hour_start_utc.replace("Z", "+00:00")).astimezone(CHICAGO)
-        for r in records
-    ]
+    times = [datetime.fromtimestamp(r.hour_start_utc, UTC).astimezone(CHICAGO) for r in records]
     edges = [*times, times[-1] + timedelta(hours=1)]
     fig, axes = plt.subplots(
         3, 1, figsize=(13, 8), sharex=True, gridspec_kw={"height_ratios": [2.2, 0.6, 1.6]}

@@ -30,7 +30,7 @@ from paho.mqtt.enums import CallbackAPIVersion
 
 from controller.core.decision import Decision
 from controller.core.prices import HourlyPriceSeries
-from controller.core.timestamps import HOUR_S, parse_iso_utc
+from controller.core.timestamps import HOUR_S
 from controller.messages import parse_sim_clock
 from controller.price_files import load_price_file
 from controller.stores.ledger import Ledger
@@ -78,7 +78,7 @@ class ScenarioResult:
 
     def lost(self) -> int:
         """Hours the controller decided and published, but the battery never applied."""
-        by_hour = {parse_iso_utc(r.hour_start_utc): r for r in self.replay_rows}
+        by_hour = {r.hour_start_utc: r for r in self.replay_rows}
         return sum(
             1
             for d in self.decisions
@@ -100,7 +100,7 @@ class ScenarioResult:
         for row in self.replay_rows:
             if row.missed:
                 continue
-            decision = by_hour.get(parse_iso_utc(row.hour_start_utc))
+            decision = by_hour.get(row.hour_start_utc)
             if (
                 decision is None
                 or decision.decision_id != row.decision_id
@@ -111,7 +111,7 @@ class ScenarioResult:
 
     def stale_as_fresh(self) -> int:
         """Policy decisions whose inputs were not the true last 48 prices and charge."""
-        rows = {parse_iso_utc(r.hour_start_utc): r for r in self.replay_rows}
+        rows = {r.hour_start_utc: r for r in self.replay_rows}
         bad = 0
         for d in self.decisions:
             if d.reason != "policy":

@@ -320,7 +320,7 @@ class Replay:
             c.profile.battery, before, result, float(prices[index]), float(prices[index - 1])
         )
         record = HourRecord(
-            format_iso_utc(hour_start_utc),
+            hour_start_utc,
             float(prices[index]),
             "idle" if command is None else command.action,
             record_reason,

@@ -12,15 +12,15 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.core.timestamps import parse_iso_utc
+from controller.core.timestamps import format_iso_utc, parse_iso_utc
 from controller.price_files import atomic_write_text
 
 
 @dataclass
 class HourRecord:
-    """One row of the replay ledger."""
+    """One row of the replay ledger (the CSV writes the hour as ISO 8601 text)."""
 
-    hour_start_utc: str
+    hour_start_utc: int
     price_cents_per_kwh: float
     action: str
     reason: str
@@ -50,26 +50,31 @@ class LedgerFile:
 
     def keep_before(self, hour_start_utc: int) -> None:
         """Drop rows for hours at or after `hour_start_utc` (a resumed hour is redone)."""
-        kept = [r for r in self.rows() if parse_iso_utc(r.hour_start_utc) < hour_start_utc]
+        kept = [r for r in self.rows() if r.hour_start_utc < hour_start_utc]
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
         writer.writerow(self.FIELDS)
-        writer.writerows([getattr(r, f) for f in self.FIELDS] for r in kept)
+        writer.writerows(_cells(r) for r in kept)
         atomic_write_text(self.path, out.getvalue())
 
     def append(self, record: HourRecord) -> None:
         """Append one row durably."""
         with self.path.open("a", newline="", encoding="utf-8") as handle:
-            csv.writer(handle, lineterminator="\n").writerow(
-                [getattr(record, f) for f in self.FIELDS]
-            )
+            csv.writer(handle, lineterminator="\n").writerow(_cells(record))
             handle.flush()
             os.fsync(handle.fileno())
 
 
+def _cells(record: HourRecord) -> list[object]:
+    """A record's CSV cells: the hour as ISO 8601 UTC text, the rest as they are."""
+    cells: list[object] = [getattr(record, f) for f in LedgerFile.FIELDS]
+    cells[0] = format_iso_utc(record.hour_start_utc)
+    return cells
+
+
 def _record(row: dict[str, str]) -> HourRecord:
     return HourRecord(
-        row["hour_start_utc"],
+        parse_iso_utc(row["hour_start_utc"]),
         float(row["price_cents_per_kwh"]),
         row["action"],
         row["reason"],
