@@ -16,6 +16,7 @@ from typing import Any
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.bundle import (
     CURVE_FILE,
+    MANIFEST_FILE,
     POLICY_FILE,
     Manifest,
     write_manifest,
@@ -254,6 +255,8 @@ def train_vanilla_sb3(run: AgentRun, out: Path) -> float:
 
 def load_q_network(bundle: Path, profile: Profile) -> Sb3DqnPolicy:
     """A bundle's verified policy (the daemon's loader and forward pass, batched here)."""
+    if not (bundle / MANIFEST_FILE).is_file():  # a stock-SB3 reference run writes no manifest
+        return Sb3DqnPolicy.from_policy_zip(bundle / POLICY_FILE, profile, [64, 64])
     return Sb3DqnPolicy.load(bundle, profile)
 
 

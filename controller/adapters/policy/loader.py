@@ -29,6 +29,7 @@ from controller.bundle import (
     Manifest,
     NetworkManifest,
     check_compatible,
+    network_for,
     read_manifest,
     verify_policy_file,
 )
@@ -154,6 +155,14 @@ class Sb3DqnPolicy:
         except ModelBundleError as error:
             raise ModelBundleError(f"{bundle_dir}: {error}") from None
         return cls(network, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
+
+    @classmethod
+    def from_policy_zip(cls, path: Path, profile: Profile, net_arch: list[int]) -> Sb3DqnPolicy:
+        """A bare `policy.zip` with no manifest (the training-speed reference runs of stock
+        SB3 write only that): the profile's network, the same weights-only loading."""
+        spec = network_for(profile, net_arch)
+        network = build_q_network(spec, profile.observation.length, read_weights(path))
+        return cls(network, f"{path.parent.name}@unverified")
 
     @property
     def q_network(self) -> Any:
