@@ -133,3 +133,16 @@ def test_untrained_plan_hint_agent_is_the_day_ahead_planner() -> None:
         300,
     )
     assert np.array_equal(taken, planner.actions)
+
+
+def test_a_stock_sb3_reference_run_scores_through_the_same_loader(tmp_path: Path) -> None:
+    from simulator.training.agents import greedy_reward_cents, load_q_network, train_vanilla_sb3
+
+    market = _market()
+    run = _run("paper", market)
+    train_vanilla_sb3(run, tmp_path / "sb3")
+    assert not (tmp_path / "sb3" / "manifest.json").exists()  # a bare policy.zip
+    policy = load_q_network(tmp_path / "sb3", get_profile("paper"))
+    per_step = evaluate_policy(policy, run.validation, get_profile("paper"))
+    batched = greedy_reward_cents(policy, run.validation, get_profile("paper"))
+    assert batched == pytest.approx(per_step.total_reward_cents, abs=1e-6)
