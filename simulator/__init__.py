@@ -1,1 +1,2 @@
-"""Simulator side: Gymnasium env, trainer, evaluation, and the ComEd-compatible API."""
+"""The simulator side: the simulated world (world/), training (training/), evaluation
+(evaluation/) and faults with their harnesses (faults/). See docs/ARCHITECTURE.md."""

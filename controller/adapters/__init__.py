@@ -1,1 +1,2 @@
-"""Adapters: one module per outside system (HTTP, MQTT, SB3, Prometheus, systemd)."""
+"""Adapters: one sub-package per outside system (comed/, mqtt/, prometheus/, systemd/, policy/),
+and the registry that picks them by setting. See docs/ARCHITECTURE.md."""
