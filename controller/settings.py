@@ -33,8 +33,18 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from controller.adapters.comed.feed import COMED_API_URL, DAY_AHEAD_FEED_URL, day_ahead_url_beside
 from controller.errors import RtpBatteryError
+
+COMED_API_URL = "https://hourlypricing.comed.com/api"
+DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
+"""ComEd's 5-minute API and day-ahead feed: the defaults of `[comed]` (the adapter reads them
+from here, so settings never import an adapter)."""
+
+
+def day_ahead_url_beside(base_url: str) -> str:
+    """The day-ahead feed next to a 5-minute API base URL (ComEd's, or the replay's)."""
+    return base_url.rstrip("/").removesuffix("/api") + "/rrtp/ServletFeed"
+
 
 CONFIG_ENV = "RTP_BATTERY_CONFIG"
 

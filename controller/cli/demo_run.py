@@ -29,7 +29,6 @@ from controller.adapters.comed.archive import (
     fetch_day_ahead_to_csv,
     fetch_to_csv,
 )
-from controller.adapters.comed.feed import COMED_API_URL
 from controller.core.baselines import baseline_rollouts
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
@@ -37,7 +36,7 @@ from controller.core.timestamps import CHICAGO
 from controller.daemon import run as run_controller
 from controller.errors import PriceFeedError
 from controller.price_files import load_price_file, save_price_file
-from controller.settings import ControllerSettings, load_settings
+from controller.settings import COMED_API_URL, ControllerSettings, load_settings
 from simulator.shared_data import REPO_ROOT
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series

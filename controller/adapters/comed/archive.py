@@ -24,7 +24,6 @@ from pathlib import Path
 from tqdm import tqdm
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.comed.feed import COMED_API_URL, day_ahead_url_beside
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
 from controller.core.prints import (
     IntervalStamp,
@@ -36,6 +35,7 @@ from controller.core.prints import (
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.price_files import atomic_write_text, save_price_file
+from controller.settings import COMED_API_URL, day_ahead_url_beside
 
 CACHE_SCHEMA = 1
 

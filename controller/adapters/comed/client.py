@@ -25,16 +25,12 @@ from datetime import date, datetime, timedelta
 import requests
 
 import controller
-from controller.adapters.comed.feed import (
-    COMED_API_URL,
-    DAY_AHEAD_FEED_URL,
-    parse_day_ahead_body,
-    parse_feed,
-)
+from controller.adapters.comed.feed import parse_day_ahead_body, parse_feed
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.timestamps import CHICAGO
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
+from controller.settings import COMED_API_URL, DAY_AHEAD_FEED_URL
 
 DEFAULT_BASE_URL = COMED_API_URL
 USER_AGENT = (

@@ -23,14 +23,6 @@ from controller.core.prices import HourlyPrice
 from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH, PricePoint, plausible
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S
 
-COMED_API_URL = "https://hourlypricing.comed.com/api"
-DAY_AHEAD_FEED_URL = "https://hourlypricing.comed.com/rrtp/ServletFeed"
-
-
-def day_ahead_url_beside(base_url: str) -> str:
-    """The day-ahead feed next to a 5-minute API base URL (ComEd's, or the replay's)."""
-    return base_url.rstrip("/").removesuffix("/api") + "/rrtp/ServletFeed"
-
 
 def _parse_millis(value: object, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, str | int):
