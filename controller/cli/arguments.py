@@ -16,6 +16,9 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from controller.settings import ControllerSettings
 
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    """What `add_subparsers` returns: each command group adds its parser to it."""
+
 
 class UsageError(ValueError):
     """A command-line value that parses but cannot be used (argparse's own errors exit 2 too)."""

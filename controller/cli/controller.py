@@ -13,9 +13,9 @@ from controller.cli.arguments import (
 )
 
 if TYPE_CHECKING:
-    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
     from datetime import datetime
 
+    from controller.cli.arguments import Subparsers
     from controller.settings import ControllerSettings
 
 

@@ -10,8 +10,7 @@ from typing import TYPE_CHECKING
 from controller.settings import COMED_API_URL
 
 if TYPE_CHECKING:
-    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
-    pass
+    from controller.cli.arguments import Subparsers
 
 
 def add_demo(sub: Subparsers) -> None:

@@ -14,7 +14,7 @@ from controller.cli.arguments import (
 )
 
 if TYPE_CHECKING:
-    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+    from controller.cli.arguments import Subparsers
     from controller.settings import ControllerSettings
 
 

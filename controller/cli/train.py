@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
-    pass
+    from controller.cli.arguments import Subparsers
 
 
 def add_train(sub: Subparsers) -> None:
