@@ -301,6 +301,8 @@ def replay_plot(
     axes[2].set_ylim(-0.5, top + 0.5)
     axes[2].grid(alpha=0.3)
     day_labels = mdates.DateFormatter("%b %d", tz=CHICAGO)  # type: ignore[no-untyped-call]
+    if len(records) <= 24 * 21:  # one tick per local day (the default repeats a day's label)
+        axes[2].xaxis.set_major_locator(mdates.DayLocator(tz=CHICAGO))  # type: ignore[no-untyped-call]
     axes[2].xaxis.set_major_formatter(day_labels)
     axes[2].set_xlabel("America/Chicago")
     fig.tight_layout()
