@@ -29,7 +29,7 @@ from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.adapters.registry import BATTERY_LINKS, PRICE_SOURCES, LinkHooks
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
-from controller.control_loop import ControlLoop, DayAheadFeed
+from controller.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile
@@ -113,13 +113,15 @@ class Parts:
     bus: ControllerBus | None
     store: PriceStore
     ledger: Ledger
-    comed: MarketPrices
+    prices: MarketPrices
     day_ahead_store: DayAheadStore | None = None
 
-    def tick(self, now: datetime, budget_s: float | None) -> None:
-        """One tick with the ComEd requests sharing `budget_s` (None: no deadline)."""
-        self.comed.begin_tick(budget_s)
-        self.loop.tick(now)
+    def tick(
+        self, now: datetime, budget_s: float | None, charge_kwh_override: float | None = None
+    ) -> TickResult:
+        """One tick with the price source's requests sharing `budget_s` (None: no deadline)."""
+        self.prices.begin_tick(budget_s)
+        return self.loop.tick(now, charge_kwh_override=charge_kwh_override)
 
     def close(self) -> None:
         """Close the databases."""
@@ -166,16 +168,16 @@ def build(
     bus = BATTERY_LINKS[settings.battery_link](settings, hooks) if with_bus else None
     metrics.mqtt_state(False)
     g = settings.guardrails
-    comed = PRICE_SOURCES[settings.price_source](settings, DroppedPrints(metrics).report)
+    prices = PRICE_SOURCES[settings.price_source](settings, DroppedPrints(metrics).report)
     day_ahead = None
     if profile.observation.needs_day_ahead:
         day_ahead_store = DayAheadStore(settings.state_dir / "day_ahead.sqlite3")
-        day_ahead = DayAheadFeed(comed, day_ahead_store)
+        day_ahead = DayAheadFeed(prices, day_ahead_store)
     loop = ControlLoop(
         site_id=settings.site_id,
         profile=profile,
         policy=policy,
-        prices=comed,
+        prices=prices,
         store=store,
         ledger=ledger,
         sink=bus,
@@ -187,7 +189,7 @@ def build(
         decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
         day_ahead=day_ahead,
     )
-    return Parts(loop, metrics, bus, store, ledger, comed, day_ahead.store if day_ahead else None)
+    return Parts(loop, metrics, bus, store, ledger, prices, day_ahead.store if day_ahead else None)
 
 
 def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
@@ -284,7 +286,7 @@ def _run_locked(
     _serve(parts, settings, ticker, notifier, stop, reload or threading.Event())
     log.info("stopping: aborting ComEd requests, finishing the tick in progress")
     notifier.stopping()
-    parts.comed.abort()
+    parts.prices.abort()
     ticker.shutdown()
     bus.stop()
     parts.close()

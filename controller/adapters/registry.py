@@ -8,7 +8,7 @@ concrete class. Today: ComEd for prices, MQTT for the battery (docs/ARCHITECTURE
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from controller.adapters.comed.client import ComedClient
 from controller.adapters.mqtt.bus import ControllerBus, Topics
@@ -45,7 +45,7 @@ class LinkHooks:
     state_check: Callable[[BatteryState], str | None] = lambda state: None
     on_sim_clock: Callable[[SimClock], None] | None = None
     announce: bool = True
-    client_suffix: str = field(default="")
+    client_suffix: str = ""
 
 
 def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:

@@ -120,8 +120,16 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
     import json
 
     from controller.control_loop import decision_record
+    from controller.core.profiles import get_profile
     from controller.daemon import build
 
+    profile = get_profile(settings.policy.resolved_profile())
+    capacity_kwh = profile.battery.capacity_kwh
+    if args.charge_kwh is not None and not 0 <= args.charge_kwh <= capacity_kwh:
+        raise UsageError(
+            f"--charge-kwh {args.charge_kwh}: must lie in [0, {capacity_kwh}] (the capacity of "
+            f"profile {profile.name!r})"
+        )
     parts = build(
         settings,
         with_bus=not args.dry_run,
@@ -129,13 +137,6 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         ledger_path=Path(":memory:") if args.dry_run else None,
         one_off=True,
     )
-    capacity_kwh = parts.loop.profile.battery.capacity_kwh
-    if args.charge_kwh is not None and not 0 <= args.charge_kwh <= capacity_kwh:
-        parts.close()
-        raise UsageError(
-            f"--charge-kwh {args.charge_kwh}: must lie in [0, {capacity_kwh}] (the capacity of "
-            f"profile {parts.loop.profile.name!r})"
-        )
     try:
         if parts.bus is not None:
             parts.bus.start()
@@ -143,8 +144,7 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
                 parts.bus.wait_ready(args.wait_state_s)
             else:
                 parts.bus.connected.wait(args.wait_state_s)
-        parts.comed.begin_tick(settings.comed.tick_deadline_s)
-        result = parts.loop.tick(now, charge_kwh_override=args.charge_kwh)
+        result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         assert result.decision is not None
         record = decision_record(result.decision) | {
             "published": result.published,

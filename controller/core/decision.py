@@ -24,6 +24,7 @@ from controller.core.guardrails import (
     check_inputs,
 )
 from controller.core.observation import ObservationBuilder
+from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH
 from controller.core.timestamps import HOUR_S, format_iso_utc
 
 
@@ -132,7 +133,7 @@ def _ask_policy(
 ) -> tuple[PolicyDecision | None, str]:
     """The policy's answer on sane numbers, or (None, why not): absurd prices or observation,
     a model that raises, or Q-values that are not finite."""
-    if float(np.abs(prices).max(initial=0.0)) > MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH:
+    if float(np.abs(prices).max(initial=0.0)) > PRINT_LIMIT_CENTS_PER_KWH:  # a corrupt store
         return None, f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
     try:
         obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
@@ -146,8 +147,6 @@ def _ask_policy(
     return (None, problem) if problem else (answer, "")
 
 
-MAX_ABS_HOURLY_PRICE_CENTS_PER_KWH = 1000.0
-"""Beyond ±1000 ¢/kWh (the program caps the hour at 370 ¢) a stored price is corrupt data."""
 MAX_ABS_OBSERVATION = 1e4
 """No feature of any profile comes near this (raw prices are capped at 370 ¢/kWh, scaled ones
 are O(1)); beyond it the input is corrupt and a network's answer meaningless."""

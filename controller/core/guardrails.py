@@ -47,8 +47,8 @@ def battery_state_problem(
     max_energy_per_hour_kwh: float,
     spec: BatterySpec,
     tolerance_fraction: float,
-    future_s: float | None = None,
-    max_future_s: float = 120.0,
+    future_s: float | None,
+    max_future_s: float,
 ) -> str | None:
     """Why a reported battery state cannot be trusted for this profile (None: it can).
 
