@@ -8,21 +8,54 @@ import tempfile
 from pathlib import Path
 
 from controller.core.prices import HourlyPriceSeries, format_price_csv, parse_price_csv
+from controller.core.print_series import (
+    PrintSeries,
+    format_print_csv,
+    is_print_csv,
+    parse_print_csv,
+)
 from controller.errors import PriceFileError
 
 
 def load_price_file(path: Path | str) -> HourlyPriceSeries:
-    """Read and validate a price CSV (PriceFileError says which line is wrong)."""
+    """Read and validate a price CSV (PriceFileError says which line is wrong).
+
+    A 5-minute file (told apart by its header) is accepted wherever an hourly one is: it is
+    read as its hourly means, averaged by the same core code as the live daemon's.
+    """
     path = Path(path)
+    text = _read_text(path)
+    if is_print_csv(text):
+        return parse_print_csv(text, str(path)).hourly()
+    return parse_price_csv(text, str(path))
+
+
+def load_print_file(path: Path | str) -> PrintSeries:
+    """Read and validate a 5-minute price CSV; an hourly file is refused with what to do."""
+    path = Path(path)
+    text = _read_text(path)
+    if not is_print_csv(text):
+        raise PriceFileError(
+            str(path),
+            1,
+            "this needs ComEd's 5-minute prints (header interval_end_utc,price_cents_per_kwh), "
+            "not hourly prices; get them with `rtp-battery prices fetch` or "
+            "`rtp-battery prices import --comed-raw`",
+        )
+    return parse_print_csv(text, str(path))
+
+
+def _read_text(path: Path) -> str:
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise PriceFileError(
             str(path), None, "file not found; get ComEd prices with `rtp-battery prices fetch`"
         ) from None
     except UnicodeDecodeError:
         raise PriceFileError(str(path), None, "not UTF-8 text; expected a price CSV") from None
-    return parse_price_csv(text, str(path))
+    except IsADirectoryError:
+        raise PriceFileError(str(path), None, "is a directory; expected a price CSV") from None
 
 
 def price_file_sha256(path: Path | str) -> str:
@@ -51,3 +84,8 @@ def save_price_file(path: Path, series: HourlyPriceSeries, decimals: int | None 
     `FETCH_PRICE_DECIMALS` (see `controller.core.prices.format_price_cents`).
     """
     atomic_write_text(path, format_price_csv(series, decimals))
+
+
+def save_print_file(path: Path, series: PrintSeries, decimals: int | None = None) -> None:
+    """Write a 5-minute series in its CSV format, atomically."""
+    atomic_write_text(path, format_print_csv(series, decimals))

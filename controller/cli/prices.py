@@ -1,4 +1,4 @@
-"""`rtp-battery prices fetch`: ComEd's history as price CSVs (5-minute prints averaged hourly)."""
+"""`rtp-battery prices fetch|import`: ComEd's history as 5-minute and hourly price CSVs."""
 
 from __future__ import annotations
 
@@ -18,10 +18,12 @@ def add_prices(sub: Subparsers) -> None:
     prices_sub = p.add_subparsers(dest="prices_command", required=True)
     f = prices_sub.add_parser(
         "fetch",
-        help="download ComEd 5-minute prices and write an hourly price CSV",
+        help="download ComEd 5-minute prices and write 5-minute and hourly price CSVs",
         description="Download ComEd Hourly Pricing 5-minute prices (type=5minutefeed with "
         "datestart/dateend in America/Chicago time) for local days START..END inclusive, month by "
-        "month, average them to hourly prices and write OUT/comed_hourly_START_END.csv. Complete "
+        "month, and write them as OUT/comed_5min_START_END.csv (one row per 5-minute interval, "
+        "a missing print as an empty price) and their hourly means as "
+        "OUT/comed_hourly_START_END.csv. Complete "
         "months are cached under OUT/cache (or --cache-dir), so a re-run downloads nothing. "
         "With --day-ahead it downloads ComEd's day-ahead prices instead (rrtp/ServletFeed "
         "type=daynexttoday, one request per day) into OUT/comed_day_ahead_hourly_START_END.csv "
@@ -49,6 +51,55 @@ def add_prices(sub: Subparsers) -> None:
     f.add_argument("--timeout", type=float, default=30.0, help="read timeout in seconds")
     f.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     f.set_defaults(func=_cmd_prices_fetch)
+    _add_import(prices_sub)
+
+
+def _add_import(prices_sub: Subparsers) -> None:
+    i = prices_sub.add_parser(
+        "import",
+        help="turn a saved ComEd raw export into 5-minute and hourly price CSVs",
+        description="Read ComEd's raw 5-minute export (`millisUTC:price` items separated by "
+        "commas, several exports joined by `,,`, as the API's format=text answers) and write "
+        "OUT/comed_5min_FIRST_LAST.csv (every 5-minute interval of the whole hours covered, a "
+        "missing print as an empty price) and OUT/comed_hourly_FIRST_LAST.csv (each hour's mean "
+        "of the prints it has, with their count). Prints of the same instant in two exports "
+        "must agree; implausible prints (not finite, beyond ±1000 ¢) are dropped and counted.",
+    )
+    i.add_argument(
+        "--comed-raw", type=Path, required=True, metavar="FILE", help="the raw export to read"
+    )
+    i.add_argument("--out", type=Path, required=True, help="output directory")
+    i.add_argument(
+        "--interval-stamp",
+        choices=["end", "start"],
+        default="end",
+        help="whether a print's millisUTC marks the end (default) or start of its interval",
+    )
+    i.add_argument(
+        "--min-prints",
+        type=int,
+        default=10,
+        help="report hours with fewer prints than this, the live daemon's rule (default 10)",
+    )
+    i.set_defaults(func=_cmd_prices_import)
+
+
+def _cmd_prices_import(args: argparse.Namespace) -> int:
+    from controller.adapters.comed.archive import import_raw_export
+
+    result = import_raw_export(args.comed_raw, args.out, args.interval_stamp, args.min_prints)
+    print(
+        f"wrote {result.five_minute_path} ({result.prints} prints, {result.missing_prints} missing)"
+    )
+    print(f"wrote {result.hourly_path} ({result.hours} hours)")
+    if result.implausible_prints:
+        print(f"dropped {result.implausible_prints} implausible prints")
+    if result.hours_below_rule:
+        print(
+            f"{result.hours_below_rule} hours have fewer than {args.min_prints} prints: their "
+            "mean is written with its n_intervals, but the live daemon would not use it"
+        )
+    return 0
 
 
 def _cmd_prices_fetch(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ the first action, so "optimum" and "baseline" differ only in which prices they a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 
 from controller.core import battery
 from controller.core.actions import Action
-from controller.core.battery import BatterySpec
+from controller.core.battery import BatterySpec, StepResult
 from controller.core.prices import HourlyPriceSeries
 
 _KEY_DIGITS = 9
@@ -48,12 +49,23 @@ class OptimumResult:
         return self.value_cents / 100.0
 
 
-class Planner:
-    """DP over the reachable charge levels of one battery spec (transition tables built once)."""
+StepFn = Callable[[float, Action], StepResult]
+"""step(charge_kwh, action) -> what one decision period does (an hour, or a 5-minute slot)."""
 
-    def __init__(self, spec: BatterySpec, max_states: int = 2000) -> None:
+
+class Planner:
+    """DP over the reachable charge levels of one battery spec (transition tables built once).
+
+    One step is an hour (`battery.step`) unless `step` says else: core/slots.py plans 5-minute
+    slots with the same code by passing its slot battery's step.
+    """
+
+    def __init__(
+        self, spec: BatterySpec, max_states: int = 2000, step: StepFn | None = None
+    ) -> None:
         self.spec = spec
-        levels = self._reachable_levels(spec, max_states)
+        self._step: StepFn = step or (lambda level, action: battery.step(spec, level, action))
+        levels = self._reachable_levels(spec, max_states, self._step)
         self.levels_kwh = np.array(levels)
         index = {_key(level): i for i, level in enumerate(levels)}
         n_actions = len(Action)
@@ -63,20 +75,20 @@ class Planner:
         self.cycle_cents = np.zeros((len(levels), n_actions))
         for s, level in enumerate(levels):
             for action in Action:
-                result = battery.step(spec, level, action)
+                result = self._step(level, action)
                 self.next_state[s, action] = index[_key(result.charge_kwh)]
                 self.loss_kwh[s, action] = result.charge_kwh - level - result.grid_kwh
                 self.cycle_cents[s, action] = spec.cycle_cost_cents_per_kwh * result.discharged_kwh
 
     @staticmethod
-    def _reachable_levels(spec: BatterySpec, max_states: int) -> list[float]:
+    def _reachable_levels(spec: BatterySpec, max_states: int, step: StepFn) -> list[float]:
         start = spec.initial_charge_kwh
         seen = {_key(start): start}
         frontier = [start]
         while frontier:
             level = frontier.pop()
             for action in Action:
-                nxt = battery.step(spec, level, action).charge_kwh
+                nxt = step(level, action).charge_kwh
                 if _key(nxt) not in seen:
                     seen[_key(nxt)] = nxt
                     frontier.append(nxt)
@@ -99,15 +111,35 @@ class Planner:
         holding = self.holding_kwh * (price - previous_price)
         return holding + self.loss_kwh * price - self.cycle_cents
 
-    def q_table(self, previous_price: float, prices: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Best total reward of each (start level, first action), given the hours ahead."""
-        value = np.zeros(len(self.levels_kwh))
+    def q_table(
+        self,
+        previous_price: float,
+        prices: NDArray[np.float64],
+        terminal_value: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float64]:
+        """Best total reward of each (start level, first action), given the steps ahead.
+
+        `terminal_value` (per level) is what the plan is worth after the last step, relative to
+        holding at the last price; none = 0, i.e. the stored energy valued at the last price.
+        """
+        value = np.zeros(len(self.levels_kwh)) if terminal_value is None else terminal_value
         q = np.zeros_like(self.next_state, dtype=np.float64)
         for t in range(len(prices) - 1, -1, -1):
             before = prices[t - 1] if t > 0 else previous_price
             q = self.step_rewards(before, prices[t]) + value[self.next_state]
             value = q.max(axis=1)
         return q
+
+    def values(
+        self,
+        previous_price: float,
+        prices: NDArray[np.float64],
+        terminal_value: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float64]:
+        """Best total reward from each level (the max of `q_table` over first actions)."""
+        if len(prices) == 0:
+            return np.zeros(len(self.levels_kwh)) if terminal_value is None else terminal_value
+        return np.asarray(self.q_table(previous_price, prices, terminal_value).max(axis=1))
 
     def q_values(
         self, previous_price: float, prices: NDArray[np.float64], start_charge_kwh: float

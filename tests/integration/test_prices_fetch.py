@@ -18,7 +18,7 @@ from controller.errors import (
     PriceFeedMalformed,
     PriceFeedUnavailable,
 )
-from controller.price_files import load_price_file
+from controller.price_files import load_price_file, load_print_file
 from simulator.world.comed_api import ComedApiServer, Fault, load_text_recording
 
 NOW = datetime(2026, 1, 1).timestamp()
@@ -62,6 +62,11 @@ def test_fetch_matches_the_shared_hourly_file_and_reruns_download_nothing(
     expected = expected.slice_utc(fetched.start_utc, fetched.end_utc)
     assert len(fetched) == 30 * 24
     assert np.allclose(fetched.prices_cents_per_kwh, expected.prices_cents_per_kwh, atol=5e-5)
+    prints = load_print_file(tmp_path / path.name.replace("hourly", "5min"))
+    assert prints.first_end_utc == fetched.start_utc + 300 and len(prints) == 12 * len(fetched)
+    assert np.allclose(
+        prints.hourly().prices_cents_per_kwh, fetched.prices_cents_per_kwh, atol=5e-7
+    )
 
 
 def test_interval_start_convention_shifts_prints_by_one(recorded_points, tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -166,6 +171,8 @@ def test_hours_without_prints_are_explicit_gaps(recorded_points, tmp_path) -> No
     with ComedApiServer(kept) as server:
         series = load_price_file(fetch_to_csv(_options(server, tmp_path, end="2024-06-02")))
     assert series.gaps() == [(1_717_232_400, 2)]
+    prints = load_print_file(next(tmp_path.glob("comed_5min_*.csv")))
+    assert prints.missing == 24 and len(prints) == 2 * 24 * 12
 
 
 def test_future_end_is_refused(recorded_points, tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -1,4 +1,8 @@
-"""`prices fetch`: ComEd history → monthly cache → hourly price CSV.
+"""`prices fetch` / `prices import`: ComEd history → 5-minute and hourly price CSVs.
+
+`fetch` goes through a monthly cache; `import_raw_export` reads a saved raw export instead.
+Both write the 5-minute file (`comed_5min_…csv`, every interval of the range, missing prints
+explicit) beside the hourly one, whose means come from the core's `hourly_means`, as live.
 
 Months are America/Chicago calendar months (ComEd's billing months). Each month is fetched in
 chunks of local days, each chunk padded by an hour on both sides and filtered by UTC instant
@@ -24,7 +28,10 @@ from pathlib import Path
 from tqdm import tqdm
 
 from controller.adapters.comed.client import ComedClient
+from controller.adapters.comed.feed import parse_raw_export
+from controller.core.day_ahead import chicago_day
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
+from controller.core.print_series import PrintSeries
 from controller.core.prints import (
     IntervalStamp,
     PricePoint,
@@ -32,9 +39,9 @@ from controller.core.prints import (
     hourly_means,
     merge_points,
 )
-from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
-from controller.price_files import atomic_write_text, save_price_file
+from controller.price_files import atomic_write_text, save_price_file, save_print_file
 from controller.settings import COMED_API_URL, day_ahead_url_beside
 
 CACHE_SCHEMA = 1
@@ -153,8 +160,63 @@ def fetch_to_csv(options: FetchOptions) -> Path:
             points.extend(prints)
     series = hourly_series(points, range_start_utc, range_end_utc, options.interval_stamp)
     out = options.out_dir / f"comed_hourly_{first:%Y%m%d}_{last:%Y%m%d}.csv"
+    if points:
+        five_minute = PrintSeries.from_points(points, options.interval_stamp, name=out.stem)
+        save_print_file(
+            options.out_dir / f"comed_5min_{first:%Y%m%d}_{last:%Y%m%d}.csv",
+            five_minute.hours_between(range_start_utc, range_end_utc),
+        )
     save_price_file(out, series, FETCH_PRICE_DECIMALS)
     return out
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What `prices import --comed-raw` wrote and found."""
+
+    five_minute_path: Path
+    hourly_path: Path
+    prints: int
+    missing_prints: int
+    implausible_prints: int
+    hours: int
+    hours_below_rule: int
+    """Hours with fewer prints than `min_prints`: the live daemon would not use their mean."""
+
+
+def import_raw_export(
+    raw_path: Path, out_dir: Path, interval_stamp: IntervalStamp = "end", min_prints: int = 10
+) -> ImportResult:
+    """ComEd's raw `millisUTC:price` export → a 5-minute and an hourly CSV in `out_dir`.
+
+    The range is cut to whole hours (see `PrintSeries.whole_hours`); within it, a missing print
+    is an explicit gap and an hour's mean is that of the prints it has, with their count (as
+    ComEd and PJM average). Implausible prints are dropped, as the live feed drops them.
+    """
+    parsed = parse_raw_export(Path(raw_path).read_text(encoding="utf-8"))
+    if not parsed.points:
+        raise PriceFeedEmpty("the export holds no plausible prints", str(raw_path))
+    prints = PrintSeries.from_points(parsed.points, interval_stamp).whole_hours()
+    end_utc = prints.interval_end_utc(len(prints) - 1)
+    first_day = chicago_day(prints.first_end_utc - FIVE_MINUTES_S)
+    last_day = chicago_day(end_utc - FIVE_MINUTES_S)
+    stem = f"{first_day:%Y%m%d}_{last_day:%Y%m%d}"
+    five_minute_path = out_dir / f"comed_5min_{stem}.csv"
+    hourly_path = out_dir / f"comed_hourly_{stem}.csv"
+    prints.name = five_minute_path.stem
+    hourly = prints.hourly()
+    save_print_file(five_minute_path, prints)
+    save_price_file(hourly_path, hourly, FETCH_PRICE_DECIMALS)
+    counts = list(hourly.n_intervals) if hourly.n_intervals is not None else []
+    return ImportResult(
+        five_minute_path,
+        hourly_path,
+        len(prints) - prints.missing,
+        prints.missing,
+        len(parsed.implausible),
+        len(hourly),
+        sum(1 for n in counts if n < min_prints),
+    )
 
 
 def hourly_series(

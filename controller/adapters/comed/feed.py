@@ -8,6 +8,10 @@ dropped alone and reported (`FeedParse.implausible`); its hour is then judged by
 ≥ 10-of-12 rule like any hour with a missing print. Prices may be negative.
 
 Day-ahead feed (`rrtp/ServletFeed`): JavaScript-like text, parsed whole (`parse_day_ahead_body`).
+
+Raw exports (`parse_raw_export`): several text-format bodies joined by `,,` (how a month-by-month
+download of the API is usually saved, e.g. ../shared's `raw/` file); the same stamp in two
+exports must carry the same price.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from datetime import UTC, date, datetime
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.errors import PriceFeedMalformed
 from controller.core.prices import HourlyPrice
-from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH, PricePoint, plausible
+from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH, PricePoint, merge_points, plausible
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S
 
 
@@ -114,6 +118,18 @@ def parse_feed(body: str) -> FeedParse:
     ordered = sorted(points)
     return FeedParse(
         tuple(p for p in ordered if plausible(p)), tuple(p for p in ordered if not plausible(p))
+    )
+
+
+def parse_raw_export(text: str) -> FeedParse:
+    """Prints of a saved export: text-format bodies joined by `,,`, merged and sorted."""
+    bodies = [body for body in text.strip().lstrip("\ufeff").split(",,") if body.strip()]
+    if not bodies:
+        raise PriceFeedMalformed("empty export")
+    parsed = [parse_feed(body) for body in bodies]
+    return FeedParse(
+        tuple(merge_points(p.points for p in parsed)),
+        tuple(sorted(q for p in parsed for q in p.implausible)),
     )
 
 

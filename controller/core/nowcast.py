@@ -1,0 +1,125 @@
+"""Intra-hour baselines: the hourly day-ahead planner held for the hour, and `nowcast_mpc`.
+
+`nowcast_mpc` re-plans every slot with the exact slot DP. Its price of the current hour is a
+nowcast of the billed mean: the prints known so far plus an estimate for each unseen one —
+`"last"`: the newest known print; `"last_day_ahead"`: the mean of that print and the hour's
+day-ahead price (FACTS: the better of the two simple rules on ComEd's 2024 prints). Later hours
+are planned at their published day-ahead prices, each optionally moved by `carry[i]` times the
+current hour's nowcast deviation from its day-ahead price (how far a spike is expected to
+persist i+1 hours on). Which prints are known is the timing model's (core/slots.py), so the
+latency is a parameter of the rollout and of the daemon, not of the rule.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.actions import Action
+from controller.core.battery import BatterySpec
+from controller.core.day_ahead import WINDOW_HOURS
+from controller.core.forecasts import known_day_ahead_run
+from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, slot_prices
+from controller.core.optimum import Planner
+from controller.core.slots import SLOTS_PER_HOUR, SlotBattery
+
+Estimate = Literal["last", "last_day_ahead"]
+ESTIMATES: tuple[Estimate, ...] = ("last", "last_day_ahead")
+
+
+def hourly_day_ahead_mpc(spec: BatterySpec, market: IntraHourMarket) -> SlotDecideFn:
+    """The hourly `day_ahead_mpc`: decided in the hour's first slot, held for all twelve."""
+    planner = Planner(spec)
+    held: dict[int, Action] = {}
+
+    def decide(view: SlotView, charge_kwh: float) -> Action:
+        if view.hour not in held:
+            held.clear()
+            window = market.day_ahead_at(view.hour, WINDOW_HOURS)
+            forecast = known_day_ahead_run(window) if window is not None else np.empty(0)
+            held[view.hour] = (
+                planner.first_action(forecast[0], forecast, charge_kwh)
+                if forecast.size
+                else Action.IDLE
+            )
+        return held[view.hour]
+
+    return decide
+
+
+def nowcast_hour_mean(view: SlotView, estimate: Estimate, day_ahead_price: float) -> float:
+    """The billed mean of the view's hour: known prints + the estimate for each unseen one."""
+    known = view.known_prints(view.hour)
+    seen = known[np.isfinite(known)]
+    last = view.last_known_print()
+    guess = last
+    if estimate == "last_day_ahead" and np.isfinite(day_ahead_price):
+        guess = 0.5 * (last + day_ahead_price)
+    return float((seen.sum() + guess * (SLOTS_PER_HOUR - seen.size)) / SLOTS_PER_HOUR)
+
+
+class _NowcastPlanner:
+    """The slot DP of one hour: the rest of the hour at the nowcast, then the day-ahead run."""
+
+    def __init__(self, spec: BatterySpec, market: IntraHourMarket, carry: Sequence[float]):
+        self.planner = SlotBattery(spec).planner()
+        self.market = market
+        self.carry = np.asarray(carry, dtype=np.float64)
+        self._hour = -1
+        self._ahead = np.empty(0)
+        self._tail_value: NDArray[np.float64] | None = None
+
+    def _prepare(self, hour: int) -> None:
+        """Day-ahead run of the later hours, and the value of the part no carry touches.
+
+        The tail's value is cached with its own first price as the price before it; the
+        holding term of its first step (start level × price change) is added at each use.
+        """
+        if hour == self._hour:
+            return
+        window = self.market.day_ahead_at(hour, WINDOW_HOURS)
+        run = known_day_ahead_run(window) if window is not None else np.empty(0)
+        self._hour, self._day_ahead_now = hour, float(run[0]) if run.size else float("nan")
+        self._ahead = run[1:]
+        tail = self._ahead[self.carry.size :]
+        self._tail_value = (
+            self.planner.values(float(tail[0]), slot_prices(tail)) if tail.size else None
+        )
+
+    def q_values(
+        self, view: SlotView, charge_kwh: float, estimate: Estimate
+    ) -> NDArray[np.float64]:
+        """Planned value of each action for this slot from `charge_kwh`."""
+        self._prepare(view.hour)
+        now = nowcast_hour_mean(view, estimate, self._day_ahead_now)
+        head = self._ahead[: self.carry.size].copy()
+        if head.size and np.isfinite(self._day_ahead_now):
+            head += self.carry[: head.size] * (now - self._day_ahead_now)
+        terminal = None
+        if self._tail_value is not None:
+            first_tail = self._ahead[self.carry.size]
+            before_tail = head[-1] if head.size else now
+            terminal = self._tail_value + self.planner.levels_kwh * (first_tail - before_tail)
+        rest = np.concatenate([np.full(SLOTS_PER_HOUR - view.slot, now), slot_prices(head)])
+        q = self.planner.q_table(now, rest, terminal)
+        return np.asarray(q[self.planner.state_of(charge_kwh)])
+
+
+def nowcast_mpc(
+    spec: BatterySpec,
+    market: IntraHourMarket,
+    estimate: Estimate = "last_day_ahead",
+    carry: Sequence[float] = (),
+) -> SlotDecideFn:
+    """Re-plan every slot on the nowcast of this hour and the day-ahead prices of later ones."""
+    if estimate not in ESTIMATES:
+        raise ValueError(f"unknown estimate {estimate!r}; choose one of {ESTIMATES}")
+    nowcaster = _NowcastPlanner(spec, market, carry)
+
+    def decide(view: SlotView, charge_kwh: float) -> Action:
+        return Action(int(np.argmax(nowcaster.q_values(view, charge_kwh, estimate))))
+
+    return decide
