@@ -143,7 +143,7 @@ def read_manifest(bundle_dir: Path) -> Manifest:
 
 def check_compatible(manifest: Manifest, profile: Profile, where: str) -> None:
     """Refuse a bundle trained for another observation, action table or battery."""
-    expected_obs = profile.observation.as_dict()
+    expected_obs = profile.observation_dict()
     problems = []
     if manifest.observation.model_dump() != expected_obs:
         problems.append(
@@ -226,7 +226,7 @@ def write_manifest(
             "name": name,
             "profile": profile.name,
             "algorithm": "DQN",
-            "observation": profile.observation.as_dict(),
+            "observation": profile.observation_dict(),
             "action_table": {str(k): v for k, v in ACTION_TABLE.items()},
             "battery": profile.battery.as_dict(),
             "training_series": training_series,

@@ -61,7 +61,7 @@ def nowcast_hour_mean(view: SlotView, estimate: Estimate, day_ahead_price: float
     return float((seen.sum() + guess * (SLOTS_PER_HOUR - seen.size)) / SLOTS_PER_HOUR)
 
 
-class _NowcastPlanner:
+class NowcastPlanner:
     """The slot DP of one hour: the rest of the hour at the nowcast, then the day-ahead run."""
 
     def __init__(self, spec: BatterySpec, market: IntraHourMarket, carry: Sequence[float]):
@@ -93,6 +93,15 @@ class _NowcastPlanner:
         self, view: SlotView, charge_kwh: float, estimate: Estimate
     ) -> NDArray[np.float64]:
         """Planned value of each action for this slot from `charge_kwh`."""
+        return np.asarray(self.q_table(view, estimate)[self.planner.state_of(charge_kwh)])
+
+    def day_ahead_now(self, view: SlotView) -> float:
+        """The day-ahead price of the view's hour (NaN when not published)."""
+        self._prepare(view.hour)
+        return self._day_ahead_now
+
+    def q_table(self, view: SlotView, estimate: Estimate) -> NDArray[np.float64]:
+        """Planned value of each (level, action) for this slot."""
         self._prepare(view.hour)
         now = nowcast_hour_mean(view, estimate, self._day_ahead_now)
         head = self._ahead[: self.carry.size].copy()
@@ -104,8 +113,7 @@ class _NowcastPlanner:
             before_tail = head[-1] if head.size else now
             terminal = self._tail_value + self.planner.levels_kwh * (first_tail - before_tail)
         rest = np.concatenate([np.full(SLOTS_PER_HOUR - view.slot, now), slot_prices(head)])
-        q = self.planner.q_table(now, rest, terminal)
-        return np.asarray(q[self.planner.state_of(charge_kwh)])
+        return self.planner.q_table(now, rest, terminal)
 
 
 def nowcast_mpc(
@@ -117,7 +125,7 @@ def nowcast_mpc(
     """Re-plan every slot on the nowcast of this hour and the day-ahead prices of later ones."""
     if estimate not in ESTIMATES:
         raise ValueError(f"unknown estimate {estimate!r}; choose one of {ESTIMATES}")
-    nowcaster = _NowcastPlanner(spec, market, carry)
+    nowcaster = NowcastPlanner(spec, market, carry)
 
     def decide(view: SlotView, charge_kwh: float) -> Action:
         return Action(int(np.argmax(nowcaster.q_values(view, charge_kwh, estimate))))

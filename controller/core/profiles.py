@@ -3,7 +3,9 @@
 `paper` is the paper's MDP bit for bit and the default for reproductions. `tod` (experiment)
 adds the local hour of day and a weekend flag. `hist` observes history only, scaled, with a plan
 hint on a 7-day-median forecast; `da-nohint` adds the published day-ahead prices; `da` (the
-bundled model) adds a plan hint on them (observation.py says what each feature is). `lossy` is a
+bundled model) adds a plan hint on them (observation.py says what each feature is). `da5`
+decides every 5-minute slot on `da5-v1` (slot_observation.py), with a plan hint from
+`nowcast_mpc`; `da5-lossy` is the same agent for the lossy battery. `lossy` is a
 realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the general
 code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the reachable set
 stays finite, see optimum.py). A bundle records its profile; the daemon serves it only with
@@ -13,7 +15,7 @@ the same observation spec and battery.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
 from controller.core.observation import (
@@ -24,6 +26,9 @@ from controller.core.observation import (
     TOD_OBSERVATION,
     ObservationSpec,
 )
+from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationSpec
+
+Cadence = Literal["hour", "5min"]
 
 LOSSY_BATTERY = BatterySpec(
     round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35
@@ -69,6 +74,24 @@ class Profile:
     observation: ObservationSpec
     training: DqnSettings = field(default_factory=DqnSettings)
     """The trainer's settings for this agent (the paper protocol's unless a profile says else)."""
+    slot_observation: SlotObservationSpec | None = None
+    """Set for agents that decide every 5-minute slot; `observation` is then the hourly part
+    they share with the hourly profiles (its plan-hint kind picks the network)."""
+
+    @property
+    def cadence(self) -> Cadence:
+        """What the agent was trained to decide: each hour, or each 5-minute slot."""
+        return "hour" if self.slot_observation is None else "5min"
+
+    def observation_dict(self) -> dict[str, object]:
+        """The observation spec a bundle of this profile records (and the loader checks)."""
+        spec = self.slot_observation or self.observation
+        return spec.as_dict()
+
+    @property
+    def observation_length(self) -> int:
+        """Length of the observation the policy network reads."""
+        return (self.slot_observation or self.observation).length
 
 
 PROFILES: dict[str, Profile] = {
@@ -79,6 +102,20 @@ PROFILES: dict[str, Profile] = {
     "da": Profile("da", PAPER_BATTERY, DAY_AHEAD_OBSERVATION),
     "da-nohint": Profile("da-nohint", PAPER_BATTERY, DAY_AHEAD_NO_HINT_OBSERVATION),
     "da-lossy": Profile("da-lossy", LOSSY_BATTERY, DAY_AHEAD_OBSERVATION),
+    "da5": Profile(
+        "da5",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995),
+        slot_observation=DA5_OBSERVATION,
+    ),
+    "da5-lossy": Profile(
+        "da5-lossy",
+        LOSSY_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995),
+        slot_observation=DA5_OBSERVATION,
+    ),
 }
 
 

@@ -30,7 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.core.observation_table import ObservationTable
+from controller.core.optimum import Planner
 from controller.core.profiles import DqnSettings
 from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
 
@@ -106,6 +106,37 @@ class _GreedyBlocks:
         return int(self.actions[hour - self.start, state])
 
 
+class TrainingTable(Protocol):
+    """What the trainer reads: an `ObservationTable` (hours) or a `SlotTable` (5-minute slots).
+
+    Row i of `rows`/`rewards_cents` is the i-th decision of the episode at every reachable
+    level; `planner.next_state` moves between levels."""
+
+    @property
+    def rows(self) -> NDArray[np.float32]:
+        """rows[i, s]: the observation of decision i at level s."""
+        ...
+
+    @property
+    def rewards_cents(self) -> NDArray[np.float64]:
+        """rewards_cents[i, s, a]: the step reward of action a at level s."""
+        ...
+
+    @property
+    def planner(self) -> Planner:
+        """The levels and their transitions."""
+        ...
+
+    @property
+    def initial_state(self) -> int:
+        """Level index of the start of an episode."""
+        ...
+
+    def greedy_states(self, actions: NDArray[np.int64]) -> tuple[NDArray[np.int64], float]:
+        """Follow an action table from the initial level: actions taken, total reward."""
+        ...
+
+
 class BatchedQ(Protocol):
     """A Q-network evaluated on many rows at once: the trainer's numpy copy, or a loaded bundle
     (`Sb3DqnPolicy`, the daemon's own forward pass)."""
@@ -115,7 +146,7 @@ class BatchedQ(Protocol):
         ...
 
 
-def greedy_actions(mlp: BatchedQ, table: ObservationTable) -> NDArray[np.int64]:
+def greedy_actions(mlp: BatchedQ, table: TrainingTable) -> NDArray[np.int64]:
     """argmax-Q action for every (hour, level) of a table in one batched forward pass."""
     q = mlp.forward(table.rows.reshape(-1, table.rows.shape[-1]))
     return np.asarray(q.argmax(axis=1).reshape(table.rows.shape[:2]), dtype=np.int64)
@@ -123,8 +154,8 @@ def greedy_actions(mlp: BatchedQ, table: ObservationTable) -> NDArray[np.int64]:
 
 def train_dqn(
     model: Any,
-    train_table: ObservationTable,
-    validation_table: ObservationTable,
+    train_table: TrainingTable,
+    validation_table: TrainingTable,
     settings: DqnSettings,
     steps: int,
     eval_every: int,

@@ -17,23 +17,9 @@ from controller.core.intra_hour import (
 )
 from controller.core.nowcast import hourly_day_ahead_mpc, nowcast_hour_mean, nowcast_mpc
 from controller.core.optimum import Planner
-from controller.core.prices import HourlyPriceSeries
-from controller.core.print_series import PrintSeries
 from controller.core.profiles import LOSSY_BATTERY
 from controller.core.slots import SlotBattery, SlotTiming
-
-START = 1_717_218_000  # 2024-06-01T05:00:00Z (Chicago midnight)
-
-
-def _market(hours: int = 96, seed: int = 3, spikes: bool = True) -> IntraHourMarket:
-    rng = np.random.default_rng(seed)
-    day_ahead = 3 + 2 * np.sin(np.arange(hours + 48) * 2 * np.pi / 24)
-    prints = np.repeat(day_ahead[:hours], 12) + rng.normal(0, 0.5, hours * 12)
-    if spikes:
-        for hour in rng.choice(np.arange(50, hours), 6, replace=False):
-            prints[hour * 12 + 3 : hour * 12 + 12] += rng.uniform(10, 60)
-    series = PrintSeries(START + 300, prints)
-    return IntraHourMarket.from_prints(series, HourlyPriceSeries(START, day_ahead))
+from tests.intra_hour_market import START_UTC, spiky_market
 
 
 def test_twelve_charging_slots_are_exactly_one_hour() -> None:
@@ -73,7 +59,7 @@ def test_the_lossy_battery_steps_like_battery_step_per_slot() -> None:
 def test_latency_follows_the_two_delays(publication_s: int, decision_s: int, latency: int) -> None:
     timing = SlotTiming(publication_s, decision_s)
     assert timing.latency_prints == latency
-    slot_start = START + 3600
+    slot_start = START_UTC + 3600
     known_end = timing.known_through_end_utc(slot_start)
     assert timing.print_known_utc(known_end) <= timing.decision_utc(slot_start)
     later = known_end + 300
@@ -81,7 +67,7 @@ def test_latency_follows_the_two_delays(publication_s: int, decision_s: int, lat
 
 
 def test_a_view_hides_every_print_not_yet_known() -> None:
-    market = _market()
+    market = spiky_market()
     view = SlotView(market, hour=60, slot=3, latency_prints=1)
     row = view.known_prints(60)
     assert np.isfinite(row[:2]).all() and np.isnan(row[2:]).all()
@@ -94,7 +80,7 @@ def test_a_view_hides_every_print_not_yet_known() -> None:
 
 
 def test_decisions_never_depend_on_prints_not_yet_known() -> None:
-    market = _market()
+    market = spiky_market()
     spec = PAPER_BATTERY
     base = slot_rollout(market, spec, nowcast_mpc(spec, market), 48, 80).actions.ravel()
     changed_any = False
@@ -114,7 +100,7 @@ def test_decisions_never_depend_on_prints_not_yet_known() -> None:
 
 
 def test_billing_is_the_hour_mean_and_profit_is_cash_plus_stored_value() -> None:
-    market = _market(spikes=False)
+    market = spiky_market(spikes=False)
     spec = PAPER_BATTERY
 
     def charge_first_slot(view: SlotView, charge_kwh: float) -> Action:
@@ -127,7 +113,7 @@ def test_billing_is_the_hour_mean_and_profit_is_cash_plus_stored_value() -> None
 
 
 def test_hourly_perfect_foresight_bounds_every_policy_and_is_reached_by_its_plan() -> None:
-    market = _market()
+    market = spiky_market()
     for spec in (PAPER_BATTERY, LOSSY_BATTERY):
         best = slot_perfect_foresight(market, spec)
         plan = best.actions.reshape(-1, 12)
@@ -146,7 +132,7 @@ def test_hourly_perfect_foresight_bounds_every_policy_and_is_reached_by_its_plan
 
 
 def test_the_nowcast_sees_a_spike_the_day_ahead_planner_misses() -> None:
-    market = _market()
+    market = spiky_market()
     spec = PAPER_BATTERY
     nowcast = slot_rollout(market, spec, nowcast_mpc(spec, market))
     held = slot_rollout(market, spec, hourly_day_ahead_mpc(spec, market))
@@ -155,7 +141,7 @@ def test_the_nowcast_sees_a_spike_the_day_ahead_planner_misses() -> None:
 
 
 def test_nowcast_hour_mean_estimates() -> None:
-    market = _market(spikes=False)
+    market = spiky_market(spikes=False)
     view = SlotView(market, hour=60, slot=4, latency_prints=1)
     seen = market.prints_cents_per_kwh[60, :3]
     last = seen[-1]
@@ -166,7 +152,7 @@ def test_nowcast_hour_mean_estimates() -> None:
 
 
 def test_carry_zero_is_the_plain_nowcast() -> None:
-    market = _market()
+    market = spiky_market()
     spec = PAPER_BATTERY
     plain = slot_rollout(market, spec, nowcast_mpc(spec, market), 48, 80)
     carried = slot_rollout(market, spec, nowcast_mpc(spec, market, carry=(0.0, 0.0, 0.0)), 48, 80)

@@ -151,7 +151,7 @@ class Sb3DqnPolicy:
         spec = manifest.resolved_network(profile)
         weights = read_weights(path)
         try:
-            network = build_q_network(spec, profile.observation.length, weights)
+            network = build_q_network(spec, profile.observation_length, weights)
         except ModelBundleError as error:
             raise ModelBundleError(f"{bundle_dir}: {error}") from None
         return cls(network, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
@@ -161,7 +161,7 @@ class Sb3DqnPolicy:
         """A bare `policy.zip` with no manifest (the training-speed reference runs of stock
         SB3 write only that): the profile's network, the same weights-only loading."""
         spec = network_for(profile, net_arch)
-        network = build_q_network(spec, profile.observation.length, read_weights(path))
+        network = build_q_network(spec, profile.observation_length, read_weights(path))
         return cls(network, f"{path.parent.name}@unverified")
 
     @property

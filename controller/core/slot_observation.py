@@ -1,0 +1,146 @@
+"""The observation of a 5-minute decision (`da5-v1`), built once for trainer, evaluation and daemon.
+
+`da5-v1` is `da-v1`'s hourly part with the hour's price replaced by what a slot knows, plus
+what happens inside the hour. All prices are scaled like da-v1's: relative to the median of the
+48 hourly means in units of their mean absolute deviation, clipped to ±`SCALED_LIMIT`.
+
+- 48 hourly means, oldest first; the newest from the prints of that hour known now;
+- the charge as a fraction of capacity; the hour's Chicago time features; the slot (k / 12);
+- the 32 day-ahead prices of hours h … h+31 as published, with a mask;
+- the 12 prints of the current hour known at the decision (the median where not), with a mask;
+- the 12 newest known prints, across the hour boundary, oldest first (how a spike develops);
+- the nowcast's deviation from the hour's day-ahead price (core/nowcast.py, `last_day_ahead`);
+- the plan hint: `nowcast_mpc`'s value of each action relative to the best one, in units of
+  the scale × one hour at full power, clipped to [-20, 0] — so a network that ignores every
+  other feature acts exactly as `nowcast_mpc` (the `plan_hint_q` network starts there).
+
+The view (`SlotView`) decides what is known, so the same row is built offline from a market
+and live from the prints the daemon has received.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.actions import Action
+from controller.core.battery import BatterySpec
+from controller.core.intra_hour import IntraHourMarket, SlotView
+from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
+from controller.core.observation import (
+    MIN_SCALE_CENTS_PER_KWH,
+    SCALED_LIMIT,
+    TIME_FEATURES,
+    ObservationError,
+    time_features,
+)
+from controller.core.slots import SLOTS_PER_HOUR
+
+N_HOURLY = 48
+DAY_AHEAD_HOURS = 32
+RECENT_PRINTS = 12
+
+
+@dataclass(frozen=True)
+class SlotObservationSpec:
+    """Versioned description of a 5-minute observation (see the module docstring)."""
+
+    version: str = "da5-v1"
+    hint_estimate: Estimate = "last_day_ahead"
+
+    @property
+    def length(self) -> int:
+        """Number of float32 values."""
+        return len(self.features())
+
+    def features(self) -> list[str]:
+        """Feature names in order, as written to the manifest."""
+        names = [f"price_scaled_lag_{lag}" for lag in range(N_HOURLY, 0, -1)]
+        names += ["charge_fraction", *TIME_FEATURES, "slot_fraction"]
+        names += [f"day_ahead_scaled_hour_{k}" for k in range(DAY_AHEAD_HOURS)]
+        names += [f"day_ahead_known_hour_{k}" for k in range(DAY_AHEAD_HOURS)]
+        names += [f"print_scaled_slot_{k}" for k in range(SLOTS_PER_HOUR)]
+        names += [f"print_known_slot_{k}" for k in range(SLOTS_PER_HOUR)]
+        names += [f"recent_print_scaled_{k}" for k in range(RECENT_PRINTS, 0, -1)]
+        names += ["nowcast_minus_day_ahead_scaled"]
+        names += [f"plan_hint_nowcast_{action.name.lower()}" for action in Action]
+        return names
+
+    def as_dict(self) -> dict[str, object]:
+        """Manifest form."""
+        return {"version": self.version, "length": self.length, "features": self.features()}
+
+
+DA5_OBSERVATION = SlotObservationSpec()
+
+
+class SlotObservationBuilder:
+    """Builds `da5-v1` rows for one battery and one market (the hint plans on its prices)."""
+
+    def __init__(
+        self, spec: SlotObservationSpec, battery: BatterySpec, market: IntraHourMarket
+    ) -> None:
+        self.spec = spec
+        self.battery = battery
+        self.nowcast = NowcastPlanner(battery, market, ())
+        self.levels_kwh = self.nowcast.planner.levels_kwh
+
+    def build_levels(
+        self, view: SlotView, charges_kwh: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float32]:
+        """One row per charge level (default: every reachable slot level) for this slot."""
+        levels = self.levels_kwh if charges_kwh is None else np.asarray(charges_kwh)
+        history = view.hourly_history(N_HOURLY)
+        if not np.isfinite(history).all():
+            raise ObservationError("the hourly window has missing hours")
+        day_ahead = view.market.day_ahead_at(view.hour, DAY_AHEAD_HOURS)
+        if day_ahead is None or not np.isfinite(day_ahead[0]):
+            raise ObservationError("da5-v1 needs the day-ahead price of the decided hour")
+        center = float(np.median(history))
+        scale = max(float(np.mean(np.abs(history - center))), MIN_SCALE_CENTS_PER_KWH)
+
+        def scaled(values: NDArray[np.float64]) -> NDArray[np.float64]:
+            filled = np.where(np.isfinite(values), values, center)
+            return np.asarray(np.clip((filled - center) / scale, -SCALED_LIMIT, SCALED_LIMIT))
+
+        current = view.known_prints(view.hour)
+        now = nowcast_hour_mean(view, self.spec.hint_estimate, float(day_ahead[0]))
+        shared = np.concatenate(
+            [
+                scaled(history),
+                [0.0],  # charge, per row below
+                time_features(view.market.hour_start_utc(view.hour)),
+                [view.slot / SLOTS_PER_HOUR],
+                scaled(day_ahead),
+                np.isfinite(day_ahead),
+                scaled(current),
+                np.isfinite(current),
+                scaled(_recent_prints(view)),
+                scaled(np.array([now])) - scaled(np.array([day_ahead[0]])),
+            ]
+        )
+        rows = np.empty((len(levels), self.spec.length), dtype=np.float32)
+        rows[:, : shared.size] = shared
+        rows[:, N_HOURLY] = levels / self.battery.capacity_kwh
+        rows[:, shared.size :] = self._hint(view, levels, scale)
+        return rows
+
+    def _hint(
+        self, view: SlotView, levels: NDArray[np.float64], scale: float
+    ) -> NDArray[np.float64]:
+        q = self.nowcast.q_table(view, self.spec.hint_estimate)
+        planner_levels = self.nowcast.planner.levels_kwh
+        states = np.abs(planner_levels[None, :] - levels[:, None]).argmin(axis=1)
+        relative = q[states] - q[states].max(axis=1, keepdims=True)
+        unit = scale * self.battery.max_energy_per_hour_kwh
+        return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0))
+
+
+def _recent_prints(view: SlotView) -> NDArray[np.float64]:
+    """The `RECENT_PRINTS` newest known print positions, oldest first (NaN = missing)."""
+    rows = [view.known_prints(h) for h in (view.hour - 2, view.hour - 1, view.hour)]
+    flat = np.concatenate(rows)
+    newest = 2 * SLOTS_PER_HOUR + view.slot - view.latency_prints  # exclusive
+    return np.asarray(flat[newest - RECENT_PRINTS : newest])

@@ -1,0 +1,174 @@
+"""Train a 5-minute agent (a profile with a slot observation) with the fast trainer.
+
+The same trainer as the hourly agents (`fast_dqn`, CleanRL-style, SB3's DQN algorithm), fed a
+`SlotTable`: one row per slot and reachable level. The checkpoint with the best greedy reward
+on the validation hours is kept; the test hours are never looked at. The result is an ordinary
+bundle (`policy.zip` + `manifest.json`) that the daemon's loader reads.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.bundle import CURVE_FILE, POLICY_FILE, Manifest, write_manifest
+from controller.core.intra_hour import IntraHourMarket
+from controller.core.profiles import DqnSettings, Profile, get_profile
+from controller.core.slot_observation import SlotObservationBuilder
+from controller.core.slots import DEFAULT_TIMING, SlotTiming
+from controller.core.timestamps import format_iso_utc
+from controller.price_files import atomic_write_text
+from simulator.training.agents import new_model
+from simulator.training.fast_dqn import EvalPoint, train_dqn
+from simulator.training.numpy_mlp import NumpyMlp
+from simulator.training.slot_table import SlotTable, build_slot_table
+
+SLOT_STEPS = 300_000
+SLOT_EVAL_EVERY = 10_000
+
+
+class SlotSpaces(gym.Env[NDArray[np.float32], np.int64]):
+    """The observation and action spaces of a slot agent, for building the SB3 model only:
+    training runs on tables, so this env is never stepped."""
+
+    def __init__(self, length: int) -> None:
+        self.observation_space = gym.spaces.Box(-1e3, 1e3, shape=(length,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(3)
+
+    def step(self, action: np.int64) -> Any:
+        """Not an environment: the slot trainer steps through a table."""
+        raise NotImplementedError("SlotSpaces only carries spaces; train with a SlotTable")
+
+
+@dataclass(frozen=True)
+class SlotAgentRun:
+    """What to train: profile, the market, train and validation hours, seed, budget."""
+
+    profile: str
+    market: IntraHourMarket
+    train_hours: tuple[int, int]
+    validation_hours: tuple[int, int]
+    seed: int
+    steps: int = SLOT_STEPS
+    eval_every: int = SLOT_EVAL_EVERY
+    settings: DqnSettings | None = None
+    timing: SlotTiming = field(default=DEFAULT_TIMING)
+    training_sha256: str = ""
+
+    def __post_init__(self) -> None:
+        (a, b), (c, d) = self.train_hours, self.validation_hours
+        if not (a < b and c < d and (b <= c or d <= a)):
+            raise ValueError("train and validation hours must be non-empty and not overlap")
+
+    @property
+    def profile_spec(self) -> Profile:
+        """The profile, which must decide 5-minute slots."""
+        profile = get_profile(self.profile)
+        if profile.slot_observation is None:
+            raise ValueError(f"profile {self.profile!r} decides hours, not 5-minute slots")
+        return profile
+
+    def builder(self) -> SlotObservationBuilder:
+        """The observation builder of this run's profile on its market."""
+        profile = self.profile_spec
+        assert profile.slot_observation is not None
+        return SlotObservationBuilder(profile.slot_observation, profile.battery, self.market)
+
+    def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable:
+        """The slot table of hours [first, last)."""
+        return build_slot_table(self.builder(), self.market, *hours, self.timing, progress)
+
+
+def train_slot_agent(
+    run: SlotAgentRun,
+    out: Path,
+    tables: tuple[SlotTable, SlotTable] | None = None,
+    progress: bool = False,
+) -> Manifest:
+    """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`.
+
+    `tables` (train, validation) can be passed in so seeds share one build.
+    """
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+    started = time.monotonic()
+    profile = run.profile_spec
+    settings = run.settings or profile.training
+    train_table, validation_table = tables or (
+        run.table(run.train_hours, progress),
+        run.table(run.validation_hours, progress),
+    )
+    model = new_model(profile, SlotSpaces(profile.observation_length), settings, run.seed)  # type: ignore[arg-type]
+    with tqdm(total=run.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
+        best_flat, curve = train_dqn(
+            model,
+            train_table,
+            validation_table,
+            settings,
+            run.steps,
+            run.eval_every,
+            run.seed,
+            on_step=lambda step: bar.update(1000) if step % 1000 == 0 else None,
+        )
+    mlp = NumpyMlp.from_torch(model.q_net)
+    mlp.store_torch(model.q_net, best_flat)
+    mlp.store_torch(model.q_net_target, best_flat)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / POLICY_FILE)
+    return _write_bundle(run, out, profile, settings, curve, started)
+
+
+def _write_bundle(
+    run: SlotAgentRun,
+    out: Path,
+    profile: Profile,
+    settings: DqnSettings,
+    curve: list[EvalPoint],
+    started: float,
+) -> Manifest:
+    best = max(curve, key=lambda p: p.reward_cents)
+    first, last = run.train_hours
+    manifest = write_manifest(
+        out,
+        name=out.name,
+        profile=profile,
+        training_series={
+            "name": run.market.name,
+            "sha256": run.training_sha256,
+            "start_utc": format_iso_utc(run.market.hour_start_utc(first)),
+            "end_utc": format_iso_utc(run.market.hour_start_utc(last)),
+            "hours": last - first,
+        },
+        hyperparameters=settings.as_dict()
+        | {
+            "trainer": "simulator.training.fast_dqn",
+            "cadence": "5min",
+            "publication_delay_s": run.timing.publication_delay_s,
+            "decision_delay_s": run.timing.decision_delay_s,
+        },
+        seed=run.seed,
+        steps=run.steps,
+        evaluation={
+            "every_steps": run.eval_every,
+            "validation_period": "{}..{}".format(
+                *(format_iso_utc(run.market.hour_start_utc(h)) for h in run.validation_hours)
+            ),
+            "best_step": best.step,
+            "best_validation_usd": best.reward_cents / 100,
+            "train_wall_s": time.monotonic() - started,
+        },
+        net_arch=settings.net_arch,
+    )
+    rows = ["step,validation_usd,elapsed_s"] + [
+        f"{p.step},{p.reward_cents / 100:.6f},{p.elapsed_s:.2f}" for p in curve
+    ]
+    atomic_write_text(out / CURVE_FILE, "\n".join(rows) + "\n")
+    return manifest

@@ -1,0 +1,86 @@
+"""The 5-minute agent: its observation, its table, and a real (short) training run whose bundle
+the daemon's loader reads and whose offline twin decides as the table says."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.core.intra_hour import IntraHourMarket, SlotView, slot_rollout
+from controller.core.nowcast import nowcast_mpc
+from controller.core.profiles import get_profile
+from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
+from simulator.training.fast_dqn import greedy_actions
+from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+from simulator.training.slot_table import build_slot_table, slot_policy_decide
+from tests.intra_hour_market import spiky_market
+
+PROFILE = get_profile("da5")
+
+
+def _builder(market: IntraHourMarket) -> SlotObservationBuilder:
+    return SlotObservationBuilder(DA5_OBSERVATION, PROFILE.battery, market)
+
+
+def test_rows_match_the_feature_names_and_hide_unknown_prints() -> None:
+    market = spiky_market()
+    rows = _builder(market).build_levels(SlotView(market, 60, 4, 1))
+    names = DA5_OBSERVATION.features()
+    assert rows.shape == (66, len(names)) and np.isfinite(rows).all()
+    known = [names.index(f"print_known_slot_{k}") for k in range(12)]
+    assert list(rows[0, known]) == [1.0] * 3 + [0.0] * 9
+    charge = names.index("charge_fraction")
+    assert rows[-1, charge] == 1.0 and rows[0, charge] == 0.0
+    prints = market.prints_cents_per_kwh.copy()
+    prints[60, 3:] += 50.0  # not yet known at slot 4 with one print of latency
+    changed = IntraHourMarket(
+        market.start_utc, prints, market.billed_cents_per_kwh, market.day_ahead
+    )
+    again = _builder(changed).build_levels(SlotView(changed, 60, 4, 1))
+    np.testing.assert_array_equal(rows, again)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[SlotAgentRun, Path]:
+    market = spiky_market(hours=120, seed=5)
+    run = SlotAgentRun("da5", market, (48, 90), (90, 120), seed=1, steps=3000, eval_every=1000)
+    out = tmp_path_factory.mktemp("da5")
+    train_slot_agent(run, out)
+    return run, out
+
+
+def test_the_bundle_loads_and_the_table_equals_the_slot_by_slot_rollout(
+    trained: tuple[SlotAgentRun, Path],
+) -> None:
+    run, out = trained
+    policy = Sb3DqnPolicy.load(out, PROFILE)
+    assert policy.manifest.observation.version == "da5-v1"
+    market = run.market
+    table = build_slot_table(run.builder(), market, *run.validation_hours)
+    actions, table_cents = table.greedy_states(greedy_actions(policy, table))
+    decide = slot_policy_decide(run.builder(), policy.forward)
+    rolled = slot_rollout(market, PROFILE.battery, decide, *run.validation_hours)
+    np.testing.assert_array_equal(rolled.actions.ravel(), actions)
+    assert rolled.profit_cents == pytest.approx(table_cents, abs=1e-6)
+
+
+def test_an_untrained_plan_hint_agent_is_nowcast_mpc(trained: tuple[SlotAgentRun, Path]) -> None:
+    run, out = trained
+    market = run.market
+    untrained = SlotAgentRun("da5", market, (48, 90), (90, 120), seed=2, steps=1, eval_every=1)
+    train_slot_agent(untrained, out.parent / "untrained")
+    policy = Sb3DqnPolicy.load(out.parent / "untrained", PROFILE)
+    decide = slot_policy_decide(untrained.builder(), policy.forward)
+    agent = slot_rollout(market, PROFILE.battery, decide, 90, 120)
+    planner = slot_rollout(market, PROFILE.battery, nowcast_mpc(PROFILE.battery, market), 90, 120)
+    np.testing.assert_array_equal(agent.actions, planner.actions)
+
+
+def test_overlapping_train_and_validation_hours_are_refused() -> None:
+    with pytest.raises(ValueError, match="not overlap"):
+        SlotAgentRun("da5", spiky_market(), (48, 80), (70, 96), seed=0)
+    with pytest.raises(ValueError, match="decides hours"):
+        _ = SlotAgentRun("da", spiky_market(), (48, 70), (70, 96), seed=0).profile_spec
