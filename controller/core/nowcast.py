@@ -3,11 +3,12 @@
 `nowcast_mpc` re-plans every slot with the exact slot DP. Its price of the current hour is a
 nowcast of the billed mean: the prints known so far plus an estimate for each unseen one —
 `"last"`: the newest known print; `"last_day_ahead"`: the mean of that print and the hour's
-day-ahead price (FACTS: the better of the two simple rules on ComEd's 2024 prints). Later hours
-are planned at their published day-ahead prices, each optionally moved by `carry[i]` times the
-current hour's nowcast deviation from its day-ahead price (how far a spike is expected to
-persist i+1 hours on). Which prints are known is the timing model's (core/slots.py), so the
-latency is a parameter of the rollout and of the daemon, not of the rule.
+day-ahead price (the better of the two simple rules on ComEd's 2024 prints); or any weight of
+the newest print against the day-ahead price (fitted to profit by benchmarks/intra_hour.py).
+Later hours are planned at their published day-ahead prices, each optionally moved by
+`carry[i]` times the current hour's nowcast deviation from its day-ahead price (how far a
+spike is expected to persist i+1 hours on). Which prints are known is the timing model's
+(core/slots.py), so the latency is a parameter of the rollout and of the daemon, not of the rule.
 """
 
 from __future__ import annotations
@@ -18,46 +19,66 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.core.accounting import DecideFn
 from controller.core.actions import Action
+from controller.core.baselines import day_ahead_mpc
 from controller.core.battery import BatterySpec
 from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, slot_prices
-from controller.core.optimum import Planner
 from controller.core.slots import SLOTS_PER_HOUR, SlotBattery
 
 Estimate = Literal["last", "last_day_ahead"]
 ESTIMATES: tuple[Estimate, ...] = ("last", "last_day_ahead")
+ESTIMATE_WEIGHTS: dict[str, float] = {"last": 1.0, "last_day_ahead": 0.5}
+
+
+def held_hourly(decide: DecideFn, market: IntraHourMarket) -> SlotDecideFn:
+    """An hourly policy on the slot clock: decided in the hour's first slot, held for twelve.
+
+    It sees the hourly means of the hours before, the last one complete, as the hourly
+    cadence does when it decides a few minutes into the hour.
+    """
+    held: dict[int, Action] = {}
+
+    def decide_slot(view: SlotView, charge_kwh: float) -> Action:
+        if view.hour not in held:
+            held.clear()
+            known = market.billed_cents_per_kwh[: view.hour]
+            held[view.hour] = Action(int(decide(known, charge_kwh)))
+        return held[view.hour]
+
+    return decide_slot
 
 
 def hourly_day_ahead_mpc(spec: BatterySpec, market: IntraHourMarket) -> SlotDecideFn:
-    """The hourly `day_ahead_mpc`: decided in the hour's first slot, held for all twelve."""
-    planner = Planner(spec)
-    held: dict[int, Action] = {}
-
-    def decide(view: SlotView, charge_kwh: float) -> Action:
-        if view.hour not in held:
-            held.clear()
-            window = market.day_ahead_at(view.hour, WINDOW_HOURS)
-            forecast = known_day_ahead_run(window) if window is not None else np.empty(0)
-            held[view.hour] = (
-                planner.first_action(forecast[0], forecast, charge_kwh)
-                if forecast.size
-                else Action.IDLE
-            )
-        return held[view.hour]
-
-    return decide
+    """The hourly `day_ahead_mpc` (core/baselines.py), held for each hour."""
+    if market.day_ahead is None:
+        raise ValueError("day_ahead_mpc needs day-ahead prices")
+    return held_hourly(day_ahead_mpc(spec, market.hourly_series(), market.day_ahead), market)
 
 
-def nowcast_hour_mean(view: SlotView, estimate: Estimate, day_ahead_price: float) -> float:
+def last_weight(estimate: Estimate | float) -> float:
+    """The weight of the newest print in the estimate of each unseen one (the rest goes to the
+    hour's day-ahead price): `"last"` = 1, `"last_day_ahead"` = 0.5, or a fitted number."""
+    if isinstance(estimate, str):
+        if estimate not in ESTIMATE_WEIGHTS:
+            raise ValueError(f"unknown estimate {estimate!r}; choose one of {ESTIMATES}")
+        return ESTIMATE_WEIGHTS[estimate]
+    if not 0.0 <= estimate <= 1.0:
+        raise ValueError("the weight of the last print must be in [0, 1]")
+    return float(estimate)
+
+
+def nowcast_hour_mean(view: SlotView, estimate: Estimate | float, day_ahead_price: float) -> float:
     """The billed mean of the view's hour: known prints + the estimate for each unseen one."""
     known = view.known_prints(view.hour)
     seen = known[np.isfinite(known)]
     last = view.last_known_print()
+    weight = last_weight(estimate)
     guess = last
-    if estimate == "last_day_ahead" and np.isfinite(day_ahead_price):
-        guess = 0.5 * (last + day_ahead_price)
+    if weight < 1.0 and np.isfinite(day_ahead_price):
+        guess = weight * last + (1.0 - weight) * day_ahead_price
     return float((seen.sum() + guess * (SLOTS_PER_HOUR - seen.size)) / SLOTS_PER_HOUR)
 
 
@@ -90,7 +111,7 @@ class NowcastPlanner:
         )
 
     def q_values(
-        self, view: SlotView, charge_kwh: float, estimate: Estimate
+        self, view: SlotView, charge_kwh: float, estimate: Estimate | float
     ) -> NDArray[np.float64]:
         """Planned value of each action for this slot from `charge_kwh`."""
         return np.asarray(self.q_table(view, estimate)[self.planner.state_of(charge_kwh)])
@@ -100,7 +121,7 @@ class NowcastPlanner:
         self._prepare(view.hour)
         return self._day_ahead_now
 
-    def q_table(self, view: SlotView, estimate: Estimate) -> NDArray[np.float64]:
+    def q_table(self, view: SlotView, estimate: Estimate | float) -> NDArray[np.float64]:
         """Planned value of each (level, action) for this slot."""
         self._prepare(view.hour)
         now = nowcast_hour_mean(view, estimate, self._day_ahead_now)
@@ -119,12 +140,11 @@ class NowcastPlanner:
 def nowcast_mpc(
     spec: BatterySpec,
     market: IntraHourMarket,
-    estimate: Estimate = "last_day_ahead",
+    estimate: Estimate | float = "last_day_ahead",
     carry: Sequence[float] = (),
 ) -> SlotDecideFn:
     """Re-plan every slot on the nowcast of this hour and the day-ahead prices of later ones."""
-    if estimate not in ESTIMATES:
-        raise ValueError(f"unknown estimate {estimate!r}; choose one of {ESTIMATES}")
+    last_weight(estimate)  # a bad estimate fails here, not at the first slot
     nowcaster = NowcastPlanner(spec, market, carry)
 
     def decide(view: SlotView, charge_kwh: float) -> Action:

@@ -48,7 +48,9 @@ class SlotObservationSpec:
     """Versioned description of a 5-minute observation (see the module docstring)."""
 
     version: str = "da5-v1"
-    hint_estimate: Estimate = "last_day_ahead"
+    hint_estimate: Estimate | float = "last_day_ahead"
+    hint_carry: tuple[float, ...] = ()
+    """The plan hint's nowcast rule (core/nowcast.py); a new rule needs a new version."""
 
     @property
     def length(self) -> int:
@@ -84,7 +86,7 @@ class SlotObservationBuilder:
     ) -> None:
         self.spec = spec
         self.battery = battery
-        self.nowcast = NowcastPlanner(battery, market, ())
+        self.nowcast = NowcastPlanner(battery, market, spec.hint_carry)
         self.levels_kwh = self.nowcast.planner.levels_kwh
 
     def build_levels(
