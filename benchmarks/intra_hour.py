@@ -1,0 +1,378 @@
+"""Intra-hour control on ComEd's real 5-minute prints: baselines, nowcasts and 5-minute agents.
+
+Data: ComEd's 5-minute prints (../shared raw export, imported by the product's own code) with
+PJM's COMED-zone day-ahead prices, Jun–Jul 2024 — the only real prints with day-ahead prices.
+Splits, time-ordered by Chicago day (decisions see 48 hours of history before each period):
+
+- train: Jun 1–20 (what agents learn on and what fitted rules are fitted on);
+- validation: Jun 21–30 (checkpoints and the choice among ideas; never the test);
+- test: Jul 1–15 and Jul 16–31, each scored once per idea.
+
+Every figure is profit in $ (cash at each hour's billed mean + stored energy at the last
+price) and % of **hourly perfect foresight** on the slot battery (the bound of any intra-hour
+policy). The timing model is core/slots.py's: latency 1 = the default (a print is known 300 s
+after its interval ends, decisions 30 s into the slot), latency 0 = known at once.
+
+Rows: the hourly baselines and the hourly `da` agent (models/default), held for each hour;
+`nowcast_mpc` (rest of the hour = last print, or its mean with the day-ahead price) at latency
+0 and 1; `nowcast_fit`, the nowcast fitted to the decision on the train days (the last print's
+weight and the carry of the deviation into later hours, chosen by profit); and the `da5` agent
+ideas, each over seeds (mean ± sd). `--lossy` adds the lossy battery (no 5-minute agent: its
+835 slot levels make a 3 GB table — see the README).
+
+    python benchmarks/intra_hour.py [--seeds 3] [--steps 300000] [--jobs 2] [--lossy]
+
+Prints the tables and writes benchmarks/results/intra_hour.{md,json}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.adapters.comed.feed import parse_raw_export
+from controller.core.baselines import mpc
+from controller.core.battery import BatterySpec
+from controller.core.forecasts import median7_forecast
+from controller.core.intra_hour import (
+    IntraHourMarket,
+    SlotDecideFn,
+    slot_perfect_foresight,
+    slot_rollout,
+)
+from controller.core.nowcast import held_hourly, hourly_day_ahead_mpc, nowcast_mpc
+from controller.core.print_series import PrintSeries
+from controller.core.profiles import PROFILES, DqnSettings, get_profile
+from controller.core.slot_observation import DA5_OBSERVATION
+from controller.core.slots import SlotTiming
+from controller.price_files import load_price_file
+from simulator.shared_data import REPO_ROOT, shared_data_dir
+from simulator.training.agents import load_q_network
+from simulator.training.fast_dqn import greedy_actions
+from simulator.training.policy_rollout import policy_decide_fn
+from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+
+RESULTS = REPO_ROOT / "benchmarks" / "results"
+LATENCY = {0: SlotTiming(publication_delay_s=0), 1: SlotTiming()}
+HOUR_S = 3600
+CARRY_LEADS = 6
+WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+CARRY_SCALES = (0.0, 0.5, 1.0, 1.5)
+
+
+def _utc(day: str) -> int:
+    """Chicago midnight of a day in June/July 2024 (CDT, UTC-5)."""
+    return int(datetime.fromisoformat(f"{day}T05:00:00").replace(tzinfo=UTC).timestamp())
+
+
+def load_market() -> IntraHourMarket:
+    """Jun–Jul 2024 prints with day-ahead prices, from 48 hours before Jun 1 (Chicago)."""
+    comed = shared_data_dir() / "comed"
+    parsed = parse_raw_export((comed / "raw" / "comed_5minute_2024_may_jul.txt").read_text())
+    prints = PrintSeries.from_points(parsed.points, name="comed_5min_2024")
+    day_ahead = load_price_file(comed / "pjm_comed_dayahead_hourly_2024_jun_jul.csv")
+    start = _utc("2024-06-01") - 48 * HOUR_S
+    return IntraHourMarket.from_prints(
+        prints.hours_between(start, _utc("2024-08-01")), day_ahead, "comed_5min_2024"
+    )
+
+
+def periods(market: IntraHourMarket) -> dict[str, tuple[int, int]]:
+    """Hour ranges of the splits."""
+
+    def hour(day: str) -> int:
+        return (_utc(day) - market.start_utc) // HOUR_S
+
+    return {
+        "train Jun 1–20": (hour("2024-06-01"), hour("2024-06-21")),
+        "validation Jun 21–30": (hour("2024-06-21"), hour("2024-07-01")),
+        "test Jul 1–15": (hour("2024-07-01"), hour("2024-07-16")),
+        "test Jul 16–31": (hour("2024-07-16"), hour("2024-08-01")),
+    }
+
+
+def carry_slopes(market: IntraHourMarket, hours: tuple[int, int]) -> tuple[float, ...]:
+    """Least-squares slope of the real-time − day-ahead deviation `lead` hours on, on `hours`."""
+    assert market.day_ahead is not None
+    first, last = hours
+    billed = market.billed_cents_per_kwh
+    day_ahead = np.array(
+        [market.day_ahead_at(h, 1)[0] for h in range(first, last + CARRY_LEADS)]  # type: ignore[index]
+    )
+    deviation = billed[first : last + CARRY_LEADS] - day_ahead
+    slopes = []
+    for lead in range(1, CARRY_LEADS + 1):
+        x, y = deviation[: last - first], deviation[lead : lead + last - first]
+        slopes.append(float(np.dot(x, y) / np.dot(x, x)))
+    return tuple(slopes)
+
+
+def fit_nowcast(
+    market: IntraHourMarket, spec: BatterySpec, train: tuple[int, int]
+) -> tuple[float, tuple[float, ...], list[dict[str, float]]]:
+    """The last print's weight and carry scale with the best profit on the train hours."""
+    slopes = carry_slopes(market, train)
+    grid = []
+    for weight in WEIGHTS:
+        for scale in CARRY_SCALES:
+            carry = tuple(scale * s for s in slopes) if scale else ()
+            result = slot_rollout(market, spec, nowcast_mpc(spec, market, weight, carry), *train)
+            grid.append({"weight": weight, "carry_scale": scale, "usd": result.profit_usd})
+    best = max(grid, key=lambda g: g["usd"])
+    carry = tuple(best["carry_scale"] * s for s in slopes) if best["carry_scale"] else ()
+    return best["weight"], carry, grid
+
+
+def baseline_policies(
+    market: IntraHourMarket, spec: BatterySpec, fitted: tuple[float, tuple[float, ...]]
+) -> dict[str, tuple[Callable[[], SlotDecideFn], int]]:
+    """Name → (policy factory, latency in prints)."""
+    policies: dict[str, tuple[Callable[[], SlotDecideFn], int]] = {
+        "median7_mpc (hourly)": (
+            lambda: held_hourly(mpc(spec, median7_forecast), market),
+            1,
+        ),
+        "day_ahead_mpc (hourly)": (lambda: hourly_day_ahead_mpc(spec, market), 1),
+    }
+    for latency in (0, 1):
+        for estimate in ("last", "last_day_ahead"):
+            policies[f"nowcast_mpc {estimate} L{latency}"] = (
+                lambda e=estimate: nowcast_mpc(spec, market, e),  # type: ignore[misc]
+                latency,
+            )
+    weight, carry = fitted
+    policies["nowcast_fit L1"] = (lambda: nowcast_mpc(spec, market, weight, carry), 1)
+    return policies
+
+
+def hourly_agent(market: IntraHourMarket) -> SlotDecideFn:
+    """The bundled hourly `da` agent (models/default), held for each hour."""
+    from controller.core.market import Market
+
+    profile = get_profile("da")
+    policy = load_q_network(REPO_ROOT / "models" / "default", profile)
+    hourly_market = Market(market.hourly_series(), market.day_ahead)
+    return held_hourly(policy_decide_fn(policy, profile, hourly_market), market)
+
+
+@dataclasses.dataclass(frozen=True)
+class Idea:
+    """One way to train a 5-minute agent: a profile variant and trainer settings."""
+
+    name: str
+    what: str
+    settings: DqnSettings
+    fitted_hint: bool = False
+
+
+IDEAS = (
+    Idea("da5", "nowcast hint (last_day_ahead), 1-step, gamma 0.995", DqnSettings(gamma=0.995)),
+    Idea(
+        "da5 n12",
+        "same, 12-step returns (a spike's hour in one target)",
+        DqnSettings(gamma=0.995, n_step=12),
+    ),
+    Idea(
+        "da5 fit-hint",
+        "hint from nowcast_fit (weight and carry fitted on train)",
+        DqnSettings(gamma=0.995),
+        fitted_hint=True,
+    ),
+)
+
+
+def _train_and_score(
+    idea: Idea,
+    seed: int,
+    steps: int,
+    fitted: tuple[float, tuple[float, ...]],
+    out: Path,
+) -> dict[str, Any]:
+    """One seed of one idea: train on train, checkpoint on validation, score every period."""
+    import controller.core.profiles as profiles_module
+
+    market = load_market()
+    split = periods(market)
+    observation = DA5_OBSERVATION
+    if idea.fitted_hint:
+        observation = dataclasses.replace(
+            DA5_OBSERVATION, version="da5-fit-v1", hint_estimate=fitted[0], hint_carry=fitted[1]
+        )
+    profile = dataclasses.replace(
+        PROFILES["da5"], name=f"da5-{idea.name}", slot_observation=observation
+    )
+    profiles_module.PROFILES[profile.name] = profile  # this worker's own registry
+    run = SlotAgentRun(
+        profile.name,
+        market,
+        split["train Jun 1–20"],
+        split["validation Jun 21–30"],
+        seed,
+        steps,
+        settings=idea.settings,
+    )
+    started = time.monotonic()
+    manifest = train_slot_agent(run, out)
+    train_s = time.monotonic() - started
+    policy = load_q_network(out, profile)
+    scores = {}
+    for label, hours in split.items():
+        if label.startswith("train"):
+            continue
+        table = run.table(hours)
+        scores[label] = table.greedy_states(greedy_actions(policy, table))[1] / 100
+    return {
+        "idea": idea.name,
+        "seed": seed,
+        "usd": scores,
+        "train_s": train_s,
+        "best_step": manifest.evaluation["best_step"],
+    }
+
+
+def _pct(usd: float, optimum_usd: float) -> float:
+    return 100.0 * usd / optimum_usd
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=300_000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--lossy", action="store_true", help="add the lossy battery")
+    parser.add_argument("--no-agents", action="store_true", help="baselines only")
+    args = parser.parse_args()
+
+    market = load_market()
+    split = periods(market)
+    scored = [label for label in split if not label.startswith("train")]
+    batteries = {"paper": get_profile("da5").battery}
+    if args.lossy:
+        batteries["lossy"] = get_profile("da5-lossy").battery
+    report: dict[str, Any] = {"periods": {k: list(v) for k, v in split.items()}, "batteries": {}}
+    fitted_paper: tuple[float, tuple[float, ...]] = (0.5, ())
+    for battery_name, spec in batteries.items():
+        started = time.monotonic()
+        weight, carry, grid = fit_nowcast(market, spec, split["train Jun 1–20"])
+        if battery_name == "paper":
+            fitted_paper = (weight, carry)
+        optimum = {
+            label: slot_perfect_foresight(market, spec, *split[label]).value_usd for label in scored
+        }
+        rows: dict[str, dict[str, float]] = {}
+        for name, (factory, latency) in baseline_policies(market, spec, (weight, carry)).items():
+            rows[name] = {
+                label: slot_rollout(
+                    market, spec, factory(), *split[label], LATENCY[latency]
+                ).profit_usd
+                for label in scored
+            }
+        if battery_name == "paper":
+            rows["da agent (hourly, models/default)"] = {
+                label: slot_rollout(market, spec, hourly_agent(market), *split[label]).profit_usd
+                for label in scored
+            }
+        report["batteries"][battery_name] = {
+            "optimum_usd": optimum,
+            "rows_usd": rows,
+            "nowcast_fit": {"weight": weight, "carry": list(carry), "grid": grid},
+            "seconds": time.monotonic() - started,
+        }
+        print(f"{battery_name}: baselines in {time.monotonic() - started:.0f} s", flush=True)
+
+    if not args.no_agents:
+        report["agents"] = _run_agents(args, fitted_paper)
+    _write(report, args)
+
+
+def _run_agents(
+    args: argparse.Namespace, fitted: tuple[float, tuple[float, ...]]
+) -> list[dict[str, Any]]:
+    jobs = [(idea, seed) for idea in IDEAS for seed in range(args.seeds)]
+    results = []
+    with tempfile.TemporaryDirectory() as scratch, ProcessPoolExecutor(args.jobs) as pool:
+        futures = [
+            pool.submit(
+                _train_and_score,
+                idea,
+                seed,
+                args.steps,
+                fitted,
+                Path(scratch) / f"{idea.name.replace(' ', '_')}_{seed}",
+            )
+            for idea, seed in jobs
+        ]
+        for future in futures:
+            result = future.result()
+            print(f"agent {result['idea']} seed {result['seed']}: {result['usd']}", flush=True)
+            results.append(result)
+    return results
+
+
+def _cell(values: list[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.1f}"
+    return f"{statistics.mean(values):.1f} ± {statistics.stdev(values):.1f}"
+
+
+def _write(report: dict[str, Any], args: argparse.Namespace) -> None:
+    lines = [
+        f"5-minute control, ComEd prints Jun–Jul 2024; % of hourly perfect foresight "
+        f"(agents: {args.seeds} seeds × {args.steps} steps, mean ± sd)",
+        "",
+    ]
+    for battery_name, block in report["batteries"].items():
+        optimum = block["optimum_usd"]
+        labels = list(optimum)
+        lines += [f"### {battery_name} battery", ""]
+        lines += ["| policy | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+        lines.append(
+            "| hourly perfect foresight $ | "
+            + " | ".join(f"{optimum[k]:.2f}" for k in labels)
+            + " |"
+        )
+        for name, usd in block["rows_usd"].items():
+            cells = [f"{_pct(usd[k], optimum[k]):.1f} (${usd[k]:.2f})" for k in labels]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if battery_name == "paper":
+            for idea in IDEAS:
+                runs = [r for r in report.get("agents", []) if r["idea"] == idea.name]
+                if not runs:
+                    continue
+                cells = [_cell([_pct(r["usd"][k], optimum[k]) for r in runs]) for k in labels]
+                lines.append(f"| agent {idea.name} | " + " | ".join(cells) + " |")
+        fit = block["nowcast_fit"]
+        carry = ", ".join(f"{c:.2f}" for c in fit["carry"]) or "none"
+        lines += [
+            "",
+            f"nowcast_fit (fitted on train by profit): last-print weight {fit['weight']}, "
+            f"carry {carry}",
+            "",
+        ]
+    if report.get("agents"):
+        lines += ["| idea | what | best step (per seed) | train s |", "|---|---|---|---|"]
+        for idea in IDEAS:
+            runs = [r for r in report["agents"] if r["idea"] == idea.name]
+            steps = ", ".join(str(r["best_step"]) for r in runs)
+            seconds = statistics.mean(r["train_s"] for r in runs)
+            lines.append(f"| {idea.name} | {idea.what} | {steps} | {seconds:.0f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "intra_hour.md").write_text(text)
+    (RESULTS / "intra_hour.json").write_text(json.dumps(report, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
