@@ -19,7 +19,9 @@ def add_evaluate(sub: Subparsers) -> None:
         description="For each price series: the perfect-foresight optimum, every "
         "causal baseline and every model, in $ and %% of perfect, with the paper's "
         "normalised cross-test score for models. With no --models it reports the "
-        "optimum and the baselines.",
+        "optimum and the baselines. For 5-minute profiles (da5; pass --profile or a da5 "
+        "bundle) the --prices files are 5-minute files, every slot is decided, and the "
+        "optimum is hourly perfect foresight on the 5-minute battery.",
     )
     p.add_argument("--prices", type=Path, nargs="+", required=True, help="price CSV file(s)")
     p.add_argument("--models", type=Path, nargs="*", default=[], help="model bundle dir(s)")
@@ -51,7 +53,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from simulator.evaluation import evaluate as ev
 
     profile = get_profile(args.profile or _bundles_profile(args.models))
-    report = ev.evaluate(args.prices, ev.load_models(args.models, profile), profile, args.day_ahead)
+    models = ev.load_models(args.models, profile)
+    if profile.cadence == "5min":
+        from simulator.evaluation.evaluate_slots import evaluate_slots
+
+        if args.plots:
+            raise ValueError("--plots draws hourly rollouts; leave it out for 5-minute profiles")
+        report = evaluate_slots(args.prices, models, profile, args.day_ahead)
+    else:
+        report = ev.evaluate(args.prices, models, profile, args.day_ahead)
     print(ev.format_table(report))
     if args.json:
         ev.write_json(report, args.json)

@@ -19,7 +19,8 @@ def add_train(sub: Subparsers) -> None:
         "paper protocol on stock SB3: SB3 defaults, lr 1e-4, the series on a loop, greedy "
         "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
         "runs the same algorithm ~9x faster (simulator/training/fast_dqn.py) and is the only "
-        "trainer for the other profiles (hist, da, da-nohint, da-lossy; see "
+        "trainer for the other profiles (hist, da, da-nohint, da-lossy; da5 and da5-lossy "
+        "decide every 5-minute slot and need a 5-minute --prices file; see "
         "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
         "hours from then on (to --validate-until) and training uses the hours before. "
         "Writes a model bundle OUT/{policy.zip,manifest.json}.",
@@ -57,9 +58,12 @@ def add_train(sub: Subparsers) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from controller.core.profiles import get_profile
     from simulator.training.train import TrainConfig, train
 
     trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
+    if get_profile(args.profile).cadence == "5min":
+        return _train_slots(args)
     if trainer == "fast":
         return _train_fast(args)
     if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
@@ -85,6 +89,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"wrote {args.out}: best greedy evaluation ${ev['best_profit_usd']:.2f} at step "
         f"{ev['best_step']} = {ev['best_pct_of_optimum']:.1f} % of the perfect-foresight "
         f"optimum (${ev['optimum_usd']:.2f})"
+    )
+    return 0
+
+
+def _train_slots(args: argparse.Namespace) -> int:
+    from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
+
+    if args.trainer == "sb3":
+        raise ValueError(f"profile {args.profile} trains on the fast trainer only")
+    run = slot_run_from_files(
+        args.profile,
+        args.prices,
+        args.day_ahead,
+        (args.validate_from, args.validate_until),
+        seed=args.seed,
+        steps=args.steps,
+        eval_every=args.eval_every,
+        learning_rate=args.learning_rate,
+    )
+    manifest = train_slot_agent(run, args.out, progress=not args.no_progress)
+    ev = manifest.evaluation
+    print(
+        f"wrote {args.out}: profile {args.profile} (5-minute slots), best validation "
+        f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
+        f"(trained in {ev['train_wall_s']:.0f} s)"
     )
     return 0
 

@@ -58,6 +58,27 @@ class IntraHourMarket:
             hourly.start_utc, grid, hourly.prices_cents_per_kwh, day_ahead, name or prints.name
         )
 
+    @classmethod
+    def over_day_ahead(
+        cls, prints: PrintSeries, day_ahead: HourlyPriceSeries, history_hours: int = 48
+    ) -> IntraHourMarket:
+        """The prints cut to the day-ahead file's hours, plus `history_hours` before them.
+
+        Profiles that plan on day-ahead prices can decide only hours the file covers; a longer
+        5-minute file is cut rather than failing at the first uncovered hour.
+        """
+        whole = prints.whole_hours()
+        first_print_hour = whole.first_end_utc - 300
+        start = max(first_print_hour, day_ahead.start_utc - history_hours * HOUR_S)
+        end = min(whole.interval_end_utc(len(whole) - 1), day_ahead.end_utc)
+        if end - start <= history_hours * HOUR_S:
+            raise ValueError(
+                f"{prints.source or 'the 5-minute prices'} and {day_ahead.source or 'the '}"
+                f"day-ahead prices overlap by less than {history_hours} hours of history plus "
+                "one decided hour; give files that cover the same days"
+            )
+        return cls.from_prints(prints.hours_between(start, end), day_ahead)
+
     @property
     def hours(self) -> int:
         """Number of hours."""

@@ -8,6 +8,7 @@ bundle (`policy.zip` + `manifest.json`) that the daemon's loader reads.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,3 +173,59 @@ def _write_bundle(
     ]
     atomic_write_text(out / CURVE_FILE, "\n".join(rows) + "\n")
     return manifest
+
+
+def slot_run_from_files(
+    profile_name: str,
+    prints_path: Path,
+    day_ahead_path: Path | None,
+    validation: tuple[str | None, str | None],
+    *,
+    seed: int,
+    steps: int,
+    eval_every: int,
+    learning_rate: float,
+) -> SlotAgentRun:
+    """`rtp-battery train --profile da5`: a 5-minute file, day-ahead prices, a validation start.
+
+    Training uses the hours before `--validate-from` (after 48 hours of history); the
+    checkpoint is chosen on the hours from then to `--validate-until` (default: the end).
+    """
+    from controller.core.timestamps import parse_iso_utc
+    from controller.price_files import load_price_file, load_print_file, price_file_sha256
+
+    validate_from, validate_until = validation
+    if day_ahead_path is None or not validate_from:
+        raise ValueError(
+            f"profile {profile_name!r} decides 5-minute slots on day-ahead prices: pass "
+            "--day-ahead FILE and --validate-from ISO_UTC (a validation period the training "
+            "hours do not include)"
+        )
+    market = IntraHourMarket.over_day_ahead(
+        load_print_file(prints_path), load_price_file(day_ahead_path)
+    )
+
+    def hour_at(iso: str) -> int:
+        return min(market.hours, max(0, (parse_iso_utc(iso) - market.start_utc) // 3600))
+
+    first_validation = hour_at(validate_from)
+    last_validation = hour_at(validate_until) if validate_until else market.hours
+    if first_validation < 48 + 24 or last_validation <= first_validation:
+        raise ValueError(
+            f"--validate-from {validate_from} leaves {max(0, first_validation - 48)} training "
+            "hours after the 48 hours of history; training needs at least a day, and the "
+            "validation period must not be empty"
+        )
+    profile = get_profile(profile_name)
+    settings = dataclasses.replace(profile.training, learning_rate=learning_rate)
+    return SlotAgentRun(
+        profile_name,
+        market,
+        (48, first_validation),
+        (first_validation, last_validation),
+        seed,
+        steps,
+        eval_every,
+        settings,
+        training_sha256=price_file_sha256(prints_path),
+    )

@@ -84,3 +84,61 @@ def test_overlapping_train_and_validation_hours_are_refused() -> None:
         SlotAgentRun("da5", spiky_market(), (48, 80), (70, 96), seed=0)
     with pytest.raises(ValueError, match="decides hours"):
         _ = SlotAgentRun("da", spiky_market(), (48, 70), (70, 96), seed=0).profile_spec
+
+
+def test_the_cli_trains_and_evaluates_a_5_minute_agent_from_files(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    from controller.core.prices import HourlyPriceSeries
+    from controller.core.print_series import PrintSeries
+    from controller.price_files import save_price_file, save_print_file
+
+    market = spiky_market(hours=120, seed=7)
+    prints = PrintSeries(market.start_utc + 300, market.prints_cents_per_kwh.ravel())
+    save_print_file(tmp_path / "prints.csv", prints)
+    assert market.day_ahead is not None
+    save_price_file(
+        tmp_path / "da.csv",
+        HourlyPriceSeries(market.start_utc, market.day_ahead.prices_cents_per_kwh),
+    )
+
+    def cli(*args: str) -> str:
+        done = subprocess.run(
+            [sys.executable, "-m", "controller.cli", *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=tmp_path,
+        )
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    common = ("--prices", "prints.csv", "--day-ahead", "da.csv")
+    out = cli(
+        "train",
+        "--profile",
+        "da5",
+        *common,
+        "--validate-from",
+        "2024-06-04T05:00:00Z",
+        "--steps",
+        "2000",
+        "--eval-every",
+        "1000",
+        "--out",
+        "m",
+        "--no-progress",
+    )
+    assert "5-minute slots" in out
+    cli("evaluate", *common, "--models", "m", "--json", "r.json")
+    report = json.loads((tmp_path / "r.json").read_text())
+    names = [e["name"] for e in report["series"][0]["entries"]]
+    assert names == [
+        "day_ahead_mpc (hourly)",
+        "nowcast_mpc last",
+        "nowcast_mpc last_day_ahead",
+        "m",
+    ]
+    assert report["profile"] == "da5"
