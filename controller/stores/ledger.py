@@ -104,8 +104,9 @@ class Ledger:
         return bool(rows) and rows[0]["published_at_utc"] is not None
 
     def mark_published(self, hour_start_utc: int, at_utc: float) -> None:
-        """Record the first successful publish."""
-        with self._db.transaction() as conn:
+        """Record the first successful publish (not fsynced: after a power cut the same
+        decision is published again, which the battery treats as a duplicate)."""
+        with self._db.transaction(durable=False) as conn:
             conn.execute(
                 "UPDATE decisions SET published_at_utc = ? WHERE hour_start_utc = ? "
                 "AND published_at_utc IS NULL",
@@ -123,8 +124,9 @@ class Ledger:
         return [_to_decision(r) for r in rows]
 
     def set_reward(self, hour_start_utc: int, reward_cents: float) -> None:
-        """Fill in an hour's mark-to-market reward."""
-        with self._db.transaction() as conn:
+        """Fill in an hour's mark-to-market reward (not fsynced: it is recomputed from the
+        prices if a power cut loses it)."""
+        with self._db.transaction(durable=False) as conn:
             conn.execute(
                 "UPDATE decisions SET reward_cents = ? WHERE hour_start_utc = ?",
                 (reward_cents, hour_start_utc),

@@ -1,8 +1,12 @@
 """Opening the controller's SQLite files the same way everywhere.
 
-WAL journal + `synchronous=FULL`: a committed row survives a SIGKILL of the daemon, and
-readers (check-config, tests) never block the writer. One connection per store, guarded by a
-lock, because the scheduler thread and the CLI may both use it.
+WAL journal: a committed row survives a SIGKILL of the daemon, and readers (check-config,
+tests) never block the writer. The ledger also commits with `synchronous=FULL` (an fsync per
+commit), so a decision survives a power cut too; the caches (prices, day-ahead prices) commit
+with `synchronous=NORMAL` — still safe against a kill and never corrupted, but a power cut may
+lose their last commits, which the next backfill refetches. That halves the fsyncs of an hour,
+the largest cost of a lockstep replay step (benchmarks/replay_speed.py). One connection per
+store, guarded by a lock, because the scheduler thread and the CLI may both use it.
 
 A file is checked before anything is written to it, because a store that is silently recreated
 or only half usable does more harm than one that refuses at start:
@@ -57,23 +61,40 @@ class Database:
     """
 
     def __init__(
-        self, path: Path, schema: str, *, busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S
+        self,
+        path: Path,
+        schema: str,
+        *,
+        busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S,
+        durable: bool = True,
     ) -> None:
         self.path = path
+        self.durable = durable
         self._lock = threading.Lock()
-        self._conn = _open(path, schema, busy_timeout_s)
+        self._conn = _open(path, schema, busy_timeout_s, _synchronous(durable))
 
     @contextmanager
-    def transaction(self) -> Iterator[sqlite3.Connection]:
-        """BEGIN IMMEDIATE … COMMIT under the lock (ROLLBACK on error)."""
+    def transaction(self, durable: bool | None = None) -> Iterator[sqlite3.Connection]:
+        """BEGIN IMMEDIATE … COMMIT under the lock (ROLLBACK on error).
+
+        `durable=False` on a durable store commits this transaction without an fsync (for
+        derived data that is recomputed after a power cut); the next durable commit syncs it.
+        """
         with self._lock:
-            self._conn.execute("BEGIN IMMEDIATE")
+            relaxed = durable is not None and durable != self.durable
+            if relaxed:
+                self._conn.execute(f"PRAGMA synchronous={_synchronous(bool(durable))}")
             try:
-                yield self._conn
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
-            self._conn.execute("COMMIT")
+                self._conn.execute("BEGIN IMMEDIATE")
+                try:
+                    yield self._conn
+                except BaseException:
+                    self._conn.execute("ROLLBACK")
+                    raise
+                self._conn.execute("COMMIT")
+            finally:
+                if relaxed:
+                    self._conn.execute(f"PRAGMA synchronous={_synchronous(self.durable)}")
 
     def query(self, sql: str, params: tuple[object, ...] = ()) -> list[sqlite3.Row]:
         """Run a read query under the lock."""
@@ -88,6 +109,10 @@ class Database:
             self._conn.close()
 
 
+def _synchronous(durable: bool) -> str:
+    return "FULL" if durable else "NORMAL"
+
+
 def open_cache(
     path: Path, schema: str, *, busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S
 ) -> Database:
@@ -97,7 +122,7 @@ def open_cache(
     backfill, while refusing to start would turn one bad file into a crash loop under systemd.
     """
     try:
-        return Database(path, schema, busy_timeout_s=busy_timeout_s)
+        return Database(path, schema, busy_timeout_s=busy_timeout_s, durable=False)
     except CorruptDatabaseError as error:
         aside = move_aside(path)
         log.warning(
@@ -106,7 +131,7 @@ def open_cache(
             error.problem,
             aside,
         )
-        return Database(path, schema, busy_timeout_s=busy_timeout_s)
+        return Database(path, schema, busy_timeout_s=busy_timeout_s, durable=False)
 
 
 def move_aside(path: Path) -> Path:
@@ -136,7 +161,7 @@ def _companion(path: Path, suffix: str) -> Path:
     return path.with_name(path.name + suffix)
 
 
-def _open(path: Path, schema: str, busy_timeout_s: float) -> sqlite3.Connection:
+def _open(path: Path, schema: str, busy_timeout_s: float, synchronous: str) -> sqlite3.Connection:
     if str(path) == MEMORY:
         conn = _connect(path, busy_timeout_s)
         conn.executescript(schema)
@@ -156,7 +181,7 @@ def _open(path: Path, schema: str, busy_timeout_s: float) -> sqlite3.Connection:
     try:
         with _sqlite_errors(path):
             conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA synchronous=FULL")
+            conn.execute(f"PRAGMA synchronous={synchronous}")
             conn.executescript(schema)
     except BaseException:
         conn.close()

@@ -9,7 +9,7 @@ For each simulated hour h the replay
    "pending"), it moves the clock to h + 14 min, the controller's decide-by, exactly as the
    wall-clock scheduler would retry, and waits (bounded) again;
 3. applies the command with the core battery model — or idles, recording the hour as missed —
-   books the reward, appends the ledger row (fsynced), then saves the battery state with its
+   books the reward, appends the ledger row (flushed), then saves the battery state with its
    cursor atomically, so a killed replay resumes at the interrupted hour (`--state-dir`);
 4. advances.
 

@@ -1,4 +1,4 @@
-"""The replay's own ledger: one CSV row per replayed hour, fsynced, readable after a kill.
+"""The replay's own ledger: one CSV row per replayed hour, readable after a kill.
 
 The controller keeps its SQLite ledger; this is the world's account of what the battery
 applied, which the fault harness and the plots compare against it (docs/ARCHITECTURE.md).
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,7 +32,12 @@ class HourRecord:
 
 
 class LedgerFile:
-    """The replay's hour-by-hour CSV, appended and fsynced one row at a time."""
+    """The replay's hour-by-hour CSV, appended and flushed one row at a time.
+
+    Flushed, not fsynced: a killed replay finds every row it wrote (the OS holds them), which
+    is what resuming needs; a power cut is not a case a simulation has to survive, and an
+    fsync per row was a third of a lockstep step.
+    """
 
     FIELDS: tuple[str, ...] = tuple(HourRecord.__dataclass_fields__)
 
@@ -58,11 +62,9 @@ class LedgerFile:
         atomic_write_text(self.path, out.getvalue())
 
     def append(self, record: HourRecord) -> None:
-        """Append one row durably."""
+        """Append one row (on disk for any later reader, even after a kill)."""
         with self.path.open("a", newline="", encoding="utf-8") as handle:
             csv.writer(handle, lineterminator="\n").writerow(_cells(record))
-            handle.flush()
-            os.fsync(handle.fileno())
 
 
 def _cells(record: HourRecord) -> list[object]:
