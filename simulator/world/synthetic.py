@@ -15,6 +15,9 @@ Price in ¢/kWh at hour t (America/Chicago local hour-of-day h, day-of-week d):
 Its day-ahead twin (`synthetic_day_ahead`) is the expected part, `base × daily(h) × weekly(d)`:
 what a day-ahead market would clear without the noise and spikes only real time reveals.
 
+`synthetic_prints` is the 5-minute version: prints around the day-ahead twin with the
+intra-hour spikes fitted on ComEd's real prints (`SyntheticPrintParams` says how).
+
 Same seed → same series. It is for demos and tests, not for judging policies.
 """
 
@@ -27,7 +30,9 @@ from datetime import UTC, datetime
 import numpy as np
 
 from controller.core.prices import HourlyPriceSeries
-from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour
+from controller.core.print_series import PrintSeries
+from controller.core.prints import PRINTS_PER_HOUR
+from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, floor_hour
 
 
 @dataclass(frozen=True)
@@ -83,3 +88,55 @@ def synthetic_series(
             price = -3.0 * rng.random()
         prices[t] = round(price, 4)
     return HourlyPriceSeries(start, prices, name=f"synthetic_seed{seed}")
+
+
+@dataclass(frozen=True)
+class SyntheticPrintParams:
+    """5-minute prints around the day-ahead twin, fitted on ComEd's Jun–Jul 2024 prints.
+
+    How they were fitted (print − the hour's PJM COMED day-ahead price, 17,500 prints):
+    outside spikes the deviation has sd 1.48 ¢ and lag-1 correlation 0.64, with a slow part
+    that keeps ~0.13 correlation an hour on — here a fast AR(1) (0.6, innovation 1.1 ¢) plus a
+    slow one (0.99 per print, sd 0.5 ¢); a spike (a print more than 8 ¢ above day-ahead) starts
+    at 1.0 % of prints, lasts 1.9 prints on average (continuation 0.47) and peaks at a median
+    13 ¢ above day-ahead, 35 ¢ at the 90th percentile (lognormal, sigma 0.77).
+    """
+
+    fast_coefficient: float = 0.6
+    fast_innovation_cents: float = 1.1
+    slow_coefficient: float = 0.99
+    slow_sd_cents: float = 0.5
+    spike_onset_probability: float = 0.0104
+    spike_continuation: float = 0.47
+    spike_median_cents: float = 13.0
+    spike_sigma: float = 0.77
+
+
+def synthetic_prints(
+    start_utc: int,
+    n_hours: int,
+    seed: int = 0,
+    params: SyntheticPrintParams = SyntheticPrintParams(),
+    shape: SyntheticParams = SyntheticParams(),
+) -> PrintSeries:
+    """Twelve prints per hour from `start_utc` (floored): the day-ahead twin's price of the
+    hour plus fast and slow noise and intra-hour spikes (see `SyntheticPrintParams`); their
+    hourly means are the real-time series and `synthetic_day_ahead` is its day-ahead twin."""
+    rng = np.random.default_rng(seed)
+    start = floor_hour(start_utc)
+    n = n_hours * PRINTS_PER_HOUR
+    day_ahead = np.repeat(synthetic_day_ahead(start, n_hours, shape).prices_cents_per_kwh, 12)
+    slow_innovation = params.slow_sd_cents * math.sqrt(1 - params.slow_coefficient**2)
+    fast_innovations = rng.normal(0, params.fast_innovation_cents, n)
+    slow_innovations = rng.normal(0, slow_innovation, n)
+    onsets = rng.random(n) < params.spike_onset_probability
+    continues = rng.random(n) < params.spike_continuation
+    heights = params.spike_median_cents * np.exp(rng.normal(0, params.spike_sigma, n))
+    prints = np.empty(n)
+    fast = slow = spike = 0.0
+    for i in range(n):
+        fast = params.fast_coefficient * fast + fast_innovations[i]
+        slow = params.slow_coefficient * slow + slow_innovations[i]
+        spike = heights[i] if onsets[i] else (spike if continues[i] else 0.0)
+        prints[i] = round(float(day_ahead[i] + fast + slow + spike), 3)
+    return PrintSeries(start + FIVE_MINUTES_S, prints, name=f"synthetic_prints_seed{seed}")
