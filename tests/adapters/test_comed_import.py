@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controller.adapters.comed.archive import import_raw_export
-from controller.core.errors import PriceFeedMalformed
+from controller.core.errors import PriceFileError
 from controller.price_files import load_price_file, load_print_file
 
 HOUR_MS = 1_717_218_000_000  # 2024-06-01T05:00:00Z = Chicago midnight
@@ -37,11 +37,24 @@ def test_exports_joined_by_double_commas_are_merged_with_gaps_explicit(tmp_path:
     assert result.five_minute_path.name == "comed_5min_20240601_20240601.csv"
 
 
-def test_the_same_stamp_with_two_prices_is_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        (_export({1: 1.0, 2: 2.0}) + ",," + _export({2: 3.0, 3: 1.0}), "two prices"),
+        ("<html>maintenance</html>", "not a ComEd raw export"),
+        (None, "cannot be read"),
+    ],
+)
+def test_a_bad_export_is_refused_naming_the_file(
+    tmp_path: Path, text: str | None, problem: str
+) -> None:
     raw = tmp_path / "raw.txt"
-    raw.write_text(_export({1: 1.0, 2: 2.0}) + ",," + _export({2: 3.0, 3: 1.0}))
-    with pytest.raises(PriceFeedMalformed, match="two prices"):
+    if text is not None:
+        raw.write_text(text)
+    with pytest.raises(PriceFileError, match=problem) as error:
         import_raw_export(raw, tmp_path / "out")
+    assert str(raw) in str(error.value)
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_shared_export_gives_the_shared_hourly_file(

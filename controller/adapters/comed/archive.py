@@ -28,7 +28,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.comed.feed import parse_raw_export
+from controller.adapters.comed.feed import FeedParse, parse_raw_export
 from controller.core.day_ahead import chicago_day
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
 from controller.core.print_series import PrintSeries
@@ -40,7 +40,7 @@ from controller.core.prints import (
     merge_points,
 )
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
-from controller.errors import PriceFeedEmpty
+from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFileError
 from controller.price_files import atomic_write_text, save_price_file, save_print_file
 from controller.settings import COMED_API_URL, day_ahead_url_beside
 
@@ -184,6 +184,21 @@ class ImportResult:
     """Hours with fewer prints than `min_prints`: the live daemon would not use their mean."""
 
 
+def _read_raw_export(path: Path) -> FeedParse:
+    """The export's prints; every problem is a PriceFileError naming the file."""
+    try:
+        parsed = parse_raw_export(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as error:
+        raise PriceFileError(str(path), None, f"cannot be read ({error})") from None
+    except PriceFeedMalformed as error:
+        raise PriceFileError(
+            str(path), None, f"not a ComEd raw export (millisUTC:price,…): {error}"
+        ) from None
+    if not parsed.points:
+        raise PriceFileError(str(path), None, "the export holds no plausible prints")
+    return parsed
+
+
 def import_raw_export(
     raw_path: Path, out_dir: Path, interval_stamp: IntervalStamp = "end", min_prints: int = 10
 ) -> ImportResult:
@@ -193,9 +208,7 @@ def import_raw_export(
     is an explicit gap and an hour's mean is that of the prints it has, with their count (as
     ComEd and PJM average). Implausible prints are dropped, as the live feed drops them.
     """
-    parsed = parse_raw_export(Path(raw_path).read_text(encoding="utf-8"))
-    if not parsed.points:
-        raise PriceFeedEmpty("the export holds no plausible prints", str(raw_path))
+    parsed = _read_raw_export(Path(raw_path))
     prints = PrintSeries.from_points(parsed.points, interval_stamp).whole_hours()
     end_utc = prints.interval_end_utc(len(prints) - 1)
     first_day = chicago_day(prints.first_end_utc - FIVE_MINUTES_S)
