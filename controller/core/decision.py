@@ -54,11 +54,14 @@ class Decision:
     q_values: tuple[float, ...] | None
     decided_at_utc: float
     detail: str = ""
+    slot_s: int = HOUR_S
+    """How long the decision holds: an hour, or a 5-minute slot (then `hour_start_utc` is the
+    slot's start; the ledger keys both by that start)."""
 
     @property
     def valid_until_utc(self) -> int:
-        """End of the hour: a command is refused after this."""
-        return self.hour_start_utc + HOUR_S
+        """End of the slot: a command is refused after this."""
+        return self.hour_start_utc + self.slot_s
 
 
 def decision_id(site_id: str, hour_start_utc: int) -> str:

@@ -1,9 +1,12 @@
-"""Decision ledger in SQLite: one row per hour, first decision wins.
+"""Decision ledger in SQLite: one row per decided slot (an hour, or a 5-minute slot), first
+decision wins.
 
-The primary key is the hour, so a second, different decision for an hour cannot be written: a
-re-run reads the stored one back and republishes it. `published_at_utc` records whether the
-command reached the broker; `reward_cents` is filled in once the hour's price is known
-(mark-to-market P&L).
+The primary key is the slot's start (`slot_s` says how long it is), so a second, different
+decision for a slot cannot be written: a re-run reads the stored one back and republishes it.
+Ledgers written before slots existed (keyed by `hour_start_utc`) are migrated in place on
+first open: the column is renamed and every old row gets `slot_s` = 3600 — never recreated.
+`published_at_utc` records whether the command reached the broker; `reward_cents` is filled in
+once the slot's price is known (mark-to-market P&L).
 """
 
 from __future__ import annotations
@@ -15,9 +18,9 @@ from pathlib import Path
 from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.errors import CorruptDatabaseError, LedgerError
-from controller.stores.sqlite import Database
+from controller.stores.sqlite import Database, Migration
 
-SCHEMA = """
+HOURLY_SCHEMA = """
 CREATE TABLE IF NOT EXISTS decisions (
     hour_start_utc INTEGER PRIMARY KEY,
     decision_id TEXT NOT NULL UNIQUE,
@@ -34,12 +37,37 @@ CREATE TABLE IF NOT EXISTS decisions (
     reward_cents REAL
 );
 """
+"""The ledger before slots (kept to recognise and migrate old files)."""
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS decisions (
+    slot_start_utc INTEGER PRIMARY KEY,
+    decision_id TEXT NOT NULL UNIQUE,
+    action TEXT NOT NULL,
+    reason TEXT NOT NULL,
+    model_id TEXT NOT NULL,
+    charge_kwh REAL,
+    prices_json TEXT NOT NULL,
+    q_values_json TEXT,
+    decided_at_utc REAL NOT NULL,
+    valid_until_utc INTEGER NOT NULL,
+    detail TEXT NOT NULL,
+    published_at_utc REAL,
+    reward_cents REAL,
+    slot_s INTEGER NOT NULL DEFAULT 3600
+);
+"""
+SLOT_MIGRATION = Migration(
+    HOURLY_SCHEMA,
+    "ALTER TABLE decisions RENAME COLUMN hour_start_utc TO slot_start_utc;"
+    "ALTER TABLE decisions ADD COLUMN slot_s INTEGER NOT NULL DEFAULT 3600",
+)
 
 
 def _to_decision(row: sqlite3.Row) -> Decision:
     q = json.loads(row["q_values_json"]) if row["q_values_json"] else None
     return Decision(
-        hour_start_utc=row["hour_start_utc"],
+        hour_start_utc=row["slot_start_utc"],
         decision_id=row["decision_id"],
         action=Action.from_wire_name(row["action"]),
         reason=row["reason"],
@@ -49,6 +77,7 @@ def _to_decision(row: sqlite3.Row) -> Decision:
         q_values=None if q is None else tuple(q),
         decided_at_utc=row["decided_at_utc"],
         detail=row["detail"],
+        slot_s=row["slot_s"],
     )
 
 
@@ -62,17 +91,17 @@ class Ledger:
 
     def __init__(self, path: Path) -> None:
         try:
-            self._db = Database(path, SCHEMA)
+            self._db = Database(path, SCHEMA, migrations=(SLOT_MIGRATION,))
         except CorruptDatabaseError as error:
             raise LedgerError(str(path), error.problem) from error
 
     def record(self, decision: Decision) -> Decision:
-        """Store `decision` unless its hour is decided already; return the stored one."""
+        """Store `decision` unless its slot is decided already; return the stored one."""
         with self._db.transaction() as conn:
             conn.execute(
-                "INSERT OR IGNORE INTO decisions (hour_start_utc, decision_id, action, reason, "
+                "INSERT OR IGNORE INTO decisions (slot_start_utc, decision_id, action, reason, "
                 "model_id, charge_kwh, prices_json, q_values_json, decided_at_utc, "
-                "valid_until_utc, detail) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "valid_until_utc, detail, slot_s) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     decision.hour_start_utc,
                     decision.decision_id,
@@ -85,51 +114,52 @@ class Ledger:
                     decision.decided_at_utc,
                     decision.valid_until_utc,
                     decision.detail,
+                    decision.slot_s,
                 ),
             )
         stored = self.get(decision.hour_start_utc)
         assert stored is not None
         return stored
 
-    def get(self, hour_start_utc: int) -> Decision | None:
-        """The decision for an hour, if any."""
-        rows = self._db.query("SELECT * FROM decisions WHERE hour_start_utc = ?", (hour_start_utc,))
+    def get(self, slot_start_utc: int) -> Decision | None:
+        """The decision of the slot starting then, if any."""
+        rows = self._db.query("SELECT * FROM decisions WHERE slot_start_utc = ?", (slot_start_utc,))
         return _to_decision(rows[0]) if rows else None
 
-    def is_published(self, hour_start_utc: int) -> bool:
+    def is_published(self, slot_start_utc: int) -> bool:
         """Whether the hour's command reached the broker."""
         rows = self._db.query(
-            "SELECT published_at_utc FROM decisions WHERE hour_start_utc = ?", (hour_start_utc,)
+            "SELECT published_at_utc FROM decisions WHERE slot_start_utc = ?", (slot_start_utc,)
         )
         return bool(rows) and rows[0]["published_at_utc"] is not None
 
-    def mark_published(self, hour_start_utc: int, at_utc: float) -> None:
+    def mark_published(self, slot_start_utc: int, at_utc: float) -> None:
         """Record the first successful publish (not fsynced: after a power cut the same
         decision is published again, which the battery treats as a duplicate)."""
         with self._db.transaction(durable=False) as conn:
             conn.execute(
-                "UPDATE decisions SET published_at_utc = ? WHERE hour_start_utc = ? "
+                "UPDATE decisions SET published_at_utc = ? WHERE slot_start_utc = ? "
                 "AND published_at_utc IS NULL",
-                (at_utc, hour_start_utc),
+                (at_utc, slot_start_utc),
             )
 
     def unrewarded_since(self, start_utc: int) -> list[Decision]:
         """Decisions since `start_utc` whose reward is not known yet."""
         rows = self._db.query(
-            "SELECT * FROM decisions WHERE hour_start_utc >= ? AND "
+            "SELECT * FROM decisions WHERE slot_start_utc >= ? AND "
             "reward_cents IS NULL AND charge_kwh IS NOT NULL "
-            "ORDER BY hour_start_utc",
+            "ORDER BY slot_start_utc",
             (start_utc,),
         )
         return [_to_decision(r) for r in rows]
 
-    def set_reward(self, hour_start_utc: int, reward_cents: float) -> None:
+    def set_reward(self, slot_start_utc: int, reward_cents: float) -> None:
         """Fill in an hour's mark-to-market reward (not fsynced: it is recomputed from the
         prices if a power cut loses it)."""
         with self._db.transaction(durable=False) as conn:
             conn.execute(
-                "UPDATE decisions SET reward_cents = ? WHERE hour_start_utc = ?",
-                (reward_cents, hour_start_utc),
+                "UPDATE decisions SET reward_cents = ? WHERE slot_start_utc = ?",
+                (reward_cents, slot_start_utc),
             )
 
     def total_reward_cents(self) -> float:
@@ -142,7 +172,7 @@ class Ledger:
         """Every decision, oldest first."""
         return [
             _to_decision(r)
-            for r in self._db.query("SELECT * FROM decisions ORDER BY hour_start_utc")
+            for r in self._db.query("SELECT * FROM decisions ORDER BY slot_start_utc")
         ]
 
     def close(self) -> None:

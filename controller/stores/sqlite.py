@@ -31,8 +31,9 @@ import logging
 import os
 import sqlite3
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -53,6 +54,19 @@ _MAX_REPORTED_PROBLEMS = 3
 Column = tuple[str, str, int, int]
 
 
+@dataclass(frozen=True)
+class Migration:
+    """How a file of an older schema becomes the current one, in place.
+
+    Applied only to a file that passes every check against `from_schema` (sound, exactly those
+    tables and columns), in one transaction, before the file is checked against the current
+    schema; anything else is judged as before (corrupt or not). A store is never recreated.
+    """
+
+    from_schema: str
+    sql: str
+
+
 class Database:
     """A locked SQLite connection with a schema applied on open.
 
@@ -67,11 +81,12 @@ class Database:
         *,
         busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S,
         durable: bool = True,
+        migrations: Sequence[Migration] = (),
     ) -> None:
         self.path = path
         self.durable = durable
         self._lock = threading.Lock()
-        self._conn = _open(path, schema, busy_timeout_s, _synchronous(durable))
+        self._conn = _open(path, schema, busy_timeout_s, _synchronous(durable), migrations)
 
     @contextmanager
     def transaction(self, durable: bool | None = None) -> Iterator[sqlite3.Connection]:
@@ -161,7 +176,13 @@ def _companion(path: Path, suffix: str) -> Path:
     return path.with_name(path.name + suffix)
 
 
-def _open(path: Path, schema: str, busy_timeout_s: float, synchronous: str) -> sqlite3.Connection:
+def _open(
+    path: Path,
+    schema: str,
+    busy_timeout_s: float,
+    synchronous: str,
+    migrations: Sequence[Migration] = (),
+) -> sqlite3.Connection:
     if str(path) == MEMORY:
         conn = _connect(path, busy_timeout_s)
         conn.executescript(schema)
@@ -173,6 +194,7 @@ def _open(path: Path, schema: str, busy_timeout_s: float, synchronous: str) -> s
         raise StateFileError(str(path), f"cannot be checked ({error})") from error
     if exists:
         with _sqlite_errors(path):
+            _migrate(path, migrations, busy_timeout_s)
             _verify(path, schema, busy_timeout_s)
     else:
         _create(path, schema)
@@ -187,6 +209,30 @@ def _open(path: Path, schema: str, busy_timeout_s: float, synchronous: str) -> s
         conn.close()
         raise
     return conn
+
+
+def _migrate(path: Path, migrations: Sequence[Migration], busy_timeout_s: float) -> None:
+    """Apply the first migration whose old schema the file has exactly (see `Migration`)."""
+    for migration in migrations:
+        try:
+            _verify(path, migration.from_schema, busy_timeout_s)
+        except CorruptDatabaseError:
+            continue
+        conn = _connect(path, busy_timeout_s)
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                for statement in migration.sql.split(";"):
+                    if statement.strip():
+                        conn.execute(statement)
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+            conn.execute("COMMIT")
+        finally:
+            conn.close()
+        log.warning("migrated %s to the current schema in place", path)
+        return
 
 
 def _connect(path: Path, busy_timeout_s: float) -> sqlite3.Connection:

@@ -1,0 +1,81 @@
+"""Ledgers written before slots existed are migrated in place, never recreated."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from controller.core.actions import Action
+from controller.core.decision import Decision
+from controller.errors import LedgerError
+from controller.stores.ledger import HOURLY_SCHEMA, Ledger
+
+HOUR = 1_717_218_000
+
+
+def _old_ledger(path: Path, hours: int) -> None:
+    """A ledger file exactly as the hourly releases wrote it, with some decided hours."""
+    conn = sqlite3.connect(path)
+    conn.executescript(HOURLY_SCHEMA)
+    conn.execute("PRAGMA journal_mode=WAL")
+    for k in range(hours):
+        start = HOUR + 3600 * k
+        conn.execute(
+            "INSERT INTO decisions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                start,
+                f"site:{start}",
+                "charge" if k % 2 else "idle",
+                "policy",
+                "m1",
+                5.0,
+                json.dumps([1.0, 2.0]),
+                json.dumps([0.1, 0.2, 0.3]),
+                start + 120.0,
+                start + 3600,
+                "",
+                start + 121.0,
+                float(k),
+            ),
+        )
+    conn.commit()
+    conn.close()
+
+
+def test_an_hourly_ledger_is_migrated_in_place_keeping_every_row(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.sqlite3"
+    _old_ledger(path, 5)
+    inode = path.stat().st_ino
+    ledger = Ledger(path)
+    assert path.stat().st_ino == inode  # the same file, not a recreated one
+    assert not [p for p in tmp_path.iterdir() if "corrupt" in p.name]
+    rows = ledger.all()
+    assert [d.hour_start_utc for d in rows] == [HOUR + 3600 * k for k in range(5)]
+    assert all(d.slot_s == 3600 and d.valid_until_utc == d.hour_start_utc + 3600 for d in rows)
+    assert ledger.is_published(HOUR + 3600) and ledger.total_reward_cents() == 10.0
+    # first decision still wins for a migrated hour, and a 5-minute slot is its own row
+    again = Decision(HOUR, "other", Action.DISCHARGE, "policy", "m2", 1.0, (), None, 0.0)
+    assert ledger.record(again).decision_id == f"site:{HOUR}"
+    slot = Decision(
+        HOUR + 5 * 3600 + 300, "s", Action.CHARGE, "policy", "m", 1.0, (), None, 0.0, slot_s=300
+    )
+    stored = ledger.record(slot)
+    assert stored.slot_s == 300 and stored.valid_until_utc == slot.hour_start_utc + 300
+    ledger.close()
+    reopened = Ledger(path)  # already migrated: opens as it is
+    assert len(reopened.all()) == 6
+
+
+def test_a_ledger_of_neither_schema_is_still_refused(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.sqlite3"
+    conn = sqlite3.connect(path)
+    conn.execute("CREATE TABLE decisions (hour_start_utc INTEGER PRIMARY KEY, action TEXT)")
+    conn.commit()
+    conn.close()
+    with pytest.raises(LedgerError, match="columns"):
+        Ledger(path)
+    columns = [r[1] for r in sqlite3.connect(path).execute("PRAGMA table_info(decisions)")]
+    assert columns == ["hour_start_utc", "action"]  # left untouched
