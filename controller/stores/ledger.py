@@ -94,6 +94,7 @@ class Ledger:
             self._db = Database(path, SCHEMA, migrations=(SLOT_MIGRATION,))
         except CorruptDatabaseError as error:
             raise LedgerError(str(path), error.problem) from error
+        self._total_reward_cents = self._summed_reward_cents()
 
     def record(self, decision: Decision) -> Decision:
         """Store `decision` unless its slot is decided already; return the stored one."""
@@ -157,13 +158,23 @@ class Ledger:
         """Fill in an hour's mark-to-market reward (not fsynced: it is recomputed from the
         prices if a power cut loses it)."""
         with self._db.transaction(durable=False) as conn:
+            row = conn.execute(
+                "SELECT reward_cents FROM decisions WHERE slot_start_utc = ?", (slot_start_utc,)
+            ).fetchone()
             conn.execute(
                 "UPDATE decisions SET reward_cents = ? WHERE slot_start_utc = ?",
                 (reward_cents, slot_start_utc),
             )
+        if row is not None:
+            self._total_reward_cents += reward_cents - (row[0] or 0.0)
 
     def total_reward_cents(self) -> float:
-        """Mark-to-market P&L so far."""
+        """Mark-to-market P&L so far: summed once at open, then kept up to date by
+        `set_reward` (the daemon is the ledger's only writer; a per-hour SUM over every row
+        made a year's replay quadratic)."""
+        return self._total_reward_cents
+
+    def _summed_reward_cents(self) -> float:
         return float(
             self._db.query("SELECT COALESCE(SUM(reward_cents), 0) AS s FROM decisions")[0]["s"]
         )

@@ -79,3 +79,16 @@ def test_a_ledger_of_neither_schema_is_still_refused(tmp_path: Path) -> None:
         Ledger(path)
     columns = [r[1] for r in sqlite3.connect(path).execute("PRAGMA table_info(decisions)")]
     assert columns == ["hour_start_utc", "action"]  # left untouched
+
+
+def test_the_running_reward_total_matches_the_rows(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.sqlite3"
+    _old_ledger(path, 4)  # rewards 0, 1, 2, 3
+    ledger = Ledger(path)
+    assert ledger.total_reward_cents() == 6.0
+    ledger.set_reward(HOUR, 10.0)  # was 0
+    ledger.set_reward(HOUR + 3600, -1.0)  # was 1
+    ledger.set_reward(HOUR + 99 * 3600, 5.0)  # no such slot: nothing changes
+    assert ledger.total_reward_cents() == 14.0
+    ledger.close()
+    assert Ledger(path).total_reward_cents() == 14.0
