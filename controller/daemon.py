@@ -34,7 +34,7 @@ from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import HOUR_S
-from controller.errors import RtpBatteryError
+from controller.errors import ModelBundleError, RtpBatteryError
 from controller.messages import BatteryState, SimClock
 from controller.ports import MarketPrices
 from controller.scheduler import SimClockTicker, SystemTicker
@@ -131,6 +131,23 @@ class Parts:
             self.day_ahead_store.close()
 
 
+def served_profile(settings: ControllerSettings) -> Profile:
+    """The profile the daemon serves; a 5-minute bundle is refused with what to do instead.
+
+    The daemon decides hourly; a `da5` bundle would build the hourly observation for a network
+    that reads the 5-minute one and idle every hour on `policy_error`.
+    """
+    profile = get_profile(settings.policy.resolved_profile())
+    if profile.cadence != "hour":
+        raise ModelBundleError(
+            f"{settings.policy.model_dir}: profile {profile.name} decides every 5-minute slot, "
+            "but this controller decides hourly (its 5-minute cadence is not built yet); "
+            "serve an hourly bundle such as models/default, and score 5-minute bundles with "
+            "`rtp-battery evaluate --prices 5MIN.csv --day-ahead DA.csv --models DIR`"
+        )
+    return profile
+
+
 def build(
     settings: ControllerSettings,
     *,
@@ -142,7 +159,7 @@ def build(
     on_sim_clock: Callable[[SimClock], None] | None = None,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
-    profile = get_profile(settings.policy.resolved_profile())
+    profile = served_profile(settings)
     policy = Sb3DqnPolicy.load(settings.policy.model_dir, profile)
     metrics = ControllerMetrics(clock, day_ahead=profile.observation.needs_day_ahead)
     assert policy.manifest is not None

@@ -79,6 +79,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
     from controller.adapters.policy.loader import Sb3DqnPolicy
     from controller.core.profiles import get_profile
+    from controller.daemon import served_profile
     from controller.stores.state_dir import check_state_dir
 
     settings = settings_from(args)
@@ -86,7 +87,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     check_state_dir(settings.state_dir)
     print(f"state dir {settings.state_dir}: ok (a writable directory)")
     bundle = settings.policy.model_dir
-    policy = Sb3DqnPolicy.load(bundle, get_profile(settings.policy.resolved_profile()))
+    policy = Sb3DqnPolicy.load(bundle, served_profile(settings))
     manifest = policy.manifest
     assert manifest is not None
     print(
