@@ -252,10 +252,18 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--lossy", action="store_true", help="add the lossy battery")
     parser.add_argument("--no-agents", action="store_true", help="baselines only")
+    parser.add_argument(
+        "--plot-only",
+        action="store_true",
+        help="only draw results/intra_hour_day.png (the spikiest test day) and stop",
+    )
     args = parser.parse_args()
 
     market = load_market()
     split = periods(market)
+    if args.plot_only:
+        _plot_day(market, split)
+        return
     scored = [label for label in split if not label.startswith("train")]
     batteries = {"paper": get_profile("da5").battery}
     if args.lossy:
@@ -294,6 +302,25 @@ def main() -> None:
     if not args.no_agents:
         report["agents"] = _run_agents(args, fitted_paper)
     _write(report, args)
+
+
+def _plot_day(market: IntraHourMarket, split: dict[str, tuple[int, int]]) -> None:
+    """The spikiest test day: the hourly planner against the nowcasts, slot by slot."""
+    from simulator.evaluation.intra_hour_plot import day_plot, spikiest_day
+
+    spec = get_profile("da5").battery
+    first, last = split["test Jul 1–15"][0], split["test Jul 16–31"][1]
+    weight, carry, _ = fit_nowcast(market, spec, split["train Jun 1–20"])
+    policies = {
+        "day_ahead_mpc (hourly)": hourly_day_ahead_mpc(spec, market),
+        "nowcast_mpc last_day_ahead": nowcast_mpc(spec, market),
+        "nowcast_fit": nowcast_mpc(spec, market, weight, carry),
+    }
+    rollouts = {name: slot_rollout(market, spec, d, first, last) for name, d in policies.items()}
+    path = day_plot(
+        market, rollouts, spikiest_day(market, first, last), RESULTS / "intra_hour_day.png"
+    )
+    print(f"wrote {path}")
 
 
 def _run_agents(
