@@ -14,9 +14,9 @@ holds the previous command. ComEd does not document its publication delay, so th
 assumes a print may take up to a whole interval (300 s) to appear: each decision uses the prints
 through the interval *before* the one that has just ended (a one-print latency), and never
 counts on a print that might not be there yet. Decided 30 s into the slot, the command still
-covers the slot; accounting (here, offline and in the replay alike) books each slot's energy to
-the command decided for it. Offline evaluation, training, the replay's ComEd stand-in and the
-daemon all read these two numbers from here.
+covers the slot; accounting books each slot's energy to the command decided for it. Offline
+evaluation, training and the benchmarks read these two numbers from here; the daemon's `5min`
+cadence and the replay's ComEd stand-in are to read the same ones (not built yet).
 """
 
 from __future__ import annotations
