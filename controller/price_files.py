@@ -30,6 +30,15 @@ def load_price_file(path: Path | str) -> HourlyPriceSeries:
     return parse_price_csv(text, str(path))
 
 
+def is_print_file(path: Path | str) -> bool:
+    """True when the file is a 5-minute price file (by its header); False if unreadable."""
+    try:
+        with Path(path).open(encoding="utf-8") as handle:
+            return is_print_csv(handle.readline())
+    except (OSError, UnicodeDecodeError):
+        return False  # the loader reports what is wrong with it
+
+
 def load_print_file(path: Path | str) -> PrintSeries:
     """Read and validate a 5-minute price CSV; an hourly file is refused with what to do."""
     path = Path(path)

@@ -71,7 +71,13 @@ def _add_replay(ssub: Subparsers) -> None:
         "ledger).",
     )
     _common(rep)
-    rep.add_argument("--prices", type=Path, required=True, help="hourly price CSV (gap-free)")
+    rep.add_argument(
+        "--prices",
+        type=Path,
+        required=True,
+        help="hourly price CSV (gap-free), or a 5-minute file: its real prints are served and "
+        "its hourly means traded",
+    )
     rep.add_argument(
         "--day-ahead",
         type=Path,
@@ -160,13 +166,14 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     import json
 
     from controller.core.profiles import get_profile
-    from controller.price_files import load_price_file
+    from controller.price_files import is_print_file, load_price_file, load_print_file
     from simulator.faults.schedule import FaultSchedule
     from simulator.world.replay import Replay, decided_range, replay_config, wait_for_controller
 
     settings = simulator_settings(args)
     profile = get_profile(settings.policy.resolved_profile())
-    series = load_price_file(args.prices)
+    prints = load_print_file(args.prices) if is_print_file(args.prices) else None
+    series = prints.whole_hours().hourly() if prints is not None else load_price_file(args.prices)
     series.require_no_gaps()
 
     first, last = decided_range(series, args.start, args.end, profile.observation.n_prices)
@@ -185,6 +192,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             faults=FaultSchedule.load(args.faults) if args.faults else None,
             day_ahead=load_price_file(args.day_ahead) if args.day_ahead else None,
+            prints=prints,
         )
     )
     replay.start()

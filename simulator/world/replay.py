@@ -4,7 +4,8 @@ For each simulated hour h the replay
 1. publishes the battery state (as of h), then sets the simulated clock to h + 2 min and
    publishes it on `…/sim/clock` — from one MQTT client, so the controller always sees the
    state before the time. The ComEd-compatible API on 127.0.0.1 reveals prints up to that
-   instant only: hour h-1 is complete, hour h is the future;
+   instant only: hour h-1 is complete, hour h is the future. Given a 5-minute file it serves
+   those real prints (the hours are then their means), else twelve equal prints per hour;
 2. waits briefly for the hour's command; if none came (prices incomplete: the controller is
    "pending"), it moves the clock to h + 14 min, the controller's decide-by, exactly as the
    wall-clock scheduler would retry, and waits (bounded) again;
@@ -40,6 +41,7 @@ from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
+from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp, PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
@@ -67,6 +69,17 @@ def prints_for_hours(
             PricePoint((start + offset_s + k * FIVE_MINUTES_S) * 1000, price) for k in range(12)
         )
     return points
+
+
+def served_prints(config: ReplayConfig) -> list[PricePoint]:
+    """What the replay's ComEd API serves: the real prints when it has them (stamped as the
+    controller's `interval_stamp` expects), else twelve equal prints per hour."""
+    if config.prints is None:
+        return prints_for_hours(config.series, config.interval_stamp)
+    shift_ms = FIVE_MINUTES_S * 1000 if config.interval_stamp == "start" else 0
+    return [
+        PricePoint(p.millis_utc - shift_ms, p.price_cents_per_kwh) for p in config.prints.points()
+    ]
 
 
 def clock_payload(now_utc: float, day_ahead_until_utc: int | None = None) -> bytes:
@@ -125,6 +138,9 @@ class ReplayConfig:
     harness's job)."""
     day_ahead: HourlyPriceSeries | None = None
     """Day-ahead prices to serve on `rrtp/ServletFeed` (needed by day-ahead profiles)."""
+    prints: PrintSeries | None = None
+    """Real 5-minute prints to serve (a 5-minute `--prices` file); `series` is then their
+    hourly means. Without them the API serves twelve equal prints per hour of `series`."""
 
 
 def replay_config(
@@ -185,7 +201,7 @@ class Replay:
         self.topics = Topics(config.topic_prefix)
         self.sim_now_utc = float(config.series.hour_start_utc(config.first_index))
         self.api: ComedApiServer = ComedApiServer(
-            prints_for_hours(config.series, config.interval_stamp),
+            served_prints(config),
             now_utc=lambda: self.sim_now_utc,
             host=config.http_host,
             port=config.http_port,

@@ -128,3 +128,35 @@ def test_history_only_model_live_matches_offline_hour_by_hour(
     save_price_file(prices, week)
     summary = _replay(tmp_path, mosquitto, PAPER_MODEL, prices, None)
     _assert_live_equals_offline(summary, PAPER_MODEL, prices, None, 7 * 24)
+
+
+def test_real_5_minute_prints_live_match_offline_hour_by_hour(
+    tmp_path: Path, mosquitto: Broker, comed_raw_2024: Path, comed_da_2024_csv: Path
+) -> None:
+    """The replay serves ComEd's real prints (not twelve copies of each hourly mean); the
+    controller averages what it polled, and `evaluate` reads the same 5-minute file."""
+    from controller.adapters.comed.archive import import_raw_export
+    from controller.price_files import load_print_file, save_print_file
+
+    imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
+    day_ahead = load_price_file(comed_da_2024_csv)
+    start = day_ahead.start_utc - HISTORY_HOURS * 3600
+    days = 5
+    prints = load_print_file(imported.five_minute_path).hours_between(
+        start, start + (HISTORY_HOURS + days * 24) * 3600
+    )
+    hourly = prints.hourly()
+    counts = hourly.n_intervals if hourly.n_intervals is not None else []
+    assert min(counts) >= 10  # every hour passes the live ≥ 10-of-12 rule
+    assert len(set(prints.prices_cents_per_kwh[:24].tolist())) > 2  # real, varying prints
+    path = tmp_path / "prints.csv"
+    save_print_file(path, prints)
+    summary = _replay(tmp_path, mosquitto, DEFAULT_MODEL, path, comed_da_2024_csv)
+    _assert_live_equals_offline(summary, DEFAULT_MODEL, path, comed_da_2024_csv, days * 24)
+    from controller.stores.prices import PriceStore
+
+    store = PriceStore(tmp_path / "controller" / "prices.sqlite3")
+    first_day = start + HISTORY_HOURS * 3600
+    polled = store.prints_between(first_day, first_day + 24 * 3600)
+    expected = [p for p in prints.points() if first_day < p.epoch_s <= first_day + 24 * 3600]
+    assert polled == expected  # the controller stored ComEd's real prints, print by print
