@@ -62,6 +62,7 @@ from simulator.training.agents import load_q_network
 from simulator.training.fast_dqn import greedy_actions
 from simulator.training.policy_rollout import policy_decide_fn
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+from simulator.training.slot_table import SlotTable
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 LATENCY = {0: SlotTiming(publication_delay_s=0), 1: SlotTiming()}
@@ -174,6 +175,8 @@ class Idea:
     what: str
     settings: DqnSettings
     fitted_hint: bool = False
+    synthetic_days: int = 0
+    """Synthetic days (simulator/world/synthetic.py) trained on before the real train days."""
 
 
 IDEAS = (
@@ -189,7 +192,14 @@ IDEAS = (
         DqnSettings(gamma=0.995),
         fitted_hint=True,
     ),
+    Idea(
+        "da5 n12 +synth",
+        "12-step, 60 synthetic days (fitted spikes) before the real train days",
+        DqnSettings(gamma=0.995, n_step=12),
+        synthetic_days=60,
+    ),
 )
+SYNTHETIC_SEED = 11
 
 
 def _train_and_score(
@@ -223,7 +233,10 @@ def _train_and_score(
         settings=idea.settings,
     )
     started = time.monotonic()
-    manifest = train_slot_agent(run, out)
+    tables = None
+    if idea.synthetic_days:
+        tables = (_with_synthetic(run, idea.synthetic_days), run.table(run.validation_hours))
+    manifest = train_slot_agent(run, out, tables)
     train_s = time.monotonic() - started
     policy = load_q_network(out, profile)
     scores = {}
@@ -241,6 +254,27 @@ def _train_and_score(
     }
 
 
+def _with_synthetic(run: SlotAgentRun, days: int) -> SlotTable:
+    """The synthetic days' slot table, then the real train days' (one episode, in that order:
+    the single transition across the seam is the only one that is not a real one)."""
+    from simulator.world.synthetic import synthetic_day_ahead, synthetic_prints
+
+    start = run.market.start_utc - (days + 2) * 24 * HOUR_S
+    hours = (days + 2) * 24
+    synthetic = IntraHourMarket.from_prints(
+        synthetic_prints(start, hours, SYNTHETIC_SEED), synthetic_day_ahead(start, hours + 48)
+    )
+    fake = dataclasses.replace(
+        run, market=synthetic, train_hours=(48, hours), validation_hours=(0, 1)
+    )
+    first, real = fake.table(fake.train_hours), run.table(run.train_hours)
+    return dataclasses.replace(
+        real,
+        rows=np.concatenate([first.rows, real.rows]),
+        rewards_cents=np.concatenate([first.rewards_cents, real.rewards_cents]),
+    )
+
+
 def _pct(usd: float, optimum_usd: float) -> float:
     return 100.0 * usd / optimum_usd
 
@@ -253,6 +287,12 @@ def main() -> None:
     parser.add_argument("--lossy", action="store_true", help="add the lossy battery")
     parser.add_argument("--no-agents", action="store_true", help="baselines only")
     parser.add_argument(
+        "--ideas",
+        nargs="+",
+        help="train only these agent ideas and merge them into the existing results "
+        "(benchmarks/results/intra_hour.json; its baselines are kept)",
+    )
+    parser.add_argument(
         "--plot-only",
         action="store_true",
         help="only draw results/intra_hour_day.png (the spikiest test day) and stop",
@@ -263,6 +303,9 @@ def main() -> None:
     split = periods(market)
     if args.plot_only:
         _plot_day(market, split)
+        return
+    if args.ideas:
+        _merge_ideas(args, market, split)
         return
     scored = [label for label in split if not label.startswith("train")]
     batteries = {"paper": get_profile("da5").battery}
@@ -323,10 +366,28 @@ def _plot_day(market: IntraHourMarket, split: dict[str, tuple[int, int]]) -> Non
     print(f"wrote {path}")
 
 
+def _merge_ideas(
+    args: argparse.Namespace, market: IntraHourMarket, split: dict[str, tuple[int, int]]
+) -> None:
+    """Run some ideas again (or new ones) and merge them into the saved report."""
+    unknown = set(args.ideas) - {idea.name for idea in IDEAS}
+    if unknown:
+        raise SystemExit(f"unknown ideas {sorted(unknown)}; known: {[i.name for i in IDEAS]}")
+    report = json.loads((RESULTS / "intra_hour.json").read_text())
+    fit = report["batteries"]["paper"]["nowcast_fit"]
+    fitted = (float(fit["weight"]), tuple(fit["carry"]))
+    kept = [r for r in report.get("agents", []) if r["idea"] not in args.ideas]
+    report["agents"] = kept + _run_agents(args, fitted, set(args.ideas))
+    _write(report, args)
+
+
 def _run_agents(
-    args: argparse.Namespace, fitted: tuple[float, tuple[float, ...]]
+    args: argparse.Namespace,
+    fitted: tuple[float, tuple[float, ...]],
+    only: set[str] | None = None,
 ) -> list[dict[str, Any]]:
-    jobs = [(idea, seed) for idea in IDEAS for seed in range(args.seeds)]
+    ideas = [idea for idea in IDEAS if only is None or idea.name in only]
+    jobs = [(idea, seed) for idea in ideas for seed in range(args.seeds)]
     results = []
     with tempfile.TemporaryDirectory() as scratch, ProcessPoolExecutor(args.jobs) as pool:
         futures = [
