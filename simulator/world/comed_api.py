@@ -115,8 +115,12 @@ class ComedApiServer:
         host: str = "127.0.0.1",
         port: int = 0,
         day_ahead: HourlyPriceSeries | None = None,
+        publication_delay_s: float = 0.0,
     ) -> None:
         self.day_ahead = day_ahead
+        self.publication_delay_s = publication_delay_s
+        """A print is served only this long after its stamp (core/slots.py's timing model;
+        0 = as soon as it is stamped, the hourly replay's rule)."""
         self._millis = [p.millis_utc for p in sorted(points)]
         self._prices = [p.price_cents_per_kwh for p in sorted(points)]
         self.now_utc = now_utc
@@ -162,10 +166,11 @@ class ComedApiServer:
 
     def answer(self, params: dict[str, str], now_utc: float | None = None) -> tuple[int, str]:
         """Status and body for a query at `now_utc` (default: the server's clock)."""
-        now_ms = int((self.now_utc() if now_utc is None else now_utc) * 1000)
+        clock_ms = int((self.now_utc() if now_utc is None else now_utc) * 1000)
         kind = params.get("type", "")
         if kind in ("daynexttoday", "daynexttomorrow"):
-            return 200, self._day_ahead_body(params, now_ms / 1000)
+            return 200, self._day_ahead_body(params, clock_ms / 1000)
+        now_ms = clock_ms - int(self.publication_delay_s * 1000)  # the newest print served
         if kind == "5minutefeed":
             if "datestart" in params and "dateend" in params:
                 try:
@@ -178,7 +183,7 @@ class ComedApiServer:
             else:
                 rows = self._window(now_ms - DAY_MS + 1, now_ms)
         elif kind == "currenthouraverage":
-            hour_start = now_ms - now_ms % 3_600_000
+            hour_start = clock_ms - clock_ms % 3_600_000
             current = self._window(hour_start + 1, now_ms) or self._window(0, now_ms)[:1]
             mean = sum(p for _, p in current) / len(current) if current else 0.0
             rows = [(current[0][0], round(mean, 1))] if current else []

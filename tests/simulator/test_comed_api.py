@@ -36,3 +36,28 @@ def test_feed_shape_and_the_simulated_now() -> None:
         assert len(average) == 1
         banner = requests.get(server.base_url, params={"type": "bogus"}, timeout=5)
         assert banner.status_code == 200 and banner.text == UNKNOWN_TYPE_BANNER
+
+
+def test_a_print_is_served_only_a_publication_delay_after_its_stamp() -> None:
+    from controller.core.slots import DEFAULT_TIMING
+
+    points = [PricePoint((T0 + 300 * k) * 1000, float(k)) for k in range(1, 40)]
+    delay = DEFAULT_TIMING.publication_delay_s
+    now = {"t": float(T0 + 3600 + delay - 1)}
+    with ComedApiServer(points, now_utc=lambda: now["t"], publication_delay_s=delay) as server:
+
+        def newest() -> str:
+            rows = requests.get(server.base_url, params={"type": "5minutefeed"}, timeout=5).json()
+            return str(rows[0]["millisUTC"])
+
+        def ranged() -> int:
+            params = {"type": "5minutefeed", "datestart": "202405311900", "dateend": "202406010300"}
+            return len(requests.get(server.base_url, params=params, timeout=5).json())
+
+        assert newest() == str((T0 + 3300) * 1000) and ranged() == 11  # 01:00Z not yet known
+        now["t"] = float(T0 + 3600 + delay)
+        assert newest() == str((T0 + 3600) * 1000) and ranged() == 12
+        # the hour's running mean is of the current clock hour's known prints only
+        now["t"] = float(T0 + 7200 + 60)
+        average = requests.get(server.base_url, params={"type": "currenthouraverage"}, timeout=5)
+        assert average.json()[0]["millisUTC"] == str((T0 + 6900) * 1000)
