@@ -116,16 +116,21 @@ class SlotView:
         return row
 
     def hourly_history(self, n_hours: int) -> NDArray[np.float64]:
-        """Means of the `n_hours` hours before this one; the last from its prints known now."""
+        """Means of the `n_hours` hours before this one; the last from its prints known now
+        (none known yet: the newest known print stands in, never the billed mean, which
+        averages prints not published yet)."""
+        if not 1 <= n_hours <= self.hour:
+            raise ValueError(f"hour {self.hour} has no {n_hours} hours of history before it")
         first = self.hour - n_hours
         history = self.market.billed_cents_per_kwh[first : self.hour].copy()
         last = self.known_prints(self.hour - 1)
-        if np.isfinite(last).any():
-            history[-1] = float(np.nanmean(last))
+        known = np.isfinite(last)
+        history[-1] = float(last[known].mean()) if known.any() else self.last_known_print()
         return history
 
     def last_known_print(self) -> float:
-        """The newest known print (of this hour or the one before)."""
+        """The newest known print (of this hour or the one before; else the mean of the hour
+        before those, whose prints have all been published)."""
         for hour in (self.hour, self.hour - 1):
             row = self.known_prints(hour)
             known = np.flatnonzero(np.isfinite(row))

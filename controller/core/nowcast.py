@@ -36,8 +36,10 @@ ESTIMATE_WEIGHTS: dict[str, float] = {"last": 1.0, "last_day_ahead": 0.5}
 def held_hourly(decide: DecideFn, market: IntraHourMarket) -> SlotDecideFn:
     """An hourly policy on the slot clock: decided in the hour's first slot, held for twelve.
 
-    It sees the hourly means of the hours before, the last one complete, as the hourly
-    cadence does when it decides a few minutes into the hour.
+    It sees the hourly means of the hours before, the last one complete: the hourly product's
+    own timing (it decides a few minutes into the hour, once the hour before is published,
+    and its command is booked for the whole hour). Under the slot timing model that last print
+    is not yet known at the first slot, so hourly rows are, if anything, flattered.
     """
     held: dict[int, Action] = {}
 

@@ -165,8 +165,8 @@ class Ledger:
                 "UPDATE decisions SET reward_cents = ? WHERE slot_start_utc = ?",
                 (reward_cents, slot_start_utc),
             )
-        if row is not None:
-            self._total_reward_cents += reward_cents - (row[0] or 0.0)
+            if row is not None:  # under the store's lock, with the write it mirrors
+                self._total_reward_cents += reward_cents - (row[0] or 0.0)
 
     def total_reward_cents(self) -> float:
         """Mark-to-market P&L so far: summed once at open, then kept up to date by

@@ -103,12 +103,13 @@ class Database:
                 self._conn.execute("BEGIN IMMEDIATE")
                 try:
                     yield self._conn
+                    self._conn.execute("COMMIT")
                 except BaseException:
-                    self._conn.execute("ROLLBACK")
+                    if self._conn.in_transaction:
+                        self._conn.execute("ROLLBACK")
                     raise
-                self._conn.execute("COMMIT")
             finally:
-                if relaxed:
+                if relaxed and not self._conn.in_transaction:
                     self._conn.execute(f"PRAGMA synchronous={_synchronous(self.durable)}")
 
     def query(self, sql: str, params: tuple[object, ...] = ()) -> list[sqlite3.Row]:
@@ -222,6 +223,11 @@ def _migrate(path: Path, migrations: Sequence[Migration], busy_timeout_s: float)
         try:
             conn.execute("BEGIN IMMEDIATE")
             try:
+                try:  # again under the write lock: another opener may have migrated it
+                    _verify_open(conn, path, migration.from_schema)
+                except CorruptDatabaseError:
+                    conn.execute("ROLLBACK")
+                    return
                 for statement in migration.sql.split(";"):
                     if statement.strip():
                         conn.execute(statement)

@@ -30,7 +30,7 @@ from urllib.parse import parse_qs, urlparse
 from controller.adapters.comed.feed import parse_feed_body
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
-from controller.core.prints import PricePoint, merge_points
+from controller.core.prints import IntervalStamp, PricePoint, merge_points
 from controller.core.timestamps import CHICAGO
 from controller.errors import PortBindError
 
@@ -116,11 +116,13 @@ class ComedApiServer:
         port: int = 0,
         day_ahead: HourlyPriceSeries | None = None,
         publication_delay_s: float = 0.0,
+        interval_stamp: IntervalStamp = "end",
     ) -> None:
         self.day_ahead = day_ahead
         self.publication_delay_s = publication_delay_s
-        """A print is served only this long after its stamp (core/slots.py's timing model;
-        0 = as soon as it is stamped, the hourly replay's rule)."""
+        """A print is served only this long after its interval ends (core/slots.py's timing
+        model; 0 = as soon as the interval is over, the hourly replay's rule)."""
+        self._stamp_to_end_ms = 300_000 if interval_stamp == "start" else 0
         self._millis = [p.millis_utc for p in sorted(points)]
         self._prices = [p.price_cents_per_kwh for p in sorted(points)]
         self.now_utc = now_utc
@@ -170,7 +172,8 @@ class ComedApiServer:
         kind = params.get("type", "")
         if kind in ("daynexttoday", "daynexttomorrow"):
             return 200, self._day_ahead_body(params, clock_ms / 1000)
-        now_ms = clock_ms - int(self.publication_delay_s * 1000)  # the newest print served
+        # the newest stamp served: its interval has ended a publication delay ago
+        now_ms = clock_ms - int(self.publication_delay_s * 1000) - self._stamp_to_end_ms
         if kind == "5minutefeed":
             if "datestart" in params and "dateend" in params:
                 try:

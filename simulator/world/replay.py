@@ -206,6 +206,7 @@ class Replay:
             host=config.http_host,
             port=config.http_port,
             day_ahead=config.day_ahead,
+            interval_stamp=config.interval_stamp,
         )
         if config.profile.observation.needs_day_ahead and config.day_ahead is None:
             raise ValueError(

@@ -157,3 +157,18 @@ def test_carry_zero_is_the_plain_nowcast() -> None:
     plain = slot_rollout(market, spec, nowcast_mpc(spec, market), 48, 80)
     carried = slot_rollout(market, spec, nowcast_mpc(spec, market, carry=(0.0, 0.0, 0.0)), 48, 80)
     np.testing.assert_array_equal(plain.actions, carried.actions)
+
+
+def test_an_hour_with_no_known_print_yet_never_shows_its_billed_mean() -> None:
+    market = spiky_market(spikes=False)
+    prints = market.prints_cents_per_kwh.copy()
+    prints[59, :11] = np.nan
+    prints[59, 11] = 99.0  # the hour's only print, not yet known at slot 0 (latency 1)
+    billed = market.billed_cents_per_kwh.copy()
+    billed[59] = 99.0
+    leaky = IntraHourMarket(market.start_utc, prints, billed, market.day_ahead)
+    view = SlotView(leaky, hour=60, slot=0, latency_prints=1)
+    assert view.hourly_history(48)[-1] == view.last_known_print() == billed[58]
+    assert SlotView(leaky, hour=60, slot=1, latency_prints=1).hourly_history(48)[-1] == 99.0
+    with pytest.raises(ValueError, match="history"):
+        view.hourly_history(61)

@@ -61,3 +61,17 @@ def test_a_print_is_served_only_a_publication_delay_after_its_stamp() -> None:
         now["t"] = float(T0 + 7200 + 60)
         average = requests.get(server.base_url, params={"type": "currenthouraverage"}, timeout=5)
         assert average.json()[0]["millisUTC"] == str((T0 + 6900) * 1000)
+
+
+def test_start_stamped_prints_wait_for_their_interval_to_end() -> None:
+    points = [PricePoint((T0 + 300 * k) * 1000, float(k)) for k in range(0, 24)]
+    now = {"t": float(T0 + 3600 + 299)}
+    with ComedApiServer(points, now_utc=lambda: now["t"], interval_stamp="start") as server:
+
+        def newest() -> str:
+            rows = requests.get(server.base_url, params={"type": "5minutefeed"}, timeout=5).json()
+            return str(rows[0]["millisUTC"])
+
+        assert newest() == str((T0 + 3300) * 1000)  # the 01:00 interval is still running
+        now["t"] = float(T0 + 3600 + 300)
+        assert newest() == str((T0 + 3600) * 1000)
