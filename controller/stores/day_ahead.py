@@ -80,6 +80,12 @@ class DayAheadStore:
         The stored hours are read from h-1 on: `day_ahead_window` gives the repeated fall-back
         hour the previous hour's price, and that hour may be h itself.
         """
+        return day_ahead_window(self.stored(decision_hour_utc, hours), decision_hour_utc, hours)
+
+    def stored(self, decision_hour_utc: int, hours: int) -> HourlyPriceSeries:
+        """The stored prices of hours h-1 … h+hours-1 as a series (NaN = not stored), before
+        the publication rule: `day_ahead_window` on it gives `window`, which is how a
+        5-minute decision reads them through an `IntraHourMarket`."""
         first_utc = decision_hour_utc - HOUR_S
         rows = self._db.query(
             "SELECT hour_start_utc, price_cents_per_kwh FROM day_ahead "
@@ -91,8 +97,7 @@ class DayAheadStore:
             prices[(int(row["hour_start_utc"]) - first_utc) // HOUR_S] = float(
                 row["price_cents_per_kwh"]
             )
-        series = HourlyPriceSeries(first_utc, prices)
-        return day_ahead_window(series, decision_hour_utc, hours)
+        return HourlyPriceSeries(first_utc, prices)
 
     def close(self) -> None:
         """Close the database."""

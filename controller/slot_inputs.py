@@ -1,0 +1,47 @@
+"""What a 5-minute decision knows, read live from the stores: an `IntraHourMarket` around the
+hour being decided, so the daemon builds `SlotView`s (and `da5-v1` rows) with the very code
+the trainer and the offline evaluation use (controller/core/intra_hour.py).
+
+The grid holds only the prints the daemon has received; `SlotView` then hides, by the timing
+model, any that arrived earlier than a print is assumed to be known — so a fast feed cannot
+make the live observation differ from the offline one. Hourly means come from the price
+store's ≥ N-of-12 rule: an hour below it is NaN, which the observation refuses (a guardrail
+idle), where the offline evaluation averages what exists; that is the one known difference,
+as in the hourly cadence. Day-ahead prices are the stored rows, to which `day_ahead_window`
+applies the publication rule exactly as `DayAheadStore.window` does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.core.intra_hour import IntraHourMarket
+from controller.core.print_series import PrintSeries
+from controller.core.prints import PRINTS_PER_HOUR
+from controller.core.day_ahead import WINDOW_HOURS
+from controller.core.slot_observation import N_HOURLY
+from controller.core.timestamps import HOUR_S
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.prices import PriceStore
+
+HISTORY_HOURS = N_HOURLY + 2
+"""Hours kept before the decided one: the 48-hour window, plus the hour whose mean stands in
+when the newest hour has no known print yet."""
+
+
+def live_market(
+    prices: PriceStore, day_ahead: DayAheadStore | None, hour_start_utc: int
+) -> IntraHourMarket:
+    """The market of hours [h − HISTORY_HOURS, h] as the stores hold them (h = index
+    `HISTORY_HOURS`); the decided hour's billed mean is unknown (NaN) and never read."""
+    start_utc = hour_start_utc - HISTORY_HOURS * HOUR_S
+    points = prices.prints_between(start_utc, hour_start_utc + HOUR_S)
+    n_hours = HISTORY_HOURS + 1
+    grid = np.full((n_hours, PRINTS_PER_HOUR), np.nan)
+    if points:
+        series = PrintSeries.from_points(points, prices.interval_stamp)
+        grid = series.hour_grid(start_utc, n_hours)
+    window = prices.hourly_window(hour_start_utc, HISTORY_HOURS)
+    billed = np.array([np.nan if h is None else h.price_cents_per_kwh for h in window] + [np.nan])
+    stored = None if day_ahead is None else day_ahead.stored(hour_start_utc, WINDOW_HOURS)
+    return IntraHourMarket(start_utc, grid, billed, stored, name="live")
