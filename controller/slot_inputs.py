@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.print_series import PrintSeries
 from controller.core.prints import PRINTS_PER_HOUR
-from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.slot_observation import N_HOURLY
 from controller.core.timestamps import HOUR_S
 from controller.stores.day_ahead import DayAheadStore
