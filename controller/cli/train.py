@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
@@ -62,9 +62,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from simulator.training.train import TrainConfig, train
 
     trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
-    if get_profile(args.profile).cadence == "5min":
-        return _train_slots(args)
-    if trainer == "fast":
+    if get_profile(args.profile).cadence == "5min" and args.trainer == "sb3":
+        raise ValueError(f"profile {args.profile} trains on the fast trainer only")
+    if trainer == "fast" or get_profile(args.profile).cadence == "5min":
         return _train_fast(args)
     if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
         raise ValueError(
@@ -93,48 +93,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_slots(args: argparse.Namespace) -> int:
+def _train_fast(args: argparse.Namespace) -> int:
+    """The fast trainer, on hourly tables or, for 5-minute profiles, on slot tables."""
+    from controller.core.profiles import get_profile
+    from simulator.training.agents import run_from_files, train_agent
     from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 
-    if args.trainer == "sb3":
-        raise ValueError(f"profile {args.profile} trains on the fast trainer only")
-    run = slot_run_from_files(
-        args.profile,
-        args.prices,
-        args.day_ahead,
-        (args.validate_from, args.validate_until),
-        seed=args.seed,
-        steps=args.steps,
-        eval_every=args.eval_every,
-        learning_rate=args.learning_rate,
-    )
-    manifest = train_slot_agent(run, args.out, progress=not args.no_progress)
+    slots = get_profile(args.profile).cadence == "5min"
+    files = (args.profile, args.prices, args.day_ahead, (args.validate_from, args.validate_until))
+    options: dict[str, Any] = {
+        "seed": args.seed,
+        "steps": args.steps,
+        "eval_every": args.eval_every,
+        "learning_rate": args.learning_rate,
+    }
+    progress = not args.no_progress
+    if slots:
+        slot_run = slot_run_from_files(*files, **options)
+        manifest = train_slot_agent(slot_run, args.out, progress=progress, name=args.name)
+    else:
+        run = run_from_files(*files, **options)
+        manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation
     print(
-        f"wrote {args.out}: profile {args.profile} (5-minute slots), best validation "
-        f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
-        f"(trained in {ev['train_wall_s']:.0f} s)"
-    )
-    return 0
-
-
-def _train_fast(args: argparse.Namespace) -> int:
-    from simulator.training.agents import run_from_files, train_agent
-
-    run = run_from_files(
-        args.profile,
-        args.prices,
-        args.day_ahead,
-        (args.validate_from, args.validate_until),
-        seed=args.seed,
-        steps=args.steps,
-        eval_every=args.eval_every,
-        learning_rate=args.learning_rate,
-    )
-    manifest = train_agent(run, args.out, progress=not args.no_progress, name=args.name)
-    ev = manifest.evaluation
-    print(
-        f"wrote {args.out}: profile {args.profile}, best validation "
+        f"wrote {args.out}: profile {args.profile}{' (5-minute slots)' if slots else ''}, best "
+        "validation "
         f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
         f"(trained in {ev['train_wall_s']:.0f} s)"
     )

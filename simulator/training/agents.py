@@ -30,7 +30,13 @@ from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
 from controller.price_files import atomic_write_text
 from simulator.training.battery_env import BatteryEnv
-from simulator.training.fast_dqn import BatchedQ, EvalPoint, greedy_actions, train_dqn
+from simulator.training.fast_dqn import (
+    BatchedQ,
+    EvalPoint,
+    TrainingTable,
+    greedy_actions,
+    train_dqn,
+)
 from simulator.training.numpy_mlp import NumpyMlp
 from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
@@ -119,10 +125,12 @@ def settings_for(profile: Profile) -> DqnSettings:
 
 def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: int) -> Any:
     """An SB3 DQN holding the initial weights (and, later, the trained ones) for saving."""
+    import torch
     from stable_baselines3 import DQN
 
     from controller.adapters.policy.plan_hint import PlanHintDQNPolicy
 
+    torch.set_num_threads(1)  # two threads are 5-8x slower here; before any torch work
     policy: Any = PlanHintDQNPolicy if profile.observation.hint != "none" else "MlpPolicy"
     return DQN(
         policy,
@@ -148,11 +156,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
 
     `name` is the bundle's name (default: the output directory's).
     """
-    import torch
-    from tqdm import tqdm
-
     run.require_training_hours()
-    torch.set_num_threads(1)
     started = time.monotonic()
     profile = get_profile(run.profile)
     settings = run.settings or settings_for(profile)
@@ -161,15 +165,38 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     same = run.validation == run.train  # paper style: the checkpoint is chosen on the train hours
     validation_table = train_table if same else build_table(run.validation, builder)
     model = new_model(profile, BatteryEnv(run.train, profile), settings, run.seed)
-    with tqdm(total=run.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
+    fit = TableFit(train_table, validation_table, settings, run.steps, run.eval_every, run.seed)
+    curve = fit_and_save(model, fit, out, progress)
+    return _write_bundle(run, out, name or out.name, profile, settings, curve, started)
+
+
+@dataclass(frozen=True)
+class TableFit:
+    """What the fast trainer fits: the tables, the settings and the budget."""
+
+    train: TrainingTable
+    validation: TrainingTable
+    settings: DqnSettings
+    steps: int
+    eval_every: int
+    seed: int
+
+
+def fit_and_save(model: Any, fit: TableFit, out: Path, progress: bool) -> list[EvalPoint]:
+    """Train `model` on the tables (with a progress bar), keep the best validation weights in
+    it, save `<out>/policy.zip`, and return the validation curve. Hourly and 5-minute agents
+    both train through here."""
+    from tqdm import tqdm
+
+    with tqdm(total=fit.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
         best_flat, curve = train_dqn(
             model,
-            train_table,
-            validation_table,
-            settings,
-            run.steps,
-            run.eval_every,
-            run.seed,
+            fit.train,
+            fit.validation,
+            fit.settings,
+            fit.steps,
+            fit.eval_every,
+            fit.seed,
             on_step=lambda step: bar.update(1000) if step % 1000 == 0 else None,
         )
     mlp = NumpyMlp.from_torch(model.q_net)
@@ -177,7 +204,7 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
     mlp.store_torch(model.q_net_target, best_flat)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / POLICY_FILE)
-    return _write_bundle(run, out, name or out.name, profile, settings, curve, started)
+    return curve
 
 
 def _write_bundle(

@@ -18,16 +18,15 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.bundle import CURVE_FILE, POLICY_FILE, Manifest, write_manifest
+from controller.bundle import CURVE_FILE, Manifest, write_manifest
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import atomic_write_text
-from simulator.training.agents import new_model
-from simulator.training.fast_dqn import EvalPoint, train_dqn
-from simulator.training.numpy_mlp import NumpyMlp
+from simulator.training.agents import TableFit, fit_and_save, new_model
+from simulator.training.fast_dqn import EvalPoint
 from simulator.training.slot_table import SlotTable, build_slot_table
 
 SLOT_STEPS = 300_000
@@ -91,15 +90,13 @@ def train_slot_agent(
     out: Path,
     tables: tuple[SlotTable, SlotTable] | None = None,
     progress: bool = False,
+    name: str = "",
 ) -> Manifest:
     """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`.
 
-    `tables` (train, validation) can be passed in so seeds share one build.
+    `tables` (train, validation) can be passed in so seeds share one build; `name` is the
+    bundle's name (default: the output directory's).
     """
-    import torch
-    from tqdm import tqdm
-
-    torch.set_num_threads(1)
     started = time.monotonic()
     profile = run.profile_spec
     settings = run.settings or profile.training
@@ -108,28 +105,15 @@ def train_slot_agent(
         run.table(run.validation_hours, progress),
     )
     model = new_model(profile, SlotSpaces(profile.observation_length), settings, run.seed)  # type: ignore[arg-type]
-    with tqdm(total=run.steps, disable=not progress, unit="step", desc=f"train {out.name}") as bar:
-        best_flat, curve = train_dqn(
-            model,
-            train_table,
-            validation_table,
-            settings,
-            run.steps,
-            run.eval_every,
-            run.seed,
-            on_step=lambda step: bar.update(1000) if step % 1000 == 0 else None,
-        )
-    mlp = NumpyMlp.from_torch(model.q_net)
-    mlp.store_torch(model.q_net, best_flat)
-    mlp.store_torch(model.q_net_target, best_flat)
-    out.mkdir(parents=True, exist_ok=True)
-    model.save(out / POLICY_FILE)
-    return _write_bundle(run, out, profile, settings, curve, started)
+    fit = TableFit(train_table, validation_table, settings, run.steps, run.eval_every, run.seed)
+    curve = fit_and_save(model, fit, out, progress)
+    return _write_bundle(run, out, name or out.name, profile, settings, curve, started)
 
 
 def _write_bundle(
     run: SlotAgentRun,
     out: Path,
+    name: str,
     profile: Profile,
     settings: DqnSettings,
     curve: list[EvalPoint],
@@ -139,7 +123,7 @@ def _write_bundle(
     first, last = run.train_hours
     manifest = write_manifest(
         out,
-        name=out.name,
+        name=name,
         profile=profile,
         training_series={
             "name": run.market.name,
