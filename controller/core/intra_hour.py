@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.core.accounting import step_cash_cents
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
 from controller.core.day_ahead import day_ahead_window
@@ -195,9 +196,7 @@ def slot_rollout(
             result = slot_battery.step(charge, action)
             actions[offset, slot], charges[offset, slot] = int(action), charge
             grids[offset, slot] = result.grid_kwh
-            cash[offset, slot] = (
-                -result.grid_kwh * price - spec.cycle_cost_cents_per_kwh * result.discharged_kwh
-            )
+            cash[offset, slot] = step_cash_cents(spec, result, price)  # billed at the hour's mean
             charge = result.charge_kwh
     return SlotRolloutResult(
         first_hour,

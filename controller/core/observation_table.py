@@ -40,15 +40,23 @@ class ObservationTable:
 
     def greedy_states(self, actions: NDArray[np.int64]) -> tuple[NDArray[np.int64], float]:
         """Follow a greedy action table [hour, level] from the initial charge: actions, reward."""
-        state = self.initial_state
-        taken = np.empty(len(actions), dtype=np.int64)
-        total_cents = 0.0
-        for i in range(len(actions)):
-            action = int(actions[i, state])
-            taken[i] = action
-            total_cents += float(self.rewards_cents[i, state, action])
-            state = int(self.planner.next_state[state, action])
-        return taken, total_cents
+        return greedy_walk(self.planner, self.rewards_cents, actions)
+
+
+def greedy_walk(
+    planner: Planner, rewards_cents: NDArray[np.float64], actions: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], float]:
+    """Follow an action table [step, level] from the planner's initial charge along its
+    transitions: the actions taken and the summed reward (hourly and slot tables alike)."""
+    state = planner.state_of(planner.spec.initial_charge_kwh)
+    taken = np.empty(len(actions), dtype=np.int64)
+    total_cents = 0.0
+    for i in range(len(actions)):
+        action = int(actions[i, state])
+        taken[i] = action
+        total_cents += float(rewards_cents[i, state, action])
+        state = int(planner.next_state[state, action])
+    return taken, total_cents
 
 
 def build_table(period: Period, builder: ObservationBuilder) -> ObservationTable:

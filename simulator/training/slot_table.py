@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from controller.core.actions import Action
 from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, slot_prices
+from controller.core.observation_table import greedy_walk
 from controller.core.optimum import Planner
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SLOTS_PER_HOUR, SlotTiming
@@ -42,15 +43,7 @@ class SlotTable:
 
     def greedy_states(self, actions: NDArray[np.int64]) -> tuple[NDArray[np.int64], float]:
         """Follow a greedy action table [slot, level] from the initial charge: actions, reward."""
-        state = self.initial_state
-        taken = np.empty(len(actions), dtype=np.int64)
-        total_cents = 0.0
-        for i in range(len(actions)):
-            action = int(actions[i, state])
-            taken[i] = action
-            total_cents += float(self.rewards_cents[i, state, action])
-            state = int(self.planner.next_state[state, action])
-        return taken, total_cents
+        return greedy_walk(self.planner, self.rewards_cents, actions)
 
 
 def build_slot_table(
