@@ -194,28 +194,8 @@ class HourlyPriceSeries:
 def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, float, int | None]:
     if len(row) != width:
         raise PriceFileError(path, line, f"expected {width} fields, found {len(row)}: {row!r}")
-    try:
-        hour = parse_iso_utc(row[0])
-    except ValueError as error:
-        raise PriceFileError(path, line, f"bad hour_start_utc {row[0]!r}: {error}") from None
-    if hour % HOUR_S:
-        raise PriceFileError(path, line, f"hour_start_utc {row[0]!r} is not on the hour")
-    text = row[1].strip()
-    if text == "":
-        price = math.nan  # explicit gap
-    else:
-        try:
-            price = float(text)
-        except ValueError:
-            raise PriceFileError(path, line, f"price {text!r} is not a number") from None
-        if not math.isfinite(price):
-            raise PriceFileError(
-                path,
-                line,
-                f"price {text!r} is not finite; leave the field empty to mark a missing hour",
-            )
-        if abs(price) > PRICE_LIMIT_CENTS_PER_KWH:
-            raise PriceFileError(path, line, f"price {price} ¢/kWh is implausible (cents expected)")
+    hour = parse_stamp_field(row[0], "hour_start_utc", HOUR_S, "on the hour", path, line)
+    price = parse_price_field(row[1], PRICE_LIMIT_CENTS_PER_KWH, "hour", path, line)
     count: int | None = None
     if width == 3:
         try:
@@ -225,6 +205,40 @@ def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, f
         if not 0 <= count <= 12:
             raise PriceFileError(path, line, f"n_intervals {count} outside 0..12")
     return hour, price, count
+
+
+def parse_stamp_field(
+    text: str, column: str, step_s: int, step_name: str, path: str, line: int
+) -> int:
+    """A row's ISO 8601 UTC stamp on a multiple of `step_s` (the hourly and 5-minute files)."""
+    try:
+        stamp = parse_iso_utc(text)
+    except ValueError as error:
+        raise PriceFileError(path, line, f"bad {column} {text!r}: {error}") from None
+    if stamp % step_s:
+        raise PriceFileError(path, line, f"{column} {text!r} is not {step_name}")
+    return stamp
+
+
+def parse_price_field(text: str, limit: float, row_kind: str, path: str, line: int) -> float:
+    """A row's price: empty = an explicit gap (NaN); not a number, not finite or beyond
+    ±`limit` ¢/kWh is a `PriceFileError` naming the line (the hourly and 5-minute files)."""
+    text = text.strip()
+    if text == "":
+        return math.nan
+    try:
+        price = float(text)
+    except ValueError:
+        raise PriceFileError(path, line, f"price {text!r} is not a number") from None
+    if not math.isfinite(price):
+        raise PriceFileError(
+            path,
+            line,
+            f"price {text!r} is not finite; leave the field empty to mark a missing {row_kind}",
+        )
+    if abs(price) > limit:
+        raise PriceFileError(path, line, f"price {price} ¢/kWh is implausible (cents expected)")
+    return price
 
 
 def parse_price_csv(text: str, path: str = "<prices>") -> HourlyPriceSeries:

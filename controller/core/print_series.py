@@ -22,7 +22,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.errors import PriceFileError
-from controller.core.prices import BYTE_ORDER_MARK, HourlyPriceSeries, format_price_cents
+from controller.core.prices import (
+    BYTE_ORDER_MARK,
+    HourlyPriceSeries,
+    format_price_cents,
+    parse_price_field,
+    parse_stamp_field,
+)
 from controller.core.prints import (
     PRINT_LIMIT_CENTS_PER_KWH,
     PRINTS_PER_HOUR,
@@ -30,7 +36,7 @@ from controller.core.prints import (
     PricePoint,
     hourly_means,
 )
-from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
+from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc
 
 PRINT_CSV_HEADER = ("interval_end_utc", "price_cents_per_kwh")
 
@@ -155,26 +161,10 @@ def is_print_csv(text: str) -> bool:
 def _parse_print_row(row: list[str], path: str, line: int) -> tuple[int, float]:
     if len(row) != 2:
         raise PriceFileError(path, line, f"expected 2 fields, found {len(row)}: {row!r}")
-    try:
-        end = parse_iso_utc(row[0])
-    except ValueError as error:
-        raise PriceFileError(path, line, f"bad interval_end_utc {row[0]!r}: {error}") from None
-    if end % FIVE_MINUTES_S:
-        raise PriceFileError(path, line, f"interval_end_utc {row[0]!r} is not on a 5-minute mark")
-    text = row[1].strip()
-    if text == "":
-        return end, math.nan
-    try:
-        price = float(text)
-    except ValueError:
-        raise PriceFileError(path, line, f"price {text!r} is not a number") from None
-    if not math.isfinite(price):
-        raise PriceFileError(
-            path, line, f"price {text!r} is not finite; leave it empty to mark a missing print"
-        )
-    if abs(price) > PRINT_LIMIT_CENTS_PER_KWH:
-        raise PriceFileError(path, line, f"print {price} ¢/kWh is implausible (cents expected)")
-    return end, price
+    end = parse_stamp_field(
+        row[0], "interval_end_utc", FIVE_MINUTES_S, "on a 5-minute mark", path, line
+    )
+    return end, parse_price_field(row[1], PRINT_LIMIT_CENTS_PER_KWH, "print", path, line)
 
 
 def parse_print_csv(text: str, path: str = "<prints>") -> PrintSeries:
