@@ -254,11 +254,22 @@ class ObservationBuilder:
         else:
             forecast = median7_forecast(known, HINT_FORECAST_HOURS)
         q = self.planner.q_table(float(known[-1]), forecast)
-        levels = self.planner.levels_kwh
-        states = np.abs(levels[None, :] - np.asarray(charges_kwh)[:, None]).argmin(axis=1)
-        relative = q[states] - q[states].max(axis=1, keepdims=True)
         unit = scale * self.battery.max_energy_per_hour_kwh
-        return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0), dtype=np.float64)
+        return plan_hint_rows(q, self.planner.levels_kwh, np.asarray(charges_kwh), unit)
+
+
+def plan_hint_rows(
+    q: NDArray[np.float64],
+    levels_kwh: NDArray[np.float64],
+    charges_kwh: NDArray[np.float64],
+    unit: float,
+) -> NDArray[np.float64]:
+    """A planner's Q-table as plan-hint features: each action's value relative to the best,
+    at the level nearest each charge, in `unit`s, clipped to [-SCALED_LIMIT, 0] (the hourly
+    and the 5-minute observations)."""
+    states = np.abs(levels_kwh[None, :] - charges_kwh[:, None]).argmin(axis=1)
+    relative = q[states] - q[states].max(axis=1, keepdims=True)
+    return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0), dtype=np.float64)
 
 
 def build_observation(

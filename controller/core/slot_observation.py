@@ -34,6 +34,7 @@ from controller.core.observation import (
     SCALED_LIMIT,
     TIME_FEATURES,
     ObservationError,
+    plan_hint_rows,
     time_features,
 )
 from controller.core.slots import SLOTS_PER_HOUR
@@ -133,11 +134,8 @@ class SlotObservationBuilder:
         self, view: SlotView, levels: NDArray[np.float64], scale: float
     ) -> NDArray[np.float64]:
         q = self.nowcast.q_table(view, self.spec.hint_estimate)
-        planner_levels = self.nowcast.planner.levels_kwh
-        states = np.abs(planner_levels[None, :] - levels[:, None]).argmin(axis=1)
-        relative = q[states] - q[states].max(axis=1, keepdims=True)
         unit = scale * self.battery.max_energy_per_hour_kwh
-        return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0))
+        return plan_hint_rows(q, self.nowcast.planner.levels_kwh, levels, unit)
 
 
 def _recent_prints(view: SlotView) -> NDArray[np.float64]:

@@ -18,7 +18,7 @@ from controller.core.profiles import Profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import load_price_file, load_print_file, price_file_sha256
-from simulator.evaluation.evaluate import Entry, Evaluation, LoadedModel, SeriesReport
+from simulator.evaluation.evaluate import Entry, Evaluation, LoadedModel, SeriesReport, _pct
 from simulator.training.slot_table import slot_policy_decide
 
 HISTORY_HOURS = 48
@@ -79,7 +79,3 @@ def _evaluate_market(
             Entry(model.name, "model", usd, _pct(usd, optimum_usd), None, trained_here)
         )
     return entry
-
-
-def _pct(value_usd: float, optimum_usd: float) -> float:
-    return 100.0 * value_usd / optimum_usd if optimum_usd else 0.0

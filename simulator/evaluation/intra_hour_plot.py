@@ -18,12 +18,10 @@ import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
 import numpy as np
 
-from controller.core.actions import Action
 from controller.core.intra_hour import IntraHourMarket, SlotRolloutResult
 from controller.core.slots import SLOT_S, SLOTS_PER_HOUR
 from controller.core.timestamps import CHICAGO
-
-COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}
+from simulator.evaluation.plots import ACTION_COLOURS
 
 
 def _times(market: IntraHourMarket, first_hour: int, n_hours: int) -> list[datetime]:
@@ -78,7 +76,7 @@ def day_plot(
     for row, (name, result) in enumerate(rollouts.items()):
         offset = first_hour - result.first_hour
         actions = result.actions[offset : offset + n_hours].ravel()
-        for action, colour in COLOURS.items():
+        for action, colour in ACTION_COLOURS.items():
             spans = [(numbers[k], SLOT_S / 86400) for k in np.flatnonzero(actions == action)]
             middle.broken_barh(spans, (row - 0.4, 0.8), color=colour)
         charge = result.charge_before_kwh[offset : offset + n_hours].ravel()
