@@ -118,11 +118,6 @@ class NowcastPlanner:
         """Planned value of each action for this slot from `charge_kwh`."""
         return np.asarray(self.q_table(view, estimate)[self.planner.state_of(charge_kwh)])
 
-    def day_ahead_now(self, view: SlotView) -> float:
-        """The day-ahead price of the view's hour (NaN when not published)."""
-        self._prepare(view.hour)
-        return self._day_ahead_now
-
     def q_table(self, view: SlotView, estimate: Estimate | float) -> NDArray[np.float64]:
         """Planned value of each (level, action) for this slot."""
         self._prepare(view.hour)
