@@ -1,0 +1,94 @@
+"""One 5-minute slot's decision: the hourly guardrails per slot, then the `da5-v1` policy.
+
+WIP (branch wip/5min-cadence): the core half of the daemon's `5min` cadence. Mirrors
+`decision.decide`: the same guardrail reasons and policy checks, with the slot's own
+`decision_id` (its start) and `slot_s` = 300, so the command is valid until the slot ends. A
+slot's prints are stale when the newest received print is more than one interval older than
+the timing model says it should be by now.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.core.actions import Action
+from controller.core.decision import (
+    Decision,
+    PolicyFn,
+    _absurd,
+    decision_id,
+)
+from controller.core.guardrails import (
+    REASON_POLICY,
+    REASON_POLICY_ERROR,
+    REASON_STALE_DAY_AHEAD,
+    REASON_STALE_PRICES,
+    GuardrailLimits,
+    check_inputs,
+)
+from controller.core.intra_hour import SlotView
+from controller.core.observation import ObservationError
+from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
+from controller.core.slots import SLOT_S, SlotTiming
+
+
+def decide_slot(
+    *,
+    site_id: str,
+    view: SlotView,
+    now_utc: float,
+    newest_print_utc: float | None,
+    charge_kwh: float | None,
+    battery_as_of_utc: float | None,
+    builder: SlotObservationBuilder,
+    policy: PolicyFn,
+    model_id: str,
+    limits: GuardrailLimits,
+    timing: SlotTiming,
+) -> Decision:
+    """Guardrails first; the policy sees only a complete window, fresh prints, a known charge."""
+    slot_start = view.market.hour_start_utc(view.hour) + view.slot * SLOT_S
+    history = view.hourly_history(N_HOURLY)
+    window = [float(p) if np.isfinite(p) else None for p in history]
+
+    def result(action: Action, reason: str, q: tuple[float, ...] | None, detail: str) -> Decision:
+        return Decision(
+            slot_start,
+            decision_id(site_id, slot_start),
+            action,
+            reason,
+            model_id,
+            charge_kwh,
+            tuple(window),
+            q,
+            now_utc,
+            detail,
+            slot_s=SLOT_S,
+        )
+
+    verdict = check_inputs(
+        window, newest_print_utc, None if charge_kwh is None else battery_as_of_utc, now_utc, limits
+    )
+    if verdict.reason is not None:
+        return result(Action.IDLE, verdict.reason, None, verdict.detail)
+    expected = timing.known_through_end_utc(slot_start)
+    if newest_print_utc is None or newest_print_utc < expected - SLOT_S:
+        return result(
+            Action.IDLE, REASON_STALE_PRICES, None, f"the print due by {expected} has not arrived"
+        )
+    assert charge_kwh is not None
+    day_ahead = view.market.day_ahead_at(view.hour, 1)
+    if day_ahead is None or not np.isfinite(day_ahead[0]):
+        return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, "no day-ahead price for the hour")
+    try:
+        row = builder.build_levels(view, np.array([charge_kwh]))[0]
+        problem = _absurd(row, "observation")
+        if problem:
+            return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
+        answer = policy(row)
+    except (ObservationError, Exception) as error:  # a broken model must not stop the loop
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
+    problem = _absurd(np.asarray(answer.q_values, dtype=np.float64), "Q-values")
+    if problem:
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
+    return result(answer.action, REASON_POLICY, answer.q_values, "")
