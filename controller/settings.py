@@ -148,6 +148,12 @@ class ComedSettings(_Section):
     """ComEd Hourly Pricing API (or the simulator's compatible API)."""
 
     base_url: str = Field(COMED_API_URL, description="API base URL")
+    publication_delay_s: int = Field(
+        300,
+        ge=0,
+        description="5min cadence: a print is assumed known this long after its interval ends "
+        "(ComEd does not document it; 300 s never counts on a print that may be late)",
+    )
     day_ahead_url: str | None = Field(
         None,
         description="day-ahead feed, for profiles that observe it; default: base_url with "
@@ -245,6 +251,25 @@ class ScheduleSettings(_Section):
         le=80,
         description="at start, wait this long for the broker and the retained battery state "
         "before the first tick (systemd's start timeout is 90 s)",
+    )
+    cadence: Literal["hour", "5min"] = Field(
+        "hour",
+        description="decide each hour, or each 5-minute slot (must be what the bundle's "
+        "profile was trained for)",
+    )
+    decision_delay_s: int = Field(
+        30,
+        ge=0,
+        lt=300,
+        description="5min cadence: decide this long after each slot starts (the battery holds "
+        "the previous command until then)",
+    )
+    slot_decide_by_s: int = Field(
+        150,
+        ge=0,
+        lt=300,
+        description="5min cadence: a slot still missing inputs this long after it starts "
+        "idles with the guardrail",
     )
 
     @model_validator(mode="after")

@@ -1,0 +1,102 @@
+"""`SlotLoop.tick(now)`: the `5min` cadence — one decision per 5-minute slot (WIP branch).
+
+For the slot containing `now`:
+1. if the slot is decided, republish that command (same decision_id) and stop;
+2. refresh prints and day-ahead prices through the hourly loop's adapters;
+3. read the slot's inputs from the stores (`slot_inputs.live_market`, the offline code's
+   `IntraHourMarket` and `SlotView`) and decide with `core.slot_decision.decide_slot`;
+4. a guardrail idle before `slot_decide_by_s` is pending (the next tick retries); otherwise
+   record in the ledger (first decision wins), publish, count.
+
+Not yet: the slot's reward in the ledger (the hourly `_update_pnl` steps hours), and the
+daemon's wiring (scheduler trigger, build by cadence).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from datetime import datetime
+
+from controller.control_loop import ControlLoop, TickResult, _utc
+from controller.core.guardrails import GUARDRAIL_REASONS
+from controller.core.intra_hour import SlotView
+from controller.core.slot_decision import decide_slot
+from controller.core.slot_observation import SlotObservationBuilder
+from controller.core.slots import SLOT_S, SlotTiming
+from controller.core.timestamps import floor_hour, format_iso_utc
+from controller.settings import ControllerSettings
+from controller.slot_inputs import HISTORY_HOURS, live_market
+
+log = logging.getLogger(__name__)
+
+
+def timing_from(settings: ControllerSettings) -> SlotTiming:
+    """The timing model of these settings (the same two numbers training used)."""
+    return SlotTiming(settings.comed.publication_delay_s, settings.schedule.decision_delay_s)
+
+
+class SlotLoop:
+    """The 5-minute cadence on the hourly loop's adapters (stores, sources, sink, ledger)."""
+
+    def __init__(self, hourly: ControlLoop, timing: SlotTiming, decide_by_s: float) -> None:
+        if hourly.profile.slot_observation is None:
+            raise ValueError(f"profile {hourly.profile.name} decides hours, not slots")
+        self.hourly = hourly
+        self.timing = timing
+        self.decide_by_s = decide_by_s
+
+    def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
+        """Decide (or republish) the command for the slot containing `now`."""
+        started = time.monotonic()
+        loop = self.hourly
+        now_utc = _utc(now).timestamp()
+        slot_start = int(now_utc) - int(now_utc) % SLOT_S
+        hour_start = floor_hour(slot_start)
+        existing = loop.ledger.get(slot_start)
+        if existing is not None:
+            return TickResult(existing, loop.publish(existing, now_utc), new=False)
+        loop.refresh_prices(hour_start, now_utc)
+        if loop.day_ahead is not None:
+            loop.refresh_day_ahead(hour_start, now_utc)
+        market = live_market(
+            loop.store, None if loop.day_ahead is None else loop.day_ahead.store, hour_start
+        )
+        slot = (slot_start - hour_start) // SLOT_S
+        view = SlotView(market, HISTORY_HOURS, slot, self.timing.latency_prints)
+        state = loop.battery_state.latest_state()
+        override = charge_kwh_override is not None
+        charge = charge_kwh_override if override else (state.charge_kwh if state else None)
+        as_of = now_utc if override else (state.as_of_utc.timestamp() if state else None)
+        spec = loop.profile.slot_observation
+        assert spec is not None
+        with loop._policy_lock:
+            decision = decide_slot(
+                site_id=loop.site_id,
+                view=view,
+                now_utc=now_utc,
+                newest_print_utc=loop.store.newest_print_utc(),
+                charge_kwh=charge,
+                battery_as_of_utc=as_of,
+                builder=SlotObservationBuilder(spec, loop.profile.battery, market),
+                policy=loop.policy.decide,
+                model_id=loop.policy.model_id,
+                limits=loop.limits,
+                timing=self.timing,
+            )
+        if decision.reason in GUARDRAIL_REASONS and now_utc < slot_start + self.decide_by_s:
+            return TickResult(None, False, new=False, pending_detail=f"{decision.detail}; retrying")
+        stored = loop.ledger.record(decision)
+        new = stored == decision
+        published = loop.publish(stored, now_utc)
+        if new:
+            loop.metrics.decision_made(
+                stored.action.wire_name, stored.reason, time.monotonic() - started, now_utc
+            )
+            log.info(
+                "decided %s for slot %s (%s)",
+                stored.action.wire_name,
+                format_iso_utc(slot_start),
+                stored.reason,
+            )
+        return TickResult(stored, published, new=new)

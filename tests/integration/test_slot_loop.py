@@ -1,0 +1,112 @@
+"""WIP: `SlotLoop.tick(now)` — the 5-minute cadence on real SQLite stores, real HTTP (the ComEd
+stand-in revealing each print a publication delay after its interval), a real da5 bundle.
+Slot by slot, it decides what the offline rollout decides.
+
+(The battery state comes from a stand-in object here; the MQTT path is the next step.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from controller.adapters.comed.client import ComedClient
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.adapters.prometheus.metrics import ControllerMetrics
+from controller.control_loop import ControlLoop, DayAheadFeed
+from controller.core.guardrails import GuardrailLimits
+from controller.core.intra_hour import slot_rollout
+from controller.core.prints import PricePoint
+from controller.core.profiles import get_profile
+from controller.core.slots import DEFAULT_TIMING, SLOT_S
+from controller.messages import BatteryState
+from controller.slot_loop import SlotLoop
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
+from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+from simulator.training.slot_table import slot_policy_decide
+from simulator.world.comed_api import ComedApiServer
+from tests.intra_hour_market import spiky_market
+
+PROFILE = get_profile("da5")
+
+
+@dataclass
+class StateSource:
+    """The battery's state as the MQTT link would hold it (set by the test each slot)."""
+
+    state: BatteryState | None = None
+
+    def latest_state(self) -> BatteryState | None:
+        return self.state
+
+
+def test_slot_ticks_decide_what_the_offline_rollout_decides(tmp_path: Path) -> None:
+    market = spiky_market(hours=110, seed=12)
+    assert market.day_ahead is not None
+    run = SlotAgentRun("da5", market, (48, 80), (80, 100), seed=3, steps=2000, eval_every=1000)
+    train_slot_agent(run, tmp_path / "bundle")
+    policy = Sb3DqnPolicy.load(tmp_path / "bundle", PROFILE)
+    first, last = 100, 104
+    offline = slot_rollout(
+        market, PROFILE.battery, slot_policy_decide(run.builder(), policy.forward), first, last
+    )
+    clock = {"t": 0.0}
+    points = [
+        PricePoint((market.start_utc + 300 * (k + 1)) * 1000, float(v))
+        for k, v in enumerate(market.prints_cents_per_kwh.ravel())
+    ]
+    server = ComedApiServer(
+        points,
+        now_utc=lambda: clock["t"],
+        day_ahead=market.day_ahead,
+        publication_delay_s=DEFAULT_TIMING.publication_delay_s,
+    ).start()
+    try:
+        client = ComedClient(
+            base_url=server.base_url, day_ahead_url=server.day_ahead_url, sleep=lambda s: None
+        )
+        hourly = ControlLoop(
+            site_id="t",
+            profile=PROFILE,
+            policy=policy,
+            prices=client,
+            store=PriceStore(tmp_path / "prices.sqlite3"),
+            ledger=Ledger(tmp_path / "ledger.sqlite3"),
+            sink=None,
+            battery_state=(source := StateSource()),
+            metrics=ControllerMetrics(lambda: clock["t"]),
+            limits=GuardrailLimits(),
+            decide_by_s=840,
+            day_ahead=DayAheadFeed(client, DayAheadStore(tmp_path / "day_ahead.sqlite3")),
+        )
+        loop = SlotLoop(hourly, DEFAULT_TIMING, decide_by_s=150)
+        live = []
+        for i in range((last - first) * 12):
+            slot_start = market.hour_start_utc(first) + i * SLOT_S
+            clock["t"] = float(DEFAULT_TIMING.decision_utc(slot_start))
+            now = datetime.fromtimestamp(clock["t"], UTC)
+            source.state = BatteryState.model_validate(
+                {
+                    "schema": 1,
+                    "charge_kwh": float(offline.charge_before_kwh.ravel()[i]),
+                    "capacity_kwh": 13.5,
+                    "max_energy_per_hour_kwh": 5.0,
+                    "mode": "idle",
+                    "applied_decision_id": None,
+                    "as_of_utc": now,
+                }
+            )
+            result = loop.tick(now)
+            assert result.decision is not None, result.pending_detail
+            assert result.decision.reason == "policy", result.decision.detail
+            assert result.decision.valid_until_utc == slot_start + SLOT_S
+            live.append(int(result.decision.action))
+        np.testing.assert_array_equal(live, offline.actions.ravel())
+        assert len(set(live)) > 1
+    finally:
+        server.stop()
