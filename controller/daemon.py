@@ -39,6 +39,7 @@ from controller.messages import BatteryState, SimClock
 from controller.ports import MarketPrices
 from controller.scheduler import SimClockTicker, SystemTicker
 from controller.settings import ControllerSettings
+from controller.slot_loop import SlotLoop, timing_from
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.instance_lock import acquire_instance_lock
 from controller.stores.ledger import Ledger
@@ -115,13 +116,24 @@ class Parts:
     ledger: Ledger
     prices: MarketPrices
     day_ahead_store: DayAheadStore | None = None
+    slot_loop: SlotLoop | None = None
+    """Set for the `5min` cadence: it decides each slot on `loop`'s adapters."""
 
     def tick(
         self, now: datetime, budget_s: float | None, charge_kwh_override: float | None = None
     ) -> TickResult:
         """One tick with the price source's requests sharing `budget_s` (None: no deadline)."""
         self.prices.begin_tick(budget_s)
+        if self.slot_loop is not None:
+            return self.slot_loop.tick(now, charge_kwh_override=charge_kwh_override)
         return self.loop.tick(now, charge_kwh_override=charge_kwh_override)
+
+    def needs_tick(self, now: datetime) -> bool:
+        """False once the current hour (or slot) is decided and published."""
+        if self.slot_loop is None:
+            return self.loop.needs_tick(now)
+        moment = int(now.timestamp())
+        return not self.ledger.is_published(moment - moment % 300)
 
     def close(self) -> None:
         """Close the databases."""
@@ -138,12 +150,12 @@ def served_profile(settings: ControllerSettings) -> Profile:
     that reads the 5-minute one and idle every hour on `policy_error`.
     """
     profile = get_profile(settings.policy.resolved_profile())
-    if profile.cadence != "hour":
+    if profile.cadence != settings.schedule.cadence:
         raise ModelBundleError(
-            f"{settings.policy.model_dir}: profile {profile.name} decides every 5-minute slot, "
-            "but this controller decides hourly (its 5-minute cadence is not built yet); "
-            "serve an hourly bundle such as models/default, and score 5-minute bundles with "
-            "`rtp-battery evaluate --prices 5MIN.csv --day-ahead DA.csv --models DIR`"
+            f"{settings.policy.model_dir}: profile {profile.name} was trained to decide "
+            f"{'every 5-minute slot' if profile.cadence == '5min' else 'every hour'}, but "
+            f"schedule.cadence is {settings.schedule.cadence!r}; set "
+            f'[schedule] cadence = "{profile.cadence}" or serve a bundle of that cadence'
         )
     return profile
 
@@ -206,7 +218,12 @@ def build(
         decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
         day_ahead=day_ahead,
     )
-    return Parts(loop, metrics, bus, store, ledger, prices, day_ahead.store if day_ahead else None)
+    slot_loop = None
+    if profile.cadence == "5min":
+        slot_loop = SlotLoop(loop, timing_from(settings), settings.schedule.slot_decide_by_s)
+    return Parts(
+        loop, metrics, bus, store, ledger, prices, day_ahead.store if day_ahead else None, slot_loop
+    )
 
 
 def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
@@ -273,7 +290,7 @@ def _run_locked(
     def job(now: datetime) -> None:
         if sim is not None:
             loop.day_ahead_until_utc = sim.day_ahead_until_utc
-        if simulated or loop.needs_tick(now):  # a replayed hour is re-ticked after a restart
+        if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after a restart
             parts.tick(now, budget_s)
 
     ticker: SimClockTicker | SystemTicker

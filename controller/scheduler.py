@@ -49,7 +49,10 @@ def attempt_minutes(schedule: ScheduleSettings) -> list[int]:
 
 
 def hourly_trigger(schedule: ScheduleSettings) -> CronTrigger:
-    """UTC cron trigger for the attempts."""
+    """UTC cron trigger for the attempts (hourly cadence), or every minute at the decision
+    delay's second (5min cadence: each slot's first attempt, then a retry a minute later…)."""
+    if schedule.cadence == "5min":
+        return CronTrigger(minute="*", second=schedule.decision_delay_s, timezone=UTC)
     return CronTrigger(minute=",".join(map(str, attempt_minutes(schedule))), second=0, timezone=UTC)
 
 

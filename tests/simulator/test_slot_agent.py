@@ -145,18 +145,24 @@ def test_the_cli_trains_and_evaluates_a_5_minute_agent_from_files(tmp_path: Path
 
 
 @pytest.mark.parametrize("command", [("check-config",), ("decide-once", "--dry-run")])
-def test_the_hourly_daemon_refuses_a_5_minute_bundle_with_what_to_do(
+def test_a_5_minute_bundle_needs_the_5min_cadence(
     trained: tuple[SlotAgentRun, Path], tmp_path: Path, command: tuple[str, ...]
 ) -> None:
     from tests.conftest import run_cli
 
     _, bundle = trained
     config = tmp_path / "controller.toml"
-    config.write_text(
+    base = (
         f'site_id = "t"\nstate_dir = "{tmp_path / "state"}"\n[policy]\nmodel_dir = "{bundle}"\n'
         '[mqtt]\nhost = "127.0.0.1"\nport = 1\n[comed]\nbase_url = "http://127.0.0.1:9/api"\n'
     )
+    config.write_text(base)
     proc = run_cli("controller", *command, "--config", str(config))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
-    assert "decides every 5-minute slot" in err and "rtp-battery evaluate" in err
+    assert "every 5-minute slot" in err and 'cadence = "5min"' in err
+    if command == ("check-config",):
+        config.write_text(base + '[schedule]\ncadence = "5min"\n')
+        proc = run_cli("controller", *command, "--config", str(config))
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
