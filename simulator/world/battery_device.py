@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import logging
 from dataclasses import dataclass, field, replace
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from controller.core import battery
@@ -103,12 +103,19 @@ class BatteryDevice:
         )
 
     def check(self, payload: bytes, hour_start_utc: datetime, now_utc: datetime) -> CommandOutcome:
-        """Validate a command payload for the hour starting at `hour_start_utc`."""
+        """Validate a command payload for the hour starting at `hour_start_utc`.
+
+        An hourly command must be for that hour; a 5-minute slot's command (`valid_until` less
+        than an hour after its start) for a slot of that hour, not yet over.
+        """
         try:
             command = parse_command(payload)
         except PayloadError as error:
             return CommandOutcome("rejected_payload", None, str(error))
-        if command.hour_start_utc != hour_start_utc:
+        start = command.hour_start_utc
+        slot_command = command.valid_until_utc - start < timedelta(hours=1)
+        command_hour = start.replace(minute=0, second=0, microsecond=0) if slot_command else start
+        if command_hour != hour_start_utc:
             return CommandOutcome(
                 "rejected_other_hour",
                 command,

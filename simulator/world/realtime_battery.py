@@ -123,6 +123,8 @@ class RealtimeBattery:
         self.metrics = BatteryMetrics(device, self.sim_now)
         self._lock = threading.Lock()
         self._applied_until = self.sim_now()
+        self._mode_until = float("inf")
+        """When the held command ends (its `valid_until`; the hour end bounds it too)."""
         self.client = make_client(mqtt_settings, client_id, topics.battery_availability)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
@@ -155,6 +157,7 @@ class RealtimeBattery:
                 # the end of the previous hour only (a whole hour per step at high time scales)
                 self._advance_locked(now.timestamp())
                 self.device.accept(outcome.command)
+                self._mode_until = outcome.command.valid_until_utc.timestamp()
                 log.info("battery: %s for %s", outcome.command.action, hour)
             elif outcome.result != "rejected_other_hour":
                 log.warning("battery: command rejected (%s): %s", outcome.result, outcome.detail)
@@ -173,12 +176,13 @@ class RealtimeBattery:
                 self._applied_until = until
                 return
             hour_end = floor_hour(int(self._applied_until)) + HOUR_S
-            chunk_end = min(until, float(hour_end))
+            mode_end = min(float(hour_end), self._mode_until)  # a slot's command ends earlier
+            chunk_end = min(until, mode_end)
             fraction = (chunk_end - self._applied_until) / HOUR_S
             self.device.step(self.device.state.mode, fraction)
             self._applied_until = chunk_end
-            if chunk_end == hour_end:
-                self.device.end_hour()  # no command holds beyond its hour
+            if chunk_end == mode_end:
+                self.device.end_hour()  # no command holds beyond its hour (or its slot)
 
     def publish_state(self) -> None:
         """Retained `…/battery/state`."""

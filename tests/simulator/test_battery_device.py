@@ -85,3 +85,21 @@ def test_corrupt_state_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "battery_state.json").write_text(json.dumps({"charge_kwh": 99, "applied_ids": []}))
     with pytest.raises(ValueError, match="move it away"):
         BatteryDevice(PAPER_BATTERY, tmp_path)
+
+
+@pytest.mark.parametrize(
+    "slot_start,result",
+    [
+        (HOUR, "applied"),  # the slot 17:00–17:05 at 17:03
+        (HOUR - timedelta(minutes=5), "rejected_other_hour"),  # a slot of the hour before
+        (HOUR + timedelta(hours=1), "rejected_other_hour"),
+    ],
+)
+def test_a_slot_command_is_checked_against_its_hour_and_its_own_validity(
+    slot_start: datetime, result: str, tmp_path: Path
+) -> None:
+    device = BatteryDevice(PAPER_BATTERY, tmp_path)
+    payload = _command(hour_start_utc=slot_start, valid_until_utc=slot_start + timedelta(minutes=5))
+    assert device.check(payload, HOUR, NOW).result == result
+    late = device.check(payload, HOUR, HOUR + timedelta(minutes=6))
+    assert late.result in ("rejected_expired", "rejected_other_hour")
