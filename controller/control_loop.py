@@ -44,6 +44,7 @@ from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
+from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.messages import BatteryCommand
@@ -159,6 +160,7 @@ class ControlLoop:
         self.decide_by_s = decide_by_s
         self.day_ahead = day_ahead
         self.builder = ObservationBuilder(profile.observation, profile.battery)
+        self.slot_battery = SlotBattery(profile.battery)
         self._logged_failures: set[tuple[int, str]] = set()
         self._policy_lock = threading.Lock()
         self.day_ahead_until_utc: float | None = None
@@ -252,18 +254,33 @@ class ControlLoop:
         return [None if h is None else h.price_cents_per_kwh for h in window]
 
     # -- accounting -------------------------------------------------------------------------
-    def _update_pnl(self, hour_start: int, window: list[float | None]) -> None:
+    def update_pnl(self, hour_start: int, window: list[float | None]) -> None:
+        """Fill in the rewards the hourly window now prices; export the running total.
+
+        An hourly row is one `battery.step` at its hour's price; a 5-minute row (`slot_s` =
+        300) one slot of the core's slot battery at its hour's billed mean, its stored energy
+        marked at that mean (the hour's first slot at the previous hour's), so a slot ledger's
+        rewards add up as the offline slot rollout's profit does. Rows of the current hour wait
+        until its mean is known.
+        """
         n = len(window)
         first = hour_start - n * HOUR_S
         for past in self.ledger.unrewarded_since(first + HOUR_S):
             index = (past.hour_start_utc - first) // HOUR_S
+            if index >= n:
+                break
             price, before = window[index], window[index - 1]
             if price is None or before is None or past.charge_kwh is None:
                 continue
-            result = battery.step(self.profile.battery, past.charge_kwh, past.action)
+            spec = self.profile.battery
+            if past.slot_s == HOUR_S:
+                result = battery.step(spec, past.charge_kwh, past.action)
+            else:
+                result = self.slot_battery.step(past.charge_kwh, past.action)
+                before = before if past.hour_start_utc % HOUR_S == 0 else price
             self.ledger.set_reward(
                 past.hour_start_utc,
-                step_reward_cents(self.profile.battery, past.charge_kwh, result, price, before),
+                step_reward_cents(spec, past.charge_kwh, result, price, before),
             )
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
 
@@ -288,7 +305,7 @@ class ControlLoop:
         if existing is not None:
             return TickResult(existing, self.publish(existing, now_utc), new=False)
         window = self.refresh_prices(hour_start, now_utc)
-        self._update_pnl(hour_start, window)
+        self.update_pnl(hour_start, window)
         complete = all(p is not None for p in window)
         day_ahead = (
             self.refresh_day_ahead(hour_start, now_utc)

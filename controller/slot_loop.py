@@ -1,15 +1,16 @@
-"""`SlotLoop.tick(now)`: the `5min` cadence — one decision per 5-minute slot (WIP branch).
+"""`SlotLoop.tick(now)`: the `5min` cadence — one decision per 5-minute slot.
 
 For the slot containing `now`:
 1. if the slot is decided, republish that command (same decision_id) and stop;
-2. refresh prints and day-ahead prices through the hourly loop's adapters;
+2. refresh prints and day-ahead prices through the hourly loop's adapters, and fill in the
+   rewards of the slots whose hour's mean is now known (`ControlLoop.update_pnl`);
 3. read the slot's inputs from the stores (`slot_inputs.live_market`, the offline code's
    `IntraHourMarket` and `SlotView`) and decide with `core.slot_decision.decide_slot`;
 4. a guardrail idle before `slot_decide_by_s` is pending (the next tick retries); otherwise
    record in the ledger (first decision wins), publish, count.
 
-Not yet: the slot's reward in the ledger (the hourly `_update_pnl` steps hours), and the
-daemon's wiring (scheduler trigger, build by cadence).
+The daemon builds it for a `5min` profile (`daemon.build`), and its scheduler fires every
+minute at the decision delay (`scheduler.hourly_trigger`); docs/ARCHITECTURE.md traces a slot.
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ class SlotLoop:
         existing = loop.ledger.get(slot_start)
         if existing is not None:
             return TickResult(existing, loop.publish(existing, now_utc), new=False)
-        loop.refresh_prices(hour_start, now_utc)
+        window = loop.refresh_prices(hour_start, now_utc)
+        loop.update_pnl(hour_start, window)
         if loop.day_ahead is not None:
             loop.refresh_day_ahead(hour_start, now_utc)
         market = live_market(
@@ -68,6 +70,7 @@ class SlotLoop:
         override = charge_kwh_override is not None
         charge = charge_kwh_override if override else (state.charge_kwh if state else None)
         as_of = now_utc if override else (state.as_of_utc.timestamp() if state else None)
+        loop.metrics.battery_charge(charge, as_of)
         spec = loop.profile.slot_observation
         assert spec is not None
         with loop._policy_lock:

@@ -1,6 +1,6 @@
 """One 5-minute slot's decision: the hourly guardrails per slot, then the `da5-v1` policy.
 
-WIP (branch wip/5min-cadence): the core half of the daemon's `5min` cadence. Mirrors
+The core half of the daemon's `5min` cadence (`controller/slot_loop.py` is the other). Mirrors
 `decision.decide`: the same guardrail reasons and policy checks, with the slot's own
 `decision_id` (its start) and `slot_s` = 300, so the command is valid until the slot ends. A
 slot's prints are stale when the newest received print is more than one interval older than

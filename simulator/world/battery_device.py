@@ -12,19 +12,22 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime, timedelta
+from functools import partial
 from pathlib import Path
 
 from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
+from controller.core.slots import SlotBattery
 from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 from controller.price_files import atomic_write_text
 
 log = logging.getLogger(__name__)
 STATE_FILE = "battery_state.json"
-MAX_REMEMBERED_IDS = 48  # commands for other hours are refused anyway: two days is ample
+MAX_REMEMBERED_IDS = 48  # commands for other hours (slots) are refused anyway
 
 RESULTS = (
     "applied",
@@ -102,11 +105,18 @@ class BatteryDevice:
             ),
         )
 
-    def check(self, payload: bytes, hour_start_utc: datetime, now_utc: datetime) -> CommandOutcome:
+    def check(
+        self,
+        payload: bytes,
+        hour_start_utc: datetime,
+        now_utc: datetime,
+        slot_start_utc: datetime | None = None,
+    ) -> CommandOutcome:
         """Validate a command payload for the hour starting at `hour_start_utc`.
 
         An hourly command must be for that hour; a 5-minute slot's command (`valid_until` less
-        than an hour after its start) for a slot of that hour, not yet over.
+        than an hour after its start) for a slot of that hour, not yet over — and, when the
+        caller steps slots in lockstep (`slot_start_utc`), for exactly that slot.
         """
         try:
             command = parse_command(payload)
@@ -115,11 +125,12 @@ class BatteryDevice:
         start = command.hour_start_utc
         slot_command = command.valid_until_utc - start < timedelta(hours=1)
         command_hour = start.replace(minute=0, second=0, microsecond=0) if slot_command else start
-        if command_hour != hour_start_utc:
+        wanted = hour_start_utc if slot_start_utc is None else slot_start_utc
+        if (command_hour if slot_start_utc is None else start) != wanted:
             return CommandOutcome(
                 "rejected_other_hour",
                 command,
-                f"command for {command.hour_start_utc}, hour is {hour_start_utc}",
+                f"command for {command.hour_start_utc}, expected {wanted}",
             )
         if command.valid_until_utc <= now_utc:
             return CommandOutcome(
@@ -166,9 +177,24 @@ class BatteryDevice:
         at any point either redoes the hour from scratch or has finished it — never applies a
         command twice and never loses one.
         """
+        return self._apply(command, next_cursor_utc, partial(battery.step, self.spec))
+
+    def apply_slot(
+        self, command: BatteryCommand | None, next_cursor_utc: int, slot_battery: SlotBattery
+    ) -> StepResult:
+        """Lockstep at 5 minutes: one slot under `command` with the core's slot battery (exact
+        1/12 kWh units for the paper battery), saved with the cursor as `apply_hour` is."""
+        return self._apply(command, next_cursor_utc, slot_battery.step)
+
+    def _apply(
+        self,
+        command: BatteryCommand | None,
+        next_cursor_utc: int,
+        step: Callable[[float, Action], StepResult],
+    ) -> StepResult:
         action = Action.IDLE if command is None else Action.from_wire_name(command.action)
         before = self.state.charge_kwh
-        result = battery.step(self.spec, before, action)
+        result = step(before, action)
         self.state.charge_kwh = result.charge_kwh
         self.energy_charged_kwh += max(0.0, result.charge_kwh - before)
         self.energy_discharged_kwh += result.discharged_kwh

@@ -39,12 +39,20 @@ from controller.adapters.mqtt.bus import Topics, make_client
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
+from controller.core.intra_hour import slot_prices
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp, PricePoint
 from controller.core.profiles import Profile, get_profile
-from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc, parse_iso_utc
+from controller.core.slots import DEFAULT_TIMING, SLOT_S, SlotBattery, SlotTiming
+from controller.core.timestamps import (
+    FIVE_MINUTES_S,
+    HOUR_S,
+    floor_hour,
+    format_iso_utc,
+    parse_iso_utc,
+)
 from controller.messages import BatteryCommand, iso_utc
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
@@ -141,6 +149,24 @@ class ReplayConfig:
     prints: PrintSeries | None = None
     """Real 5-minute prints to serve (a 5-minute `--prices` file); `series` is then their
     hourly means. Without them the API serves twelve equal prints per hour of `series`."""
+    timing: SlotTiming = DEFAULT_TIMING
+    """The `5min` cadence's timing model (the controller's settings): the API reveals each
+    print `publication_delay_s` after its interval ends, and each slot's clock attempts start
+    `decision_delay_s` after the slot starts."""
+    slot_decide_by_s: int = 150
+    """The controller's `schedule.slot_decide_by_s`: the slot's last clock attempt."""
+
+    @property
+    def slot_mode(self) -> bool:
+        """True when the controller's profile decides 5-minute slots: the replay then steps
+        slots in lockstep, not hours."""
+        return self.profile.cadence == "5min"
+
+    def step_attempts_s(self) -> tuple[int, ...]:
+        """Offsets from a step's start of its simulated clock messages."""
+        if self.slot_mode:
+            return (self.timing.decision_delay_s, self.slot_decide_by_s)
+        return self.attempt_offsets_s
 
 
 def replay_config(
@@ -155,6 +181,8 @@ def replay_config(
     return ReplayConfig(
         series=series,
         profile=get_profile(settings.policy.resolved_profile()),
+        timing=SlotTiming(settings.comed.publication_delay_s, settings.schedule.decision_delay_s),
+        slot_decide_by_s=settings.schedule.slot_decide_by_s,
         mqtt=settings.mqtt,
         topic_prefix=settings.topic_prefix,
         first_index=first_index,
@@ -178,10 +206,15 @@ class ReplayResult:
     rejected: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     ledger_rows: list[HourRecord] = field(default_factory=list)
+    slots: int | None = None
+    """5-minute cadence: slots stepped (None: an hourly replay)."""
+    missed_slots: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Summary JSON."""
+        slots = {"slots": self.slots, "missed_slots": self.missed_slots}
         return {
+            **(slots if self.slots is not None else {}),
             "profit_usd": self.profit_usd,
             "optimum_usd": self.optimum_usd,
             "pct_of_optimum": self.pct_of_optimum,
@@ -207,6 +240,7 @@ class Replay:
             port=config.http_port,
             day_ahead=config.day_ahead,
             interval_stamp=config.interval_stamp,
+            publication_delay_s=config.timing.publication_delay_s if config.slot_mode else 0.0,
         )
         if config.profile.observation.needs_day_ahead and config.day_ahead is None:
             raise ValueError(
@@ -217,6 +251,7 @@ class Replay:
         if config.faults is not None:
             self.api.fault = self._fault_hook(config.faults)
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
+        self.slot_battery = SlotBattery(config.profile.battery)
         self.ledger = LedgerFile(config.ledger_path)
         self.current_index = config.first_index
         self._commands: queue.Queue[bytes] = queue.Queue()
@@ -289,8 +324,10 @@ class Replay:
     def _publish(self, topic: str, payload: bytes) -> None:
         self.client.publish(topic, payload, qos=1, retain=True)
 
-    def _await_command(self, hour_start: datetime, wait_s: float) -> BatteryCommand | None:
-        """Wait up to `wait_s` for this hour's valid command (None: none came)."""
+    def _await_command(
+        self, hour_start: datetime, wait_s: float, slot_start: datetime | None = None
+    ) -> BatteryCommand | None:
+        """Wait up to `wait_s` for this hour's (or this slot's) valid command (None: none)."""
         deadline = time.monotonic() + wait_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
@@ -298,7 +335,7 @@ class Replay:
             except queue.Empty:
                 break
             now = datetime.fromtimestamp(self.sim_now_utc, UTC)
-            outcome = self.device.check(payload, hour_start, now)
+            outcome = self.device.check(payload, hour_start, now, slot_start)
             if outcome.result == "applied" and outcome.command is not None:
                 return outcome.command
             if outcome.result != "rejected_other_hour":  # stale retained copies are normal
@@ -306,28 +343,32 @@ class Replay:
             self.rejected[outcome.result] = self.rejected.get(outcome.result, 0) + 1
         return None
 
+    def _attempts(self, step_start_utc: int, slot: bool) -> BatteryCommand | None:
+        """Publish the step's state, then its clock attempts until its command comes."""
+        c = self.config
+        step_start = datetime.fromtimestamp(step_start_utc, UTC)
+        hour_start = datetime.fromtimestamp(floor_hour(step_start_utc), UTC)
+        self._publish(self.topics.state, self.device.state_message(step_start).to_json())
+        offsets = c.step_attempts_s()
+        until = None if c.day_ahead is None else c.day_ahead.end_utc
+        for attempt, offset_s in enumerate(offsets):
+            self.sim_now_utc = float(step_start_utc + offset_s)
+            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc, until))
+            last = attempt == len(offsets) - 1
+            wait_s = c.hour_timeout_s if last else c.attempt_wait_s
+            command = self._await_command(hour_start, wait_s, step_start if slot else None)
+            if command is not None:
+                return command
+        return None
+
     def _hour(self, index: int) -> HourRecord:
         """Simulate one hour: state, clock attempts, command, battery, reward."""
         c = self.config
         prices = c.series.prices_cents_per_kwh
         hour_start_utc = c.series.hour_start_utc(index)
-        hour_start = datetime.fromtimestamp(hour_start_utc, UTC)
         self.current_index = index
-        self._publish(self.topics.state, self.device.state_message(hour_start).to_json())
-        command = None
-        offsets = c.attempt_offsets_s
-        for attempt, offset_s in enumerate(offsets):
-            self.sim_now_utc = float(hour_start_utc + offset_s)
-            until = None if c.day_ahead is None else c.day_ahead.end_utc
-            self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc, until))
-            last = attempt == len(offsets) - 1
-            command = self._await_command(
-                hour_start, c.hour_timeout_s if last else c.attempt_wait_s
-            )
-            if command is not None:
-                break
+        command = self._attempts(hour_start_utc, slot=False)
         before = self.device.state.charge_kwh
-        record_reason = "missed" if command is None else command.reason
         result = battery.step(
             c.profile.battery,
             before,
@@ -336,46 +377,63 @@ class Replay:
         reward = step_reward_cents(
             c.profile.battery, before, result, float(prices[index]), float(prices[index - 1])
         )
-        record = HourRecord(
-            hour_start_utc,
-            float(prices[index]),
-            "idle" if command is None else command.action,
-            record_reason,
-            "" if command is None else command.decision_id,
-            before,
-            result.charge_kwh,
-            result.grid_kwh,
-            reward,
-            command is None,
-        )
+        record = _record_for(hour_start_utc, float(prices[index]), command, before, result, reward)
         self.ledger.append(record)  # row first: a kill before the state save redoes the hour
         self.device.apply_hour(command, hour_start_utc + HOUR_S)
         return record
 
+    def _slot(self, index: int, slot: int) -> HourRecord:
+        """Simulate one 5-minute slot of hour `index`: as `_hour`, on the slot battery.
+
+        Each slot is billed at its hour's mean; its reward marks the stored energy at that mean
+        (the slot that opens the hour, at the previous hour's), so the rewards of an hour's
+        twelve slots sum to the hour's change of asset value, as the offline rollout books it.
+        """
+        c = self.config
+        prices = c.series.prices_cents_per_kwh
+        slot_start_utc = c.series.hour_start_utc(index) + slot * SLOT_S
+        self.current_index = index
+        command = self._attempts(slot_start_utc, slot=True)
+        before = self.device.state.charge_kwh
+        action = Action.IDLE if command is None else Action.from_wire_name(command.action)
+        result = self.slot_battery.step(before, action)
+        price = float(prices[index])
+        mark = float(prices[index - 1]) if slot == 0 else price
+        reward = step_reward_cents(c.profile.battery, before, result, price, mark)
+        record = _record_for(slot_start_utc, price, command, before, result, reward, SLOT_S)
+        self.ledger.append(record)  # row first: a kill before the state save redoes the slot
+        self.device.apply_slot(command, slot_start_utc + SLOT_S, self.slot_battery)
+        return record
+
     def run(self) -> ReplayResult:
-        """Replay every hour from the saved cursor (or the first); write ledger and summary."""
+        """Replay every hour (or slot) from the saved cursor (or the first); write ledger and
+        summary."""
         started = time.monotonic()
         c = self.config
-        first = c.first_index
+        step_s = SLOT_S if c.slot_mode else HOUR_S
+        first_step = c.series.hour_start_utc(c.first_index)
+        end_utc = c.series.hour_start_utc(c.last_index - 1) + HOUR_S
+        resume_utc = first_step
         cursor = self.device.state.cursor_utc
         if cursor is not None:
-            first = max(first, min(c.last_index, (cursor - c.series.start_utc) // HOUR_S))
-            log.info("replay: resuming at hour %s", format_iso_utc(cursor))
-        # a fresh replay starts a fresh ledger; a resumed one redoes the interrupted hour
-        self.ledger.keep_before(
-            c.series.hour_start_utc(first) if cursor is not None else c.series.start_utc
-        )
-        for index in tqdm(
-            range(first, c.last_index),
+            resume_utc = max(first_step, min(end_utc, cursor - (cursor - first_step) % step_s))
+            log.info("replay: resuming at %s", format_iso_utc(resume_utc))
+        # a fresh replay starts a fresh ledger; a resumed one redoes the interrupted step
+        self.ledger.keep_before(resume_utc if cursor is not None else c.series.start_utc)
+        for step_start in tqdm(
+            range(resume_utc, end_utc, step_s),
             desc="replay",
-            unit="h",
+            unit="slot" if c.slot_mode else "h",
             disable=not c.progress,
             mininterval=0.5,
-            initial=first - c.first_index,
-            total=c.last_index - c.first_index,
+            initial=(resume_utc - first_step) // step_s,
+            total=(end_utc - first_step) // step_s,
         ):
-            self._hour(index)
-        end_utc = c.series.hour_start_utc(c.last_index - 1) + HOUR_S
+            index = (step_start - c.series.start_utc) // HOUR_S
+            if c.slot_mode:
+                self._slot(index, (step_start % HOUR_S) // SLOT_S)
+            else:
+                self._hour(index)
         self.sim_now_utc = float(end_utc)
         self._publish(
             self.topics.state,
@@ -385,25 +443,64 @@ class Replay:
 
     def _finish(self, records: list[HourRecord], wall_s: float) -> ReplayResult:
         c = self.config
-        window = c.series.slice_utc(
-            c.series.hour_start_utc(c.first_index - 1), c.series.hour_start_utc(c.last_index)
-        )
-        optimum = perfect_foresight(window, c.profile.battery, first_index=1)
         profit_usd = sum(r.reward_cents for r in records) / 100.0
+        optimum_usd = self._optimum_usd()
+        hours = sorted({floor_hour(r.hour_start_utc) for r in records})
+        missed = {floor_hour(r.hour_start_utc) for r in records if r.missed}
         result = ReplayResult(
             profit_usd=profit_usd,
-            optimum_usd=optimum.value_usd,
-            pct_of_optimum=100 * profit_usd / optimum.value_usd if optimum.value_usd else 0.0,
-            hours=len(records),
-            missed_hours=sum(r.missed for r in records),
+            optimum_usd=optimum_usd,
+            pct_of_optimum=100 * profit_usd / optimum_usd if optimum_usd else 0.0,
+            hours=len(hours),
+            missed_hours=len(missed),
             ledger=str(c.ledger_path),
             rejected=dict(self.rejected),
             wall_s=wall_s,
             ledger_rows=records,
+            slots=len(records) if c.slot_mode else None,
+            missed_slots=sum(r.missed for r in records) if c.slot_mode else None,
         )
         if c.summary_path is not None:
             atomic_write_text(c.summary_path, json.dumps(result.as_dict(), indent=2) + "\n")
         return result
+
+    def _optimum_usd(self) -> float:
+        """Perfect foresight over the replayed hours: hourly steps, or — at 5-minute cadence —
+        the slot battery's (the exact bound of any intra-hour controller)."""
+        c = self.config
+        window = c.series.slice_utc(
+            c.series.hour_start_utc(c.first_index - 1), c.series.hour_start_utc(c.last_index)
+        )
+        if not c.slot_mode:
+            return perfect_foresight(window, c.profile.battery, first_index=1).value_usd
+        planner = self.slot_battery.planner()
+        billed = window.prices_cents_per_kwh
+        return planner.solve(float(billed[0]), slot_prices(billed[1:])).value_usd
+
+
+def _record_for(
+    start_utc: int,
+    price_cents_per_kwh: float,
+    command: BatteryCommand | None,
+    before_kwh: float,
+    result: battery.StepResult,
+    reward_cents: float,
+    step_s: int = HOUR_S,
+) -> HourRecord:
+    """The ledger row of one step (a missed step idles)."""
+    return HourRecord(
+        start_utc,
+        price_cents_per_kwh,
+        "idle" if command is None else command.action,
+        "missed" if command is None else command.reason,
+        "" if command is None else command.decision_id,
+        before_kwh,
+        result.charge_kwh,
+        result.grid_kwh,
+        reward_cents,
+        command is None,
+        step_s,
+    )
 
 
 def decided_range(

@@ -1,4 +1,4 @@
-"""The replay's own ledger: one CSV row per replayed hour, readable after a kill.
+"""The replay's own ledger: one CSV row per replayed hour (or 5-minute slot), readable after a kill.
 
 The controller keeps its SQLite ledger; this is the world's account of what the battery
 applied, which the fault harness and the plots compare against it (docs/ARCHITECTURE.md).
@@ -17,7 +17,11 @@ from controller.price_files import atomic_write_text
 
 @dataclass
 class HourRecord:
-    """One row of the replay ledger (the CSV writes the hour as ISO 8601 text)."""
+    """One row of the replay ledger (the CSV writes the start as ISO 8601 text).
+
+    `hour_start_utc` is the start of the step the row books: an hour, or a 5-minute slot
+    (`slot_s` = 300) whose `price_cents_per_kwh` is its hour's billed mean.
+    """
 
     hour_start_utc: int
     price_cents_per_kwh: float
@@ -29,6 +33,7 @@ class HourRecord:
     grid_kwh: float
     reward_cents: float
     missed: bool
+    slot_s: int = 3600
 
 
 class LedgerFile:
@@ -53,7 +58,7 @@ class LedgerFile:
             return [_record(row) for row in csv.DictReader(handle)]
 
     def keep_before(self, hour_start_utc: int) -> None:
-        """Drop rows for hours at or after `hour_start_utc` (a resumed hour is redone)."""
+        """Drop rows for steps at or after `hour_start_utc` (a resumed step is redone)."""
         kept = [r for r in self.rows() if r.hour_start_utc < hour_start_utc]
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
@@ -86,4 +91,5 @@ def _record(row: dict[str, str]) -> HourRecord:
         float(row["grid_kwh"]),
         float(row["reward_cents"]),
         row["missed"] == "True",
+        int(row.get("slot_s") or 3600),  # files written before slots have no such column
     )

@@ -1,4 +1,4 @@
-"""WIP: the core of a 5-minute slot's decision (guardrails, then the da5-v1 policy)."""
+"""The core of a 5-minute slot's decision (guardrails, then the da5-v1 policy)."""
 
 from __future__ import annotations
 

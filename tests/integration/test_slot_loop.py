@@ -1,4 +1,4 @@
-"""WIP: `SlotLoop.tick(now)` — the 5-minute cadence on real SQLite stores, real HTTP (the ComEd
+"""`SlotLoop.tick(now)` — the 5-minute cadence on real SQLite stores, real HTTP (the ComEd
 stand-in revealing each print a publication delay after its interval), a real da5 bundle.
 Slot by slot, it decides what the offline rollout decides.
 
