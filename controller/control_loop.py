@@ -254,20 +254,25 @@ class ControlLoop:
         return [None if h is None else h.price_cents_per_kwh for h in window]
 
     # -- accounting -------------------------------------------------------------------------
-    def update_pnl(self, hour_start: int, window: list[float | None]) -> None:
+    def update_pnl(
+        self, hour_start: int, window: list[float | None], settled_until_utc: float | None = None
+    ) -> None:
         """Fill in the rewards the hourly window now prices; export the running total.
 
         An hourly row is one `battery.step` at its hour's price; a 5-minute row (`slot_s` =
         300) one slot of the core's slot battery at its hour's billed mean, its stored energy
         marked at that mean (the hour's first slot at the previous hour's), so a slot ledger's
         rewards add up as the offline slot rollout's profit does. Rows of the current hour wait
-        until its mean is known.
+        until its mean is known, and with `settled_until_utc` (the `5min` cadence: now minus
+        the publication delay) rows of an hour ending later wait too: its last print may still
+        be on its way, and a reward is booked once.
         """
         n = len(window)
         first = hour_start - n * HOUR_S
         for past in self.ledger.unrewarded_since(first + HOUR_S):
             index = (past.hour_start_utc - first) // HOUR_S
-            if index >= n:
+            hour_end = first + (index + 1) * HOUR_S
+            if index >= n or (settled_until_utc is not None and hour_end > settled_until_utc):
                 break
             price, before = window[index], window[index - 1]
             if price is None or before is None or past.charge_kwh is None:

@@ -3,7 +3,7 @@
 For the slot containing `now`:
 1. if the slot is decided, republish that command (same decision_id) and stop;
 2. refresh prints and day-ahead prices through the hourly loop's adapters, and fill in the
-   rewards of the slots whose hour's mean is now known (`ControlLoop.update_pnl`);
+   rewards of the slots whose hour's mean is now final (`ControlLoop.update_pnl`);
 3. read the slot's inputs from the stores (`slot_inputs.live_market`, the offline code's
    `IntraHourMarket` and `SlotView`) and decide with `core.slot_decision.decide_slot`;
 4. a guardrail idle before `slot_decide_by_s` is pending (the next tick retries); otherwise
@@ -58,7 +58,7 @@ class SlotLoop:
         if existing is not None:
             return TickResult(existing, loop.publish(existing, now_utc), new=False)
         window = loop.refresh_prices(hour_start, now_utc)
-        loop.update_pnl(hour_start, window)
+        loop.update_pnl(hour_start, window, now_utc - self.timing.publication_delay_s)
         if loop.day_ahead is not None:
             loop.refresh_day_ahead(hour_start, now_utc)
         market = live_market(

@@ -1,0 +1,155 @@
+"""End-to-end proof that live == offline at the `5min` cadence.
+
+Two days of ComEd's real 5-minute prints (with PJM's COMED-zone day-ahead prices) replayed in
+5-minute lockstep through the real controller process (`schedule.cadence = "5min"`, clock =
+"mqtt") and the real replay process, over a real mosquitto and real HTTP — the ComEd stand-in
+revealing each print only a publication delay after its interval ends — with a real `da5` SB3
+bundle trained here on the days before. Slot by slot the battery applies exactly the actions
+of the offline slot rollout (`rtp-battery evaluate`'s), the charge matches, and the profit
+matches to the cent; the controller's own ledger books the same slot rewards.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.bundle import read_manifest
+from controller.core.intra_hour import IntraHourMarket, slot_rollout
+from controller.core.profiles import get_profile
+from controller.core.slot_observation import SlotObservationBuilder
+from controller.core.slots import SLOT_S
+from controller.core.timestamps import parse_iso_utc
+from controller.price_files import load_price_file, load_print_file, save_print_file
+from simulator.evaluation import evaluate as ev
+from simulator.evaluation.evaluate_slots import evaluate_slots
+from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+from simulator.training.slot_table import slot_policy_decide
+from tests.conftest import Broker, free_port, run_cli
+
+HISTORY_HOURS = 48
+TRAIN_DAYS = 3
+REPLAY_DAYS = 2
+PROFILE = get_profile("da5")
+
+
+def _config(tmp_path: Path, broker: Broker, api_port: int, model: Path) -> Path:
+    path = tmp_path / "controller.toml"
+    path.write_text(
+        f'site_id = "e2e5"\nstate_dir = "{tmp_path / "controller"}"\nclock = "mqtt"\n'
+        f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
+        f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
+        f'[schedule]\ncadence = "5min"\n'
+        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
+    )
+    return path
+
+
+def _replay(tmp_path: Path, broker: Broker, model: Path, prints: Path, day_ahead: Path) -> dict:
+    api_port = free_port()
+    config = _config(tmp_path, broker, api_port, model)
+    controller = run_cli("controller", "run", "--config", str(config))
+    try:
+        replay = run_cli(
+            "simulator",
+            "replay",
+            "--prices",
+            str(prints),
+            "--day-ahead",
+            str(day_ahead),
+            "--config",
+            str(config),
+            "--summary",
+            str(tmp_path / "summary.json"),
+            "--http-port",
+            str(api_port),
+            "--no-progress",
+            "--hour-timeout-s",
+            "20",
+        )
+        out, err = replay.communicate(timeout=600)
+        assert replay.returncode == 0, err
+    finally:
+        controller.send_signal(signal.SIGTERM)
+        _, controller_err = controller.communicate(timeout=60)
+    assert controller.returncode == 0, controller_err
+    summary: dict = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
+    return summary
+
+
+def test_5_minute_model_live_matches_offline_slot_by_slot(
+    tmp_path: Path, mosquitto: Broker, comed_raw_2024: Path, comed_da_2024_csv: Path
+) -> None:
+    from controller.adapters.comed.archive import import_raw_export
+
+    imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
+    all_prints = load_print_file(imported.five_minute_path)
+    day_ahead = load_price_file(comed_da_2024_csv)
+    start = day_ahead.start_utc - HISTORY_HOURS * 3600
+    train_end = start + (HISTORY_HOURS + TRAIN_DAYS * 24) * 3600
+    training = IntraHourMarket.over_day_ahead(all_prints.hours_between(start, train_end), day_ahead)
+    run = SlotAgentRun(
+        "da5", training, (48, 48 + 48), (96, 120), seed=1, steps=3000, eval_every=1000
+    )
+    bundle = tmp_path / "bundle"
+    train_slot_agent(run, bundle)
+    assert read_manifest(bundle).profile == "da5"
+
+    replay_start = train_end - HISTORY_HOURS * 3600  # history overlaps training; decided hours not
+    prints = all_prints.hours_between(
+        replay_start, replay_start + (HISTORY_HOURS + REPLAY_DAYS * 24) * 3600
+    )
+    path = tmp_path / "prints.csv"
+    save_print_file(path, prints)
+    summary = _replay(tmp_path, mosquitto, bundle, path, comed_da_2024_csv)
+
+    slots = REPLAY_DAYS * 24 * 12
+    assert (summary["slots"], summary["missed_slots"]) == (slots, 0)
+    assert (summary["hours"], summary["missed_hours"]) == (REPLAY_DAYS * 24, 0)
+    with open(summary["ledger"], newline="") as handle:
+        ledger = list(csv.DictReader(handle))
+    assert {row["reason"] for row in ledger} == {"policy"}
+    assert {row["slot_s"] for row in ledger} == {str(SLOT_S)}
+
+    market = IntraHourMarket.over_day_ahead(load_print_file(path), day_ahead)
+    assert market.hours == HISTORY_HOURS + REPLAY_DAYS * 24
+    policy = Sb3DqnPolicy.load(bundle, PROFILE)
+    assert PROFILE.slot_observation is not None
+    builder = SlotObservationBuilder(PROFILE.slot_observation, PROFILE.battery, market)
+    offline = slot_rollout(
+        market, PROFILE.battery, slot_policy_decide(builder, policy.forward), HISTORY_HOURS
+    )
+    live_actions = [row["action"] for row in ledger]
+    assert live_actions == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()]
+    assert len(set(live_actions)) == 3  # two days exercise every action
+    charges = [float(row["charge_before_kwh"]) for row in ledger]
+    assert charges == pytest.approx(list(offline.charge_before_kwh.ravel()), abs=1e-12)
+    assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
+
+    report = evaluate_slots([path], ev.load_models([bundle], PROFILE), PROFILE, [comed_da_2024_csv])
+    (entry,) = report.series
+    model_usd = next(e.profit_usd for e in entry.entries if e.kind == "model")
+    assert round(model_usd, 2) == round(summary["profit_usd"], 2)  # what `evaluate` prints
+    assert summary["optimum_usd"] == pytest.approx(entry.optimum_usd, abs=1e-9)
+
+    with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
+        rows = db.execute(
+            "SELECT slot_start_utc, action, slot_s, reward_cents FROM decisions "
+            "ORDER BY slot_start_utc"
+        ).fetchall()
+    assert [action for _, action, _, _ in rows] == live_actions
+    assert {slot_s for _, _, slot_s, _ in rows} == {SLOT_S}
+    # the controller books a slot once its hour's last print is due (a publication delay
+    # after the hour): every hour's but the last, whose prints the replay never reveals
+    booked = {start: reward for start, _, _, reward in rows if reward is not None}
+    assert len(booked) == slots - 12
+    replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
+    for start, reward in booked.items():
+        assert reward == pytest.approx(replayed[start], abs=1e-9)
