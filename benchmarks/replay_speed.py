@@ -1,11 +1,18 @@
-"""Full-year replay through the real loop: mosquitto + controller process + replay process.
+"""Replay speed through the real loop: mosquitto + controller process + replay process.
 
-Prints the wall time of the replay (hours stepped in lockstep over MQTT and HTTP), the
-controller's peak memory (VmHWM), and checks the replay against the offline evaluation of the
-same model (hour-by-hour actions and profit to the cent). Writes
+Two rows, as a user runs them:
+- the full hourly year (`pjm_rto_rt_hourly_2016.csv`, 8,736 lockstep hours) with the bundled
+  hourly agent (`models/hourly`);
+- a 30-day 5-minute month (ComEd's real prints from June 2024, imported from the shared raw
+  export by `prices import`'s code; 8,640 lockstep slots) with the bundled 5-minute agent
+  (`models/default`), the controller at `schedule.cadence = "5min"`.
+
+For each: the replay's wall time (lockstep steps only, over MQTT and HTTP), the total with
+start-up, the controller's peak memory (VmHWM), and the check against the offline evaluation of
+the same model (step-by-step actions and profit to the cent). Writes
 `benchmarks/results/replay_speed.md`.
 
-    python benchmarks/replay_speed.py [--prices FILE] [--model DIR]
+    python benchmarks/replay_speed.py [--only hourly|5min] [--model DIR] [--slot-model DIR]
 """
 
 from __future__ import annotations
@@ -23,14 +30,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from controller.adapters.comed.archive import import_raw_export
 from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
+from controller.price_files import load_price_file, load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
+from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.shared_data import REPO_ROOT, shared_data_dir
 from simulator.world.embedded_broker import free_port
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
+COMED = shared_data_dir() / "comed"
+HISTORY_HOURS = 48
+MONTH_DAYS = 30
+ACTIONS = ("idle", "charge", "discharge")
 
 
 def _peak_rss_mib(pid: int) -> float:
@@ -50,7 +64,7 @@ class LiveRun:
     peak_mib: float
 
 
-def replay_live(prices: Path, day_ahead: Path | None, model: Path) -> LiveRun:
+def replay_live(prices: Path, day_ahead: Path | None, model: Path, cadence: str) -> LiveRun:
     """The real controller and replay processes over mosquitto, as a user runs them."""
     with tempfile.TemporaryDirectory() as scratch:
         tmp = Path(scratch)
@@ -61,6 +75,7 @@ def replay_live(prices: Path, day_ahead: Path | None, model: Path) -> LiveRun:
             f'site_id = "bench"\nstate_dir = "{tmp / "state"}"\nclock = "mqtt"\n'
             f'log_level = "WARNING"\n[mqtt]\nhost = "127.0.0.1"\nport = {broker.port}\n'
             f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\n'
+            f'[schedule]\ncadence = "{cadence}"\n'
             f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
         )
         cli = [sys.executable, "-m", "controller.cli"]
@@ -85,47 +100,136 @@ def replay_live(prices: Path, day_ahead: Path | None, model: Path) -> LiveRun:
     return LiveRun(summary, actions, total_s, peak_mib)
 
 
+@dataclass
+class Row:
+    """One benchmark row: what was replayed and how it went."""
+
+    label: str
+    series: str
+    steps: str
+    unit: str
+    live: LiveRun
+    offline_usd: float
+    same_actions: bool
+
+    def cells(self) -> list[str]:
+        """The row's values, in the order of `MEASURES`."""
+        summary = self.live.summary
+        steps = summary.get("slots", summary["hours"])
+        same_profit = round(summary["profit_usd"], 2) == round(self.offline_usd, 2)
+        return [
+            self.series,
+            self.steps,
+            f"{summary['wall_s']:.1f} s ({1000 * summary['wall_s'] / steps:.2f} ms/{self.unit})",
+            f"{self.live.total_s:.1f} s",
+            f"{self.live.peak_mib:.0f} MiB",
+            f"${summary['profit_usd']:.2f} / ${self.offline_usd:.2f}",
+            "yes" if self.same_actions else "NO",
+            "yes" if same_profit else "NO",
+        ]
+
+
+MEASURES = (
+    "series",
+    "steps replayed",
+    "replay wall time (lockstep steps only)",
+    "total wall time (incl. start-up)",
+    "controller peak memory (VmHWM)",
+    "profit live / offline",
+    "same step-by-step actions as evaluate",
+    "same profit to the cent",
+)
+
+
+def hourly_row(prices: Path, day_ahead: Path, model: Path) -> Row:
+    """The full hourly year."""
+    profile = get_profile(read_manifest(model).profile)
+    days = [day_ahead] if profile.observation.needs_day_ahead else None
+    live = replay_live(prices, day_ahead if days else None, model, "hour")
+    report = ev.evaluate([prices], ev.load_models([model], profile), profile, days)
+    offline = report.rollouts[(report.series[0].name, report.series[0].entries[-1].name)]
+    summary = live.summary
+    return Row(
+        "hourly year",
+        prices.name,
+        f"{summary['hours']:,} hours ({summary['missed_hours']} missed)",
+        "hour",
+        live,
+        offline.profit_usd,
+        live.actions == [ACTIONS[a] for a in offline.actions],
+    )
+
+
+def month_of_prints(raw_export: Path, day_ahead: Path, out: Path) -> Path:
+    """30 days of real 5-minute prints from the day-ahead file's first day (48 h before it as
+    history), imported from ComEd's raw export by the product's own importer."""
+    imported = import_raw_export(raw_export, out / "imported")
+    start = load_price_file(day_ahead).start_utc - HISTORY_HOURS * 3600
+    end = start + (HISTORY_HOURS + MONTH_DAYS * 24) * 3600
+    path = out / "comed_5min_month.csv"
+    save_print_file(path, load_print_file(imported.five_minute_path).hours_between(start, end))
+    return path
+
+
+def slot_row(raw_export: Path, day_ahead: Path, model: Path) -> Row:
+    """The 5-minute month."""
+    profile = get_profile(read_manifest(model).profile)
+    if profile.cadence != "5min":
+        raise SystemExit(f"{model}: profile {profile.name} decides hours; give a 5-minute bundle")
+    with tempfile.TemporaryDirectory() as scratch:
+        prints = month_of_prints(raw_export, day_ahead, Path(scratch))
+        live = replay_live(prints, day_ahead, model, "5min")
+        report = evaluate_slots([prints], ev.load_models([model], profile), profile, [day_ahead])
+    series = report.series[0]
+    offline = report.slot_rollouts[(series.name, read_manifest(model).name)]
+    summary = live.summary
+    return Row(
+        "5-minute month",
+        f"{raw_export.name}, {series.start_utc[:10]} + {MONTH_DAYS} days",
+        f"{summary['slots']:,} slots ({summary['missed_slots']} missed)",
+        "slot",
+        live,
+        offline.profit_usd,
+        live.actions == [ACTIONS[a] for a in offline.actions.ravel()],
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--prices", type=Path, default=shared_data_dir() / "comed" / "pjm_rto_rt_hourly_2016.csv"
-    )
+    parser.add_argument("--only", choices=("hourly", "5min"), help="run one row only")
+    parser.add_argument("--prices", type=Path, default=COMED / "pjm_rto_rt_hourly_2016.csv")
     parser.add_argument(
         "--day-ahead",
         type=Path,
-        default=shared_data_dir() / "comed" / "pjm_rto_dayahead_hourly_2016.csv",
-        help="day-ahead prices for a day-ahead model (the default model is one)",
+        default=COMED / "pjm_rto_dayahead_hourly_2016.csv",
+        help="day-ahead prices for the hourly row's model (the bundled hourly agent uses them)",
     )
-    parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "default")
+    parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "hourly")
+    parser.add_argument(
+        "--raw-export", type=Path, default=COMED / "raw" / "comed_5minute_2024_may_jul.txt"
+    )
+    parser.add_argument(
+        "--slot-day-ahead", type=Path, default=COMED / "pjm_comed_dayahead_hourly_2024_jun_jul.csv"
+    )
+    parser.add_argument("--slot-model", type=Path, default=REPO_ROOT / "models" / "default")
     args = parser.parse_args()
-    profile = get_profile(read_manifest(args.model).profile)
-    day_ahead = [args.day_ahead] if profile.observation.needs_day_ahead else None
-    live = replay_live(args.prices, args.day_ahead if day_ahead else None, args.model)
-    summary = live.summary
-    report = ev.evaluate([args.prices], ev.load_models([args.model], profile), profile, day_ahead)
-    offline = report.rollouts[(report.series[0].name, report.series[0].entries[-1].name)]
-    same_actions = live.actions == [("idle", "charge", "discharge")[a] for a in offline.actions]
-    same_profit = round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
-    rows = [
-        ("series", args.prices.name),
-        ("hours replayed", f"{summary['hours']:,} ({summary['missed_hours']} missed)"),
-        (
-            "replay wall time (lockstep hours only)",
-            f"{summary['wall_s']:.1f} s "
-            f"({1000 * summary['wall_s'] / summary['hours']:.2f} ms/hour)",
-        ),
-        ("total wall time (incl. start-up)", f"{live.total_s:.1f} s"),
-        ("controller peak memory (VmHWM)", f"{live.peak_mib:.0f} MiB"),
-        ("profit live / offline", f"${summary['profit_usd']:.2f} / ${offline.profit_usd:.2f}"),
-        ("same hour-by-hour actions as evaluate", "yes" if same_actions else "NO"),
-        ("same profit to the cent", "yes" if same_profit else "NO"),
-    ]
-    table = "| measure | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
-    print(table)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "replay_speed.md").write_text(
-        f"`python benchmarks/replay_speed.py` on this machine (2 cores):\n\n{table}\n"
+    rows = []
+    if args.only in (None, "hourly"):
+        rows.append(hourly_row(args.prices, args.day_ahead, args.model))
+    if args.only in (None, "5min"):
+        rows.append(slot_row(args.raw_export, args.slot_day_ahead, args.slot_model))
+    header = "| measure | " + " | ".join(r.label for r in rows) + " |\n"
+    header += "|---|" + "---|" * len(rows) + "\n"
+    cells = [r.cells() for r in rows]
+    table = header + "\n".join(
+        f"| {m} | " + " | ".join(c[i] for c in cells) + " |" for i, m in enumerate(MEASURES)
     )
+    print(table)
+    if args.only is None:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / "replay_speed.md").write_text(
+            f"`python benchmarks/replay_speed.py` on this machine (2 cores):\n\n{table}\n"
+        )
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from typing import Any
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import RolloutResult
 from controller.core.baselines import baseline_rollouts
+from controller.core.intra_hour import SlotRolloutResult
 from controller.core.market import Market, Period
 from controller.core.optimum import OptimumResult, perfect_foresight
 from controller.core.prices import HourlyPriceSeries
@@ -73,6 +74,8 @@ class Evaluation:
     profile: str
     series: list[SeriesReport]
     rollouts: dict[tuple[str, str], RolloutResult] = field(default_factory=dict)
+    slot_rollouts: dict[tuple[str, str], SlotRolloutResult] = field(default_factory=dict)
+    """5-minute profiles (evaluate_slots.py): each model's slot-by-slot rollout."""
     optima: dict[str, OptimumResult] = field(default_factory=dict)
     loaded: dict[str, HourlyPriceSeries] = field(default_factory=dict)
 

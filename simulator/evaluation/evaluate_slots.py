@@ -42,12 +42,16 @@ def evaluate_slots(
     for path, day_ahead_path in zip(prints_paths, day_ahead_paths, strict=True):
         prints, day_ahead = load_print_file(path), load_price_file(day_ahead_path)
         market = IntraHourMarket.over_day_ahead(prints, day_ahead)
-        report.series.append(_evaluate_market(market, path, models, profile))
+        report.series.append(_evaluate_market(market, path, models, profile, report))
     return report
 
 
 def _evaluate_market(
-    market: IntraHourMarket, path: Path, models: Sequence[LoadedModel], profile: Profile
+    market: IntraHourMarket,
+    path: Path,
+    models: Sequence[LoadedModel],
+    profile: Profile,
+    report: Evaluation,
 ) -> SeriesReport:
     spec = profile.battery
     first = HISTORY_HOURS
@@ -73,7 +77,9 @@ def _evaluate_market(
     builder = SlotObservationBuilder(profile.slot_observation, spec, market)
     for model in models:
         decide = slot_policy_decide(builder, model.policy.forward)
-        usd = slot_rollout(market, spec, decide, first).profit_usd
+        rollout = slot_rollout(market, spec, decide, first)
+        report.slot_rollouts[(market.name, model.name)] = rollout
+        usd = rollout.profit_usd
         trained_here = model.training_sha256 == entry.sha256
         entry.entries.append(
             Entry(model.name, "model", usd, _pct(usd, optimum_usd), None, trained_here)

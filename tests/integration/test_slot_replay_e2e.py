@@ -19,18 +19,15 @@ from pathlib import Path
 
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.bundle import read_manifest
-from controller.core.intra_hour import IntraHourMarket, slot_rollout
+from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import get_profile
-from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import parse_iso_utc
 from controller.price_files import load_price_file, load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-from simulator.training.slot_table import slot_policy_decide
 from tests.conftest import Broker, free_port, run_cli
 
 HISTORY_HOURS = 48
@@ -118,25 +115,16 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     assert {row["reason"] for row in ledger} == {"policy"}
     assert {row["slot_s"] for row in ledger} == {str(SLOT_S)}
 
-    market = IntraHourMarket.over_day_ahead(load_print_file(path), day_ahead)
-    assert market.hours == HISTORY_HOURS + REPLAY_DAYS * 24
-    policy = Sb3DqnPolicy.load(bundle, PROFILE)
-    assert PROFILE.slot_observation is not None
-    builder = SlotObservationBuilder(PROFILE.slot_observation, PROFILE.battery, market)
-    offline = slot_rollout(
-        market, PROFILE.battery, slot_policy_decide(builder, policy.forward), HISTORY_HOURS
-    )
+    report = evaluate_slots([path], ev.load_models([bundle], PROFILE), PROFILE, [comed_da_2024_csv])
+    (entry,) = report.series
+    assert entry.hours == REPLAY_DAYS * 24
+    offline = report.slot_rollouts[(entry.name, read_manifest(bundle).name)]
     live_actions = [row["action"] for row in ledger]
     assert live_actions == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()]
     assert len(set(live_actions)) == 3  # two days exercise every action
     charges = [float(row["charge_before_kwh"]) for row in ledger]
     assert charges == pytest.approx(list(offline.charge_before_kwh.ravel()), abs=1e-12)
     assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
-
-    report = evaluate_slots([path], ev.load_models([bundle], PROFILE), PROFILE, [comed_da_2024_csv])
-    (entry,) = report.series
-    model_usd = next(e.profit_usd for e in entry.entries if e.kind == "model")
-    assert round(model_usd, 2) == round(summary["profit_usd"], 2)  # what `evaluate` prints
     assert summary["optimum_usd"] == pytest.approx(entry.optimum_usd, abs=1e-9)
 
     with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
