@@ -237,14 +237,15 @@ class ControlLoop:
         """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""
         n = self.profile.observation.n_prices
         self._fetch(hour_start, now_utc, "latest", self.prices.latest_prints)
-        window = self.store.hourly_window(hour_start, n)
+        settled = hour_start - HOUR_S  # only the hour just ended may still gain prints
+        window = self.store.hourly_window(hour_start, n, settled)
         missing = [hour_start - (n - i) * HOUR_S for i, h in enumerate(window) if h is None]
         if missing and missing[0] < now_utc - LIVE_FEED_COVERS_S:
             start, end = missing[0] - HOUR_S, int(min(now_utc, hour_start + HOUR_S))
             self._fetch(
                 hour_start, now_utc, "backfill", lambda: self.prices.prints_between(start, end)
             )
-            window = self.store.hourly_window(hour_start, n)
+            window = self.store.hourly_window(hour_start, n, settled)
         latest = next((h for h in reversed(window) if h is not None), None)
         newest = self.store.newest_print_utc()
         if latest is not None:

@@ -4,11 +4,12 @@ the trainer and the offline evaluation use (controller/core/intra_hour.py).
 
 The grid holds only the prints the daemon has received; `SlotView` then hides, by the timing
 model, any that arrived earlier than a print is assumed to be known — so a fast feed cannot
-make the live observation differ from the offline one. Hourly means come from the price
-store's ≥ N-of-12 rule: an hour below it is NaN, which the observation refuses (a guardrail
-idle), where the offline evaluation averages what exists; that is the one known difference,
-as in the hourly cadence. Day-ahead prices are the stored rows, to which `day_ahead_window`
-applies the publication rule exactly as `DayAheadStore.window` does.
+make the live observation differ from the offline one. Hourly means are the price store's
+means of the prints each hour has, every hour before the decided one counted as settled: the
+observation never reads the previous hour's stored mean (`SlotView.hourly_history` averages
+the prints known at the decision), so live and offline means are the same numbers. Day-ahead
+prices are the stored rows, to which `day_ahead_window` applies the publication rule exactly as
+`DayAheadStore.window` does.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def live_market(
     if points:
         series = PrintSeries.from_points(points, prices.interval_stamp)
         grid = series.hour_grid(start_utc, n_hours)
-    window = prices.hourly_window(hour_start_utc, HISTORY_HOURS)
+    window = prices.hourly_window(hour_start_utc, HISTORY_HOURS, settled_before_utc=hour_start_utc)
     billed = np.array([np.nan if h is None else h.price_cents_per_kwh for h in window] + [np.nan])
     stored = None if day_ahead is None else day_ahead.stored(hour_start_utc, WINDOW_HOURS)
     return IntraHourMarket(start_utc, grid, billed, stored, name="live")

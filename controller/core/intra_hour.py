@@ -129,6 +129,19 @@ class SlotView:
         history[-1] = float(last[known].mean()) if known.any() else self.last_known_print()
         return history
 
+    def prints_stale(self) -> bool:
+        """True when the newest print the timing model says is known, and the one before it,
+        are both missing: the feed is behind, and the decision idles (the `5min` cadence's
+        `stale_prices` guardrail). One missing print is a gap ComEd leaves, not staleness.
+
+        Decided on the view, not on what the feed happened to deliver, so the offline
+        rollout and the daemon idle on exactly the same slots.
+        """
+        newest = self.hour * SLOTS_PER_HOUR + self.slot - self.latency_prints - 1
+        flat = self.market.prints_cents_per_kwh.ravel()
+        recent = flat[max(0, newest - 1) : newest + 1]
+        return not np.isfinite(recent).any()
+
     def last_known_print(self) -> float:
         """The newest known print (of this hour or the one before; else the mean of the hour
         before those, whose prints have all been published)."""

@@ -3,8 +3,8 @@
 The core half of the daemon's `5min` cadence (`controller/slot_loop.py` is the other). Mirrors
 `decision.decide`: the same guardrail reasons and policy checks, with the slot's own
 `decision_id` (its start) and `slot_s` = 300, so the command is valid until the slot ends. A
-slot's prints are stale when the newest received print is more than one interval older than
-the timing model says it should be by now.
+slot's prints are stale when the two newest prints the timing model says are known are both
+missing (`SlotView.prints_stale`, which the offline rollout applies too).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from controller.core.intra_hour import SlotView
 from controller.core.observation import ObservationError
 from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
 from controller.core.slots import SLOT_S, SlotTiming
+from controller.core.timestamps import format_iso_utc
 
 
 def decide_slot(
@@ -71,10 +72,13 @@ def decide_slot(
     )
     if verdict.reason is not None:
         return result(Action.IDLE, verdict.reason, None, verdict.detail)
-    expected = timing.known_through_end_utc(slot_start)
-    if newest_print_utc is None or newest_print_utc < expected - SLOT_S:
+    if view.prints_stale():
+        due = format_iso_utc(timing.known_through_end_utc(slot_start))
         return result(
-            Action.IDLE, REASON_STALE_PRICES, None, f"the print due by {expected} has not arrived"
+            Action.IDLE,
+            REASON_STALE_PRICES,
+            None,
+            f"neither the print of the interval ending {due} nor the one before has arrived",
         )
     assert charge_kwh is not None
     day_ahead = view.market.day_ahead_at(view.hour, 1)

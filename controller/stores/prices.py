@@ -98,11 +98,18 @@ class PriceStore:
         )
         return [PricePoint(r["millis_utc"], r["price_cents_per_kwh"]) for r in rows]
 
-    def hourly_window(self, end_utc: int, n_hours: int) -> list[HourlyPrice | None]:
+    def hourly_window(
+        self, end_utc: int, n_hours: int, settled_before_utc: int | None = None
+    ) -> list[HourlyPrice | None]:
         """The `n_hours` hours before `end_utc`, oldest first; None where incomplete.
 
-        Hours with all 12 prints are final: they are kept in the `hourly` table (per interval
-        convention) and not recomputed; the others are averaged from the prints each time.
+        An hour is complete with at least `min_prints` prints — or, once it has settled (it
+        ended at or before `settled_before_utc`: the caller has polled the feed since and no
+        late print is coming), with any print at all, at the mean of those it has, as PJM
+        bills it. Without that, one feed outage (an hour of 6 prints) made every decision of
+        the next 48 hours idle with `stale_prices`. Hours with all 12 prints are final: they
+        are kept in the `hourly` table (per interval convention) and not recomputed; the
+        others are averaged from the prints each time.
         """
         start_utc = end_utc - n_hours * HOUR_S
         final = {
@@ -138,9 +145,11 @@ class PriceStore:
 
         def complete(hour: int) -> HourlyPrice | None:
             price = final.get(hour) or fresh.get(hour)
-            return (
-                price if price is not None and (price.n_intervals or 0) >= self.min_prints else None
-            )
+            if price is None:
+                return None
+            settled = settled_before_utc is not None and hour + HOUR_S <= settled_before_utc
+            needed = 1 if settled else self.min_prints
+            return price if (price.n_intervals or 0) >= needed else None
 
         return [complete(h) for h in hours]
 

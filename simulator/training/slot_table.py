@@ -76,9 +76,12 @@ QForward = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 
 
 def slot_policy_decide(builder: SlotObservationBuilder, forward: QForward) -> SlotDecideFn:
-    """A `SlotDecideFn` asking a Q-network about each slot (the offline twin of the daemon)."""
+    """A `SlotDecideFn` asking a Q-network about each slot (the offline twin of the daemon:
+    a slot whose prints are stale idles, as the daemon's guardrail makes it)."""
 
     def decide(view: SlotView, charge_kwh: float) -> Action:
+        if view.prints_stale():
+            return Action.IDLE
         row = builder.build_levels(view, np.array([charge_kwh]))
         return Action(int(np.argmax(forward(row)[0])))
 

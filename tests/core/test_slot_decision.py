@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from controller.core.actions import Action
 from controller.core.decision import PolicyDecision
 from controller.core.guardrails import GuardrailLimits
-from controller.core.intra_hour import SlotView
+from controller.core.intra_hour import IntraHourMarket, SlotView
 from controller.core.nowcast import nowcast_mpc
 from controller.core.profiles import get_profile
 from controller.core.slot_decision import decide_slot
@@ -55,11 +57,36 @@ def test_a_slot_decision_is_the_policys_with_its_own_id_and_validity() -> None:
         )
 
 
-def test_late_prints_and_no_battery_state_idle() -> None:
+def _without_prints(market: IntraHourMarket, hour: int, slots: list[int]) -> IntraHourMarket:
+    grid = market.prints_cents_per_kwh.copy()
+    grid[hour, slots] = np.nan
+    return dataclasses.replace(market, prints_cents_per_kwh=grid)
+
+
+def test_two_missing_prints_idle_one_is_a_gap_and_no_battery_state_idles() -> None:
     market = spiky_market()
-    view = SlotView(market, 60, 6, DEFAULT_TIMING.latency_prints)
     slot_start = market.hour_start_utc(60) + 6 * SLOT_S
-    late = _decide(view, 5.0, slot_start - 3 * SLOT_S, slot_start)
+    # slot 6 decided with a one-print latency knows prints 0..4 of the hour
+    late_market = _without_prints(market, 60, [3, 4])
+    late = _decide(SlotView(late_market, 60, 6, 1), 5.0, slot_start - 3 * SLOT_S, slot_start)
     assert (late.action, late.reason) == (Action.IDLE, "stale_prices")
+    assert "has arrived" in late.detail
+    gap_market = _without_prints(market, 60, [4])
+    gap = _decide(SlotView(gap_market, 60, 6, 1), 5.0, slot_start - 2 * SLOT_S, slot_start)
+    assert gap.reason == "policy"
+    later = _without_prints(market, 60, [5, 6])  # not known yet at slot 6: nothing is late
+    assert _decide(SlotView(later, 60, 6, 1), 5.0, slot_start, slot_start).reason == "policy"
+    view = SlotView(market, 60, 6, DEFAULT_TIMING.latency_prints)
     blind = _decide(view, None, slot_start - SLOT_S, None)
     assert (blind.action, blind.reason) == (Action.IDLE, "stale_battery_state")
+
+
+def test_the_offline_twin_idles_on_the_same_stale_slots() -> None:
+    from simulator.training.slot_table import slot_policy_decide
+
+    market = _without_prints(spiky_market(), 60, [3, 4])
+    builder = SlotObservationBuilder(DA5_OBSERVATION, BATTERY, market)
+    decide = slot_policy_decide(builder, lambda rows: np.tile([0.0, 0.0, 1.0], (len(rows), 1)))
+    assert decide(SlotView(market, 60, 6, 1), 5.0) == Action.IDLE
+    # slot 5 knows prints 0..3: its newest (3) is missing, but 2 is there
+    assert decide(SlotView(market, 60, 5, 1), 5.0) == Action.DISCHARGE

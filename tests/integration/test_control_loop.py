@@ -277,6 +277,20 @@ def test_incomplete_prices_are_pending_until_the_deadline_then_idle(
         assert final.decision is not None and final.decision.reason == "stale_prices"
         assert "1 of 48 hourly prices missing" in final.decision.detail
         assert final.decision.action is Action.IDLE and final.published
+        # an hour later the half-missing hour has settled: its 6 prints are all it will get,
+        # and their mean (what PJM bills) goes into the window instead of 48 idle hours
+        s.clock.now = hour + timedelta(hours=1, minutes=2)
+        s.publish_state(0.0)
+        after = s.loop.tick(s.clock.now)
+        assert after.decision is not None and after.decision.reason == "policy"
+        kept = [
+            p
+            for p in points
+            if hour - timedelta(hours=1) < datetime.fromtimestamp(p.epoch_s, UTC) <= hour
+        ]
+        assert len(kept) == 6
+        settled = after.decision.prices_cents_per_kwh[-2]
+        assert settled == pytest.approx(np.mean([p.price_cents_per_kwh for p in kept]))
     finally:
         s.close()
 
