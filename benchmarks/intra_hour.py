@@ -128,7 +128,7 @@ def fit_nowcast(
     for weight in WEIGHTS:
         for scale in CARRY_SCALES:
             carry = tuple(scale * s for s in slopes) if scale else ()
-            result = slot_rollout(market, spec, nowcast_mpc(spec, market, weight, carry), *train)
+            result = slot_rollout(market, spec, nowcast_mpc(spec, weight, carry), *train)
             grid.append({"weight": weight, "carry_scale": scale, "usd": result.profit_usd})
     best = max(grid, key=lambda g: g["usd"])
     carry = tuple(best["carry_scale"] * s for s in slopes) if best["carry_scale"] else ()
@@ -149,11 +149,11 @@ def baseline_policies(
     for latency in (0, 1):
         for estimate in ("last", "last_day_ahead"):
             policies[f"nowcast_mpc {estimate} L{latency}"] = (
-                lambda e=estimate: nowcast_mpc(spec, market, e),  # type: ignore[misc]
+                lambda e=estimate: nowcast_mpc(spec, e),  # type: ignore[misc]
                 latency,
             )
     weight, carry = fitted
-    policies["nowcast_fit L1"] = (lambda: nowcast_mpc(spec, market, weight, carry), 1)
+    policies["nowcast_fit L1"] = (lambda: nowcast_mpc(spec, weight, carry), 1)
     return policies
 
 
@@ -356,8 +356,8 @@ def _plot_day(market: IntraHourMarket, split: dict[str, tuple[int, int]]) -> Non
     weight, carry, _ = fit_nowcast(market, spec, split["train Jun 1–20"])
     policies = {
         "day_ahead_mpc (hourly)": hourly_day_ahead_mpc(spec, market),
-        "nowcast_mpc last_day_ahead": nowcast_mpc(spec, market),
-        "nowcast_fit": nowcast_mpc(spec, market, weight, carry),
+        "nowcast_mpc last_day_ahead": nowcast_mpc(spec),
+        "nowcast_fit": nowcast_mpc(spec, weight, carry),
     }
     rollouts = {name: slot_rollout(market, spec, d, first, last) for name, d in policies.items()}
     path = day_plot(

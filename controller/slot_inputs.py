@@ -28,20 +28,27 @@ from controller.stores.prices import PriceStore
 HISTORY_HOURS = N_HOURLY + 2
 """Hours kept before the decided one: the 48-hour window, plus the hour whose mean stands in
 when the newest hour has no known print yet."""
+PRINT_HOURS = 3
+"""Hours whose prints a `SlotView` reads: the decided hour and the two before it (the recent
+prints reach back 12 positions); older hours are read only as their means. Reading just these
+from SQLite, not 51 hours, was a tenth of a 5-minute tick."""
 
 
 def live_market(
     prices: PriceStore, day_ahead: DayAheadStore | None, hour_start_utc: int
 ) -> IntraHourMarket:
     """The market of hours [h − HISTORY_HOURS, h] as the stores hold them (h = index
-    `HISTORY_HOURS`); the decided hour's billed mean is unknown (NaN) and never read."""
+    `HISTORY_HOURS`): the means of every hour, the prints of the last `PRINT_HOURS` (older
+    rows NaN: no view reads them); the decided hour's billed mean is unknown (NaN) and never
+    read."""
     start_utc = hour_start_utc - HISTORY_HOURS * HOUR_S
-    points = prices.prints_between(start_utc, hour_start_utc + HOUR_S)
+    prints_from_utc = hour_start_utc - (PRINT_HOURS - 1) * HOUR_S
+    points = prices.prints_between(prints_from_utc, hour_start_utc + HOUR_S)
     n_hours = HISTORY_HOURS + 1
     grid = np.full((n_hours, PRINTS_PER_HOUR), np.nan)
     if points:
         series = PrintSeries.from_points(points, prices.interval_stamp)
-        grid = series.hour_grid(start_utc, n_hours)
+        grid[-PRINT_HOURS:] = series.hour_grid(prints_from_utc, PRINT_HOURS)
     window = prices.hourly_window(hour_start_utc, HISTORY_HOURS, settled_before_utc=hour_start_utc)
     billed = np.array([np.nan if h is None else h.price_cents_per_kwh for h in window] + [np.nan])
     stored = None if day_ahead is None else day_ahead.stored(hour_start_utc, WINDOW_HOURS)

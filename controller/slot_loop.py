@@ -41,11 +41,15 @@ class SlotLoop:
     """The 5-minute cadence on the hourly loop's adapters (stores, sources, sink, ledger)."""
 
     def __init__(self, hourly: ControlLoop, timing: SlotTiming, decide_by_s: float) -> None:
-        if hourly.profile.slot_observation is None:
+        spec = hourly.profile.slot_observation
+        if spec is None:
             raise ValueError(f"profile {hourly.profile.name} decides hours, not slots")
         self.hourly = hourly
         self.timing = timing
         self.decide_by_s = decide_by_s
+        self.builder = SlotObservationBuilder(spec, hourly.profile.battery)
+        """One builder for the daemon's life: its slot DP is built once, and its plan of the
+        later hours is reused by the hour's twelve slots (core/nowcast.py)."""
 
     def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
         """Decide (or republish) the command for the slot containing `now`."""
@@ -71,8 +75,6 @@ class SlotLoop:
         charge = charge_kwh_override if override else (state.charge_kwh if state else None)
         as_of = now_utc if override else (state.as_of_utc.timestamp() if state else None)
         loop.metrics.battery_charge(charge, as_of)
-        spec = loop.profile.slot_observation
-        assert spec is not None
         with loop._policy_lock:
             decision = decide_slot(
                 site_id=loop.site_id,
@@ -81,7 +83,7 @@ class SlotLoop:
                 newest_print_utc=loop.store.newest_print_utc(),
                 charge_kwh=charge,
                 battery_as_of_utc=as_of,
-                builder=SlotObservationBuilder(spec, loop.profile.battery, market),
+                builder=self.builder,
                 policy=loop.policy.decide,
                 model_id=loop.policy.model_id,
                 limits=loop.limits,

@@ -87,25 +87,28 @@ def nowcast_hour_mean(view: SlotView, estimate: Estimate | float, day_ahead_pric
 class NowcastPlanner:
     """The slot DP of one hour: the rest of the hour at the nowcast, then the day-ahead run."""
 
-    def __init__(self, spec: BatterySpec, market: IntraHourMarket, carry: Sequence[float]):
+    def __init__(self, spec: BatterySpec, carry: Sequence[float]):
         self.planner = SlotBattery(spec).planner()
-        self.market = market
         self.carry = np.asarray(carry, dtype=np.float64)
-        self._hour = -1
+        self._key: tuple[int, bytes] | None = None
         self._ahead = np.empty(0)
         self._tail_value: NDArray[np.float64] | None = None
 
-    def _prepare(self, hour: int) -> None:
+    def _prepare(self, market: IntraHourMarket, hour: int) -> None:
         """Day-ahead run of the later hours, and the value of the part no carry touches.
 
-        The tail's value is cached with its own first price as the price before it; the
-        holding term of its first step (start level × price change) is added at each use.
+        Cached by the hour's start and its published day-ahead window, not by the market
+        object: the daemon builds a fresh live market every slot, and its twelve slots of an
+        hour share one plan of the later hours. The tail's value is cached with its own first
+        price as the price before it; the holding term of its first step (start level × price
+        change) is added at each use.
         """
-        if hour == self._hour:
-            return
-        window = self.market.day_ahead_at(hour, WINDOW_HOURS)
+        window = market.day_ahead_at(hour, WINDOW_HOURS)
         run = known_day_ahead_run(window) if window is not None else np.empty(0)
-        self._hour, self._day_ahead_now = hour, float(run[0]) if run.size else float("nan")
+        key = (market.hour_start_utc(hour), run.tobytes())
+        if key == self._key:
+            return
+        self._key, self._day_ahead_now = key, float(run[0]) if run.size else float("nan")
         self._ahead = run[1:]
         tail = self._ahead[self.carry.size :]
         self._tail_value = (
@@ -120,7 +123,7 @@ class NowcastPlanner:
 
     def q_table(self, view: SlotView, estimate: Estimate | float) -> NDArray[np.float64]:
         """Planned value of each (level, action) for this slot."""
-        self._prepare(view.hour)
+        self._prepare(view.market, view.hour)
         now = nowcast_hour_mean(view, estimate, self._day_ahead_now)
         head = self._ahead[: self.carry.size].copy()
         if head.size and np.isfinite(self._day_ahead_now):
@@ -136,13 +139,12 @@ class NowcastPlanner:
 
 def nowcast_mpc(
     spec: BatterySpec,
-    market: IntraHourMarket,
     estimate: Estimate | float = "last_day_ahead",
     carry: Sequence[float] = (),
 ) -> SlotDecideFn:
     """Re-plan every slot on the nowcast of this hour and the day-ahead prices of later ones."""
     last_weight(estimate)  # a bad estimate fails here, not at the first slot
-    nowcaster = NowcastPlanner(spec, market, carry)
+    nowcaster = NowcastPlanner(spec, carry)
 
     def decide(view: SlotView, charge_kwh: float) -> Action:
         return Action(int(np.argmax(nowcaster.q_values(view, charge_kwh, estimate))))

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
-from controller.core.intra_hour import IntraHourMarket, SlotView
+from controller.core.intra_hour import SlotView
 from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
 from controller.core.observation import (
     MIN_SCALE_CENTS_PER_KWH,
@@ -80,14 +80,13 @@ DA5_OBSERVATION = SlotObservationSpec()
 
 
 class SlotObservationBuilder:
-    """Builds `da5-v1` rows for one battery and one market (the hint plans on its prices)."""
+    """Builds `da5-v1` rows for one battery, on whatever market each view is of (the hint plans
+    on the view's prices; the daemon keeps one builder, the trainer one per run)."""
 
-    def __init__(
-        self, spec: SlotObservationSpec, battery: BatterySpec, market: IntraHourMarket
-    ) -> None:
+    def __init__(self, spec: SlotObservationSpec, battery: BatterySpec) -> None:
         self.spec = spec
         self.battery = battery
-        self.nowcast = NowcastPlanner(battery, market, spec.hint_carry)
+        self.nowcast = NowcastPlanner(battery, spec.hint_carry)
         self.levels_kwh = self.nowcast.planner.levels_kwh
 
     def build_levels(

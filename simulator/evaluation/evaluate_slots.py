@@ -69,12 +69,12 @@ def _evaluate_market(
     )
     policies = {"day_ahead_mpc (hourly)": hourly_day_ahead_mpc(spec, market)}
     for estimate in ESTIMATES:
-        policies[f"nowcast_mpc {estimate}"] = nowcast_mpc(spec, market, estimate)
+        policies[f"nowcast_mpc {estimate}"] = nowcast_mpc(spec, estimate)
     for name, decide in policies.items():
         usd = slot_rollout(market, spec, decide, first).profit_usd
         entry.entries.append(Entry(name, "baseline", usd, _pct(usd, optimum_usd)))
     assert profile.slot_observation is not None
-    builder = SlotObservationBuilder(profile.slot_observation, spec, market)
+    builder = SlotObservationBuilder(profile.slot_observation, spec)
     for model in models:
         decide = slot_policy_decide(builder, model.policy.forward)
         rollout = slot_rollout(market, spec, decide, first)

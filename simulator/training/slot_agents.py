@@ -78,7 +78,7 @@ class SlotAgentRun:
         """The observation builder of this run's profile on its market."""
         profile = self.profile_spec
         assert profile.slot_observation is not None
-        return SlotObservationBuilder(profile.slot_observation, profile.battery, self.market)
+        return SlotObservationBuilder(profile.slot_observation, profile.battery)
 
     def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable:
         """The slot table of hours [first, last)."""

@@ -82,7 +82,7 @@ def test_a_view_hides_every_print_not_yet_known() -> None:
 def test_decisions_never_depend_on_prints_not_yet_known() -> None:
     market = spiky_market()
     spec = PAPER_BATTERY
-    base = slot_rollout(market, spec, nowcast_mpc(spec, market), 48, 80).actions.ravel()
+    base = slot_rollout(market, spec, nowcast_mpc(spec), 48, 80).actions.ravel()
     changed_any = False
     for hour in range(52, 76, 3):
         # a spike in the print of slot (hour, 5): with one print of latency, decisions up to and
@@ -92,7 +92,7 @@ def test_decisions_never_depend_on_prints_not_yet_known() -> None:
         changed = IntraHourMarket(
             market.start_utc, prints, market.billed_cents_per_kwh, market.day_ahead
         )
-        other = slot_rollout(changed, spec, nowcast_mpc(spec, changed), 48, 80).actions.ravel()
+        other = slot_rollout(changed, spec, nowcast_mpc(spec), 48, 80).actions.ravel()
         first_seen = (hour - 48) * 12 + 7
         np.testing.assert_array_equal(base[:first_seen], other[:first_seen])
         changed_any |= bool((base != other).any())
@@ -122,7 +122,7 @@ def test_hourly_perfect_foresight_bounds_every_policy_and_is_reached_by_its_plan
             return int(plan[view.hour - 48, view.slot])
 
         assert slot_rollout(market, spec, replay).profit_cents == pytest.approx(best.value_cents)
-        for decide in (nowcast_mpc(spec, market), hourly_day_ahead_mpc(spec, market)):
+        for decide in (nowcast_mpc(spec), hourly_day_ahead_mpc(spec, market)):
             assert slot_rollout(market, spec, decide).profit_cents <= best.value_cents + 1e-9
         # the hourly optimum (actions held for whole hours) cannot beat the slot optimum
         hourly = Planner(spec).solve(
@@ -134,7 +134,7 @@ def test_hourly_perfect_foresight_bounds_every_policy_and_is_reached_by_its_plan
 def test_the_nowcast_sees_a_spike_the_day_ahead_planner_misses() -> None:
     market = spiky_market()
     spec = PAPER_BATTERY
-    nowcast = slot_rollout(market, spec, nowcast_mpc(spec, market))
+    nowcast = slot_rollout(market, spec, nowcast_mpc(spec))
     held = slot_rollout(market, spec, hourly_day_ahead_mpc(spec, market))
     assert nowcast.profit_cents > held.profit_cents
     assert (held.actions == held.actions[:, :1]).all()  # decided once per hour, held
@@ -154,8 +154,8 @@ def test_nowcast_hour_mean_estimates() -> None:
 def test_carry_zero_is_the_plain_nowcast() -> None:
     market = spiky_market()
     spec = PAPER_BATTERY
-    plain = slot_rollout(market, spec, nowcast_mpc(spec, market), 48, 80)
-    carried = slot_rollout(market, spec, nowcast_mpc(spec, market, carry=(0.0, 0.0, 0.0)), 48, 80)
+    plain = slot_rollout(market, spec, nowcast_mpc(spec), 48, 80)
+    carried = slot_rollout(market, spec, nowcast_mpc(spec, carry=(0.0, 0.0, 0.0)), 48, 80)
     np.testing.assert_array_equal(plain.actions, carried.actions)
 
 

@@ -35,7 +35,7 @@ def _decide(view: SlotView, charge: float | None, newest: float | None, as_of: f
         newest_print_utc=newest,
         charge_kwh=charge,
         battery_as_of_utc=as_of,
-        builder=SlotObservationBuilder(DA5_OBSERVATION, BATTERY, view.market),
+        builder=SlotObservationBuilder(DA5_OBSERVATION, BATTERY),
         policy=_hint_policy,
         model_id="m",
         limits=GuardrailLimits(),
@@ -45,7 +45,7 @@ def _decide(view: SlotView, charge: float | None, newest: float | None, as_of: f
 
 def test_a_slot_decision_is_the_policys_with_its_own_id_and_validity() -> None:
     market = spiky_market()
-    planner = nowcast_mpc(BATTERY, market)
+    planner = nowcast_mpc(BATTERY)
     for hour, slot, charge in [(60, 0, 0.0), (60, 5, 5.0), (70, 11, 13.5)]:
         view = SlotView(market, hour, slot, DEFAULT_TIMING.latency_prints)
         slot_start = market.hour_start_utc(hour) + slot * SLOT_S
@@ -85,7 +85,7 @@ def test_the_offline_twin_idles_on_the_same_stale_slots() -> None:
     from simulator.training.slot_table import slot_policy_decide
 
     market = _without_prints(spiky_market(), 60, [3, 4])
-    builder = SlotObservationBuilder(DA5_OBSERVATION, BATTERY, market)
+    builder = SlotObservationBuilder(DA5_OBSERVATION, BATTERY)
     decide = slot_policy_decide(builder, lambda rows: np.tile([0.0, 0.0, 1.0], (len(rows), 1)))
     assert decide(SlotView(market, 60, 6, 1), 5.0) == Action.IDLE
     # slot 5 knows prints 0..3: its newest (3) is missing, but 2 is there

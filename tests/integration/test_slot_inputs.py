@@ -30,7 +30,7 @@ def test_live_rows_equal_offline_rows_slot_by_slot(tmp_path: Path) -> None:
         (offline.start_utc + 300 * (k + 1), float(v))
         for k, v in enumerate(offline.prints_cents_per_kwh.ravel())
     ]
-    offline_builder = SlotObservationBuilder(DA5_OBSERVATION, BATTERY, offline)
+    offline_builder = SlotObservationBuilder(DA5_OBSERVATION, BATTERY)
     latency = DEFAULT_TIMING.latency_prints
     received = 0
     checked = 0
@@ -47,9 +47,7 @@ def test_live_rows_equal_offline_rows_slot_by_slot(tmp_path: Path) -> None:
             live = live_market(prices, day_ahead, offline.hour_start_utc(hour))
             live_view = SlotView(live, HISTORY_HOURS, slot, latency)
             offline_view = SlotView(offline, hour, slot, latency)
-            live_rows = SlotObservationBuilder(DA5_OBSERVATION, BATTERY, live).build_levels(
-                live_view
-            )
+            live_rows = SlotObservationBuilder(DA5_OBSERVATION, BATTERY).build_levels(live_view)
             np.testing.assert_array_equal(live_rows, offline_builder.build_levels(offline_view))
             checked += 1
     assert checked == 15 * 12

@@ -22,7 +22,7 @@ PROFILE = get_profile("da5")
 
 
 def _builder(market: IntraHourMarket) -> SlotObservationBuilder:
-    return SlotObservationBuilder(DA5_OBSERVATION, PROFILE.battery, market)
+    return SlotObservationBuilder(DA5_OBSERVATION, PROFILE.battery)
 
 
 def test_rows_match_the_feature_names_and_hide_unknown_prints() -> None:
@@ -75,7 +75,7 @@ def test_an_untrained_plan_hint_agent_is_nowcast_mpc(trained: tuple[SlotAgentRun
     policy = Sb3DqnPolicy.load(out.parent / "untrained", PROFILE)
     decide = slot_policy_decide(untrained.builder(), policy.forward)
     agent = slot_rollout(market, PROFILE.battery, decide, 90, 120)
-    planner = slot_rollout(market, PROFILE.battery, nowcast_mpc(PROFILE.battery, market), 90, 120)
+    planner = slot_rollout(market, PROFILE.battery, nowcast_mpc(PROFILE.battery), 90, 120)
     np.testing.assert_array_equal(agent.actions, planner.actions)
 
 

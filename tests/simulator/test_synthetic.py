@@ -36,6 +36,6 @@ def test_synthetic_prints_have_the_fitted_intra_hour_statistics() -> None:
     assert 1.1 < calm.std() < 1.9  # fitted: sd 1.48 ¢ outside spikes
     market = IntraHourMarket.from_prints(prints, day_ahead)
     battery = get_profile("da5").battery
-    nowcast = slot_rollout(market, battery, nowcast_mpc(battery, market)).profit_cents
+    nowcast = slot_rollout(market, battery, nowcast_mpc(battery)).profit_cents
     held = slot_rollout(market, battery, hourly_day_ahead_mpc(battery, market)).profit_cents
     assert nowcast > held  # the spikes are visible inside the hour, as in the real prints
