@@ -62,6 +62,7 @@ from controller.stores.prices import PriceStore
 
 log = logging.getLogger(__name__)
 LIVE_FEED_COVERS_S = 23 * HOUR_S
+INCREMENTAL_WITHIN_S = 2 * HOUR_S
 T = TypeVar("T")
 
 
@@ -234,9 +235,21 @@ class ControlLoop:
         return window
 
     def refresh_prices(self, hour_start: int, now_utc: float) -> list[float | None]:
-        """Fetch what is missing and return the 48-hour window (None = incomplete hour)."""
+        """Fetch what is missing and return the 48-hour window (None = incomplete hour).
+
+        When the store is up to date within `INCREMENTAL_WITHIN_S`, ask only for the prints
+        since the newest stored one's hour (a `datestart/dateend` range) instead of the whole
+        24-hour live feed: parsing and storing 288 prints was half of a 5-minute tick, and a
+        fifth of an hourly one. After an outage the live feed (and the backfill) catch up.
+        """
         n = self.profile.observation.n_prices
-        self._fetch(hour_start, now_utc, "latest", self.prices.latest_prints)
+        newest = self.store.newest_print_utc()
+        if newest is not None and now_utc - newest <= INCREMENTAL_WITHIN_S:
+            since = floor_hour(int(newest))
+            recent = partial(self.prices.prints_between, since, int(now_utc))
+            self._fetch(hour_start, now_utc, "recent", recent)
+        else:
+            self._fetch(hour_start, now_utc, "latest", self.prices.latest_prints)
         settled = hour_start - HOUR_S  # only the hour just ended may still gain prints
         window = self.store.hourly_window(hour_start, n, settled)
         missing = [hour_start - (n - i) * HOUR_S for i, h in enumerate(window) if h is None]

@@ -482,3 +482,24 @@ def test_mark_to_market_uses_the_core_reward(stack: Stack) -> None:
         assert past.charge_kwh is not None and p_now is not None and p_before is not None
         expected += past.charge_kwh * (p_now - p_before)
     assert stack.metric("rtp_battery_mark_to_market_pnl_cents") == pytest.approx(expected)
+
+
+def test_an_up_to_date_store_asks_only_for_the_prints_since_its_newest_hour(
+    stack: Stack,
+) -> None:
+    stack.publish_state(0.0)
+    assert stack.loop.tick(stack.clock.now).decision is not None
+    first = stack.server.requests[0]
+    assert first == {"type": "5minutefeed"}  # an empty store reads the 24-hour live feed
+    stack.server.requests.clear()
+    stack.clock.now += timedelta(hours=1)
+    stack.publish_state(0.0)
+    decided = stack.loop.tick(stack.clock.now)
+    assert decided.decision is not None and decided.decision.reason == "policy"
+    (recent,) = [r for r in stack.server.requests if r.get("type") == "5minutefeed"]
+    assert (recent["datestart"], recent["dateend"]) == ("202406100000", "202406100102")
+    stack.server.requests.clear()
+    stack.clock.now += timedelta(hours=3)  # an outage: the store is 3 hours behind
+    stack.publish_state(0.0)
+    assert stack.loop.tick(stack.clock.now).decision is not None
+    assert stack.server.requests[0] == {"type": "5minutefeed"}
