@@ -295,7 +295,7 @@ def _run_locked(
 
     ticker: SimClockTicker | SystemTicker
     if sim is not None:
-        sim.bind(job, parts.metrics.scheduler_errors.inc)
+        sim.bind(job, parts.metrics.scheduler_errors.inc, bus.publish_sim_ack)
         ticker = sim
     else:
         ticker = SystemTicker(job, settings, parts.metrics)

@@ -103,6 +103,7 @@ class SimClockTicker:
     def __init__(self) -> None:
         self._job: Callable[[datetime], None] = lambda now: None
         self._on_error: Callable[[], None] = lambda: None
+        self._on_done: Callable[[datetime], None] = lambda now: None
         self._queue: queue.Queue[datetime | None] = queue.Queue()
         self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
         self.latest_utc = 0.0
@@ -123,10 +124,17 @@ class SimClockTicker:
             except Exception:  # a failed tick is counted and logged, the loop goes on
                 self._on_error()
                 log.exception("tick for simulated time %s failed", now)
+            self._on_done(now)
 
-    def bind(self, job: Callable[[datetime], None], on_error: Callable[[], None]) -> None:
-        """Set the tick and the error counter (the loop is built after the clock exists)."""
-        self._job, self._on_error = job, on_error
+    def bind(
+        self,
+        job: Callable[[datetime], None],
+        on_error: Callable[[], None],
+        on_done: Callable[[datetime], None] = lambda now: None,
+    ) -> None:
+        """Set the tick, the error counter and the "tick over" acknowledgement (the loop is
+        built after the clock exists)."""
+        self._job, self._on_error, self._on_done = job, on_error, on_done
 
     def start(self) -> None:
         """Start the worker."""

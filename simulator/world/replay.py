@@ -6,16 +6,23 @@ For each simulated hour h the replay
    state before the time. The ComEd-compatible API on 127.0.0.1 reveals prints up to that
    instant only: hour h-1 is complete, hour h is the future. Given a 5-minute file it serves
    those real prints (the hours are then their means), else twelve equal prints per hour;
-2. waits briefly for the hour's command; if none came (prices incomplete: the controller is
-   "pending"), it moves the clock to h + 14 min, the controller's decide-by, exactly as the
-   wall-clock scheduler would retry, and waits (bounded) again;
+2. waits for the hour's command; if none came — the controller acknowledged the clock message
+   on `…/sim/ack` without one (prices incomplete: "pending"), or a bounded wait ran out — it
+   moves the clock to h + 14 min, the controller's decide-by, exactly as the wall-clock
+   scheduler would retry, and waits (bounded) again;
 3. applies the command with the core battery model — or idles, recording the hour as missed —
    books the reward, appends the ledger row (flushed), then saves the battery state with its
    cursor atomically, so a killed replay resumes at the interrupted hour (`--state-dir`);
 4. advances.
 
-At the end it writes the hour-by-hour ledger (CSV) and a summary (JSON): profit, the
-perfect-foresight optimum, % of optimum, hours, missed hours.
+For a `5min` profile the replay steps 5-minute slots the same way: the clock at each slot's
+decision delay, then its decide-by (`schedule.decision_delay_s`, `slot_decide_by_s`); the API
+reveals each print `comed.publication_delay_s` after its interval ends (core/slots.py's one
+timing model); the core slot battery applies the slot's command; each slot is billed at its
+hour's mean, and its row marks the stored energy at that mean.
+
+At the end it writes the step-by-step ledger (CSV) and a summary (JSON): profit, the
+perfect-foresight optimum, % of optimum, hours, missed hours (and slots, missed slots).
 """
 
 from __future__ import annotations
@@ -53,7 +60,7 @@ from controller.core.timestamps import (
     format_iso_utc,
     parse_iso_utc,
 )
-from controller.messages import BatteryCommand, iso_utc
+from controller.messages import BatteryCommand, PayloadError, iso_utc, parse_sim_clock
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
 from simulator.world.battery_device import BatteryDevice
@@ -137,7 +144,8 @@ class ReplayConfig:
     attempt_offsets_s: tuple[int, ...] = (120, 840)
     """Simulated clock messages per hour: HH:02, then HH:14 (the controller's decide-by)."""
     attempt_wait_s: float = 2.0
-    """Real seconds to wait after an attempt that is not the last."""
+    """Real seconds to wait at most after an attempt that is not the last; the controller's
+    `…/sim/ack` for it (its tick is over, no command: pending) ends the wait at once."""
     interval_stamp: IntervalStamp = "end"
     progress: bool = True
     client_id: str = "rtp-battery-replay"
@@ -254,7 +262,7 @@ class Replay:
         self.slot_battery = SlotBattery(config.profile.battery)
         self.ledger = LedgerFile(config.ledger_path)
         self.current_index = config.first_index
-        self._commands: queue.Queue[bytes] = queue.Queue()
+        self._commands: queue.Queue[tuple[str, bytes]] = queue.Queue()
         self._connected = threading.Event()
         self.client = make_client(config.mqtt, config.client_id, self.topics.battery_availability)
         self.client.on_connect = self._on_connect
@@ -289,6 +297,7 @@ class Replay:
             return
         client.publish(self.topics.battery_availability, "online", qos=1, retain=True)
         client.subscribe(self.topics.command, qos=1)
+        client.subscribe(self.topics.sim_ack, qos=1)
         client.subscribe(self.topics.controller_availability, qos=1)
         self._connected.set()
 
@@ -299,7 +308,7 @@ class Replay:
             else:
                 self.controller_online.clear()
             return
-        self._commands.put(bytes(message.payload))
+        self._commands.put((message.topic, bytes(message.payload)))
 
     def start(self, connect_timeout_s: float = 30.0) -> None:
         """Serve the API and connect to the broker."""
@@ -327,13 +336,18 @@ class Replay:
     def _await_command(
         self, hour_start: datetime, wait_s: float, slot_start: datetime | None = None
     ) -> BatteryCommand | None:
-        """Wait up to `wait_s` for this hour's (or this slot's) valid command (None: none)."""
+        """Wait up to `wait_s` for this hour's (or this slot's) valid command; None when none
+        came, or the controller acknowledged this clock message without one (pending)."""
         deadline = time.monotonic() + wait_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
-                payload = self._commands.get(timeout=remaining)
+                topic, payload = self._commands.get(timeout=remaining)
             except queue.Empty:
                 break
+            if topic == self.topics.sim_ack:
+                if self._acknowledges_now(payload):
+                    return None
+                continue
             now = datetime.fromtimestamp(self.sim_now_utc, UTC)
             outcome = self.device.check(payload, hour_start, now, slot_start)
             if outcome.result == "applied" and outcome.command is not None:
@@ -342,6 +356,16 @@ class Replay:
                 log.warning("replay: command rejected (%s): %s", outcome.result, outcome.detail)
             self.rejected[outcome.result] = self.rejected.get(outcome.result, 0) + 1
         return None
+
+    def _acknowledges_now(self, payload: bytes) -> bool:
+        """Whether an `…/sim/ack` is for the clock message just sent (older ones are late
+        copies of attempts that had their command)."""
+        try:
+            acked = parse_sim_clock(payload).now_utc.timestamp()
+        except PayloadError as error:
+            log.warning("replay: bad tick acknowledgement: %s", error)
+            return False
+        return acked == self.sim_now_utc
 
     def _attempts(self, step_start_utc: int, slot: bool) -> BatteryCommand | None:
         """Publish the step's state, then its clock attempts until its command comes."""

@@ -176,13 +176,18 @@ def test_only_the_replay_account_moves_the_simulated_clock(shared_dir: Path) -> 
         return AccountClient.connect(settings, f"test-{account}", subscribe, 5.0)
 
     clock = "rtp-battery/home/sim/clock"
-    clients = [login("controller", clock), login("battery", None), login("replay", None)]
+    ack = "rtp-battery/home/sim/ack"
+    clients = [login("controller", clock), login("battery", None), login("replay", ack)]
     controller, battery, replay = clients
     try:
         battery.publish(clock, b"from-battery", 5.0)
         replay.publish(clock, b"from-replay", 5.0)  # the barrier: after the battery's
         wait_until(lambda: controller.payloads(clock), 5, "the replay's clock")
         assert controller.payloads(clock) == [b"from-replay"]
+        battery.publish(ack, b"from-battery", 5.0)  # a battery cannot fake "tick over" either
+        controller.publish(ack, b"from-controller", 5.0)
+        wait_until(lambda: replay.payloads(ack), 5, "the controller's acknowledgement")
+        assert replay.payloads(ack) == [b"from-controller"]
     finally:
         for client in clients:
             client.close()

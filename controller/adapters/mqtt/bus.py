@@ -22,6 +22,7 @@ import ssl
 import threading
 import time
 from collections.abc import Callable
+from datetime import datetime
 from typing import Any
 
 import paho.mqtt.client as mqtt
@@ -51,6 +52,8 @@ class Topics:
         self.controller_availability = f"{self.prefix}/controller/availability"
         self.decision = f"{self.prefix}/controller/decision"
         self.sim_clock = f"{self.prefix}/sim/clock"
+        self.sim_ack = f"{self.prefix}/sim/ack"
+        """The controller's "done with that clock message" (lockstep replay only)."""
 
 
 def make_client(settings: MqttSettings, client_id: str, will_topic: str | None) -> mqtt.Client:
@@ -217,6 +220,13 @@ class ControllerBus:
     def publish_decision(self, record: dict[str, object]) -> None:
         """The decision record, retained, QoS 1."""
         self.client.publish(self.topics.decision, json.dumps(record), qos=1, retain=True)
+
+    def publish_sim_ack(self, now: datetime) -> None:
+        """`…/sim/ack` (QoS 1, not retained): the tick for simulated time `now` is over, with
+        or without a command. The replay then moves on at once instead of waiting out a
+        pending tick (a slot idling on a feed gap cost it two real seconds each)."""
+        payload = SimClock.model_validate({"schema": 1, "now_utc": now}).to_json()
+        self.client.publish(self.topics.sim_ack, payload, qos=1, retain=False)
 
     def loop_alive(self) -> bool:
         """Whether paho's network thread is running."""
