@@ -162,6 +162,8 @@ class ControlLoop:
         self.day_ahead = day_ahead
         self.builder = ObservationBuilder(profile.observation, profile.battery)
         self.slot_battery = SlotBattery(profile.battery)
+        self._pnl_settled_hour: int | None = None
+        """`update_pnl`'s last settled hour boundary (5min: eleven of twelve ticks skip)."""
         self._logged_failures: set[tuple[int, str]] = set()
         self._policy_lock = threading.Lock()
         self.day_ahead_until_utc: float | None = None
@@ -279,8 +281,15 @@ class ControlLoop:
         rewards add up as the offline slot rollout's profit does. Rows of the current hour wait
         until its mean is known, and with `settled_until_utc` (the `5min` cadence: now minus
         the publication delay) rows of an hour ending later wait too: its last print may still
-        be on its way, and a reward is booked once.
+        be on its way, and a reward is booked once — so the ledger is read only when another
+        hour has settled.
         """
+        if settled_until_utc is not None:
+            settled_hour = floor_hour(int(settled_until_utc))
+            if settled_hour == self._pnl_settled_hour:  # nothing settled since the last tick
+                self.metrics.mark_to_market(self.ledger.total_reward_cents())
+                return
+            self._pnl_settled_hour = settled_hour
         n = len(window)
         first = hour_start - n * HOUR_S
         for past in self.ledger.unrewarded_since(first + HOUR_S):

@@ -125,10 +125,11 @@ class PriceStore:
         hours = [start_utc + i * HOUR_S for i in range(n_hours)]
         missing = [h for h in hours if h not in final]
         fresh: dict[int, HourlyPrice] = {}
-        if missing:
-            prints = self.prints_between(missing[0], missing[-1] + HOUR_S)
-            fresh = {h.hour_start_utc: h for h in hourly_means(prints, self.interval_stamp)}
-            newly_final = [h for h in fresh.values() if h.n_intervals == PRINTS_PER_HOUR]
+        for hour in missing:  # hour by hour: one gap 40 hours back must not re-read 40 hours
+            prints = self.prints_between(hour, hour + HOUR_S)
+            fresh.update((h.hour_start_utc, h) for h in hourly_means(prints, self.interval_stamp))
+        newly_final = [h for h in fresh.values() if h.n_intervals == PRINTS_PER_HOUR]
+        if newly_final:
             with self._db.transaction() as conn:
                 conn.executemany(
                     "INSERT OR REPLACE INTO hourly VALUES (?, ?, ?, ?)",

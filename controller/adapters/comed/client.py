@@ -8,7 +8,8 @@
 - `abort()` (SIGTERM) ends the wait at once: each request runs in a daemon thread that the
   caller waits for in short slices, because a read stuck in its socket timeout cannot be
   interrupted from another thread; an aborted request is abandoned (it dies with its timeout
-  or with the process), and no further attempt or backoff starts;
+  or with the process), and no further attempt or backoff starts. The threads are reused
+  (`_RequestThread`): starting one per request was a third of a 5-minute tick's fetch;
 - the body is parsed whatever the content type says (ComEd labels JSON as text/html);
 - failures are typed (`PriceFeedUnavailable`, `PriceFeedMalformed`, `PriceFeedEmpty`) and name
   the requested range.
@@ -16,6 +17,7 @@
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -44,6 +46,28 @@ def local_stamp(moment: datetime) -> str:
     return moment.strftime("%Y%m%d%H%M")
 
 
+class _RequestThread:
+    """A daemon thread that runs one request at a time and then offers itself for the next.
+
+    An abandoned request (abort, deadline) keeps its thread until the request ends; the next
+    request meanwhile gets another thread, so a hung socket never delays a later tick.
+    """
+
+    def __init__(self, idle: queue.SimpleQueue[_RequestThread]) -> None:
+        self._jobs: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._idle = idle
+        threading.Thread(target=self._run, name="comed-request", daemon=True).start()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        """Run `job` next (the thread is idle: it came from the idle queue or is new)."""
+        self._jobs.put(job)
+
+    def _run(self) -> None:
+        while True:
+            self._jobs.get()()
+            self._idle.put(self)
+
+
 @dataclass
 class ComedClient:
     """Blocking client; one instance per base URL."""
@@ -61,6 +85,9 @@ class ComedClient:
     """Told about prints dropped as implausible (the caller counts and logs them once)."""
     _stop: threading.Event = field(default_factory=threading.Event, init=False, repr=False)
     _deadline: float | None = field(default=None, init=False, repr=False)
+    _idle: queue.SimpleQueue[_RequestThread] = field(
+        default_factory=queue.SimpleQueue, init=False, repr=False
+    )
 
     def begin_tick(self, budget_s: float | None) -> None:
         """Start a tick's shared request budget (None: no deadline, e.g. `prices fetch`)."""
@@ -87,7 +114,8 @@ class ComedClient:
             raise PriceFeedUnavailable("shutting down during backoff", label)
 
     def _send(self, url: str, params: dict[str, str], label: str) -> requests.Response:
-        """One GET in a daemon thread, waited for in slices so `abort()` can end the wait."""
+        """One GET in a (reused) daemon thread, waited for in slices so `abort()` can end the
+        wait."""
         left = self._left_s(label)
         timeout = (min(self.connect_timeout_s, left), min(self.read_timeout_s, left))
         outcome: list[requests.Response | BaseException] = []
@@ -104,7 +132,11 @@ class ComedClient:
                 outcome.append(error)
             done.set()
 
-        threading.Thread(target=call, name="comed-request", daemon=True).start()
+        try:
+            worker = self._idle.get_nowait()
+        except queue.Empty:
+            worker = _RequestThread(self._idle)
+        worker.submit(call)
         while not done.wait(0.1):
             if self._stop.is_set():
                 raise PriceFeedUnavailable("shutting down: request abandoned", label)
