@@ -170,27 +170,35 @@ class BatteryDevice:
         """No command holds beyond its hour."""
         self.state.mode = Action.IDLE
 
-    def apply_hour(self, command: BatteryCommand | None, next_cursor_utc: int) -> StepResult:
+    def apply_hour(
+        self, command: BatteryCommand | None, next_cursor_utc: int, save: bool = True
+    ) -> StepResult:
         """Lockstep: a whole hour under `command` (idle without one), then the cursor moves.
 
         One atomic save records the charge, the applied id and the cursor together, so a kill
         at any point either redoes the hour from scratch or has finished it — never applies a
-        command twice and never loses one.
+        command twice and never loses one. `save=False` leaves that save to the caller (the
+        replay saves once the next step's clock is out).
         """
-        return self._apply(command, next_cursor_utc, partial(battery.step, self.spec))
+        return self._apply(command, next_cursor_utc, partial(battery.step, self.spec), save)
 
     def apply_slot(
-        self, command: BatteryCommand | None, next_cursor_utc: int, slot_battery: SlotBattery
+        self,
+        command: BatteryCommand | None,
+        next_cursor_utc: int,
+        slot_battery: SlotBattery,
+        save: bool = True,
     ) -> StepResult:
         """Lockstep at 5 minutes: one slot under `command` with the core's slot battery (exact
         1/12 kWh units for the paper battery), saved with the cursor as `apply_hour` is."""
-        return self._apply(command, next_cursor_utc, slot_battery.step)
+        return self._apply(command, next_cursor_utc, slot_battery.step, save)
 
     def _apply(
         self,
         command: BatteryCommand | None,
         next_cursor_utc: int,
         step: Callable[[float, Action], StepResult],
+        save: bool,
     ) -> StepResult:
         action = Action.IDLE if command is None else Action.from_wire_name(command.action)
         before = self.state.charge_kwh
@@ -202,7 +210,8 @@ class BatteryDevice:
             self.state.applied_ids.append(command.decision_id)
         self.state.mode = Action.IDLE
         self.state.cursor_utc = next_cursor_utc
-        self.save()
+        if save:
+            self.save()
         return result
 
     def state_message(self, as_of_utc: datetime) -> BatteryState:

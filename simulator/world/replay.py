@@ -11,8 +11,9 @@ For each simulated hour h the replay
    moves the clock to h + 14 min, the controller's decide-by, exactly as the wall-clock
    scheduler would retry, and waits (bounded) again;
 3. applies the command with the core battery model — or idles, recording the hour as missed —
-   books the reward, appends the ledger row (flushed), then saves the battery state with its
-   cursor atomically, so a killed replay resumes at the interrupted hour (`--state-dir`);
+   and books the reward; once the next hour's clock is out (while the controller ticks) it
+   appends the ledger row (flushed), then saves the battery state with its cursor atomically,
+   so a killed replay resumes at the interrupted hour (`--state-dir`);
 4. advances.
 
 For a `5min` profile the replay steps 5-minute slots the same way: the clock at each slot's
@@ -260,6 +261,8 @@ class Replay:
             self.api.fault = self._fault_hook(config.faults)
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
         self.slot_battery = SlotBattery(config.profile.battery)
+        self._unsaved: HourRecord | None = None
+        """The step applied in memory whose ledger row and battery state are not saved yet."""
         self.ledger = LedgerFile(config.ledger_path)
         self.current_index = config.first_index
         self._commands: queue.Queue[tuple[str, bytes]] = queue.Queue()
@@ -378,6 +381,7 @@ class Replay:
         for attempt, offset_s in enumerate(offsets):
             self.sim_now_utc = float(step_start_utc + offset_s)
             self._publish(self.topics.sim_clock, clock_payload(self.sim_now_utc, until))
+            self._save_step()  # the previous step's writes, while the controller ticks
             last = attempt == len(offsets) - 1
             wait_s = c.hour_timeout_s if last else c.attempt_wait_s
             command = self._await_command(hour_start, wait_s, step_start if slot else None)
@@ -402,8 +406,8 @@ class Replay:
             c.profile.battery, before, result, float(prices[index]), float(prices[index - 1])
         )
         record = _record_for(hour_start_utc, float(prices[index]), command, before, result, reward)
-        self.ledger.append(record)  # row first: a kill before the state save redoes the hour
-        self.device.apply_hour(command, hour_start_utc + HOUR_S)
+        self.device.apply_hour(command, hour_start_utc + HOUR_S, save=False)
+        self._unsaved = record
         return record
 
     def _slot(self, index: int, slot: int) -> HourRecord:
@@ -425,9 +429,20 @@ class Replay:
         mark = float(prices[index - 1]) if slot == 0 else price
         reward = step_reward_cents(c.profile.battery, before, result, price, mark)
         record = _record_for(slot_start_utc, price, command, before, result, reward, SLOT_S)
-        self.ledger.append(record)  # row first: a kill before the state save redoes the slot
-        self.device.apply_slot(command, slot_start_utc + SLOT_S, self.slot_battery)
+        self.device.apply_slot(command, slot_start_utc + SLOT_S, self.slot_battery, save=False)
+        self._unsaved = record
         return record
+
+    def _save_step(self) -> None:
+        """Persist the step just applied: its ledger row first, then the battery state with its
+        cursor (a kill between them redoes the step). Called once the next step's clock is
+        out, so the controller's tick and these writes overlap; a kill before them redoes the
+        step, whose command the controller then republishes (same decision_id)."""
+        if self._unsaved is None:
+            return
+        self.ledger.append(self._unsaved)
+        self.device.save()
+        self._unsaved = None
 
     def run(self) -> ReplayResult:
         """Replay every hour (or slot) from the saved cursor (or the first); write ledger and
@@ -458,6 +473,7 @@ class Replay:
                 self._slot(index, (step_start % HOUR_S) // SLOT_S)
             else:
                 self._hour(index)
+        self._save_step()
         self.sim_now_utc = float(end_utc)
         self._publish(
             self.topics.state,
