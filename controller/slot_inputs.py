@@ -26,8 +26,8 @@ from controller.stores.day_ahead import DayAheadStore
 from controller.stores.prices import PriceStore
 
 HISTORY_HOURS = N_HOURLY + 2
-"""Hours kept before the decided one: the 48-hour window, plus the hour whose mean stands in
-when the newest hour has no known print yet."""
+"""Hours kept before the decided one: the 48-hour window, plus two whose prints the recent
+prints may reach into (their means are never read: NaN)."""
 PRINT_HOURS = 3
 """Hours whose prints a `SlotView` reads: the decided hour and the two before it (the recent
 prints reach back 12 positions); older hours are read only as their means. Reading just these
@@ -35,12 +35,17 @@ from SQLite, not 51 hours, was a tenth of a 5-minute tick."""
 
 
 def live_market(
-    prices: PriceStore, day_ahead: DayAheadStore | None, hour_start_utc: int
+    prices: PriceStore,
+    day_ahead: DayAheadStore | None,
+    hour_start_utc: int,
+    hourly_window: list[float | None] | None = None,
 ) -> IntraHourMarket:
     """The market of hours [h − HISTORY_HOURS, h] as the stores hold them (h = index
     `HISTORY_HOURS`): the means of every hour, the prints of the last `PRINT_HOURS` (older
     rows NaN: no view reads them); the decided hour's billed mean is unknown (NaN) and never
-    read."""
+    read. `hourly_window` is the tick's own 48-hour window when it has one
+    (`ControlLoop.refresh_prices`: the same means, the hour just ended perhaps still None,
+    which no view reads), saving the store a second pass."""
     start_utc = hour_start_utc - HISTORY_HOURS * HOUR_S
     prints_from_utc = hour_start_utc - (PRINT_HOURS - 1) * HOUR_S
     points = prices.prints_between(prints_from_utc, hour_start_utc + HOUR_S)
@@ -49,7 +54,10 @@ def live_market(
     if points:
         series = PrintSeries.from_points(points, prices.interval_stamp)
         grid[-PRINT_HOURS:] = series.hour_grid(prints_from_utc, PRINT_HOURS)
-    window = prices.hourly_window(hour_start_utc, HISTORY_HOURS, settled_before_utc=hour_start_utc)
-    billed = np.array([np.nan if h is None else h.price_cents_per_kwh for h in window] + [np.nan])
-    stored = None if day_ahead is None else day_ahead.stored(hour_start_utc, WINDOW_HOURS)
-    return IntraHourMarket(start_utc, grid, billed, stored, name="live")
+    if hourly_window is None:
+        stored = prices.hourly_window(hour_start_utc, N_HOURLY, hour_start_utc)
+        hourly_window = [None if h is None else h.price_cents_per_kwh for h in stored]
+    means = [None] * (HISTORY_HOURS - N_HOURLY) + hourly_window[-N_HOURLY:]
+    billed = np.array([np.nan if p is None else p for p in means] + [np.nan])
+    published = None if day_ahead is None else day_ahead.stored(hour_start_utc, WINDOW_HOURS)
+    return IntraHourMarket(start_utc, grid, billed, published, name="live")

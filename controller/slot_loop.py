@@ -66,7 +66,7 @@ class SlotLoop:
         if loop.day_ahead is not None:
             loop.refresh_day_ahead(hour_start, now_utc)
         market = live_market(
-            loop.store, None if loop.day_ahead is None else loop.day_ahead.store, hour_start
+            loop.store, None if loop.day_ahead is None else loop.day_ahead.store, hour_start, window
         )
         slot = (slot_start - hour_start) // SLOT_S
         view = SlotView(market, HISTORY_HOURS, slot, self.timing.latency_prints)

@@ -171,7 +171,7 @@ class Sb3DqnPolicy:
 
     def q_values_batch(self, observations: NDArray[np.float32]) -> NDArray[np.float32]:
         """Q-value per action for each row of a 2-D float32 array."""
-        with self._torch.no_grad():
+        with self._torch.inference_mode():
             tensor = self._torch.as_tensor(np.asarray(observations, dtype=np.float32))
             values = self._q_net(tensor)
         return np.asarray(values.cpu().numpy(), dtype=np.float32)
