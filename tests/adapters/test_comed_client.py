@@ -38,3 +38,15 @@ def test_abort_ends_a_request_stuck_in_its_read_timeout(hung: ComedApiServer) ->
     with pytest.raises(PriceFeedUnavailable, match="shutting down"):
         client.five_minute_latest()
     assert time.monotonic() - started < 3
+
+
+def test_only_a_loopback_stand_in_skips_the_environments_proxy_settings() -> None:
+    from controller.adapters.comed.client import ComedClient
+
+    local = ComedClient(
+        base_url="http://127.0.0.1:8080/api", day_ahead_url="http://127.0.0.1:8080/rrtp"
+    )
+    assert local.session.trust_env is False
+    assert ComedClient().session.trust_env is True  # ComEd itself: HTTPS_PROXY etc. apply
+    half = ComedClient(base_url="http://127.0.0.1:8080/api")  # day-ahead from ComEd
+    assert half.session.trust_env is True

@@ -17,12 +17,14 @@
 
 from __future__ import annotations
 
+import ipaddress
 import queue
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import date, datetime, timedelta
+from urllib.parse import urlsplit
 
 import requests
 
@@ -44,6 +46,14 @@ USER_AGENT = (
 def local_stamp(moment: datetime) -> str:
     """ComEd's `YYYYMMDDhhmm` in the moment's own (America/Chicago) wall-clock time."""
     return moment.strftime("%Y%m%d%H%M")
+
+
+def _is_loopback(url: str) -> bool:
+    host = urlsplit(url).hostname or ""
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class _RequestThread:
@@ -88,6 +98,12 @@ class ComedClient:
     _idle: queue.SimpleQueue[_RequestThread] = field(
         default_factory=queue.SimpleQueue, init=False, repr=False
     )
+
+    def __post_init__(self) -> None:
+        if _is_loopback(self.base_url) and _is_loopback(self.day_ahead_url):
+            # a stand-in on 127.0.0.1 needs no proxy, netrc or CA bundle from the environment;
+            # looking them up was a quarter of each request (the lockstep replay's, per slot)
+            self.session.trust_env = False
 
     def begin_tick(self, budget_s: float | None) -> None:
         """Start a tick's shared request budget (None: no deadline, e.g. `prices fetch`)."""
