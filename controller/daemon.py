@@ -287,11 +287,13 @@ def _run_locked(
     loop = parts.loop
     budget_s = None if simulated else settings.comed.tick_deadline_s
 
-    def job(now: datetime) -> None:
+    def job(now: datetime) -> bool:
+        """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
         if sim is not None:
             loop.day_ahead_until_utc = sim.day_ahead_until_utc
         if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after a restart
-            parts.tick(now, budget_s)
+            return parts.tick(now, budget_s).published
+        return False
 
     ticker: SimClockTicker | SystemTicker
     if sim is not None:

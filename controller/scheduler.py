@@ -73,7 +73,7 @@ def event_listener(
 
 
 def build_scheduler(
-    job: Callable[[], None],
+    job: Callable[[], object],
     schedule: ScheduleSettings,
     on_error: Callable[[], None],
     on_misfire: Callable[[], None],
@@ -101,7 +101,7 @@ class SimClockTicker:
     """
 
     def __init__(self) -> None:
-        self._job: Callable[[datetime], None] = lambda now: None
+        self._job: Callable[[datetime], bool] = lambda now: False
         self._on_error: Callable[[], None] = lambda: None
         self._on_done: Callable[[datetime], None] = lambda now: None
         self._queue: queue.Queue[datetime | None] = queue.Queue()
@@ -119,21 +119,23 @@ class SimClockTicker:
 
     def _work(self) -> None:
         while (now := self._queue.get()) is not None:
+            published = False
             try:
-                self._job(now)
+                published = self._job(now)
             except Exception:  # a failed tick is counted and logged, the loop goes on
                 self._on_error()
                 log.exception("tick for simulated time %s failed", now)
-            self._on_done(now)
+            if not published:  # the command itself tells the replay the tick is over
+                self._on_done(now)
 
     def bind(
         self,
-        job: Callable[[datetime], None],
+        job: Callable[[datetime], bool],
         on_error: Callable[[], None],
         on_done: Callable[[datetime], None] = lambda now: None,
     ) -> None:
-        """Set the tick, the error counter and the "tick over" acknowledgement (the loop is
-        built after the clock exists)."""
+        """Set the tick (True: it published a command), the error counter and the "tick over
+        without a command" acknowledgement (the loop is built after the clock exists)."""
         self._job, self._on_error, self._on_done = job, on_error, on_done
 
     def start(self) -> None:
@@ -155,7 +157,7 @@ class SystemTicker:
 
     def __init__(
         self,
-        job: Callable[[datetime], None],
+        job: Callable[[datetime], object],
         settings: ControllerSettings,
         metrics: ControllerMetrics,
     ) -> None:

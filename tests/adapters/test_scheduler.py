@@ -67,9 +67,9 @@ def test_errors_and_misfires_become_counts() -> None:
     assert counts == {"error": 1, "misfire": 1}
 
 
-def test_the_sim_clock_acknowledges_every_tick_even_a_failed_one() -> None:
-    """The replay waits for `…/sim/ack` instead of a fixed pause: it must come after the tick
-    is over, whether it decided, was pending or raised."""
+def test_the_sim_clock_acknowledges_every_tick_that_sent_no_command() -> None:
+    """The replay waits for a command, or for `…/sim/ack` instead of a fixed pause: the ack
+    must come once a tick is over without a command, whether it was pending or raised."""
     from controller.messages import SimClock
     from controller.scheduler import SimClockTicker
 
@@ -78,16 +78,17 @@ def test_the_sim_clock_acknowledges_every_tick_even_a_failed_one() -> None:
     done: list[tuple[datetime, int]] = []
     errors: list[int] = []
 
-    def job(now: datetime) -> None:
+    def job(now: datetime) -> bool:
         ticked.append(now)
-        if len(ticked) == 2:
+        if len(ticked) == 3:
             raise RuntimeError("boom")
+        return len(ticked) == 1  # the first tick published its command, the second pended
 
     ticker.bind(job, lambda: errors.append(1), lambda now: done.append((now, len(ticked))))
     ticker.start()
-    first, second = (datetime(2024, 6, 1, h, 2, tzinfo=UTC) for h in (5, 6))
-    for moment in (first, second):
+    moments = [datetime(2024, 6, 1, h, 2, tzinfo=UTC) for h in (5, 6, 7)]
+    for moment in moments:
         ticker.offer(SimClock.model_validate({"schema": 1, "now_utc": moment}))
     ticker.shutdown()
-    assert done == [(first, 1), (second, 2)]  # each acknowledged after its own tick
+    assert done == [(moments[1], 2), (moments[2], 3)]  # each after its own tick
     assert errors == [1]

@@ -222,9 +222,9 @@ class ControllerBus:
         self.client.publish(self.topics.decision, json.dumps(record), qos=1, retain=True)
 
     def publish_sim_ack(self, now: datetime) -> None:
-        """`…/sim/ack` (QoS 1, not retained): the tick for simulated time `now` is over, with
-        or without a command. The replay then moves on at once instead of waiting out a
-        pending tick (a slot idling on a feed gap cost it two real seconds each)."""
+        """`…/sim/ack` (QoS 1, not retained): the tick for simulated time `now` is over without
+        a command (pending, or failed). The replay then moves on at once instead of waiting out
+        the attempt (a slot idling on a feed gap cost it two real seconds each)."""
         payload = SimClock.model_validate({"schema": 1, "now_utc": now}).to_json()
         self.client.publish(self.topics.sim_ack, payload, qos=1, retain=False)
 
