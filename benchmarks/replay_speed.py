@@ -200,8 +200,8 @@ def slot_row(raw_export: Path, day_ahead: Path, model: Path | None) -> Row:
         prints = month_of_prints(imported, day_ahead, work)
         live = replay_live(prints, day_ahead, model, "5min")
         report = evaluate_slots([prints], ev.load_models([model], profile), profile, [day_ahead])
-    series = report.series[0]
-    offline = report.slot_rollouts[(series.name, read_manifest(model).name)]
+        series = report.series[0]
+        offline = report.slot_rollouts[(series.name, read_manifest(model).name)]
     summary = live.summary
     return Row(
         "5-minute month",
