@@ -12,8 +12,6 @@ bundle (history only) is replayed too, so both observation paths are proven.
 from __future__ import annotations
 
 import csv
-import json
-import signal
 from pathlib import Path
 
 import pytest
@@ -23,55 +21,12 @@ from controller.core.profiles import get_profile
 from controller.price_files import load_price_file, save_price_file
 from simulator.evaluation import evaluate as ev
 from simulator.shared_data import REPO_ROOT
-from tests.conftest import Broker, free_port, run_cli
+from tests.conftest import Broker
+from tests.replay_run import replay_through_controller
 
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 DAYS = 30
 HISTORY_HOURS = 48
-
-
-def _controller_config(tmp_path: Path, broker: Broker, api_port: int, model: Path) -> Path:
-    path = tmp_path / "controller.toml"
-    path.write_text(
-        f'site_id = "e2e"\nstate_dir = "{tmp_path / "controller"}"\nclock = "mqtt"\n'
-        f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
-        f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
-        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
-    )
-    return path
-
-
-def _replay(tmp_path: Path, broker: Broker, model: Path, prices: Path, day_ahead: Path | None):
-    api_port = free_port()
-    config = _controller_config(tmp_path, broker, api_port, model)
-    controller = run_cli("controller", "run", "--config", str(config))
-    extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
-    try:
-        replay = run_cli(
-            "simulator",
-            "replay",
-            "--prices",
-            str(prices),
-            *extra,
-            "--config",
-            str(config),
-            "--summary",
-            str(tmp_path / "summary.json"),
-            "--http-port",
-            str(api_port),
-            "--no-progress",
-            "--hour-timeout-s",
-            "20",
-        )
-        out, err = replay.communicate(timeout=600)
-        assert replay.returncode == 0, err
-    finally:
-        controller.send_signal(signal.SIGTERM)
-        _, controller_err = controller.communicate(timeout=60)
-    assert controller.returncode == 0, controller_err
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
-    return summary
 
 
 def _assert_live_equals_offline(
@@ -108,7 +63,9 @@ def test_bundled_day_ahead_model_live_matches_offline_hour_by_hour(
     month = series.slice_utc(start, start + (HISTORY_HOURS + DAYS * 24) * 3600)
     prices = tmp_path / "month.csv"
     save_price_file(prices, month)
-    summary = _replay(tmp_path, mosquitto, DEFAULT_MODEL, prices, comed_da_2024_csv)
+    summary = replay_through_controller(
+        tmp_path, mosquitto, DEFAULT_MODEL, prices, comed_da_2024_csv
+    )
     _assert_live_equals_offline(summary, DEFAULT_MODEL, prices, comed_da_2024_csv, DAYS * 24)
     stored = (tmp_path / "controller" / "day_ahead.sqlite3").is_file()
     assert stored, "the controller keeps the day-ahead prices it fetched in SQLite"
@@ -126,7 +83,7 @@ def test_history_only_model_live_matches_offline_hour_by_hour(
     week = series.slice_utc(series.start_utc, series.hour_start_utc(HISTORY_HOURS + 7 * 24))
     prices = tmp_path / "week.csv"
     save_price_file(prices, week)
-    summary = _replay(tmp_path, mosquitto, PAPER_MODEL, prices, None)
+    summary = replay_through_controller(tmp_path, mosquitto, PAPER_MODEL, prices, None)
     _assert_live_equals_offline(summary, PAPER_MODEL, prices, None, 7 * 24)
 
 
@@ -151,7 +108,7 @@ def test_real_5_minute_prints_live_match_offline_hour_by_hour(
     assert len(set(prints.prices_cents_per_kwh[:24].tolist())) > 2  # real, varying prints
     path = tmp_path / "prints.csv"
     save_print_file(path, prints)
-    summary = _replay(tmp_path, mosquitto, DEFAULT_MODEL, path, comed_da_2024_csv)
+    summary = replay_through_controller(tmp_path, mosquitto, DEFAULT_MODEL, path, comed_da_2024_csv)
     _assert_live_equals_offline(summary, DEFAULT_MODEL, path, comed_da_2024_csv, days * 24)
     from controller.stores.prices import PriceStore
 

@@ -12,8 +12,6 @@ matches to the cent; the controller's own ledger books the same slot rewards.
 from __future__ import annotations
 
 import csv
-import json
-import signal
 import sqlite3
 from pathlib import Path
 
@@ -28,57 +26,13 @@ from controller.price_files import load_price_file, load_print_file, save_print_
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-from tests.conftest import Broker, free_port, run_cli
+from tests.conftest import Broker
+from tests.replay_run import replay_through_controller
 
 HISTORY_HOURS = 48
 TRAIN_DAYS = 3
 REPLAY_DAYS = 2
 PROFILE = get_profile("da5")
-
-
-def _config(tmp_path: Path, broker: Broker, api_port: int, model: Path) -> Path:
-    path = tmp_path / "controller.toml"
-    path.write_text(
-        f'site_id = "e2e5"\nstate_dir = "{tmp_path / "controller"}"\nclock = "mqtt"\n'
-        f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
-        f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
-        f'[schedule]\ncadence = "5min"\n'
-        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
-    )
-    return path
-
-
-def _replay(tmp_path: Path, broker: Broker, model: Path, prints: Path, day_ahead: Path) -> dict:
-    api_port = free_port()
-    config = _config(tmp_path, broker, api_port, model)
-    controller = run_cli("controller", "run", "--config", str(config))
-    try:
-        replay = run_cli(
-            "simulator",
-            "replay",
-            "--prices",
-            str(prints),
-            "--day-ahead",
-            str(day_ahead),
-            "--config",
-            str(config),
-            "--summary",
-            str(tmp_path / "summary.json"),
-            "--http-port",
-            str(api_port),
-            "--no-progress",
-            "--hour-timeout-s",
-            "20",
-        )
-        out, err = replay.communicate(timeout=600)
-        assert replay.returncode == 0, err
-    finally:
-        controller.send_signal(signal.SIGTERM)
-        _, controller_err = controller.communicate(timeout=60)
-    assert controller.returncode == 0, controller_err
-    summary: dict = json.loads((tmp_path / "summary.json").read_text())
-    assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
-    return summary
 
 
 def test_5_minute_model_live_matches_offline_slot_by_slot(
@@ -105,7 +59,9 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     )
     path = tmp_path / "prints.csv"
     save_print_file(path, prints)
-    summary = _replay(tmp_path, mosquitto, bundle, path, comed_da_2024_csv)
+    summary = replay_through_controller(
+        tmp_path, mosquitto, bundle, path, comed_da_2024_csv, cadence="5min"
+    )
 
     slots = REPLAY_DAYS * 24 * 12
     assert (summary["slots"], summary["missed_slots"]) == (slots, 0)

@@ -1,0 +1,68 @@
+"""One lockstep replay through the real processes, for the live == offline tests: a controller
+(`controller run`, clock = "mqtt") and `simulator replay` over the test's mosquitto and HTTP on
+127.0.0.1; returns the replay's summary (checked against what it printed)."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+from typing import Any
+
+from tests.conftest import Broker, free_port, run_cli
+
+
+def controller_config(
+    tmp_path: Path, broker: Broker, api_port: int, model: Path, cadence: str = "hour"
+) -> Path:
+    """The controller's TOML: the replay's clock and ComEd stand-in, `model`, `cadence`."""
+    path = tmp_path / "controller.toml"
+    path.write_text(
+        f'site_id = "e2e"\nstate_dir = "{tmp_path / "controller"}"\nclock = "mqtt"\n'
+        f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
+        f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
+        f'[schedule]\ncadence = "{cadence}"\n'
+        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
+    )
+    return path
+
+
+def replay_through_controller(
+    tmp_path: Path,
+    broker: Broker,
+    model: Path,
+    prices: Path,
+    day_ahead: Path | None,
+    cadence: str = "hour",
+) -> dict[str, Any]:
+    """Run both processes until the replay ends; both must exit 0."""
+    api_port = free_port()
+    config = controller_config(tmp_path, broker, api_port, model, cadence)
+    controller = run_cli("controller", "run", "--config", str(config))
+    extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
+    try:
+        replay = run_cli(
+            "simulator",
+            "replay",
+            "--prices",
+            str(prices),
+            *extra,
+            "--config",
+            str(config),
+            "--summary",
+            str(tmp_path / "summary.json"),
+            "--http-port",
+            str(api_port),
+            "--no-progress",
+            "--hour-timeout-s",
+            "20",
+        )
+        out, err = replay.communicate(timeout=600)
+        assert replay.returncode == 0, err
+    finally:
+        controller.send_signal(signal.SIGTERM)
+        _, controller_err = controller.communicate(timeout=60)
+    assert controller.returncode == 0, controller_err
+    summary: dict[str, Any] = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
+    return summary
