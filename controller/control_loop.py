@@ -341,7 +341,7 @@ class ControlLoop:
             else None
         )
         waiting = "" if complete else f"{sum(p is None for p in window)} hour(s) incomplete"
-        if day_ahead is not None and not self._day_ahead_complete(hour_start, day_ahead):
+        if day_ahead is not None and not self.day_ahead_complete(hour_start, day_ahead):
             waiting = waiting or "day-ahead prices not published yet"
         if waiting and now_utc < hour_start + self.decide_by_s:
             return TickResult(None, False, new=False, pending_detail=f"{waiting}; retrying")
@@ -410,7 +410,7 @@ class ControlLoop:
         """A replay's day-ahead series has ended before this hour: it will never be published."""
         return self.day_ahead_until_utc is not None and moment_utc >= self.day_ahead_until_utc
 
-    def _day_ahead_complete(self, hour_start: int, day_ahead: NDArray[np.float64]) -> bool:
+    def day_ahead_complete(self, hour_start: int, day_ahead: NDArray[np.float64]) -> bool:
         """Every hour the publication rule says is known is there (none missing mid-way)."""
         until = published_until_utc(hour_start)
         if self.day_ahead_until_utc is not None:

@@ -50,6 +50,9 @@ class SlotLoop:
         self.builder = SlotObservationBuilder(spec, hourly.profile.battery)
         """One builder for the daemon's life: its slot DP is built once, and its plan of the
         later hours is reused by the hour's twelve slots (core/nowcast.py)."""
+        self._day_ahead_ready_hour: int | None = None
+        """The hour whose published day-ahead window is complete in the store: its other
+        slots need no day-ahead refresh (the window is cut at the hour's start)."""
 
     def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
         """Decide (or republish) the command for the slot containing `now`."""
@@ -63,8 +66,10 @@ class SlotLoop:
             return TickResult(existing, loop.publish(existing, now_utc), new=False)
         window = loop.refresh_prices(hour_start, now_utc)
         loop.update_pnl(hour_start, window, now_utc - self.timing.publication_delay_s)
-        if loop.day_ahead is not None:
-            loop.refresh_day_ahead(hour_start, now_utc)
+        if loop.day_ahead is not None and self._day_ahead_ready_hour != hour_start:
+            day_ahead = loop.refresh_day_ahead(hour_start, now_utc)
+            if day_ahead is not None and loop.day_ahead_complete(hour_start, day_ahead):
+                self._day_ahead_ready_hour = hour_start  # the hour's window cannot change now
         market = live_market(
             loop.store, None if loop.day_ahead is None else loop.day_ahead.store, hour_start, window
         )
