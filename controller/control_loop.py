@@ -240,14 +240,16 @@ class ControlLoop:
         """Fetch what is missing and return the 48-hour window (None = incomplete hour).
 
         When the store is up to date within `INCREMENTAL_WITHIN_S`, ask only for the prints
-        since the newest stored one's hour (a `datestart/dateend` range) instead of the whole
+        since the newest stored one's hour, or the hour just ended if that is earlier (a
+        `datestart/dateend` range), instead of the whole
         24-hour live feed: parsing and storing 288 prints was half of a 5-minute tick, and a
         fifth of an hourly one. After an outage the live feed (and the backfill) catch up.
         """
         n = self.profile.observation.n_prices
         newest = self.store.newest_print_utc()
         if newest is not None and now_utc - newest <= INCREMENTAL_WITHIN_S:
-            since = floor_hour(int(newest))
+            # the hour just ended is asked for again: a late print of it must still arrive
+            since = min(floor_hour(int(newest)), hour_start - HOUR_S)
             recent = partial(self.prices.prints_between, since, int(now_utc))
             self._fetch(hour_start, now_utc, "recent", recent)
         else:

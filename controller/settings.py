@@ -260,9 +260,10 @@ class ScheduleSettings(_Section):
     decision_delay_s: int = Field(
         30,
         ge=0,
-        lt=300,
-        description="5min cadence: decide this long after each slot starts (the battery holds "
-        "the previous command until then)",
+        lt=60,
+        description="5min cadence: decide this long after each slot starts (the cron fires at "
+        "this second of every minute, so under 60; the previous command expired at the slot's "
+        "start, so the battery idles until then)",
     )
     slot_decide_by_s: int = Field(
         150,
@@ -276,6 +277,8 @@ class ScheduleSettings(_Section):
     def _ordered(self) -> ScheduleSettings:
         if self.decide_by_minute < self.first_attempt_minute:
             raise ValueError("decide_by_minute must not be before first_attempt_minute")
+        if self.slot_decide_by_s < self.decision_delay_s:
+            raise ValueError("slot_decide_by_s must not be before decision_delay_s")
         return self
 
 

@@ -6,7 +6,8 @@ whose "now" is the real now (synthetic prices up to this minute, day-ahead price
 ComEd does), a real mosquitto with persistence, and the real wall-clock simulated battery
 (`rtp-battery simulator battery`), which publishes its retained state and applies commands.
 
-Rows (each must decide the current hour by policy, exactly once, applied by the battery):
+Rows (each must decide the current hour by policy, exactly once, applied by the battery; with
+`cadence = "5min"` and a 5-minute bundle, the current 5-minute slot):
 
 - `start`: a plain start with a fresh retained battery state on the broker;
 - `controller_kill`: the first daemon is SIGKILLed while its first tick waits on ComEd (so it
@@ -32,6 +33,7 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
+from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.world.comed_api import ComedApiServer, Fault
@@ -151,7 +153,9 @@ class _Holdable:
         return Fault(status=503, body="", delay_s=30.0)
 
 
-def _write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path) -> Path:
+def _write_config(
+    work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path, cadence: str
+) -> Path:
     config = work / "controller.toml"
     config.write_text(
         f'site_id = "{SITE}"\nstate_dir = "{work / "state"}"\nclock = "system"\n'
@@ -159,6 +163,7 @@ def _write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, mode
         f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
         f'[comed]\nbase_url = "{api.base_url}"\nbackoff_s = 0\nmax_attempts = 1\n'
         f"read_timeout_s = 5\n"
+        f'[schedule]\ncadence = "{cadence}"\n'
         f'[policy]\nmodel_dir = "{model}"\n'
         f"[metrics]\nport = {free_port()}\n"
     )
@@ -183,8 +188,11 @@ def _stand_in(now_utc: float, hook: _Holdable) -> ComedApiServer:
     return ComedApiServer(prints_for_hours(series), fault=hook, day_ahead=day_ahead).start()
 
 
-def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockResult:
-    """Run one row (see the module docstring) and collect what each side saw."""
+def run_system_clock_row(
+    name: str, work: Path, model_dir: Path, cadence: str = "hour"
+) -> SystemClockResult:
+    """Run one row (see the module docstring) and collect what each side saw; `cadence` must be
+    the bundle's ("5min": the row watches the current 5-minute slot instead of the hour)."""
     if name not in ROWS:
         raise ValueError(f"unknown system-clock row {name!r}; choose one of {ROWS}")
     work.mkdir(parents=True, exist_ok=True)
@@ -193,7 +201,8 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
     api = _stand_in(time.time(), hook)
     broker = MosquittoBroker.start_in(work / "broker", persistence=True)
     watcher = _Watcher(broker)
-    config = _write_config(work, broker, api, model_dir)
+    config = _write_config(work, broker, api, model_dir, cadence)
+    step_s = SLOT_S if cadence == "5min" else HOUR_S
     battery_args = ["simulator", "battery", "--config", str(config)]
     battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]
     battery = _spawn(battery_args, work / "battery.log")
@@ -203,7 +212,8 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         watcher.wait(lambda w: w.client.is_connected(), 10, "watcher connected")
         # the issue's set-up: a fresh retained battery state is on the broker before the start
         watcher.wait(lambda w: w.states > 0, 30, "the battery's first retained state")
-        hour = floor_hour(int(time.time()))
+        moment = int(time.time())
+        hour = moment - moment % step_s  # the hour, or the 5-minute slot, the daemon starts in
         run_args = ["controller", "run", "--config", str(config)]
         if name == "controller_kill":
             _start_and_kill_while_ticking(run_args, work, hook)
@@ -215,15 +225,24 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         if name == "broker_restart":
             time.sleep(3.0)  # the outage itself: the daemon starts while the broker is down
             broker.start()
-        # a start past the hour's end would decide the next hour: watch the one we started in
+        # a start past the step's end would decide the next one: watch the one we started in
         watcher.wait(
             lambda w: (
                 any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions)
-                or time.time() >= hour + HOUR_S
+                or time.time() >= hour + step_s
             ),
             90,
             "the hour's decision",
         )
+        if step_s < HOUR_S and not any(
+            d["hour_start_utc"] == format_iso_utc(hour) for d in watcher.decisions
+        ):
+            hour += step_s  # a 5-minute slot can end during start-up: judge the next one
+            watcher.wait(
+                lambda w: any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions),
+                step_s + 60,
+                "the next slot's decision",
+            )
         decided = [d["decision_id"] for d in watcher.decisions]
         watcher.wait(lambda w: set(decided) <= set(w.applied), 30, "the battery applying it")
     except TimeoutError:

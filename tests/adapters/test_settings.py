@@ -125,3 +125,22 @@ def test_check_config_refuses_a_state_dir_that_is_a_file(tmp_path: Path) -> None
     proc = run_cli("controller", "check-config", "--config", str(path))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2 and str(state) in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "schedule,problem",
+    [
+        ({"cadence": "5min", "decision_delay_s": 60}, "decision_delay_s"),
+        ({"cadence": "5min", "decision_delay_s": 40, "slot_decide_by_s": 20}, "slot_decide_by_s"),
+    ],
+)
+def test_a_5_minute_schedule_the_cron_cannot_keep_is_refused(
+    schedule: dict[str, object], problem: str
+) -> None:
+    """The decision delay is the cron's second (0–59), and the slot's decide-by comes after it."""
+    from pydantic import ValidationError
+
+    from controller.settings import ScheduleSettings
+
+    with pytest.raises(ValidationError, match=problem):
+        ScheduleSettings.model_validate(schedule)

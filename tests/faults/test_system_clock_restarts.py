@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from controller.core.timestamps import format_iso_utc
 from simulator.faults.system_clock import ROWS, run_system_clock_row
 from simulator.shared_data import REPO_ROOT
 
@@ -34,3 +35,23 @@ def test_system_clock_restart_decides_the_hour_by_policy(row: str, tmp_path: Pat
     assert result.duplicates() == 0 and result.lost() == 0, log
     assert result.controller_exit == 0, log
     assert result.controller_starts == (2 if row == "controller_kill" else 1)
+
+
+@pytest.mark.parametrize("row", ["start", "controller_kill"])
+def test_system_clock_5_minute_cadence_decides_the_slot_by_policy(row: str, tmp_path: Path) -> None:
+    """The `5min` daemon on the system clock: its start-up tick and the every-minute cron
+    decide the current slot by policy, once, and the wall-clock battery applies it."""
+    from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+    from tests.intra_hour_market import spiky_market
+
+    run = SlotAgentRun("da5", spiky_market(96, seed=5), (48, 80), (80, 96), 0, 1000, 500)
+    bundle = tmp_path / "da5"
+    train_slot_agent(run, bundle)
+    result = run_system_clock_row(row, tmp_path / "row", bundle, cadence="5min")
+    log = (tmp_path / "row" / "controller.log").read_text(errors="replace")[-3000:]
+    assert result.hour_start_utc % 300 == 0
+    (decision,) = result.hour_decisions()
+    assert decision["valid_until_utc"] == format_iso_utc(result.hour_start_utc + 300), log
+    assert result.reason() == "policy", log
+    assert result.duplicates() == 0 and result.lost() == 0, log
+    assert result.controller_exit == 0, log
