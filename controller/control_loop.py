@@ -282,9 +282,9 @@ class ControlLoop:
         marked at that mean (the hour's first slot at the previous hour's), so a slot ledger's
         rewards add up as the offline slot rollout's profit does. Rows of the current hour wait
         until its mean is known, and with `settled_until_utc` (the `5min` cadence: now minus
-        the publication delay) rows of an hour ending later wait too: its last print may still
-        be on its way, and a reward is booked once — so the ledger is read only when another
-        hour has settled.
+        the publication delay and an hour) rows of an hour ending later wait too: a late print
+        of it may still be on its way, and a reward is booked once — so the ledger is read
+        only when another hour has settled.
         """
         if settled_until_utc is not None:
             settled_hour = floor_hour(int(settled_until_utc))

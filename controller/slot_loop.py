@@ -3,7 +3,7 @@
 For the slot containing `now`:
 1. if the slot is decided, republish that command (same decision_id) and stop;
 2. refresh prints and day-ahead prices through the hourly loop's adapters, and fill in the
-   rewards of the slots whose hour's mean is now final (`ControlLoop.update_pnl`);
+   rewards of the slots whose hour has settled (`ControlLoop.update_pnl`);
 3. read the slot's inputs from the stores (`slot_inputs.live_market`, the offline code's
    `IntraHourMarket` and `SlotView`) and decide with `core.slot_decision.decide_slot`;
 4. a guardrail idle before `slot_decide_by_s` is pending (the next tick retries); otherwise
@@ -25,7 +25,7 @@ from controller.core.intra_hour import SlotView
 from controller.core.slot_decision import decide_slot
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import SLOT_S, SlotTiming
-from controller.core.timestamps import floor_hour, format_iso_utc
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.settings import ControllerSettings
 from controller.slot_inputs import HISTORY_HOURS, live_market
 
@@ -65,7 +65,9 @@ class SlotLoop:
         if existing is not None:
             return TickResult(existing, loop.publish(existing, now_utc), new=False)
         window = loop.refresh_prices(hour_start, now_utc)
-        loop.update_pnl(hour_start, window, now_utc - self.timing.publication_delay_s)
+        # a slot's reward waits until its hour has settled: a full hour after its last print
+        # was due, every late print of it has had the next hour's polls to arrive
+        loop.update_pnl(hour_start, window, now_utc - self.timing.publication_delay_s - HOUR_S)
         if loop.day_ahead is not None and self._day_ahead_ready_hour != hour_start:
             day_ahead = loop.refresh_day_ahead(hour_start, now_utc)
             if day_ahead is not None and loop.day_ahead_complete(hour_start, day_ahead):

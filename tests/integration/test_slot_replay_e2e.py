@@ -90,10 +90,10 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
         ).fetchall()
     assert [action for _, action, _, _ in rows] == live_actions
     assert {slot_s for _, _, slot_s, _ in rows} == {SLOT_S}
-    # the controller books a slot once its hour's last print is due (a publication delay
-    # after the hour): every hour's but the last, whose prints the replay never reveals
+    # the controller books a slot once its hour has settled (an hour after its last print was
+    # due): every hour's but the last two
     booked = {start: reward for start, _, _, reward in rows if reward is not None}
-    assert len(booked) == slots - 12
+    assert len(booked) == slots - 24
     replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
     for start, reward in booked.items():
         assert reward == pytest.approx(replayed[start], abs=1e-9)
