@@ -138,13 +138,25 @@ def _ask_policy(
     a model that raises, or Q-values that are not finite."""
     if float(np.abs(prices).max(initial=0.0)) > PRINT_LIMIT_CENTS_PER_KWH:  # a corrupt store
         return None, f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
+    return ask_policy(
+        lambda: observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh),
+        policy,
+    )
+
+
+def ask_policy(
+    build: Callable[[], NDArray[np.float32]], policy: PolicyFn
+) -> tuple[PolicyDecision | None, str]:
+    """Build the observation and ask the policy; (None, why not) when the observation or the
+    Q-values are absurd or either step raises (a broken model must not stop the loop). The
+    hourly and the 5-minute decisions both ask through here."""
     try:
-        obs = observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh)
+        obs = build()
         problem = _absurd(obs, "observation")
         if problem:
             return None, problem
         answer = policy(obs)
-    except Exception as error:  # a broken model must not stop the hourly loop
+    except Exception as error:
         return None, f"{type(error).__name__}: {error}"
     problem = _absurd(np.asarray(answer.q_values, dtype=np.float64), "Q-values")
     return (None, problem) if problem else (answer, "")

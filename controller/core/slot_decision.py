@@ -15,7 +15,7 @@ from controller.core.actions import Action
 from controller.core.decision import (
     Decision,
     PolicyFn,
-    _absurd,
+    ask_policy,
     decision_id,
 )
 from controller.core.guardrails import (
@@ -27,7 +27,6 @@ from controller.core.guardrails import (
     check_inputs,
 )
 from controller.core.intra_hour import SlotView
-from controller.core.observation import ObservationError
 from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
 from controller.core.slots import SLOT_S, SlotTiming
 from controller.core.timestamps import format_iso_utc
@@ -84,15 +83,9 @@ def decide_slot(
     day_ahead = view.market.day_ahead_at(view.hour, 1)
     if day_ahead is None or not np.isfinite(day_ahead[0]):
         return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, "no day-ahead price for the hour")
-    try:
-        row = builder.build_levels(view, np.array([charge_kwh]))[0]
-        problem = _absurd(row, "observation")
-        if problem:
-            return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
-        answer = policy(row)
-    except (ObservationError, Exception) as error:  # a broken model must not stop the loop
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, f"{type(error).__name__}: {error}")
-    problem = _absurd(np.asarray(answer.q_values, dtype=np.float64), "Q-values")
-    if problem:
+    answer, problem = ask_policy(
+        lambda: builder.build_levels(view, np.array([charge_kwh]))[0], policy
+    )
+    if answer is None:
         return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
     return result(answer.action, REASON_POLICY, answer.q_values, "")
