@@ -362,10 +362,18 @@ class ControlLoop:
 
         with self._policy_lock:
             decision = self._decide(hour_start, now_utc, window, charge, as_of, day_ahead)
-        if decision.reason in GUARDRAIL_REASONS and now_utc < hour_start + self.decide_by_s:
-            # a guardrail idle before the decide-by minute is not the hour's decision: the
-            # input it lacks (a battery state, a print) may still arrive, and the first
-            # decision recorded wins the hour
+        return self.commit(decision, now_utc, hour_start + self.decide_by_s, started)
+
+    def commit(
+        self, decision: Decision, now_utc: float, decide_by_utc: float, started: float
+    ) -> TickResult:
+        """Record, publish and count a decision — the end of an hourly and of a slot tick.
+
+        A guardrail idle before `decide_by_utc` is not the step's decision: the input it lacks
+        (a battery state, a print) may still arrive, and the first decision recorded wins the
+        step, so it is pending instead. `started` is the tick's monotonic start (latency).
+        """
+        if decision.reason in GUARDRAIL_REASONS and now_utc < decide_by_utc:
             return TickResult(None, False, new=False, pending_detail=f"{decision.detail}; retrying")
         stored = self.ledger.record(decision)
         new = stored == decision
@@ -375,9 +383,10 @@ class ControlLoop:
                 stored.action.wire_name, stored.reason, time.monotonic() - started, now_utc
             )
             log.info(
-                "decided %s for %s (%s%s)",
+                "decided %s for %s%s (%s%s)",
                 stored.action.wire_name,
-                format_iso_utc(hour_start),
+                "" if stored.slot_s == HOUR_S else "slot ",
+                format_iso_utc(stored.hour_start_utc),
                 stored.reason,
                 f": {stored.detail}" if stored.detail else "",
             )

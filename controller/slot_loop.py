@@ -7,7 +7,8 @@ For the slot containing `now`:
 3. read the slot's inputs from the stores (`slot_inputs.live_market`, the offline code's
    `IntraHourMarket` and `SlotView`) and decide with `core.slot_decision.decide_slot`;
 4. a guardrail idle before `slot_decide_by_s` is pending (the next tick retries); otherwise
-   record in the ledger (first decision wins), publish, count.
+   record in the ledger (first decision wins), publish, count — `ControlLoop.commit`, the
+   hourly tick's own end.
 
 The daemon builds it for a `5min` profile (`daemon.build`), and its scheduler fires every
 minute at the decision delay (`scheduler.hourly_trigger`); docs/ARCHITECTURE.md traces a slot.
@@ -15,21 +16,17 @@ minute at the decision delay (`scheduler.hourly_trigger`); docs/ARCHITECTURE.md 
 
 from __future__ import annotations
 
-import logging
 import time
 from datetime import datetime
 
 from controller.control_loop import ControlLoop, TickResult, _utc
-from controller.core.guardrails import GUARDRAIL_REASONS
 from controller.core.intra_hour import SlotView
 from controller.core.slot_decision import decide_slot
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import SLOT_S, SlotTiming
-from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.core.timestamps import HOUR_S, floor_hour
 from controller.settings import ControllerSettings
 from controller.slot_inputs import HISTORY_HOURS, live_market
-
-log = logging.getLogger(__name__)
 
 
 def timing_from(settings: ControllerSettings) -> SlotTiming:
@@ -96,19 +93,4 @@ class SlotLoop:
                 limits=loop.limits,
                 timing=self.timing,
             )
-        if decision.reason in GUARDRAIL_REASONS and now_utc < slot_start + self.decide_by_s:
-            return TickResult(None, False, new=False, pending_detail=f"{decision.detail}; retrying")
-        stored = loop.ledger.record(decision)
-        new = stored == decision
-        published = loop.publish(stored, now_utc)
-        if new:
-            loop.metrics.decision_made(
-                stored.action.wire_name, stored.reason, time.monotonic() - started, now_utc
-            )
-            log.info(
-                "decided %s for slot %s (%s)",
-                stored.action.wire_name,
-                format_iso_utc(slot_start),
-                stored.reason,
-            )
-        return TickResult(stored, published, new=new)
+        return loop.commit(decision, now_utc, slot_start + self.decide_by_s, started)
