@@ -347,22 +347,27 @@ class ControlLoop:
             waiting = waiting or "day-ahead prices not published yet"
         if waiting and now_utc < hour_start + self.decide_by_s:
             return TickResult(None, False, new=False, pending_detail=f"{waiting}; retrying")
-        state = self.battery_state.latest_state()
-        charge = (
-            charge_kwh_override
-            if charge_kwh_override is not None
-            else (None if state is None else state.charge_kwh)
-        )
-        as_of = (
-            now_utc
-            if charge_kwh_override is not None
-            else (None if state is None else state.as_of_utc.timestamp())
-        )
-        self.metrics.battery_charge(charge, as_of)
+        charge, as_of = self.battery_inputs(now_utc, charge_kwh_override)
 
         with self._policy_lock:
             decision = self._decide(hour_start, now_utc, window, charge, as_of, day_ahead)
         return self.commit(decision, now_utc, hour_start + self.decide_by_s, started)
+
+    def battery_inputs(
+        self, now_utc: float, charge_kwh_override: float | None
+    ) -> tuple[float | None, float | None]:
+        """The charge a decision uses and when it was measured (an override — `decide-once
+        --charge-kwh` — counts as measured now); exported as metrics."""
+        charge: float | None
+        as_of: float | None
+        if charge_kwh_override is not None:
+            charge, as_of = charge_kwh_override, now_utc
+        else:
+            state = self.battery_state.latest_state()
+            charge = None if state is None else state.charge_kwh
+            as_of = None if state is None else state.as_of_utc.timestamp()
+        self.metrics.battery_charge(charge, as_of)
+        return charge, as_of
 
     def commit(
         self, decision: Decision, now_utc: float, decide_by_utc: float, started: float

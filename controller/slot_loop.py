@@ -74,11 +74,7 @@ class SlotLoop:
         )
         slot = (slot_start - hour_start) // SLOT_S
         view = SlotView(market, HISTORY_HOURS, slot, self.timing.latency_prints)
-        state = loop.battery_state.latest_state()
-        override = charge_kwh_override is not None
-        charge = charge_kwh_override if override else (state.charge_kwh if state else None)
-        as_of = now_utc if override else (state.as_of_utc.timestamp() if state else None)
-        loop.metrics.battery_charge(charge, as_of)
+        charge, as_of = loop.battery_inputs(now_utc, charge_kwh_override)
         with loop._policy_lock:
             decision = decide_slot(
                 site_id=loop.site_id,
