@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper agents ablations train-speed default-model replay-speed clean
+.PHONY: install check test lint demo paper agents ablations train-speed default-model hourly-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -40,19 +40,33 @@ ablations: install
 train-speed: install
 	$(BIN)/python benchmarks/train_speed.py
 
-# The bundled model: the day-ahead agent (profile da) of the real-time group of
-# benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint chosen on Sep–Oct.
+# The bundled model (models/default): the 5-minute da5-fit agent, the out-of-sample winner of
+# benchmarks/intra_hour.py — trained on ComEd's real prints of Jun 1–20 2024 (with PJM's COMED
+# day-ahead prices), checkpoint chosen on Jun 21–30; July stays the test period.
 DATA ?= $(or $(RTP_BATTERY_DATA_DIR),../shared/data)/comed
+BUILD ?= build/default-model
 default-model: install
-	rm -rf models/default
+	rm -rf models/default $(BUILD)
+	$(BIN)/rtp-battery prices import --comed-raw $(DATA)/raw/comed_5minute_2024_may_jul.txt \
+		--out $(BUILD)
+	$(BIN)/rtp-battery train --profile da5-fit --seed 0 --steps 300000 \
+		--prices $(BUILD)/comed_5min_20240501_20240731.csv \
+		--day-ahead $(DATA)/pjm_comed_dayahead_hourly_2024_jun_jul.csv \
+		--validate-from 2024-06-21T05:00:00Z --validate-until 2024-07-01T05:00:00Z \
+		--name default --out models/default
+
+# The hourly bundle (models/da-hourly): the day-ahead agent (profile da) of the real-time group
+# of benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint on Sep–Oct.
+hourly-model: install
+	rm -rf models/da-hourly
 	$(BIN)/rtp-battery train --profile da --seed 0 \
 		--prices $(DATA)/pjm_rto_rt_hourly_2016.csv \
 		--day-ahead $(DATA)/pjm_rto_dayahead_hourly_2016.csv \
-		--validate-from 2016-09-01T05:00 --validate-until 2016-11-01T05:00 \
-		--out models/default
+		--validate-from 2016-09-01T05:00:00Z --validate-until 2016-11-01T05:00:00Z \
+		--name default --out models/da-hourly
 
 replay-speed: install
 	$(BIN)/python benchmarks/replay_speed.py
 
 clean:
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis
+	rm -rf $(VENV) build .mypy_cache .ruff_cache .pytest_cache .hypothesis

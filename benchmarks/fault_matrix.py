@@ -28,7 +28,7 @@ from simulator.faults.system_clock import run_system_clock_row
 from simulator.shared_data import REPO_ROOT, shared_data_dir
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
-MODEL = REPO_ROOT / "models" / "default"
+MODEL = REPO_ROOT / "models" / "da-hourly"
 HEADER = (
     "| fault | hours affected | decisions | duplicates | lost | expired (refused) | "
     "stale as fresh | recovery (h) | unaffected hours = fault-free | wall s |\n"

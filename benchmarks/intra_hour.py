@@ -13,7 +13,9 @@ price) and % of **hourly perfect foresight** on the slot battery (the bound of a
 policy). The timing model is core/slots.py's: latency 1 = the default (a print is known 300 s
 after its interval ends, decisions 30 s into the slot), latency 0 = known at once.
 
-Rows: the hourly baselines and the hourly `da` agent (models/default), held for each hour;
+Rows: the hourly baselines and the hourly `da` agent (models/da-hourly), held for each hour;
+the bundled default (models/default: the `da5-fit` profile, whose hint is the rounded
+`nowcast_fit` below, trained by `make default-model` on the same train and validation days);
 `nowcast_mpc` (rest of the hour = last print, or its mean with the day-ahead price) at latency
 0 and 1; `nowcast_fit`, the nowcast fitted to the decision on the train days (the last print's
 weight and the carry of the deviation into later hours, chosen by profit); and the `da5` agent
@@ -42,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from controller.adapters.comed.feed import parse_raw_export
+from controller.bundle import read_manifest
 from controller.core.baselines import mpc
 from controller.core.battery import BatterySpec
 from controller.core.forecasts import median7_forecast
@@ -54,22 +57,21 @@ from controller.core.intra_hour import (
 from controller.core.nowcast import held_hourly, hourly_day_ahead_mpc, nowcast_mpc
 from controller.core.print_series import PrintSeries
 from controller.core.profiles import PROFILES, DqnSettings, get_profile
-from controller.core.slot_observation import DA5_OBSERVATION
+from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
 from controller.core.slots import SlotTiming
 from controller.price_files import load_price_file
 from simulator.shared_data import REPO_ROOT, shared_data_dir
 from simulator.training.agents import load_q_network
 from simulator.training.fast_dqn import greedy_actions
+from simulator.training.nowcast_fit import fit_nowcast
 from simulator.training.policy_rollout import policy_decide_fn
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-from simulator.training.slot_table import SlotTable
+from simulator.training.slot_table import SlotTable, slot_policy_decide
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
+DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 LATENCY = {0: SlotTiming(publication_delay_s=0), 1: SlotTiming()}
 HOUR_S = 3600
-CARRY_LEADS = 6
-WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
-CARRY_SCALES = (0.0, 0.5, 1.0, 1.5)
 
 
 def _utc(day: str) -> int:
@@ -103,38 +105,6 @@ def periods(market: IntraHourMarket) -> dict[str, tuple[int, int]]:
     }
 
 
-def carry_slopes(market: IntraHourMarket, hours: tuple[int, int]) -> tuple[float, ...]:
-    """Least-squares slope of the real-time − day-ahead deviation `lead` hours on, on `hours`."""
-    assert market.day_ahead is not None
-    first, last = hours
-    billed = market.billed_cents_per_kwh
-    day_ahead = np.array(
-        [market.day_ahead_at(h, 1)[0] for h in range(first, last + CARRY_LEADS)]  # type: ignore[index]
-    )
-    deviation = billed[first : last + CARRY_LEADS] - day_ahead
-    slopes = []
-    for lead in range(1, CARRY_LEADS + 1):
-        x, y = deviation[: last - first], deviation[lead : lead + last - first]
-        slopes.append(float(np.dot(x, y) / np.dot(x, x)))
-    return tuple(slopes)
-
-
-def fit_nowcast(
-    market: IntraHourMarket, spec: BatterySpec, train: tuple[int, int]
-) -> tuple[float, tuple[float, ...], list[dict[str, float]]]:
-    """The last print's weight and carry scale with the best profit on the train hours."""
-    slopes = carry_slopes(market, train)
-    grid = []
-    for weight in WEIGHTS:
-        for scale in CARRY_SCALES:
-            carry = tuple(scale * s for s in slopes) if scale else ()
-            result = slot_rollout(market, spec, nowcast_mpc(spec, weight, carry), *train)
-            grid.append({"weight": weight, "carry_scale": scale, "usd": result.profit_usd})
-    best = max(grid, key=lambda g: g["usd"])
-    carry = tuple(best["carry_scale"] * s for s in slopes) if best["carry_scale"] else ()
-    return best["weight"], carry, grid
-
-
 def baseline_policies(
     market: IntraHourMarket, spec: BatterySpec, fitted: tuple[float, tuple[float, ...]]
 ) -> dict[str, tuple[Callable[[], SlotDecideFn], int]]:
@@ -158,13 +128,37 @@ def baseline_policies(
 
 
 def hourly_agent(market: IntraHourMarket) -> SlotDecideFn:
-    """The bundled hourly `da` agent (models/default), held for each hour."""
+    """The bundled hourly `da` agent (models/da-hourly), held for each hour."""
     from controller.core.market import Market
 
     profile = get_profile("da")
-    policy = load_q_network(REPO_ROOT / "models" / "default", profile)
+    policy = load_q_network(REPO_ROOT / "models" / "da-hourly", profile)
     hourly_market = Market(market.hourly_series(), market.day_ahead)
     return held_hourly(policy_decide_fn(policy, profile, hourly_market), market)
+
+
+def bundled_rows(
+    market: IntraHourMarket, split: dict[str, tuple[int, int]]
+) -> dict[str, dict[str, float]]:
+    """The bundled models on the scored periods: the hourly `da` agent (models/da-hourly),
+    held for each hour, and the default 5-minute agent (models/default, `da5-fit`)."""
+    profile = get_profile(read_manifest(DEFAULT_MODEL).profile)
+    assert profile.slot_observation is not None
+    builder = SlotObservationBuilder(profile.slot_observation, profile.battery)
+    decide = slot_policy_decide(builder, load_q_network(DEFAULT_MODEL, profile).forward)
+    policies = {
+        "da agent (hourly, models/da-hourly)": hourly_agent(market),
+        f"bundled default ({profile.name}, models/default)": decide,
+    }
+    spec = get_profile("da5").battery
+    return {
+        name: {
+            label: slot_rollout(market, spec, policy, *hours).profit_usd
+            for label, hours in split.items()
+            if not label.startswith("train")
+        }
+        for name, policy in policies.items()
+    }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -330,10 +324,7 @@ def main() -> None:
                 for label in scored
             }
         if battery_name == "paper":
-            rows["da agent (hourly, models/default)"] = {
-                label: slot_rollout(market, spec, hourly_agent(market), *split[label]).profit_usd
-                for label in scored
-            }
+            rows |= bundled_rows(market, split)
         report["batteries"][battery_name] = {
             "optimum_usd": optimum,
             "rows_usd": rows,
@@ -378,6 +369,7 @@ def _merge_ideas(
     fitted = (float(fit["weight"]), tuple(fit["carry"]))
     kept = [r for r in report.get("agents", []) if r["idea"] not in args.ideas]
     report["agents"] = kept + _run_agents(args, fitted, set(args.ideas))
+    report["batteries"]["paper"]["rows_usd"] |= bundled_rows(market, split)  # cheap: always fresh
     _write(report, args)
 
 

@@ -2,12 +2,11 @@
 
 Two rows, as a user runs them:
 - the full hourly year (`pjm_rto_rt_hourly_2016.csv`, 8,736 lockstep hours) with the bundled
-  hourly agent (`models/default`);
+  hourly agent (`models/da-hourly`);
 - a 30-day 5-minute month (ComEd's real prints from June 2024, imported from the shared raw
-  export by `prices import`'s code; 8,640 lockstep slots) with a `da5` bundle, the controller
-  at `schedule.cadence = "5min"`. Without `--slot-model` the benchmark trains a small one
-  first (seed 0, 3,000 steps, on five July days outside the month): the row measures the
-  loop, not the policy.
+  export by `prices import`'s code; 8,640 lockstep slots) with the bundled 5-minute agent
+  (`models/default`, `da5-fit`), the controller at the bundle's `5min` cadence. The month
+  overlaps the model's training days: the row measures the loop, not the policy.
 
 For each: the replay's wall time (lockstep steps only, over MQTT and HTTP), the total with
 start-up, the controller's peak memory (VmHWM), and the check against the offline evaluation of
@@ -172,28 +171,11 @@ def month_of_prints(imported: Path, day_ahead: Path, out: Path) -> Path:
     return path
 
 
-def small_slot_model(prints_path: Path, day_ahead: Path, out: Path) -> Path:
-    """A `da5` bundle for the loop to serve: trained on July 1–5 (48 h of history before),
-    validated on July 6, well after the replayed month."""
-    from controller.core.intra_hour import IntraHourMarket
-    from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-
-    start = load_price_file(day_ahead).start_utc + (MONTH_DAYS - 2) * 24 * 3600
-    prints = load_print_file(prints_path).hours_between(start, start + (48 + 6 * 24) * 3600)
-    market = IntraHourMarket.over_day_ahead(prints, load_price_file(day_ahead))
-    days = (48, 48 + 5 * 24), (48 + 5 * 24, 48 + 6 * 24)
-    run = SlotAgentRun("da5", market, *days, seed=0, steps=3000, eval_every=1000)
-    train_slot_agent(run, out)
-    return out
-
-
-def slot_row(raw_export: Path, day_ahead: Path, model: Path | None) -> Row:
+def slot_row(raw_export: Path, day_ahead: Path, model: Path) -> Row:
     """The 5-minute month."""
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
         imported = import_raw_export(raw_export, work / "imported").five_minute_path
-        if model is None:
-            model = small_slot_model(imported, day_ahead, work / "da5")
         profile = get_profile(read_manifest(model).profile)
         if profile.cadence != "5min":
             raise SystemExit(f"{model}: profile {profile.name} decides hours; give a da5 bundle")
@@ -224,7 +206,7 @@ def main() -> None:
         default=COMED / "pjm_rto_dayahead_hourly_2016.csv",
         help="day-ahead prices for the hourly row's model (the bundled hourly agent uses them)",
     )
-    parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "default")
+    parser.add_argument("--model", type=Path, default=REPO_ROOT / "models" / "da-hourly")
     parser.add_argument(
         "--raw-export", type=Path, default=COMED / "raw" / "comed_5minute_2024_may_jul.txt"
     )
@@ -232,7 +214,10 @@ def main() -> None:
         "--slot-day-ahead", type=Path, default=COMED / "pjm_comed_dayahead_hourly_2024_jun_jul.csv"
     )
     parser.add_argument(
-        "--slot-model", type=Path, help="a da5 bundle (default: train a small one first)"
+        "--slot-model",
+        type=Path,
+        default=REPO_ROOT / "models" / "default",
+        help="a 5-minute bundle (default: the bundled models/default, da5-fit)",
     )
     args = parser.parse_args()
     rows = []

@@ -144,13 +144,11 @@ class Parts:
 
 
 def served_profile(settings: ControllerSettings) -> Profile:
-    """The profile the daemon serves; a 5-minute bundle is refused with what to do instead.
-
-    The daemon decides hourly; a `da5` bundle would build the hourly observation for a network
-    that reads the 5-minute one and idle every hour on `policy_error`.
-    """
+    """The profile the daemon serves, whose cadence is the daemon's; a `schedule.cadence` that
+    says otherwise is refused with what to do instead (an owner who wrote "hour" and was handed
+    a 5-minute bundle should hear so, not get a daemon that ticks twelve times as often)."""
     profile = get_profile(settings.policy.resolved_profile())
-    if profile.cadence != settings.schedule.cadence:
+    if settings.schedule.cadence not in (None, profile.cadence):
         raise ModelBundleError(
             f"{settings.policy.model_dir}: profile {profile.name} was trained to decide "
             f"{'every 5-minute slot' if profile.cadence == '5min' else 'every hour'}, but "
@@ -300,7 +298,7 @@ def _run_locked(
         sim.bind(job, parts.metrics.scheduler_errors.inc, bus.publish_sim_ack)
         ticker = sim
     else:
-        ticker = SystemTicker(job, settings, parts.metrics)
+        ticker = SystemTicker(job, settings, parts.metrics, loop.profile.cadence)
     notifier = SystemdNotifier()
     if settings.metrics.enabled:
         try:

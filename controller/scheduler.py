@@ -24,6 +24,7 @@ from apscheduler.events import EVENT_JOB_ERROR, EVENT_JOB_MISSED, JobExecutionEv
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 
+from controller.core.profiles import Cadence
 from controller.messages import SimClock
 from controller.settings import ControllerSettings, ScheduleSettings
 
@@ -48,10 +49,13 @@ def attempt_minutes(schedule: ScheduleSettings) -> list[int]:
     return minutes
 
 
-def hourly_trigger(schedule: ScheduleSettings) -> CronTrigger:
+def hourly_trigger(schedule: ScheduleSettings, cadence: Cadence = "hour") -> CronTrigger:
     """UTC cron trigger for the attempts (hourly cadence), or every minute at the decision
-    delay's second (5min cadence: each slot's first attempt, then a retry a minute later…)."""
-    if schedule.cadence == "5min":
+    delay's second (5min cadence: each slot's first attempt, then a retry a minute later…).
+
+    `cadence` is the served profile's (`schedule.cadence` only asserts it, see
+    `daemon.served_profile`)."""
+    if cadence == "5min":
         return CronTrigger(minute="*", second=schedule.decision_delay_s, timezone=UTC)
     return CronTrigger(minute=",".join(map(str, attempt_minutes(schedule))), second=0, timezone=UTC)
 
@@ -78,13 +82,14 @@ def build_scheduler(
     on_error: Callable[[], None],
     on_misfire: Callable[[], None],
     run_now: bool = True,
+    cadence: Cadence = "hour",
 ) -> BackgroundScheduler:
     """A started-later BackgroundScheduler with the hourly job (and one run at start-up)."""
     scheduler = BackgroundScheduler(timezone=UTC)
     scheduler.add_listener(event_listener(on_error, on_misfire), EVENT_JOB_ERROR | EVENT_JOB_MISSED)
     scheduler.add_job(
         job,
-        hourly_trigger(schedule),
+        hourly_trigger(schedule, cadence),
         id=JOB_ID,
         misfire_grace_time=schedule.misfire_grace_s,
         coalesce=True,
@@ -160,12 +165,14 @@ class SystemTicker:
         job: Callable[[datetime], object],
         settings: ControllerSettings,
         metrics: ControllerMetrics,
+        cadence: Cadence,
     ) -> None:
         self.scheduler = build_scheduler(
             lambda: job(datetime.now(UTC)),
             settings.schedule,
             metrics.scheduler_errors.inc,
             metrics.scheduler_misfires.inc,
+            cadence=cadence,
         )
 
     def start(self) -> None:

@@ -252,10 +252,10 @@ class ScheduleSettings(_Section):
         description="at start, wait this long for the broker and the retained battery state "
         "before the first tick (systemd's start timeout is 90 s)",
     )
-    cadence: Literal["hour", "5min"] = Field(
-        "hour",
-        description="decide each hour, or each 5-minute slot (must be what the bundle's "
-        "profile was trained for)",
+    cadence: Literal["hour", "5min"] | None = Field(
+        None,
+        description="decide each hour, or each 5-minute slot (default: what the bundle's "
+        "profile was trained for; set, it must be that, or the daemon refuses to start)",
     )
     decision_delay_s: int = Field(
         30,

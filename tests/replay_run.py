@@ -13,15 +13,17 @@ from tests.conftest import Broker, free_port, run_cli
 
 
 def controller_config(
-    tmp_path: Path, broker: Broker, api_port: int, model: Path, cadence: str = "hour"
+    tmp_path: Path, broker: Broker, api_port: int, model: Path, cadence: str | None = None
 ) -> Path:
-    """The controller's TOML: the replay's clock and ComEd stand-in, `model`, `cadence`."""
+    """The controller's TOML: the replay's clock and ComEd stand-in, `model`, and `cadence`
+    when given (by default the daemon follows the bundle's)."""
+    schedule = f'[schedule]\ncadence = "{cadence}"\n' if cadence else ""
     path = tmp_path / "controller.toml"
     path.write_text(
         f'site_id = "e2e"\nstate_dir = "{tmp_path / "controller"}"\nclock = "mqtt"\n'
         f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
         f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
-        f'[schedule]\ncadence = "{cadence}"\n'
+        f"{schedule}"
         f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
     )
     return path
@@ -33,7 +35,7 @@ def replay_through_controller(
     model: Path,
     prices: Path,
     day_ahead: Path | None,
-    cadence: str = "hour",
+    cadence: str | None = None,
 ) -> dict[str, Any]:
     """Run both processes until the replay ends; both must exit 0."""
     api_port = free_port()

@@ -87,7 +87,8 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     check_state_dir(settings.state_dir)
     print(f"state dir {settings.state_dir}: ok (a writable directory)")
     bundle = settings.policy.model_dir
-    policy = Sb3DqnPolicy.load(bundle, served_profile(settings))
+    profile = served_profile(settings)
+    policy = Sb3DqnPolicy.load(bundle, profile)
     manifest = policy.manifest
     assert manifest is not None
     print(
@@ -95,6 +96,8 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
         f"{manifest.resolved_network(get_profile(manifest.profile)).kind}, sha256 "
         f"{manifest.policy_sha256[:12]}…, weights loaded)"
     )
+    said = "as [schedule] cadence says" if settings.schedule.cadence else "the bundle's"
+    print(f"cadence: {profile.cadence} ({said})")
     return 0
 
 

@@ -20,25 +20,32 @@ def add_demo(sub: Subparsers) -> None:
         help="the whole live loop in one command",
         description="Start an embedded MQTT broker (or use --broker), the replay "
         "and the real controller with the bundled model; replay a price series "
-        "at full speed; print the result next to the optimum, the baselines and "
-        "the offline evaluation of the same model; write a PNG.",
+        "at full speed (5-minute prints in 5-minute lockstep for the bundled "
+        "5-minute model, hours for an hourly one); print the result next to the "
+        "optimum, the baselines and the offline evaluation of the same model; "
+        "write PNGs (the whole replay, and for a 5-minute model its spikiest day).",
     )
     p.add_argument(
         "--prices",
         default="comed:last-30d",
-        help="FILE | synthetic | comed:last-30d (default; falls back to synthetic "
-        "when ComEd is unreachable)",
+        help="FILE (hourly or 5-minute CSV) | synthetic | comed:last-30d (default; "
+        "falls back to synthetic when ComEd is unreachable)",
     )
     p.add_argument(
         "--day-ahead",
-        help="day-ahead price CSV for a --prices FILE (default: FILE itself, as for a "
-        "day-ahead-priced series)",
+        help="day-ahead price CSV for a --prices FILE (needed for a 5-minute FILE; for an "
+        "hourly FILE the default is FILE itself, as for a day-ahead-priced series)",
     )
     p.add_argument("--days", type=int, default=30, help="days to replay (default 30)")
     p.add_argument("--broker", help="use this broker, mqtt://HOST:PORT (default: embedded)")
     p.add_argument("--summary", type=Path, default=Path("rtp-battery-demo/summary.json"))
     p.add_argument("--plot", type=Path, default=Path("rtp-battery-demo/replay.png"))
-    p.add_argument("--model", type=Path, help="model bundle (default models/default)")
+    p.add_argument(
+        "--model",
+        type=Path,
+        help="model bundle (default models/default, the 5-minute da5-fit agent; "
+        "models/da-hourly is the hourly da agent)",
+    )
     p.add_argument("--seed", type=int, default=0, help="synthetic series seed")
     p.add_argument("--comed-base-url", default=COMED_API_URL)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -46,7 +53,7 @@ def add_demo(sub: Subparsers) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from controller.cli.demo_run import DEFAULT_MODEL, DemoOptions, run_demo
+    from controller.cli.demo_run import DEFAULT_MODEL, DemoOptions, missed_steps, run_demo
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.days < 1:
@@ -65,4 +72,4 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             day_ahead=args.day_ahead,
         )
     )
-    return 0 if result.missed_hours == 0 else 1
+    return 0 if missed_steps(result) == 0 else 1

@@ -5,45 +5,39 @@ the replay (ComEd-compatible API + simulated clock + battery) and the real contr
 (clock = "mqtt") with the bundled model, replays a price series at full speed, then prints the
 summary next to the baselines and the offline evaluation of the same model, and writes a PNG.
 
-Prices: `comed:last-30d` (default) downloads the last days from ComEd through the real client
-and cache, with ComEd's day-ahead prices of the same days (the bundled model observes them);
-when ComEd is unreachable it says so and falls back to the seeded synthetic series and its
-day-ahead twin (`synthetic`, see synthetic.py); or a price CSV (its own day-ahead prices, as
-for a day-ahead-priced series, unless `--day-ahead` gives a file).
+Prices (demo_prices.py): `comed:last-30d` (default) downloads the last days from ComEd through
+the real client and cache, with ComEd's day-ahead prices of the same days (the bundled model
+observes them); when ComEd is unreachable it says so and falls back to the seeded synthetic
+series and its day-ahead twin (`synthetic`, see synthetic.py); or a price CSV.
+
+The bundled model decides every 5-minute slot (`da5-fit`): the demo then replays 5-minute
+prints in 5-minute lockstep, scores the same model offline with `evaluate_slots` (with the
+slot baselines and the slot battery's perfect foresight), and adds a day plot of the spikiest
+day's prints and actions. An hourly bundle (`--model models/da-hourly`) replays hours.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import os
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
-from datetime import date, datetime, timedelta
+from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import urlparse
 
-from controller.adapters.comed.archive import (
-    FetchOptions,
-    fetch_day_ahead_to_csv,
-    fetch_to_csv,
-)
+from controller.cli.demo_prices import HISTORY_HOURS, DemoPrices, resolve_prices
 from controller.core.baselines import baseline_rollouts
-from controller.core.prices import HourlyPriceSeries
-from controller.core.profiles import get_profile
-from controller.core.timestamps import CHICAGO
+from controller.core.profiles import Profile, get_profile
 from controller.daemon import run as run_controller
-from controller.errors import PriceFeedError
-from controller.price_files import load_price_file, save_price_file
+from controller.price_files import save_price_file, save_print_file
 from controller.settings import COMED_API_URL, ControllerSettings, load_settings
 from simulator.shared_data import REPO_ROOT
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
-from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
 log = logging.getLogger(__name__)
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
-HISTORY_HOURS = 48
 
 
 @dataclass
@@ -62,68 +56,6 @@ class DemoOptions:
     day_ahead: str | None = None
 
 
-@dataclass(frozen=True)
-class DemoPrices:
-    """The series to replay, its day-ahead prices, and where they came from."""
-
-    series: HourlyPriceSeries
-    day_ahead: HourlyPriceSeries
-    source: str
-
-
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "rtp-battery" / "comed"
-
-
-def resolve_prices(options: DemoOptions, work: Path) -> DemoPrices:
-    """The series to replay (history + days), its day-ahead prices, and their source."""
-    hours = HISTORY_HOURS + options.days * 24
-    if options.prices.startswith("comed:"):
-        today = datetime.now(CHICAGO).date()
-        first = today - timedelta(days=options.days + 3)
-        fetch = FetchOptions(
-            start_day=first.isoformat(),
-            end_day=(today - timedelta(days=1)).isoformat(),
-            out_dir=work,
-            base_url=options.comed_base_url,
-            cache_dir=_cache_dir(),
-            read_timeout_s=10,
-            progress=options.progress,
-        )
-        try:
-            path = fetch_to_csv(fetch)
-            series = load_price_file(path)
-            if series.gaps():
-                raise PriceFeedError(f"{len(series.gaps())} gap(s) in the downloaded prices")
-            day_ahead = load_price_file(fetch_day_ahead_to_csv(fetch))
-            return DemoPrices(
-                series.slice_utc(series.end_utc - hours * 3600, None),
-                day_ahead,
-                f"ComEd real-time prices, {first} to {today - timedelta(days=1)}",
-            )
-        except PriceFeedError as error:
-            print(
-                f"ComEd is unreachable or incomplete ({error}); using the seeded synthetic "
-                "ComEd-like series instead (simulator/world/synthetic.py)."
-            )
-            options = DemoOptions(**{**options.__dict__, "prices": "synthetic"})
-    if options.prices == "synthetic":
-        start = (
-            int(datetime.combine(date(2025, 6, 1), datetime.min.time(), tzinfo=CHICAGO).timestamp())
-            - HISTORY_HOURS * 3600
-        )
-        return DemoPrices(
-            synthetic_series(start, hours, seed=options.seed),
-            synthetic_day_ahead(start, hours),
-            f"synthetic ComEd-like prices (seed {options.seed})",
-        )
-    series = load_price_file(options.prices)
-    series = series.slice_utc(None, series.hour_start_utc(min(len(series), hours)))
-    day_ahead = load_price_file(options.day_ahead) if options.day_ahead else series
-    return DemoPrices(series, day_ahead, options.prices)
-
-
 def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
     if options.broker:
         url = urlparse(options.broker)
@@ -136,21 +68,53 @@ def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
     return "127.0.0.1", port, EmbeddedBroker(port).start()
 
 
-def _baselines(prices: DemoPrices, profile_name: str) -> dict[str, float]:
-    profile = get_profile(profile_name)
-    found = baseline_rollouts(profile.battery, prices.series, prices.day_ahead, HISTORY_HOURS)
-    return {name: result.profit_usd for name, result in found.items()}
+@dataclass
+class OfflineScore:
+    """The same model and the baselines, offline on the replayed prices."""
+
+    model_usd: float
+    baselines_usd: dict[str, float] = field(default_factory=dict)
 
 
-def _offline_profit(
-    series_path: Path, day_ahead_path: Path, model_dir: Path, profile_name: str
-) -> float:
+def _score_hours(
+    prices: DemoPrices, paths: tuple[Path, Path], model_dir: Path, profile: Profile
+) -> OfflineScore:
     from simulator.evaluation.evaluate import evaluate, load_models
 
-    profile = get_profile(profile_name)
-    models = load_models([model_dir], profile)
-    report = evaluate([series_path], models, profile, [day_ahead_path])
-    return next(e.profit_usd for e in report.series[0].entries if e.kind == "model")
+    found = baseline_rollouts(profile.battery, prices.series, prices.day_ahead, HISTORY_HOURS)
+    report = evaluate([paths[0]], load_models([model_dir], profile), profile, [paths[1]])
+    model_usd = next(e.profit_usd for e in report.series[0].entries if e.kind == "model")
+    return OfflineScore(model_usd, {name: r.profit_usd for name, r in found.items()})
+
+
+def _score_slots(
+    prices: DemoPrices, paths: tuple[Path, Path], model_dir: Path, profile: Profile, day_plot: Path
+) -> OfflineScore:
+    """`evaluate_slots` on the replayed prints (its baselines are the slot ones), and the
+    spikiest day's plot of the model's and the hourly planner's slot actions."""
+    from controller.core.intra_hour import IntraHourMarket, slot_rollout
+    from controller.core.nowcast import hourly_day_ahead_mpc
+    from controller.price_files import load_price_file, load_print_file
+    from simulator.evaluation import intra_hour_plot
+    from simulator.evaluation.evaluate import load_models
+    from simulator.evaluation.evaluate_slots import evaluate_slots
+
+    report = evaluate_slots([paths[0]], load_models([model_dir], profile), profile, [paths[1]])
+    entries = report.series[0].entries
+    market = IntraHourMarket.over_day_ahead(load_print_file(paths[0]), load_price_file(paths[1]))
+    market = dataclasses.replace(market, name=prices.source)  # the day plot's title
+    rollouts = {
+        "model (offline)": next(iter(report.slot_rollouts.values())),
+        "day_ahead_mpc (hourly)": slot_rollout(
+            market, profile.battery, hourly_day_ahead_mpc(profile.battery, market), HISTORY_HOURS
+        ),
+    }
+    day = intra_hour_plot.spikiest_day(market, HISTORY_HOURS, market.hours)
+    intra_hour_plot.day_plot(market, rollouts, day, day_plot, min(24, market.hours - day))
+    return OfflineScore(
+        next(e.profit_usd for e in entries if e.kind == "model"),
+        {e.name: e.profit_usd for e in entries if e.kind == "baseline"},
+    )
 
 
 def _demo_settings(
@@ -172,34 +136,32 @@ def _demo_settings(
 
 
 def run_demo(options: DemoOptions) -> ReplayResult:
-    """Run everything; print the summary; write summary JSON and the PNG."""
+    """Run everything; print the summary; write summary JSON and the PNG(s)."""
     from simulator.evaluation import plots
 
     with tempfile.TemporaryDirectory(prefix="rtp-battery-demo-") as scratch:
         work = Path(scratch)
-        prices = resolve_prices(options, work)
-        series, source = prices.series, prices.source
-        series_path = work / "replay_prices.csv"
-        save_price_file(series_path, series)
-        day_ahead_path = work / "replay_day_ahead.csv"
-        save_price_file(day_ahead_path, prices.day_ahead)
         host, port, embedded = _broker_address(options)
         from simulator.world.embedded_broker import free_port
 
         api_port = free_port()
         settings = _demo_settings(options, work, (host, port), api_port)
         profile = get_profile(settings.policy.resolved_profile())
+        slots = profile.cadence == "5min"
+        prices = resolve_prices(options, work, slots)
+        paths = _save_prices(prices, work)
         replay = Replay(
             replay_config(
                 settings,
-                series,
+                prices.series,
                 HISTORY_HOURS,
-                len(series),
+                len(prices.series),
                 options.summary.with_name("ledger.csv"),
                 summary_path=options.summary,
                 http_port=api_port,
                 progress=options.progress,
                 day_ahead=prices.day_ahead,
+                prints=prices.prints,
             )
         )
         stop = threading.Event()
@@ -218,38 +180,54 @@ def run_demo(options: DemoOptions) -> ReplayResult:
             replay.stop()
             if embedded is not None:
                 embedded.stop()  # type: ignore[attr-defined]
-        offline_usd = _offline_profit(series_path, day_ahead_path, options.model_dir, profile.name)
-        baselines = _baselines(prices, profile.name)
-        _print_summary(result, source, baselines, offline_usd, time.monotonic() - started)
-        plots.replay_plot(series, result.ledger_rows, options.plot, title=f"Demo replay: {source}")
-        print(
-            f"wrote {options.summary}, {options.summary.with_name('ledger.csv')} and {options.plot}"
-        )
+        wall_s = time.monotonic() - started
+        written = [options.summary, options.summary.with_name("ledger.csv"), options.plot]
+        if slots:
+            written.append(options.plot.with_name(options.plot.stem + "_day.png"))
+            score = _score_slots(prices, paths, options.model_dir, profile, written[-1])
+        else:
+            score = _score_hours(prices, paths, options.model_dir, profile)
+        _print_summary(result, prices.source, score, wall_s)
+        title = f"Demo replay: {prices.source}"
+        plots.replay_plot(prices.series, result.ledger_rows, options.plot, title=title)
+        print("wrote " + ", ".join(map(str, written)))
         return result
 
 
-def _print_summary(
-    result: ReplayResult,
-    source: str,
-    baselines: dict[str, float],
-    offline_usd: float,
-    wall_s: float,
-) -> None:
+def _save_prices(prices: DemoPrices, work: Path) -> tuple[Path, Path]:
+    """The replayed prices (5-minute when there are prints) and day-ahead prices as files,
+    for the offline evaluation."""
+    path = work / "replay_prices.csv"
+    if prices.prints is not None:
+        save_print_file(path, prices.prints)
+    else:
+        save_price_file(path, prices.series)
+    day_ahead_path = work / "replay_day_ahead.csv"
+    save_price_file(day_ahead_path, prices.day_ahead)
+    return path, day_ahead_path
+
+
+def _print_summary(result: ReplayResult, source: str, score: OfflineScore, wall_s: float) -> None:
     def pct(usd: float) -> str:
         return f"{100 * usd / result.optimum_usd:6.1f} %" if result.optimum_usd else "   n/a"
 
-    print(
-        f"\nReplayed {result.hours} hours of {source} in {wall_s:.1f} s "
-        f"({result.missed_hours} missed)."
-    )
+    steps = f"{result.hours} hours"
+    if result.slots is not None:
+        steps = f"{result.slots} 5-minute slots ({result.hours} hours)"
+    print(f"\nReplayed {steps} of {source} in {wall_s:.1f} s ({missed_steps(result)} missed).")
     rows = [
         ("perfect-foresight optimum", result.optimum_usd),
         ("controller (live loop, this replay)", result.profit_usd),
-        ("same model, offline evaluation", offline_usd),
-        *((f"baseline: {name}", usd) for name, usd in baselines.items()),
+        ("same model, offline evaluation", score.model_usd),
+        *((f"baseline: {name}", usd) for name, usd in score.baselines_usd.items()),
     ]
     width = max(len(name) for name, _ in rows)
     for name, usd in rows:
         print(f"  {name.ljust(width)}  ${usd:8.2f}  {pct(usd)}")
-    same = round(result.profit_usd, 2) == round(offline_usd, 2)
+    same = round(result.profit_usd, 2) == round(score.model_usd, 2)
     print(f"  live == offline to the cent: {'yes' if same else 'NO'}")
+
+
+def missed_steps(result: ReplayResult) -> int:
+    """Missed slots of a 5-minute replay, else missed hours."""
+    return result.missed_slots if result.missed_slots is not None else result.missed_hours

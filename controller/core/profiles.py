@@ -3,13 +3,14 @@
 `paper` is the paper's MDP bit for bit and the default for reproductions. `tod` (experiment)
 adds the local hour of day and a weekend flag. `hist` observes history only, scaled, with a plan
 hint on a 7-day-median forecast; `da-nohint` adds the published day-ahead prices; `da` (the
-bundled model) adds a plan hint on them (observation.py says what each feature is). `da5`
-decides every 5-minute slot on `da5-v1` (slot_observation.py), with a plan hint from
-`nowcast_mpc`; `da5-lossy` is the same agent for the lossy battery. `lossy` is a
-realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the general
-code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the reachable set
-stays finite, see optimum.py). A bundle records its profile; the daemon serves it only with
-the same observation spec and battery.
+hourly bundle `models/da-hourly`) adds a plan hint on them (observation.py says what each
+feature is). `da5` decides every 5-minute slot on `da5-v1` (slot_observation.py), with a plan
+hint from `nowcast_mpc`; `da5-fit` (the bundled default model) is `da5` with the hint on the
+nowcast rule fitted to the decision on the train days; `da5-lossy` is `da5` for the lossy
+battery. `lossy` is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that
+exercises the general code paths, and `da-lossy` is the `da` agent for it; their DP is still
+exact (the reachable set stays finite, see optimum.py). A bundle records its profile; the
+daemon serves it only with the same observation spec and battery.
 """
 
 from __future__ import annotations
@@ -26,7 +27,11 @@ from controller.core.observation import (
     TOD_OBSERVATION,
     ObservationSpec,
 )
-from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationSpec
+from controller.core.slot_observation import (
+    DA5_FIT_OBSERVATION,
+    DA5_OBSERVATION,
+    SlotObservationSpec,
+)
 
 Cadence = Literal["hour", "5min"]
 
@@ -108,6 +113,13 @@ PROFILES: dict[str, Profile] = {
         DAY_AHEAD_OBSERVATION,
         DqnSettings(gamma=0.995),
         slot_observation=DA5_OBSERVATION,
+    ),
+    "da5-fit": Profile(
+        "da5-fit",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995),
+        slot_observation=DA5_FIT_OBSERVATION,
     ),
     "da5-lossy": Profile(
         "da5-lossy",

@@ -77,6 +77,16 @@ class SlotObservationSpec:
 
 
 DA5_OBSERVATION = SlotObservationSpec()
+DA5_FIT_OBSERVATION = SlotObservationSpec(
+    version="da5-fit-v1",
+    hint_estimate=0.5,
+    hint_carry=(0.528, 0.329, 0.275, 0.18, 0.122, 0.134),
+)
+"""`da5-v1` with the hint on `nowcast_fit`, the rule `benchmarks/intra_hour.py` fits to the
+decision on ComEd's prints of Jun 1–20 2024 (the train days): the last print weighs 0.5 against
+the hour's day-ahead price, and the hour's deviation from its day-ahead price carries into the
+next six hours with these least-squares slopes (rounded to 3 decimals; a test refits them).
+The bundled default model's profile, `da5-fit`."""
 
 
 class SlotObservationBuilder:

@@ -228,14 +228,20 @@ def _optimum_as_rollout(
 
 
 class ReplayedHour(Protocol):
-    """What the replay plot reads of one replayed hour (the replay's ledger rows have it).
+    """What the replay plot reads of one replayed step, an hour or a 5-minute slot (the
+    replay's ledger rows have it).
 
     A structural type, so evaluation does not import the world (docs/ARCHITECTURE.md).
     """
 
     @property
     def hour_start_utc(self) -> int:
-        """UTC start of the hour, epoch seconds."""
+        """UTC start of the step, epoch seconds."""
+        ...
+
+    @property
+    def slot_s(self) -> int:
+        """The step's length: 3600 (an hour) or 300 (a slot)."""
         ...
 
     @property
@@ -275,22 +281,24 @@ def replay_plot(
     """Prices, the controller's actions and the battery's charge over a whole replay."""
     path.parent.mkdir(parents=True, exist_ok=True)
     times = [datetime.fromtimestamp(r.hour_start_utc, UTC).astimezone(CHICAGO) for r in records]
-    edges = [*times, times[-1] + timedelta(hours=1)]
+    step = timedelta(seconds=records[-1].slot_s)
+    edges = [*times, times[-1] + step]
+    unit = "slot" if step < timedelta(hours=1) else "hour"
     fig, axes = plt.subplots(
         3, 1, figsize=(13, 8), sharex=True, gridspec_kw={"height_ratios": [2.2, 0.6, 1.6]}
     )
     axes[0].stairs(
         [r.price_cents_per_kwh for r in records], edges, color="black", linewidth=0.8, baseline=None
     )
-    axes[0].set_ylabel("price (¢/kWh)")
+    axes[0].set_ylabel("price (¢/kWh)" if unit == "hour" else "billed hourly mean (¢/kWh)")
     profit = sum(r.reward_cents for r in records) / 100
     missed = sum(r.missed for r in records)
-    axes[0].set_title(f"{title}: profit ${profit:.2f}, {missed} missed hour(s)")
+    axes[0].set_title(f"{title}: profit ${profit:.2f}, {missed} missed {unit}(s)")
     axes[0].grid(alpha=0.3)
     for t, record in zip(times, records, strict=True):
         action = Action.from_wire_name(record.action)
         if action is not Action.IDLE:
-            axes[1].axvspan(t, t + timedelta(hours=1), color=ACTION_COLOURS[action], lw=0)
+            axes[1].axvspan(t, t + step, color=ACTION_COLOURS[action], lw=0)
     axes[1].set_yticks([])
     axes[1].set_ylabel("action")
     axes[1].set_title("green = charge, red = discharge, blank = idle", fontsize=9)
@@ -301,7 +309,8 @@ def replay_plot(
     axes[2].set_ylim(-0.5, top + 0.5)
     axes[2].grid(alpha=0.3)
     day_labels = mdates.DateFormatter("%b %d", tz=CHICAGO)  # type: ignore[no-untyped-call]
-    if len(records) <= 24 * 21:  # one tick per local day (the default repeats a day's label)
+    # one tick per local day (the default repeats a day's label)
+    if edges[-1] - edges[0] <= timedelta(days=21):
         axes[2].xaxis.set_major_locator(mdates.DayLocator(tz=CHICAGO))  # type: ignore[no-untyped-call]
     axes[2].xaxis.set_major_formatter(day_labels)
     axes[2].set_xlabel("America/Chicago")

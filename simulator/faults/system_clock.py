@@ -7,7 +7,7 @@ ComEd does), a real mosquitto with persistence, and the real wall-clock simulate
 (`rtp-battery simulator battery`), which publishes its retained state and applies commands.
 
 Rows (each must decide the current hour by policy, exactly once, applied by the battery; with
-`cadence = "5min"` and a 5-minute bundle, the current 5-minute slot):
+a 5-minute bundle, whose cadence the daemon follows, the current 5-minute slot):
 
 - `start`: a plain start with a fresh retained battery state on the broker;
 - `controller_kill`: the first daemon is SIGKILLed while its first tick waits on ComEd (so it
@@ -33,6 +33,8 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
+from controller.bundle import read_manifest
+from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from simulator.faults.mosquitto_process import MosquittoBroker
@@ -153,9 +155,8 @@ class _Holdable:
         return Fault(status=503, body="", delay_s=30.0)
 
 
-def _write_config(
-    work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path, cadence: str
-) -> Path:
+def _write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path) -> Path:
+    """No `[schedule] cadence`: the daemon follows the bundle's, as an owner's would."""
     config = work / "controller.toml"
     config.write_text(
         f'site_id = "{SITE}"\nstate_dir = "{work / "state"}"\nclock = "system"\n'
@@ -163,7 +164,6 @@ def _write_config(
         f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
         f'[comed]\nbase_url = "{api.base_url}"\nbackoff_s = 0\nmax_attempts = 1\n'
         f"read_timeout_s = 5\n"
-        f'[schedule]\ncadence = "{cadence}"\n'
         f'[policy]\nmodel_dir = "{model}"\n'
         f"[metrics]\nport = {free_port()}\n"
     )
@@ -188,11 +188,9 @@ def _stand_in(now_utc: float, hook: _Holdable) -> ComedApiServer:
     return ComedApiServer(prints_for_hours(series), fault=hook, day_ahead=day_ahead).start()
 
 
-def run_system_clock_row(
-    name: str, work: Path, model_dir: Path, cadence: str = "hour"
-) -> SystemClockResult:
-    """Run one row (see the module docstring) and collect what each side saw; `cadence` must be
-    the bundle's ("5min": the row watches the current 5-minute slot instead of the hour)."""
+def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockResult:
+    """Run one row (see the module docstring) and collect what each side saw; a 5-minute
+    bundle makes the row watch the current 5-minute slot instead of the hour."""
     if name not in ROWS:
         raise ValueError(f"unknown system-clock row {name!r}; choose one of {ROWS}")
     work.mkdir(parents=True, exist_ok=True)
@@ -201,7 +199,8 @@ def run_system_clock_row(
     api = _stand_in(time.time(), hook)
     broker = MosquittoBroker.start_in(work / "broker", persistence=True)
     watcher = _Watcher(broker)
-    config = _write_config(work, broker, api, model_dir, cadence)
+    config = _write_config(work, broker, api, model_dir)
+    cadence = get_profile(read_manifest(model_dir).profile).cadence
     step_s = SLOT_S if cadence == "5min" else HOUR_S
     battery_args = ["simulator", "battery", "--config", str(config)]
     battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]

@@ -26,7 +26,7 @@ from controller.errors import ModelBundleError
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import run_cli
 
-DEFAULT = REPO_ROOT / "models" / "default"
+DEFAULT = REPO_ROOT / "models" / "da-hourly"
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 OLD_BUNDLES = [DEFAULT, *sorted(RESULTS.glob("paper_protocol_models*/*"))]
 

@@ -32,7 +32,7 @@ pytestmark = [
         reason="mosquitto not installed: apt-get install mosquitto (.ci/run does)",
     ),
 ]
-MODEL = REPO_ROOT / "models" / "default"
+MODEL = REPO_ROOT / "models" / "da-hourly"
 DAYS = 4
 
 

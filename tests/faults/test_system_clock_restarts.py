@@ -29,7 +29,7 @@ pytestmark = [
 
 @pytest.mark.parametrize("row", ROWS)
 def test_system_clock_restart_decides_the_hour_by_policy(row: str, tmp_path: Path) -> None:
-    result = run_system_clock_row(row, tmp_path, REPO_ROOT / "models" / "default")
+    result = run_system_clock_row(row, tmp_path, REPO_ROOT / "models" / "da-hourly")
     log = (tmp_path / "controller.log").read_text(errors="replace")[-3000:]
     assert result.reason() == "policy", log
     assert result.duplicates() == 0 and result.lost() == 0, log
@@ -40,14 +40,9 @@ def test_system_clock_restart_decides_the_hour_by_policy(row: str, tmp_path: Pat
 @pytest.mark.parametrize("row", ["start", "controller_kill"])
 def test_system_clock_5_minute_cadence_decides_the_slot_by_policy(row: str, tmp_path: Path) -> None:
     """The `5min` daemon on the system clock: its start-up tick and the every-minute cron
-    decide the current slot by policy, once, and the wall-clock battery applies it."""
-    from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-    from tests.intra_hour_market import spiky_market
-
-    run = SlotAgentRun("da5", spiky_market(96, seed=5), (48, 80), (80, 96), 0, 1000, 500)
-    bundle = tmp_path / "da5"
-    train_slot_agent(run, bundle)
-    result = run_system_clock_row(row, tmp_path / "row", bundle, cadence="5min")
+    decide the current slot by policy, once, and the wall-clock battery applies it — with the
+    bundled default model, whose cadence the daemon follows."""
+    result = run_system_clock_row(row, tmp_path / "row", REPO_ROOT / "models" / "default")
     log = (tmp_path / "row" / "controller.log").read_text(errors="replace")[-3000:]
     assert result.hour_start_utc % 300 == 0
     (decision,) = result.hour_decisions()

@@ -24,7 +24,7 @@ from simulator.world.comed_api import ComedApiServer, Fault
 from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
 
 PREFIX = "rtp-battery/signals"
-DEFAULT = REPO_ROOT / "models" / "default"
+DEFAULT = REPO_ROOT / "models" / "da-hourly"
 
 
 def _config(tmp_path: Path, broker: Broker, base_url: str, model: Path, metrics_port: int) -> Path:

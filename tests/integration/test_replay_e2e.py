@@ -24,7 +24,7 @@ from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker
 from tests.replay_run import replay_through_controller
 
-DEFAULT_MODEL = REPO_ROOT / "models" / "default"
+DEFAULT_MODEL = REPO_ROOT / "models" / "da-hourly"
 DAYS = 30
 HISTORY_HOURS = 48
 

@@ -1,10 +1,11 @@
 """End-to-end proof that live == offline at the `5min` cadence.
 
 Two days of ComEd's real 5-minute prints (with PJM's COMED-zone day-ahead prices) replayed in
-5-minute lockstep through the real controller process (`schedule.cadence = "5min"`, clock =
+5-minute lockstep through the real controller process (the bundle's `5min` cadence, clock =
 "mqtt") and the real replay process, over a real mosquitto and real HTTP — the ComEd stand-in
-revealing each print only a publication delay after its interval ends — with a real `da5` SB3
-bundle trained here on the days before. Slot by slot the battery applies exactly the actions
+revealing each print only a publication delay after its interval ends — with the bundled
+default model (`models/default`, the 5-minute `da5-fit` agent) on two July days it never
+trained or validated on. Slot by slot the battery applies exactly the actions
 of the offline slot rollout (`rtp-battery evaluate`'s), the charge matches, and the profit
 matches to the cent; the controller's own ledger books the same slot rewards.
 """
@@ -18,21 +19,20 @@ from pathlib import Path
 import pytest
 
 from controller.bundle import read_manifest
-from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import parse_iso_utc
-from controller.price_files import load_price_file, load_print_file, save_print_file
+from controller.price_files import load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
-from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
+from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker
 from tests.replay_run import replay_through_controller
 
 HISTORY_HOURS = 48
-TRAIN_DAYS = 3
 REPLAY_DAYS = 2
-PROFILE = get_profile("da5")
+DEFAULT_MODEL = REPO_ROOT / "models" / "default"
+FIRST_DAY_UTC = parse_iso_utc("2024-07-01T05:00:00Z")  # Chicago midnight: the test period
 
 
 def test_5_minute_model_live_matches_offline_slot_by_slot(
@@ -42,26 +42,18 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
 
     imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
     all_prints = load_print_file(imported.five_minute_path)
-    day_ahead = load_price_file(comed_da_2024_csv)
-    start = day_ahead.start_utc - HISTORY_HOURS * 3600
-    train_end = start + (HISTORY_HOURS + TRAIN_DAYS * 24) * 3600
-    training = IntraHourMarket.over_day_ahead(all_prints.hours_between(start, train_end), day_ahead)
-    run = SlotAgentRun(
-        "da5", training, (48, 48 + 48), (96, 120), seed=1, steps=3000, eval_every=1000
-    )
-    bundle = tmp_path / "bundle"
-    train_slot_agent(run, bundle)
-    assert read_manifest(bundle).profile == "da5"
+    bundle = DEFAULT_MODEL
+    profile = get_profile(read_manifest(bundle).profile)
+    assert profile.cadence == "5min"  # the default decides slots: this test is its proof
 
-    replay_start = train_end - HISTORY_HOURS * 3600  # history overlaps training; decided hours not
+    replay_start = FIRST_DAY_UTC - HISTORY_HOURS * 3600
     prints = all_prints.hours_between(
         replay_start, replay_start + (HISTORY_HOURS + REPLAY_DAYS * 24) * 3600
     )
     path = tmp_path / "prints.csv"
     save_print_file(path, prints)
-    summary = replay_through_controller(
-        tmp_path, mosquitto, bundle, path, comed_da_2024_csv, cadence="5min"
-    )
+    # no [schedule] cadence: the daemon takes the bundle's
+    summary = replay_through_controller(tmp_path, mosquitto, bundle, path, comed_da_2024_csv)
 
     slots = REPLAY_DAYS * 24 * 12
     assert (summary["slots"], summary["missed_slots"]) == (slots, 0)
@@ -71,7 +63,7 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     assert {row["reason"] for row in ledger} == {"policy"}
     assert {row["slot_s"] for row in ledger} == {str(SLOT_S)}
 
-    report = evaluate_slots([path], ev.load_models([bundle], PROFILE), PROFILE, [comed_da_2024_csv])
+    report = evaluate_slots([path], ev.load_models([bundle], profile), profile, [comed_da_2024_csv])
     (entry,) = report.series
     assert entry.hours == REPLAY_DAYS * 24
     offline = report.slot_rollouts[(entry.name, read_manifest(bundle).name)]

@@ -145,7 +145,7 @@ def test_the_cli_trains_and_evaluates_a_5_minute_agent_from_files(tmp_path: Path
 
 
 @pytest.mark.parametrize("command", [("check-config",), ("decide-once", "--dry-run")])
-def test_a_5_minute_bundle_needs_the_5min_cadence(
+def test_the_daemon_follows_a_5_minute_bundle_and_refuses_an_hourly_cadence(
     trained: tuple[SlotAgentRun, Path], tmp_path: Path, command: tuple[str, ...]
 ) -> None:
     from tests.conftest import run_cli
@@ -156,13 +156,15 @@ def test_a_5_minute_bundle_needs_the_5min_cadence(
         f'site_id = "t"\nstate_dir = "{tmp_path / "state"}"\n[policy]\nmodel_dir = "{bundle}"\n'
         '[mqtt]\nhost = "127.0.0.1"\nport = 1\n[comed]\nbase_url = "http://127.0.0.1:9/api"\n'
     )
-    config.write_text(base)
+    config.write_text(base + '[schedule]\ncadence = "hour"\n')
     proc = run_cli("controller", *command, "--config", str(config))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
     assert "every 5-minute slot" in err and 'cadence = "5min"' in err
     if command == ("check-config",):
-        config.write_text(base + '[schedule]\ncadence = "5min"\n')
-        proc = run_cli("controller", *command, "--config", str(config))
-        _, err = proc.communicate(timeout=120)
-        assert proc.returncode == 0, err
+        for schedule in ("", '[schedule]\ncadence = "5min"\n'):  # the bundle's, or said so
+            config.write_text(base + schedule)
+            proc = run_cli("controller", *command, "--config", str(config))
+            out, err = proc.communicate(timeout=120)
+            assert proc.returncode == 0, err
+            assert "cadence: 5min (" in out
