@@ -51,6 +51,20 @@ class SlotLoop:
         """The hour whose published day-ahead window is complete in the store: its other
         slots need no day-ahead refresh (the window is cut at the hour's start)."""
 
+    def _settled_until_utc(self, now_utc: float) -> float:
+        """Hours ending by this instant have settled: their rewards can be booked.
+
+        A full hour after an hour's last print was due, every late print of it has had the
+        next hour's polls to arrive — if those polls got through. So the bound is also an hour
+        before the newest print the store holds: while ComEd is unreachable nothing settles,
+        and an hour whose last prints the outage kept away is booked at its full mean once
+        the feed is back (the poll asks again from the newest stored print's hour), not at
+        the mean of the prints that happened to arrive, once and for good.
+        """
+        settled = now_utc - self.timing.publication_delay_s - HOUR_S
+        newest = self.hourly.store.newest_print_utc()
+        return settled if newest is None else min(settled, newest - HOUR_S)  # None: no prices
+
     def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
         """Decide (or republish) the command for the slot containing `now`."""
         started = time.monotonic()
@@ -62,9 +76,7 @@ class SlotLoop:
         if existing is not None:
             return TickResult(existing, loop.publish(existing, now_utc), new=False)
         window = loop.refresh_prices(hour_start, now_utc)
-        # a slot's reward waits until its hour has settled: a full hour after its last print
-        # was due, every late print of it has had the next hour's polls to arrive
-        loop.update_pnl(hour_start, window, now_utc - self.timing.publication_delay_s - HOUR_S)
+        loop.update_pnl(hour_start, window, self._settled_until_utc(now_utc))
         if loop.day_ahead is not None and self._day_ahead_ready_hour != hour_start:
             day_ahead = loop.refresh_day_ahead(hour_start, now_utc)
             if day_ahead is not None and loop.day_ahead_complete(hour_start, day_ahead):

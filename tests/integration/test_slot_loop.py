@@ -2,11 +2,16 @@
 stand-in revealing each print a publication delay after its interval), a real da5 bundle.
 Slot by slot, it decides what the offline rollout decides.
 
+A second test takes ComEd away while an hour settles: its slots' rewards wait for the feed and
+are booked at the hour's full mean, as a run without the outage books them.
+
 (The battery state comes from a stand-in object here; the MQTT path is the next step.)
 """
 
 from __future__ import annotations
 
+import sqlite3
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -18,18 +23,19 @@ from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.control_loop import ControlLoop, DayAheadFeed
 from controller.core.guardrails import GuardrailLimits
-from controller.core.intra_hour import slot_rollout
+from controller.core.intra_hour import IntraHourMarket, slot_rollout
 from controller.core.prints import PricePoint
-from controller.core.profiles import get_profile
+from controller.core.profiles import Profile, get_profile
 from controller.core.slots import DEFAULT_TIMING, SLOT_S
 from controller.messages import BatteryState
 from controller.slot_loop import SlotLoop
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
+from simulator.shared_data import REPO_ROOT
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.training.slot_table import slot_policy_decide
-from simulator.world.comed_api import ComedApiServer
+from simulator.world.comed_api import ComedApiServer, Fault
 from tests.intra_hour_market import spiky_market
 
 PROFILE = get_profile("da5")
@@ -110,3 +116,106 @@ def test_slot_ticks_decide_what_the_offline_rollout_decides(tmp_path: Path) -> N
         assert len(set(live)) > 1
     finally:
         server.stop()
+
+
+def _loop_on_stand_in(
+    tmp_path: Path,
+    market: IntraHourMarket,
+    policy: Sb3DqnPolicy,
+    profile: Profile,
+    clock: dict[str, float],
+    fault: Callable[[dict[str, str]], Fault | None] | None = None,
+) -> tuple[SlotLoop, StateSource, ComedApiServer]:
+    """A slot loop on real stores, polling a ComEd stand-in of `market` at `clock`'s now."""
+    assert market.day_ahead is not None
+    points = [
+        PricePoint((market.start_utc + 300 * (k + 1)) * 1000, float(v))
+        for k, v in enumerate(market.prints_cents_per_kwh.ravel())
+    ]
+    server = ComedApiServer(
+        points,
+        now_utc=lambda: clock["t"],
+        day_ahead=market.day_ahead,
+        publication_delay_s=DEFAULT_TIMING.publication_delay_s,
+        fault=fault,
+    ).start()
+    client = ComedClient(
+        base_url=server.base_url, day_ahead_url=server.day_ahead_url, sleep=lambda s: None
+    )
+    source = StateSource()
+    hourly = ControlLoop(
+        site_id="t",
+        profile=profile,
+        policy=policy,
+        prices=client,
+        store=PriceStore(tmp_path / "prices.sqlite3"),
+        ledger=Ledger(tmp_path / "ledger.sqlite3"),
+        sink=None,
+        battery_state=source,
+        metrics=ControllerMetrics(lambda: clock["t"]),
+        limits=GuardrailLimits(),
+        decide_by_s=840,
+        day_ahead=DayAheadFeed(client, DayAheadStore(tmp_path / "day_ahead.sqlite3")),
+    )
+    return SlotLoop(hourly, DEFAULT_TIMING, decide_by_s=150), source, server
+
+
+def _slot_rewards(tmp_path: Path, first_utc: int, end_utc: int) -> list[float | None]:
+    with sqlite3.connect(tmp_path / "ledger.sqlite3") as db:
+        rows = db.execute(
+            "SELECT reward_cents FROM decisions WHERE slot_start_utc >= ? AND slot_start_utc < ? "
+            "ORDER BY slot_start_utc",
+            (first_utc, end_utc),
+        ).fetchall()
+    return [reward for (reward,) in rows]
+
+
+def test_an_hour_settles_only_once_the_feed_has_delivered_it(tmp_path: Path) -> None:
+    """ComEd is down from the last print of hour 100 until hour 102 has begun: hour 100 must
+    not be booked on its 11 prints when it would settle; once the feed is back the poll
+    fetches the missing print and the hour is booked as a run without the outage books it."""
+    market = spiky_market(hours=110, seed=12)
+    bundle = REPO_ROOT / "models" / "default"
+    profile = get_profile("da5-fit")
+    policy = Sb3DqnPolicy.load(bundle, profile)
+    hour_100 = market.hour_start_utc(100)
+    outage = (hour_100 + 3600 + 30, hour_100 + 2 * 3600 + 300 + 30)  # ticks it covers
+    rewards = {}
+    for name in ("outage", "no_outage"):
+        clock = {"t": 0.0}
+
+        def fault(
+            params: dict[str, str], clock: dict[str, float] = clock, name: str = name
+        ) -> Fault | None:
+            down = name == "outage" and outage[0] <= clock["t"] <= outage[1]
+            return Fault(status=503) if down else None
+
+        work = tmp_path / name
+        work.mkdir()
+        loop, source, server = _loop_on_stand_in(work, market, policy, profile, clock, fault)
+        try:
+            for i in range(2 * 12 + 3):  # hour 100, hour 101, slots 0–2 of hour 102
+                slot_start = hour_100 + i * SLOT_S
+                clock["t"] = float(DEFAULT_TIMING.decision_utc(slot_start))
+                now = datetime.fromtimestamp(clock["t"], UTC)
+                source.state = BatteryState.model_validate(
+                    {
+                        "schema": 1,
+                        "charge_kwh": 5.0,
+                        "capacity_kwh": 13.5,
+                        "max_energy_per_hour_kwh": 5.0,
+                        "mode": "idle",
+                        "applied_decision_id": None,
+                        "as_of_utc": now,
+                    }
+                )
+                decided = loop.tick(now).decision is not None  # pending while ComEd is down
+                assert decided or (name == "outage" and outage[0] <= clock["t"] <= outage[1])
+                if name == "outage" and clock["t"] == outage[1]:
+                    # without the outage, hour 100 settles at this tick; here it must wait
+                    assert _slot_rewards(work, hour_100, hour_100 + 3600) == [None] * 12
+        finally:
+            server.stop()
+        rewards[name] = _slot_rewards(work, hour_100, hour_100 + 3600)
+    assert None not in rewards["no_outage"] and len(rewards["no_outage"]) == 12
+    assert rewards["outage"] == rewards["no_outage"]
