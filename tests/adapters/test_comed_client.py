@@ -50,3 +50,45 @@ def test_only_a_loopback_stand_in_skips_the_environments_proxy_settings() -> Non
     assert ComedClient().session.trust_env is True  # ComEd itself: HTTPS_PROXY etc. apply
     half = ComedClient(base_url="http://127.0.0.1:8080/api")  # day-ahead from ComEd
     assert half.session.trust_env is True
+
+
+def _wall_to_utc(stamp: str, fold: int) -> int:
+    from datetime import datetime
+
+    from controller.core.timestamps import CHICAGO
+
+    naive = datetime.strptime(stamp, "%Y%m%d%H%M")
+    return int(naive.replace(tzinfo=CHICAGO, fold=fold).timestamp())
+
+
+@pytest.mark.parametrize(
+    ("start_iso", "end_iso"),
+    [
+        ("2024-11-03T05:00:00Z", "2024-11-03T06:35:00Z"),  # 00:00 CDT .. the first 01:35 (CDT)
+        ("2024-11-03T06:20:00Z", "2024-11-03T07:35:00Z"),  # start 01:20 CDT (1st), end 01:35 CST
+        ("2024-11-03T07:10:00Z", "2024-11-03T07:40:00Z"),  # both in the repeated hour (CST)
+        ("2024-06-03T05:00:00Z", "2024-06-03T06:35:00Z"),  # an ordinary day: walls as they are
+    ],
+)
+def test_a_range_in_the_fall_back_hour_covers_its_instants_under_either_reading(
+    start_iso: str, end_iso: str
+) -> None:
+    """ComEd's wall-clock bounds repeat in the fall-back hour and ComEd does not say which
+    01:35 it reads: whichever it is, the requested range must hold the instants asked for, and
+    the answer is cut back to them."""
+    from controller.core.prints import PricePoint
+    from controller.core.timestamps import parse_iso_utc
+
+    start_utc, end_utc = parse_iso_utc(start_iso), parse_iso_utc(end_iso)
+    stamps = range(start_utc - 2 * 3600, end_utc + 2 * 3600 + 1, 300)
+    asked: list[dict[str, str]] = []
+    with ComedApiServer(
+        [PricePoint(t * 1000, 2.0) for t in stamps],
+        fault=lambda params: asked.append(dict(params)) or None,  # type: ignore[func-returns-value]
+    ) as server:
+        points = ComedClient(base_url=server.base_url).prints_between(start_utc, end_utc)
+    (params,) = asked
+    for fold in (0, 1):
+        assert _wall_to_utc(params["datestart"], fold) <= start_utc
+        assert _wall_to_utc(params["dateend"], fold) >= end_utc
+    assert [p.millis_utc // 1000 for p in points] == list(range(start_utc, end_utc + 1, 300))

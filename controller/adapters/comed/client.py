@@ -32,7 +32,7 @@ import controller
 from controller.adapters.comed.feed import parse_day_ahead_body, parse_feed
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
-from controller.core.timestamps import CHICAGO
+from controller.core.timestamps import CHICAGO, HOUR_S
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFeedUnavailable
 from controller.settings import COMED_API_URL, DAY_AHEAD_FEED_URL
 
@@ -46,6 +46,15 @@ USER_AGENT = (
 def local_stamp(moment: datetime) -> str:
     """ComEd's `YYYYMMDDhhmm` in the moment's own (America/Chicago) wall-clock time."""
     return moment.strftime("%Y%m%d%H%M")
+
+
+def _unambiguous_wall(utc: int, outwards_s: int) -> datetime:
+    """The instant's Chicago wall-clock time, or — in the fall-back hour, whose walls occur
+    twice — the wall `outwards_s` away, which every reading of the first bounds."""
+    local = datetime.fromtimestamp(utc, tz=CHICAGO)
+    if local.replace(fold=1 - local.fold).utcoffset() != local.utcoffset():
+        return datetime.fromtimestamp(utc + outwards_s, tz=CHICAGO)
+    return local
 
 
 def _is_loopback(url: str) -> bool:
@@ -227,9 +236,14 @@ class ComedClient:
         return self.five_minute_latest()
 
     def prints_between(self, start_utc: int, end_utc: int) -> list[PricePoint]:
-        """`PriceSource`: a backfill; ComEd wants America/Chicago wall-clock bounds."""
-        start = datetime.fromtimestamp(start_utc, tz=CHICAGO)
-        return self.five_minute_range(start, datetime.fromtimestamp(end_utc, tz=CHICAGO))
+        """`PriceSource`: the prints stamped in [start_utc, end_utc] (a backfill, or the
+        incremental poll). ComEd wants America/Chicago wall-clock bounds, which the fall-back
+        hour makes ambiguous (01:35 is CDT, then CST an hour later) and ComEd does not say which
+        it reads: a bound in that hour moves an hour outwards, so the range covers the instants
+        under either reading, and the answer is cut to them by UTC instant."""
+        start = _unambiguous_wall(start_utc, -HOUR_S)
+        points = self.five_minute_range(start, _unambiguous_wall(end_utc, HOUR_S))
+        return [p for p in points if start_utc * 1000 <= p.millis_utc <= end_utc * 1000]
 
     def day_ahead_prices(self, today_local: date, tomorrow: bool) -> list[HourlyPrice]:
         """`DayAheadSource`: today's or tomorrow's published day-ahead prices."""
