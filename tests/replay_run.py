@@ -36,12 +36,15 @@ def replay_through_controller(
     prices: Path,
     day_ahead: Path | None,
     cadence: str | None = None,
+    faults: Path | None = None,
 ) -> dict[str, Any]:
-    """Run both processes until the replay ends; both must exit 0."""
+    """Run both processes until the replay ends (with the price-feed faults of a `faults`
+    schedule file, simulator/faults/schedule.py); both must exit 0."""
     api_port = free_port()
     config = controller_config(tmp_path, broker, api_port, model, cadence)
     controller = run_cli("controller", "run", "--config", str(config))
     extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
+    extra += ["--faults", str(faults)] if faults else []
     try:
         replay = run_cli(
             "simulator",

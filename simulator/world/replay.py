@@ -276,8 +276,9 @@ class Replay:
 
     def _fault_hook(self, faults: FeedFaults) -> FaultHook:
         def first_attempt_utc(offset: int) -> float:
+            """The decided hour's first clock attempt (its first slot's, at 5 minutes)."""
             c = self.config
-            return float(c.series.hour_start_utc(c.first_index + offset) + c.attempt_offsets_s[0])
+            return float(c.series.hour_start_utc(c.first_index + offset) + c.step_attempts_s()[0])
 
         def hook(params: dict[str, str]) -> Fault | None:
             offset = self.current_index - self.config.first_index

@@ -89,3 +89,47 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
     for start, reward in booked.items():
         assert reward == pytest.approx(replayed[start], abs=1e-9)
+
+
+def test_a_comed_outage_at_5_minutes_idles_its_slots_and_recovers(
+    tmp_path: Path, mosquitto: Broker, comed_raw_2024: Path, comed_da_2024_csv: Path
+) -> None:
+    """A 5-minute fault row: the replay's ComEd stand-in answers HTTP 500 for one hour. Each of
+    its slots is still decided once (the guardrail's idle once the outage has kept the two
+    newest prints away), the next hour is decided by policy again, and every slot before the
+    outage is the offline rollout's."""
+    from controller.adapters.comed.archive import import_raw_export
+    from simulator.faults.schedule import FaultSchedule, FaultSpec
+
+    fault_hour = 17  # 17:00 Chicago on Jul 1, the evening peak
+    imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
+    replay_start = FIRST_DAY_UTC - HISTORY_HOURS * 3600
+    prints = load_print_file(imported.five_minute_path).hours_between(
+        replay_start, replay_start + (HISTORY_HOURS + 24) * 3600
+    )
+    path = tmp_path / "prints.csv"
+    save_print_file(path, prints)
+    faults = tmp_path / "faults.json"
+    FaultSchedule([FaultSpec("http_500", hour=fault_hour)]).dump(faults)
+    summary = replay_through_controller(
+        tmp_path, mosquitto, DEFAULT_MODEL, path, comed_da_2024_csv, faults=faults
+    )
+
+    assert (summary["slots"], summary["missed_slots"]) == (24 * 12, 0)
+    with open(summary["ledger"], newline="") as handle:
+        ledger = list(csv.DictReader(handle))
+    hour = ledger[fault_hour * 12 : (fault_hour + 1) * 12]
+    # slot 0 still knows one of the two newest prints (fetched in the hour before); from slot 1
+    # on both are missing, and the guardrail idles
+    assert hour[0]["reason"] == "policy"
+    assert {(row["action"], row["reason"]) for row in hour[1:]} == {("idle", "stale_prices")}
+    assert ledger[(fault_hour + 1) * 12]["reason"] == "policy"
+    profile = get_profile(read_manifest(DEFAULT_MODEL).profile)
+    models = ev.load_models([DEFAULT_MODEL], profile)
+    report = evaluate_slots([path], models, profile, [comed_da_2024_csv])
+    (offline,) = report.slot_rollouts.values()
+    before = [row["action"] for row in ledger[: fault_hour * 12]]
+    assert (
+        before
+        == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()][: fault_hour * 12]
+    )
