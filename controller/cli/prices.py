@@ -97,7 +97,8 @@ def _cmd_prices_import(args: argparse.Namespace) -> int:
     if result.hours_below_rule:
         print(
             f"{result.hours_below_rule} hours have fewer than {args.min_prints} prints: their "
-            "mean is written with its n_intervals, but the live daemon would not use it"
+            "mean is written with its n_intervals; live, such an hour counts at that mean "
+            "only once it has settled (the hourly cadence idles the hour after it)"
         )
     return 0
 

@@ -181,7 +181,8 @@ class ImportResult:
     implausible_prints: int
     hours: int
     hours_below_rule: int
-    """Hours with fewer prints than `min_prints`: the live daemon would not use their mean."""
+    """Hours with fewer prints than `min_prints`: live, such an hour counts at the mean of its
+    prints only once it has settled (the hourly cadence idles the hour after it)."""
 
 
 def _read_raw_export(path: Path) -> FeedParse:
