@@ -175,7 +175,9 @@ def build(
     assert policy.manifest is not None
     metrics.model_loaded(policy.model_id, profile.name, policy.manifest.observation.version)
     # the ledger first: a corrupt one refuses the start before any cache is opened
-    ledger = Ledger(ledger_path or settings.state_dir / "ledger.sqlite3")
+    ledger = Ledger(
+        ledger_path or settings.state_dir / "ledger.sqlite3", durable=settings.clock == "system"
+    )
     store = PriceStore(
         settings.state_dir / "prices.sqlite3",
         settings.comed.interval_stamp,

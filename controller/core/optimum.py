@@ -25,6 +25,8 @@ from controller.core.battery import BatterySpec, StepResult
 from controller.core.prices import HourlyPriceSeries
 
 _KEY_DIGITS = 9
+_Rewards = Callable[[int], NDArray[np.float64]]
+"""Step t's `step_rewards` (see `Planner._rewards_along`)."""
 
 
 class StateSpaceTooLarge(ValueError):
@@ -111,6 +113,26 @@ class Planner:
         holding = self.holding_kwh * (price - previous_price)
         return holding + self.loss_kwh * price - self.cycle_cents
 
+    def _rewards_along(self, previous_price: float, prices: NDArray[np.float64]) -> _Rewards:
+        """`step_rewards` of each step of `prices`, computed once per run of equal prices.
+
+        A slot plan prices twelve slots of an hour alike: the steps after the first of such a
+        run all compute `step_rewards(p, p)`, so they share one array, bit for bit what it
+        gives (the same arithmetic on the same numbers).
+        """
+        steady: dict[float, NDArray[np.float64]] = {}
+
+        def rewards(t: int) -> NDArray[np.float64]:
+            before = float(prices[t - 1]) if t > 0 else previous_price
+            price = float(prices[t])
+            if before != price:
+                return self.step_rewards(before, price)
+            if price not in steady:
+                steady[price] = self.step_rewards(price, price)
+            return steady[price]
+
+        return rewards
+
     def q_table(
         self,
         previous_price: float,
@@ -124,10 +146,10 @@ class Planner:
         """
         value = np.zeros(len(self.levels_kwh)) if terminal_value is None else terminal_value
         q = np.zeros_like(self.next_state, dtype=np.float64)
+        rewards = self._rewards_along(previous_price, prices)
         for t in range(len(prices) - 1, -1, -1):
-            before = prices[t - 1] if t > 0 else previous_price
-            q = self.step_rewards(before, prices[t]) + value[self.next_state]
-            value = q.max(axis=1)
+            q = rewards(t) + value[self.next_state]
+            value = _best_of_actions(q)
         return q
 
     def values(
@@ -160,11 +182,11 @@ class Planner:
         n_states = len(self.levels_kwh)
         choice = np.zeros((n, n_states), dtype=np.int64)
         value = np.zeros(n_states)
+        rewards = self._rewards_along(previous_price, prices)
         for t in range(n - 1, -1, -1):
-            before = prices[t - 1] if t > 0 else previous_price
-            q = self.step_rewards(before, prices[t]) + value[self.next_state]
+            q = rewards(t) + value[self.next_state]
             choice[t] = q.argmax(axis=1)
-            value = q.max(axis=1)
+            value = _best_of_actions(q)
         state = self.state_of(self.spec.initial_charge_kwh)
         best = float(value[state])
         actions = np.zeros(n, dtype=np.int64)
@@ -174,6 +196,15 @@ class Planner:
             charges[t] = self.levels_kwh[state]
             state = int(self.next_state[state, actions[t]])
         return OptimumResult(best, actions, charges)
+
+
+def _best_of_actions(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """`q.max(axis=1)` as elementwise maxima of the action columns: the same numbers (a max is
+    exact, NaN propagates alike) in a third of the time on a table this narrow."""
+    best = q[:, 0]
+    for action in range(1, q.shape[1]):
+        best = np.maximum(best, q[:, action])
+    return np.asarray(best)
 
 
 def perfect_foresight(

@@ -87,11 +87,16 @@ class Ledger:
     A missing file is created (first start); an existing but unusable one (corrupt, not SQLite,
     0 bytes, no `decisions` table) raises `LedgerError` and is left untouched, because a fresh
     ledger would decide again hours that were already decided and published.
+
+    `durable` (the default, and always on the system clock) fsyncs each decision, so it
+    survives a power cut. A replay's simulated clock opens it with `durable=False`: WAL still
+    keeps every committed decision across a SIGKILL (the fault matrix kills it so), and a power
+    cut in a simulation loses nothing real — while the fsync was a tenth of a lockstep step.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, durable: bool = True) -> None:
         try:
-            self._db = Database(path, SCHEMA, migrations=(SLOT_MIGRATION,))
+            self._db = Database(path, SCHEMA, migrations=(SLOT_MIGRATION,), durable=durable)
         except CorruptDatabaseError as error:
             raise LedgerError(str(path), error.problem) from error
         self._total_reward_cents = self._summed_reward_cents()

@@ -44,3 +44,25 @@ def test_a_relaxed_transaction_commits_and_restores_full(tmp_path: Path) -> None
     db.close()
     reopened = Database(tmp_path / "x.sqlite3", "CREATE TABLE IF NOT EXISTS t (v INTEGER);")
     assert [r[0] for r in reopened.query("SELECT v FROM t")] == [1]
+
+
+def test_the_daemon_fsyncs_its_ledger_on_the_system_clock_only(tmp_path: Path) -> None:
+    """A house's daemon (`clock = "system"`) keeps decisions across a power cut; a replay's
+    (`clock = "mqtt"`) keeps them across a kill (WAL) without an fsync per decision."""
+    from controller.daemon import build
+    from controller.settings import load_settings
+    from simulator.shared_data import REPO_ROOT
+
+    for clock, expected in (("system", FULL), ("mqtt", NORMAL)):
+        settings = load_settings(
+            None,
+            state_dir=tmp_path / clock,
+            clock=clock,
+            policy={"model_dir": str(REPO_ROOT / "models" / "default")},
+            metrics={"enabled": False},
+        )
+        parts = build(settings, with_bus=False)
+        try:
+            assert _synchronous(parts.ledger._db) == expected
+        finally:
+            parts.close()
