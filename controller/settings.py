@@ -262,8 +262,8 @@ class ScheduleSettings(_Section):
         ge=0,
         lt=60,
         description="5min cadence: decide this long after each slot starts (the cron fires at "
-        "this second of every minute, so under 60; the previous command expired at the slot's "
-        "start, so the battery idles until then)",
+        "this second of every minute, so under 60; until then the battery holds the previous "
+        "slot's command, which the simulated battery does for up to 60 s past its validity)",
     )
     slot_decide_by_s: int = Field(
         150,

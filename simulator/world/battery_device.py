@@ -57,6 +57,11 @@ class CommandOutcome:
     detail: str = ""
 
 
+def is_slot_command(command: BatteryCommand) -> bool:
+    """A 5-minute slot's command: valid for less than an hour from its start."""
+    return command.valid_until_utc - command.hour_start_utc < timedelta(hours=1)
+
+
 class BatteryDevice:
     """A battery with persistent charge; the caller (replay or real-time loop) owns the clock."""
 
@@ -123,7 +128,7 @@ class BatteryDevice:
         except PayloadError as error:
             return CommandOutcome("rejected_payload", None, str(error))
         start = command.hour_start_utc
-        slot_command = command.valid_until_utc - start < timedelta(hours=1)
+        slot_command = is_slot_command(command)
         command_hour = start.replace(minute=0, second=0, microsecond=0) if slot_command else start
         wanted = hour_start_utc if slot_start_utc is None else slot_start_utc
         if (command_hour if slot_start_utc is None else start) != wanted:

@@ -11,6 +11,12 @@ watched; anything faster belongs to the lockstep replay. Whatever the scale, one
 at most one model step — a command holds only to the end of its hour and idling moves no
 energy, so the idle rest of any interval is skipped in one go — and the loop sees `stop`
 (SIGTERM) within `step_s`.
+
+A 5-minute slot's command (`valid_until` before its hour's end) is held `SLOT_HOLD_S` past its
+validity, across an hour's end too: the `5min` cadence decides each slot `decision_delay_s`
+(30 s) into it, and the timing model (core/slots.py) has the battery hold the previous command
+until then, not idle for a tenth of every slot. A newer command ends the hold; with none (the
+controller is gone), the battery idles once the hold is over.
 """
 
 from __future__ import annotations
@@ -33,10 +39,13 @@ from controller.core.actions import Action
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.errors import PortBindError
 from controller.settings import MqttSettings
-from simulator.world.battery_device import RESULTS, BatteryDevice
+from simulator.world.battery_device import RESULTS, BatteryDevice, is_slot_command
 from simulator.world.comed_api import MAX_PORT
 
 log = logging.getLogger(__name__)
+SLOT_HOLD_S = 60
+"""How long a slot's command holds past its slot: the next slot's decision is due 30 s in
+(`schedule.decision_delay_s`, under 60 s by validation), with its retries a minute apart."""
 
 MAX_TIME_SCALE = 3600.0
 """Fastest simulated clock: one simulated hour per real second."""
@@ -124,7 +133,10 @@ class RealtimeBattery:
         self._lock = threading.Lock()
         self._applied_until = self.sim_now()
         self._mode_until = float("inf")
-        """When the held command ends (its `valid_until`; the hour end bounds it too)."""
+        """When the held command ends (its `valid_until`, the hour's end bounding an hourly
+        one; a slot's plus `SLOT_HOLD_S`)."""
+        self._across_hours = False
+        """The held command is a slot's: its hold may run into the next hour."""
         self.client = make_client(mqtt_settings, client_id, topics.battery_availability)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
@@ -157,7 +169,9 @@ class RealtimeBattery:
                 # the end of the previous hour only (a whole hour per step at high time scales)
                 self._advance_locked(now.timestamp())
                 self.device.accept(outcome.command)
-                self._mode_until = outcome.command.valid_until_utc.timestamp()
+                valid_until = outcome.command.valid_until_utc.timestamp()
+                self._across_hours = is_slot_command(outcome.command)
+                self._mode_until = valid_until + (SLOT_HOLD_S if self._across_hours else 0)
                 log.info("battery: %s for %s", outcome.command.action, hour)
             elif outcome.result != "rejected_other_hour":
                 log.warning("battery: command rejected (%s): %s", outcome.result, outcome.detail)
@@ -175,14 +189,14 @@ class RealtimeBattery:
             if self.device.state.mode is Action.IDLE:
                 self._applied_until = until
                 return
-            hour_end = floor_hour(int(self._applied_until)) + HOUR_S
-            mode_end = min(float(hour_end), self._mode_until)  # a slot's command ends earlier
-            chunk_end = min(until, mode_end)
+            hour_end = float(floor_hour(int(self._applied_until)) + HOUR_S)
+            mode_end = self._mode_until if self._across_hours else min(hour_end, self._mode_until)
+            chunk_end = min(until, mode_end, hour_end)  # the core steps within one hour
             fraction = (chunk_end - self._applied_until) / HOUR_S
             self.device.step(self.device.state.mode, fraction)
             self._applied_until = chunk_end
             if chunk_end == mode_end:
-                self.device.end_hour()  # no command holds beyond its hour (or its slot)
+                self.device.end_hour()  # no command holds beyond its hour (or its slot's hold)
 
     def publish_state(self) -> None:
         """Retained `…/battery/state`."""
