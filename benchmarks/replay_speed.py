@@ -13,7 +13,14 @@ start-up, the controller's peak memory (VmHWM), and the check against the offlin
 the same model (step-by-step actions and profit to the cent). Writes
 `benchmarks/results/replay_speed.md`.
 
-    python benchmarks/replay_speed.py [--only hourly|5min] [--model DIR] [--slot-model DIR]
+    python benchmarks/replay_speed.py [--only hourly|5min] [--repeat 3] [--model DIR]
+                                      [--slot-model DIR]
+
+Each row is replayed `--repeat` times (default 3): the wall times are their median and range,
+because on this 2-core VM the same code's lockstep replay varies by ±15 % from run to run (the
+vCPUs' idle wake-ups are most of a step's latency: with a niced busy loop on one core the
+5-minute month ran 55.7 s against 61–64 s without it). Every run is checked against the offline
+evaluation.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import csv
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -109,23 +117,32 @@ class Row:
     series: str
     steps: str
     unit: str
-    live: LiveRun
+    runs: list[LiveRun]
     offline_usd: float
-    same_actions: bool
+    offline_actions: list[str]
 
     def cells(self) -> list[str]:
-        """The row's values, in the order of `MEASURES`."""
-        summary = self.live.summary
+        """The row's values, in the order of `MEASURES`: times as the median of the runs with
+        their range (this 2-core VM's run-to-run spread is wide), checks over every run."""
+        summary = self.runs[0].summary
         steps = summary.get("slots", summary["hours"])
-        same_profit = round(summary["profit_usd"], 2) == round(self.offline_usd, 2)
+        walls = [run.summary["wall_s"] for run in self.runs]
+        wall = statistics.median(walls)
+        spread = ""
+        if len(walls) > 1:
+            spread = f", {min(walls):.1f}–{max(walls):.1f} s over {len(walls)} runs"
+        same_profit = all(
+            round(run.summary["profit_usd"], 2) == round(self.offline_usd, 2) for run in self.runs
+        )
+        same_actions = all(run.actions == self.offline_actions for run in self.runs)
         return [
             self.series,
             self.steps,
-            f"{summary['wall_s']:.1f} s ({1000 * summary['wall_s'] / steps:.2f} ms/{self.unit})",
-            f"{self.live.total_s:.1f} s",
-            f"{self.live.peak_mib:.0f} MiB",
+            f"{wall:.1f} s ({1000 * wall / steps:.2f} ms/{self.unit}{spread})",
+            f"{statistics.median(run.total_s for run in self.runs):.1f} s",
+            f"{max(run.peak_mib for run in self.runs):.0f} MiB",
             f"${summary['profit_usd']:.2f} / ${self.offline_usd:.2f}",
-            "yes" if self.same_actions else "NO",
+            "yes" if same_actions else "NO",
             "yes" if same_profit else "NO",
         ]
 
@@ -142,22 +159,22 @@ MEASURES = (
 )
 
 
-def hourly_row(prices: Path, day_ahead: Path, model: Path) -> Row:
-    """The full hourly year."""
+def hourly_row(prices: Path, day_ahead: Path, model: Path, repeat: int) -> Row:
+    """The full hourly year, `repeat` times."""
     profile = get_profile(read_manifest(model).profile)
     days = [day_ahead] if profile.observation.needs_day_ahead else None
-    live = replay_live(prices, day_ahead if days else None, model, "hour")
+    runs = [replay_live(prices, day_ahead if days else None, model, "hour") for _ in range(repeat)]
     report = ev.evaluate([prices], ev.load_models([model], profile), profile, days)
     offline = report.rollouts[(report.series[0].name, report.series[0].entries[-1].name)]
-    summary = live.summary
+    summary = runs[0].summary
     return Row(
         "hourly year",
         prices.name,
         f"{summary['hours']:,} hours ({summary['missed_hours']} missed)",
         "hour",
-        live,
+        runs,
         offline.profit_usd,
-        live.actions == [ACTIONS[a] for a in offline.actions],
+        [ACTIONS[a] for a in offline.actions],
     )
 
 
@@ -171,7 +188,7 @@ def month_of_prints(imported: Path, day_ahead: Path, out: Path) -> Path:
     return path
 
 
-def slot_row(raw_export: Path, day_ahead: Path, model: Path) -> Row:
+def slot_row(raw_export: Path, day_ahead: Path, model: Path, repeat: int) -> Row:
     """The 5-minute month."""
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
@@ -180,19 +197,19 @@ def slot_row(raw_export: Path, day_ahead: Path, model: Path) -> Row:
         if profile.cadence != "5min":
             raise SystemExit(f"{model}: profile {profile.name} decides hours; give a da5 bundle")
         prints = month_of_prints(imported, day_ahead, work)
-        live = replay_live(prints, day_ahead, model, "5min")
+        runs = [replay_live(prints, day_ahead, model, "5min") for _ in range(repeat)]
         report = evaluate_slots([prints], ev.load_models([model], profile), profile, [day_ahead])
         series = report.series[0]
         offline = report.slot_rollouts[(series.name, read_manifest(model).name)]
-    summary = live.summary
+    summary = runs[0].summary
     return Row(
         "5-minute month",
         f"{raw_export.name}, {series.start_utc[:10]} + {MONTH_DAYS} days",
         f"{summary['slots']:,} slots ({summary['missed_slots']} missed)",
         "slot",
-        live,
+        runs,
         offline.profit_usd,
-        live.actions == [ACTIONS[a] for a in offline.actions.ravel()],
+        [ACTIONS[a] for a in offline.actions.ravel()],
     )
 
 
@@ -219,12 +236,20 @@ def main() -> None:
         default=REPO_ROOT / "models" / "default",
         help="a 5-minute bundle (default: the bundled models/default, da5-fit)",
     )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="replays per row; times are their median and range (default 3)",
+    )
     args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
     rows = []
     if args.only in (None, "hourly"):
-        rows.append(hourly_row(args.prices, args.day_ahead, args.model))
+        rows.append(hourly_row(args.prices, args.day_ahead, args.model, args.repeat))
     if args.only in (None, "5min"):
-        rows.append(slot_row(args.raw_export, args.slot_day_ahead, args.slot_model))
+        rows.append(slot_row(args.raw_export, args.slot_day_ahead, args.slot_model, args.repeat))
     header = "| measure | " + " | ".join(r.label for r in rows) + " |\n"
     header += "|---|" + "---|" * len(rows) + "\n"
     cells = [r.cells() for r in rows]
@@ -235,7 +260,8 @@ def main() -> None:
     if args.only is None:
         RESULTS.mkdir(parents=True, exist_ok=True)
         (RESULTS / "replay_speed.md").write_text(
-            f"`python benchmarks/replay_speed.py` on this machine (2 cores):\n\n{table}\n"
+            f"`python benchmarks/replay_speed.py --repeat {args.repeat}` on this machine "
+            f"(2 cores):\n\n{table}\n"
         )
 
 
