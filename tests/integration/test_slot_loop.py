@@ -62,51 +62,14 @@ def test_slot_ticks_decide_what_the_offline_rollout_decides(tmp_path: Path) -> N
         market, PROFILE.battery, slot_policy_decide(run.builder(), policy.forward), first, last
     )
     clock = {"t": 0.0}
-    points = [
-        PricePoint((market.start_utc + 300 * (k + 1)) * 1000, float(v))
-        for k, v in enumerate(market.prints_cents_per_kwh.ravel())
-    ]
-    server = ComedApiServer(
-        points,
-        now_utc=lambda: clock["t"],
-        day_ahead=market.day_ahead,
-        publication_delay_s=DEFAULT_TIMING.publication_delay_s,
-    ).start()
+    loop, source, server = _loop_on_stand_in(tmp_path, market, policy, PROFILE, clock)
     try:
-        client = ComedClient(
-            base_url=server.base_url, day_ahead_url=server.day_ahead_url, sleep=lambda s: None
-        )
-        hourly = ControlLoop(
-            site_id="t",
-            profile=PROFILE,
-            policy=policy,
-            prices=client,
-            store=PriceStore(tmp_path / "prices.sqlite3"),
-            ledger=Ledger(tmp_path / "ledger.sqlite3"),
-            sink=None,
-            battery_state=(source := StateSource()),
-            metrics=ControllerMetrics(lambda: clock["t"]),
-            limits=GuardrailLimits(),
-            decide_by_s=840,
-            day_ahead=DayAheadFeed(client, DayAheadStore(tmp_path / "day_ahead.sqlite3")),
-        )
-        loop = SlotLoop(hourly, DEFAULT_TIMING, decide_by_s=150)
         live = []
         for i in range((last - first) * 12):
             slot_start = market.hour_start_utc(first) + i * SLOT_S
             clock["t"] = float(DEFAULT_TIMING.decision_utc(slot_start))
             now = datetime.fromtimestamp(clock["t"], UTC)
-            source.state = BatteryState.model_validate(
-                {
-                    "schema": 1,
-                    "charge_kwh": float(offline.charge_before_kwh.ravel()[i]),
-                    "capacity_kwh": 13.5,
-                    "max_energy_per_hour_kwh": 5.0,
-                    "mode": "idle",
-                    "applied_decision_id": None,
-                    "as_of_utc": now,
-                }
-            )
+            source.state = _state(float(offline.charge_before_kwh.ravel()[i]), now)
             result = loop.tick(now)
             assert result.decision is not None, result.pending_detail
             assert result.decision.reason == "policy", result.decision.detail
@@ -116,6 +79,21 @@ def test_slot_ticks_decide_what_the_offline_rollout_decides(tmp_path: Path) -> N
         assert len(set(live)) > 1
     finally:
         server.stop()
+
+
+def _state(charge_kwh: float, now: datetime) -> BatteryState:
+    """The battery's state as it would have reported it at `now`."""
+    return BatteryState.model_validate(
+        {
+            "schema": 1,
+            "charge_kwh": charge_kwh,
+            "capacity_kwh": 13.5,
+            "max_energy_per_hour_kwh": 5.0,
+            "mode": "idle",
+            "applied_decision_id": None,
+            "as_of_utc": now,
+        }
+    )
 
 
 def _loop_on_stand_in(
@@ -198,17 +176,7 @@ def test_an_hour_settles_only_once_the_feed_has_delivered_it(tmp_path: Path) -> 
                 slot_start = hour_100 + i * SLOT_S
                 clock["t"] = float(DEFAULT_TIMING.decision_utc(slot_start))
                 now = datetime.fromtimestamp(clock["t"], UTC)
-                source.state = BatteryState.model_validate(
-                    {
-                        "schema": 1,
-                        "charge_kwh": 5.0,
-                        "capacity_kwh": 13.5,
-                        "max_energy_per_hour_kwh": 5.0,
-                        "mode": "idle",
-                        "applied_decision_id": None,
-                        "as_of_utc": now,
-                    }
-                )
+                source.state = _state(5.0, now)
                 decided = loop.tick(now).decision is not None  # pending while ComEd is down
                 assert decided or (name == "outage" and outage[0] <= clock["t"] <= outage[1])
                 if name == "outage" and clock["t"] == outage[1]:

@@ -14,11 +14,10 @@ from tests.conftest import Broker, Subscriber, wait_until
 HOUR = datetime(2025, 6, 1, 17, tzinfo=UTC)
 
 
-def test_applies_the_commanded_mode_continuously_and_idles_after_the_hour(
-    tmp_path: Path, mosquitto: Broker, subscriber: Subscriber
-) -> None:
-    clock = {"t": (HOUR + timedelta(minutes=3)).timestamp()}
-    topics = Topics("rtp-battery/rt")
+def _battery(
+    tmp_path: Path, mosquitto: Broker, topics: Topics, clock: dict[str, float]
+) -> RealtimeBattery:
+    """A connected wall-clock battery on the test broker, on `clock`'s time."""
     sim = RealtimeBattery(
         BatteryDevice(PAPER_BATTERY, tmp_path),
         MqttSettings(host=mosquitto.host, port=mosquitto.port),
@@ -27,6 +26,22 @@ def test_applies_the_commanded_mode_continuously_and_idles_after_the_hour(
         clock=lambda: clock["t"],
     )
     sim.connect()
+    return sim
+
+
+def _commands(sim: RealtimeBattery, result: str) -> float:
+    value = sim.metrics.registry.get_sample_value(
+        "rtp_battery_sim_commands_total", {"result": result}
+    )
+    return value or 0
+
+
+def test_applies_the_commanded_mode_continuously_and_idles_after_the_hour(
+    tmp_path: Path, mosquitto: Broker, subscriber: Subscriber
+) -> None:
+    clock = {"t": (HOUR + timedelta(minutes=3)).timestamp()}
+    topics = Topics("rtp-battery/rt")
+    sim = _battery(tmp_path, mosquitto, topics, clock)
     wait_until(lambda: subscriber.last(topics.battery_availability) == b"online", 5, "online")
     command = BatteryCommand.model_validate(
         {
@@ -43,12 +58,7 @@ def test_applies_the_commanded_mode_continuously_and_idles_after_the_hour(
     subscriber.publish(topics.command, command.to_json())
 
     def applied() -> float:
-        return (
-            sim.metrics.registry.get_sample_value(
-                "rtp_battery_sim_commands_total", {"result": "applied"}
-            )
-            or 0
-        )
+        return _commands(sim, "applied")
 
     wait_until(lambda: applied() == 1, 5, "command applied")
     clock["t"] += 30 * 60  # half an hour at 5 kW
@@ -63,19 +73,7 @@ def test_applies_the_commanded_mode_continuously_and_idles_after_the_hour(
     state = parse_state(subscriber.last(topics.state) or b"")
     assert abs(state.charge_kwh - sim.device.state.charge_kwh) < 1e-12
     subscriber.publish(topics.command, command.to_json())  # same id again
-    wait_until(
-        lambda: (
-            (
-                sim.metrics.registry.get_sample_value(
-                    "rtp_battery_sim_commands_total", {"result": "rejected_other_hour"}
-                )
-                or 0
-            )
-            >= 1
-        ),
-        5,
-        "replayed command refused",
-    )
+    wait_until(lambda: _commands(sim, "rejected_other_hour") >= 1, 5, "replayed command refused")
     sim.client.disconnect()
     sim.client.loop_stop()
 
@@ -106,21 +104,11 @@ def test_a_slot_command_holds_until_the_next_slots_decision_then_expires(
     last_slot = HOUR + timedelta(minutes=55)
     clock = {"t": (last_slot + timedelta(seconds=30)).timestamp()}
     topics = Topics("rtp-battery/rt")
-    sim = RealtimeBattery(
-        BatteryDevice(PAPER_BATTERY, tmp_path),
-        MqttSettings(host=mosquitto.host, port=mosquitto.port),
-        topics,
-        "battery-slot-test",
-        clock=lambda: clock["t"],
-    )
-    sim.connect()
+    sim = _battery(tmp_path, mosquitto, topics, clock)
     publisher = subscriber
 
     def applied() -> float:
-        value = sim.metrics.registry.get_sample_value(
-            "rtp_battery_sim_commands_total", {"result": "applied"}
-        )
-        return value or 0
+        return _commands(sim, "applied")
 
     try:
         publisher.publish(topics.command, _slot_command(last_slot, "charge"))
