@@ -40,6 +40,7 @@ from controller.ports import MarketPrices
 from controller.scheduler import SimClockTicker, SystemTicker
 from controller.settings import ControllerSettings
 from controller.slot_loop import SlotLoop, timing_from
+from controller.status import controller_status
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.instance_lock import acquire_instance_lock
 from controller.stores.ledger import Ledger
@@ -135,6 +136,17 @@ class Parts:
         moment = int(now.timestamp())
         return not self.ledger.is_published(moment - moment % 300)
 
+    def publish_status(self, now: datetime) -> None:
+        """The retained `…/controller/status` (controller/status.py) as of `now`: the prices
+        in the store, the current step's decision in the ledger, the battery's last state."""
+        assert self.bus is not None
+        moment = int(now.timestamp())
+        step = moment - moment % (300 if self.slot_loop is not None else 3600)
+        decision = self.ledger.get(step)
+        self.bus.publish_status(
+            controller_status(self.loop, decision, self.bus.latest_state(), now.timestamp())
+        )
+
     def close(self) -> None:
         """Close the databases."""
         self.store.close()
@@ -193,6 +205,7 @@ def build(
         on_sim_clock=on_sim_clock,
         announce=not one_off,
         client_suffix="-once" if one_off else "",
+        discovery=settings.homeassistant.discovery and not one_off,
     )
     bus = BATTERY_LINKS[settings.battery_link](settings, hooks) if with_bus else None
     metrics.mqtt_state(False)
@@ -291,9 +304,12 @@ def _run_locked(
         """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
         if sim is not None:
             loop.day_ahead_until_utc = sim.day_ahead_until_utc
+        published = False
         if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after a restart
-            return parts.tick(now, budget_s).published
-        return False
+            published = parts.tick(now, budget_s).published
+        if bus.discovery is not None:
+            parts.publish_status(now)
+        return published
 
     ticker: SimClockTicker | SystemTicker
     if sim is not None:

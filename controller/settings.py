@@ -282,6 +282,17 @@ class ScheduleSettings(_Section):
         return self
 
 
+class HomeAssistantSettings(_Section):
+    """Home Assistant MQTT discovery (adapters/homeassistant/discovery.py)."""
+
+    discovery: bool = Field(
+        False,
+        description="announce the controller to Home Assistant as one device (retained "
+        "`homeassistant/device/…/config`, again on HA's birth message) and publish the "
+        "retained `…/controller/status` its entities read after every tick",
+    )
+
+
 class MetricsSettings(_Section):
     """Prometheus endpoint."""
 
@@ -321,6 +332,9 @@ class ControllerSettings(BaseSettings):
     battery: BatterySettings = Field(default_factory=BatterySettings)  # type: ignore[arg-type]
     schedule: ScheduleSettings = Field(default_factory=ScheduleSettings)  # type: ignore[arg-type]
     metrics: MetricsSettings = Field(default_factory=MetricsSettings)  # type: ignore[arg-type]
+    homeassistant: HomeAssistantSettings = Field(
+        default_factory=HomeAssistantSettings  # type: ignore[arg-type]
+    )
 
     @classmethod
     def settings_customise_sources(

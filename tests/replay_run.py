@@ -13,7 +13,12 @@ from tests.conftest import Broker, free_port, run_cli
 
 
 def controller_config(
-    tmp_path: Path, broker: Broker, api_port: int, model: Path, cadence: str | None = None
+    tmp_path: Path,
+    broker: Broker,
+    api_port: int,
+    model: Path,
+    cadence: str | None = None,
+    extra: str = "",
 ) -> Path:
     """The controller's TOML: the replay's clock and ComEd stand-in, `model`, and `cadence`
     when given (by default the daemon follows the bundle's)."""
@@ -24,7 +29,7 @@ def controller_config(
         f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
         f'[comed]\nbase_url = "http://127.0.0.1:{api_port}/api"\nbackoff_s = 0\n'
         f"{schedule}"
-        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n'
+        f'[policy]\nmodel_dir = "{model}"\n[metrics]\nenabled = false\n{extra}'
     )
     return path
 
@@ -37,11 +42,12 @@ def replay_through_controller(
     day_ahead: Path | None,
     cadence: str | None = None,
     faults: Path | None = None,
+    extra_config: str = "",
 ) -> dict[str, Any]:
     """Run both processes until the replay ends (with the price-feed faults of a `faults`
     schedule file, simulator/faults/schedule.py); both must exit 0."""
     api_port = free_port()
-    config = controller_config(tmp_path, broker, api_port, model, cadence)
+    config = controller_config(tmp_path, broker, api_port, model, cadence, extra_config)
     controller = run_cli("controller", "run", "--config", str(config))
     extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
     extra += ["--faults", str(faults)] if faults else []

@@ -7,11 +7,13 @@ concrete class. Today: ComEd for prices, MQTT for the battery (docs/ARCHITECTURE
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.adapters.homeassistant.discovery import BIRTH_TOPIC, config_topic, discovery_config
+from controller.adapters.mqtt.bus import ControllerBus, Discovery, Topics
 from controller.core.prints import PricePoint
 from controller.messages import BatteryState, SimClock
 from controller.ports import MarketPrices
@@ -46,14 +48,17 @@ class LinkHooks:
     on_sim_clock: Callable[[SimClock], None] | None = None
     announce: bool = True
     client_suffix: str = ""
+    discovery: bool = False
+    """Announce the controller to Home Assistant (`[homeassistant] discovery`)."""
 
 
 def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:
     """The MQTT battery link (commands out, battery state in)."""
     client_id = settings.mqtt.client_id or f"rtp-battery-controller-{settings.site_id}"
+    topics = Topics(settings.topic_prefix)
     return ControllerBus(
         settings.mqtt,
-        Topics(settings.topic_prefix),
+        topics,
         client_id + hooks.client_suffix,
         on_state_rejected=hooks.on_state_rejected,
         on_connection=hooks.on_connection,
@@ -61,7 +66,14 @@ def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:
         on_sim_clock=hooks.on_sim_clock,
         state_check=hooks.state_check,
         on_state=hooks.on_state,
+        discovery=home_assistant_discovery(settings.site_id, topics) if hooks.discovery else None,
     )
+
+
+def home_assistant_discovery(site_id: str, topics: Topics) -> Discovery:
+    """The controller as one Home Assistant device (adapters/homeassistant/discovery.py)."""
+    config = discovery_config(site_id, topics.status, topics.controller_availability)
+    return Discovery(config_topic(site_id), json.dumps(config), BIRTH_TOPIC)
 
 
 PRICE_SOURCES: dict[

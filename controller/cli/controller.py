@@ -1,4 +1,5 @@
-"""`rtp-battery controller run | check-config | decide-once`: the live daemon and its checks."""
+"""`rtp-battery controller run | check-config | decide-once | discovery`: the live daemon, its
+checks, and its Home Assistant announcement."""
 
 from __future__ import annotations
 
@@ -39,8 +40,27 @@ def add_controller(sub: Subparsers) -> None:
         "action, reason, model, prices used). Publishes the command unless "
         "--dry-run; a dry run needs no broker and writes no ledger row.",
     )
-    for q in (run, check, once):
+    discovery = csub.add_parser(
+        "discovery",
+        help="announce the controller to Home Assistant (MQTT discovery), or remove it",
+        description="Publish Home Assistant's retained device config for this site "
+        "(homeassistant/device/rtp_battery_<site>/config: the ComEd prices in USD/kWh, the "
+        "action and its reason, the battery's charge, today's and this month's profit, the "
+        "day-ahead price, the controller's availability), as the daemon does on every "
+        "connect when [homeassistant] discovery = true. --remove publishes the empty "
+        "retained payload that deletes the device; --print only prints what would be "
+        "published and needs no broker.",
+    )
+    discovery_action = discovery.add_mutually_exclusive_group()
+    discovery_action.add_argument(
+        "--print", action="store_true", help="print the topics and payloads, publish nothing"
+    )
+    discovery_action.add_argument(
+        "--remove", action="store_true", help="remove the device from Home Assistant"
+    )
+    for q in (run, check, once, discovery):
         q.add_argument("--config", type=Path, help="TOML config file ($RTP_BATTERY_CONFIG)")
+    discovery.set_defaults(func=_cmd_discovery)
     once.add_argument("--now", help="ISO 8601 time with offset (default: now)")
     once.add_argument(
         "--charge-kwh",
@@ -159,4 +179,41 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         if parts.bus is not None:
             parts.bus.stop()
         parts.close()
+    return 0
+
+
+def _cmd_discovery(args: argparse.Namespace) -> int:
+    import json
+
+    from controller.adapters.mqtt.bus import Topics, make_client
+    from controller.adapters.registry import home_assistant_discovery
+
+    settings = settings_from(args)
+    topics = Topics(settings.topic_prefix)
+    discovery = home_assistant_discovery(settings.site_id, topics)
+    payload = "" if args.remove else discovery.payload
+    if args.print:
+        print(f"{discovery.topic} (retained, QoS 1):")
+        print(json.dumps(json.loads(discovery.payload), indent=2))
+        print(
+            f"{topics.status} (retained, QoS 1, after every tick): the status JSON its "
+            "entities read (controller/status.py)"
+        )
+        print(f"subscribes to {discovery.birth_topic}: 'online' → the config again")
+        return 0
+    client = make_client(settings.mqtt, f"rtp-battery-discovery-{settings.site_id}", None)
+    client.connect(settings.mqtt.host, settings.mqtt.port, keepalive=settings.mqtt.keepalive_s)
+    client.loop_start()
+    try:
+        info = client.publish(discovery.topic, payload, qos=1, retain=True)
+        info.wait_for_publish(10)
+        if not info.is_published():
+            raise ConnectionError(
+                f"the broker at {settings.mqtt.host}:{settings.mqtt.port} did not acknowledge "
+                f"{discovery.topic}; check the broker and the controller account's ACL"
+            )
+    finally:
+        client.disconnect()
+        client.loop_stop()
+    print(f"{'removed' if args.remove else 'published'} {discovery.topic}")
     return 0

@@ -179,6 +179,15 @@ class Ledger:
         made a year's replay quadratic)."""
         return self._total_reward_cents
 
+    def reward_cents_between(self, start_utc: int, end_utc: int) -> float:
+        """Mark-to-market P&L booked for the steps starting in [start_utc, end_utc)."""
+        rows = self._db.query(
+            "SELECT COALESCE(SUM(reward_cents), 0) AS s FROM decisions "
+            "WHERE slot_start_utc >= ? AND slot_start_utc < ?",
+            (start_utc, end_utc),
+        )
+        return float(rows[0]["s"])
+
     def _summed_reward_cents(self) -> float:
         return float(
             self._db.query("SELECT COALESCE(SUM(reward_cents), 0) AS s FROM decisions")[0]["s"]

@@ -22,6 +22,7 @@ import ssl
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
@@ -51,6 +52,8 @@ class Topics:
         self.battery_availability = f"{self.prefix}/battery/availability"
         self.controller_availability = f"{self.prefix}/controller/availability"
         self.decision = f"{self.prefix}/controller/decision"
+        self.status = f"{self.prefix}/controller/status"
+        """What an owner's dashboard shows (controller/status.py), retained."""
         self.sim_clock = f"{self.prefix}/sim/clock"
         self.sim_ack = f"{self.prefix}/sim/ack"
         """The controller's "done with that clock message" (lockstep replay only)."""
@@ -96,6 +99,16 @@ def loop_alive(client: mqtt.Client) -> bool:
     return isinstance(thread, threading.Thread) and thread.is_alive()
 
 
+@dataclass(frozen=True)
+class Discovery:
+    """A retained announcement for a home-automation hub (Home Assistant's MQTT discovery):
+    published on every connect and again whenever the hub's birth topic says `online`."""
+
+    topic: str
+    payload: str
+    birth_topic: str
+
+
 class ControllerBus:
     """The controller's MQTT session: publishes commands, receives battery state.
 
@@ -114,6 +127,7 @@ class ControllerBus:
         on_sim_clock: Callable[[SimClock], None] | None = None,
         state_check: Callable[[BatteryState], str | None] = lambda state: None,
         on_state: Callable[[BatteryState], None] = lambda state: None,
+        discovery: Discovery | None = None,
     ) -> None:
         self.settings = settings
         self.topics = topics
@@ -128,6 +142,7 @@ class ControllerBus:
         self._logged_rejections: set[str] = set()
         self.announce = announce
         self._on_sim_clock = on_sim_clock
+        self.discovery = discovery
         self.client = make_client(
             settings, client_id, topics.controller_availability if announce else None
         )
@@ -153,6 +168,9 @@ class ControllerBus:
         if self.announce:
             client.publish(self.topics.controller_availability, "online", qos=1, retain=True)
         client.subscribe(self.topics.state, qos=1)
+        if self.discovery is not None:
+            self.publish_discovery()
+            client.subscribe(self.discovery.birth_topic, qos=1)
         if self._on_sim_clock is not None:
             client.subscribe(self.topics.sim_clock, qos=1)
         self.connected.set()
@@ -173,6 +191,10 @@ class ControllerBus:
                 self._on_sim_clock(parse_sim_clock(bytes(message.payload)))
             except PayloadError as error:
                 log.warning("%s", error)
+            return
+        if self.discovery is not None and message.topic == self.discovery.birth_topic:
+            if bytes(message.payload) == b"online":
+                self.publish_discovery()  # HA (re)started: it asks for the config again
             return
         if message.topic != self.topics.state:
             return
@@ -220,6 +242,15 @@ class ControllerBus:
     def publish_decision(self, record: dict[str, object]) -> None:
         """The decision record, retained, QoS 1."""
         self.client.publish(self.topics.decision, json.dumps(record), qos=1, retain=True)
+
+    def publish_discovery(self) -> None:
+        """Home Assistant's device config, retained, QoS 1."""
+        assert self.discovery is not None
+        self.client.publish(self.discovery.topic, self.discovery.payload, qos=1, retain=True)
+
+    def publish_status(self, status: dict[str, object]) -> None:
+        """The controller's status (controller/status.py), retained, QoS 1."""
+        self.client.publish(self.topics.status, json.dumps(status), qos=1, retain=True)
 
     def publish_sim_ack(self, now: datetime) -> None:
         """`…/sim/ack` (QoS 1, not retained): the tick for simulated time `now` is over without

@@ -1,0 +1,166 @@
+"""Home Assistant MQTT discovery: one device, its entities reading the controller's status.
+
+Device form (one retained message for the whole device): `homeassistant/device/<id>/config`
+with `dev` (the device), `o` (origin: this software), `avty` (the controller's availability,
+the daemon's last will) and `cmps`, one component per entity. Every entity reads the retained
+status topic (`…/controller/status`, `controller/status.py`) through a `value_template`, so one
+message per tick updates all of them. An empty retained payload on the config topic removes the
+device (`rtp-battery controller discovery --remove`); Home Assistant's birth message
+(`homeassistant/status` = `online`) makes the daemon publish the config again, as HA asks.
+
+Prices are in **USD/kWh**, the unit HA's Energy dashboard needs for a price entity (HA's own
+ComEd sensor reports cents, which breaks its cost sums), and they are named for what they are:
+the last *complete* hour's billed mean, and the current hour's running mean of the prints so
+far — never the last hour shown as the current one. Profits are USD, mark-to-market, for the
+Chicago day and month (ComEd's billing calendar).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from controller import __version__
+
+DISCOVERY_PREFIX = "homeassistant"
+BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
+
+
+@dataclass(frozen=True)
+class Entity:
+    """One component of the device: what it shows and where its value is in the status."""
+
+    key: str
+    platform: str
+    name: str
+    field: str
+    unit: str | None = None
+    device_class: str | None = None
+    state_class: str | None = None
+    options: tuple[str, ...] = ()
+    icon: str | None = None
+
+
+ENTITIES = (
+    Entity(
+        "price_last_hour",
+        "sensor",
+        "ComEd price, last complete hour",
+        "price_last_hour_usd_per_kwh",
+        "USD/kWh",
+        state_class="measurement",
+        icon="mdi:cash-clock",
+    ),
+    Entity(
+        "price_hour_so_far",
+        "sensor",
+        "ComEd price, this hour so far",
+        "price_hour_so_far_usd_per_kwh",
+        "USD/kWh",
+        state_class="measurement",
+        icon="mdi:cash-fast",
+    ),
+    Entity(
+        "day_ahead_price",
+        "sensor",
+        "Day-ahead price, this hour",
+        "day_ahead_usd_per_kwh",
+        "USD/kWh",
+        state_class="measurement",
+        icon="mdi:calendar-clock",
+    ),
+    Entity(
+        "action",
+        "sensor",
+        "Battery action",
+        "action",
+        device_class="enum",
+        options=("idle", "charge", "discharge"),
+        icon="mdi:battery-sync",
+    ),
+    Entity("reason", "sensor", "Reason for the action", "reason", icon="mdi:comment-question"),
+    Entity(
+        "charge_kwh",
+        "sensor",
+        "Battery charge",
+        "charge_kwh",
+        "kWh",
+        device_class="energy_storage",
+        state_class="measurement",
+    ),
+    Entity(
+        "charge_percent",
+        "sensor",
+        "Battery charge (%)",
+        "charge_percent",
+        "%",
+        device_class="battery",
+        state_class="measurement",
+    ),
+    Entity(
+        "profit_today",
+        "sensor",
+        "Profit today (mark to market)",
+        "profit_today_usd",
+        "USD",
+        device_class="monetary",
+        state_class="total",
+    ),
+    Entity(
+        "profit_month",
+        "sensor",
+        "Profit this month (mark to market)",
+        "profit_month_usd",
+        "USD",
+        device_class="monetary",
+        state_class="total",
+    ),
+)
+
+
+def device_id(site_id: str) -> str:
+    """The device's id in HA (and its config topic's node id)."""
+    return f"rtp_battery_{site_id}"
+
+
+def config_topic(site_id: str) -> str:
+    """`homeassistant/device/<id>/config`."""
+    return f"{DISCOVERY_PREFIX}/device/{device_id(site_id)}/config"
+
+
+def _component(entity: Entity, site_id: str, status_topic: str) -> dict[str, Any]:
+    component: dict[str, Any] = {
+        "p": entity.platform,
+        "name": entity.name,
+        "unique_id": f"{device_id(site_id)}_{entity.key}",
+        "object_id": f"{device_id(site_id)}_{entity.key}",
+        "state_topic": status_topic,
+        "value_template": f"{{{{ value_json.{entity.field} }}}}",
+    }
+    extras = {
+        "unit_of_measurement": entity.unit,
+        "device_class": entity.device_class,
+        "state_class": entity.state_class,
+        "icon": entity.icon,
+    }
+    component.update({k: v for k, v in extras.items() if v is not None})
+    if entity.options:
+        component["options"] = list(entity.options)
+    return component
+
+
+def discovery_config(site_id: str, status_topic: str, availability_topic: str) -> dict[str, Any]:
+    """The device's discovery payload (HA's device-form schema)."""
+    return {
+        "dev": {
+            "ids": [device_id(site_id)],
+            "name": f"rtp-battery {site_id}",
+            "mf": "rtp-battery",
+            "mdl": "ComEd Hourly Pricing battery controller",
+            "sw": __version__,
+        },
+        "o": {"name": "rtp-battery", "sw": __version__},
+        "avty": [{"t": availability_topic}],
+        "qos": 1,
+        "cmps": {e.key: _component(e, site_id, status_topic) for e in ENTITIES},
+    }

@@ -1,0 +1,81 @@
+"""The controller's status: what an owner's dashboard shows, in one retained message.
+
+Published on `…/controller/status` after every tick when Home Assistant discovery is on
+(`[homeassistant] discovery = true`); the discovery entities (adapters/homeassistant/) read their
+values from it. Every value says what it is: the last *complete* hour's billed mean and the
+current hour's running mean of the prints so far are separate fields with their own hours,
+and a value that is not known is `null` (Home Assistant shows it as unknown), never the last
+good one shown as fresh. Prices are USD/kWh and profits USD (mark to market, the ledger's
+rewards) over the Chicago day and month, ComEd's billing calendar.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from statistics import fmean
+from typing import TYPE_CHECKING, Any
+
+from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
+
+if TYPE_CHECKING:
+    from controller.control_loop import ControlLoop
+    from controller.core.decision import Decision
+    from controller.messages import BatteryState
+
+STATUS_SCHEMA = 1
+
+
+def _usd(cents: float | None) -> float | None:
+    return None if cents is None else round(cents / 100, 6)
+
+
+def _local_bounds_utc(now_utc: float) -> tuple[int, int]:
+    """UTC starts of the Chicago day and month that contain `now_utc` (each midnight with its
+    own offset: a DST change between the 1st and today moves it)."""
+    local = datetime.fromtimestamp(now_utc, CHICAGO)
+    day_start = datetime(local.year, local.month, local.day, tzinfo=CHICAGO)
+    month_start = datetime(local.year, local.month, 1, tzinfo=CHICAGO)
+    return int(day_start.timestamp()), int(month_start.timestamp())
+
+
+def controller_status(
+    loop: ControlLoop,
+    decision: Decision | None,
+    state: BatteryState | None,
+    now_utc: float,
+) -> dict[str, Any]:
+    """The status after a tick: prices from the store, the step's decision, the battery."""
+    hour_start = floor_hour(int(now_utc))
+    (last_hour,) = loop.store.hourly_window(hour_start, 1)
+    so_far = loop.store.prints_between(hour_start, hour_start + HOUR_S)
+    day_ahead = None
+    if loop.day_ahead is not None:
+        window = loop.day_ahead.store.window(hour_start, 1)
+        day_ahead = float(window[0]) if window.size and window[0] == window[0] else None
+    day_start, month_start = _local_bounds_utc(now_utc)
+    until = int(now_utc) + 1  # the steps that have started
+    capacity = loop.profile.battery.capacity_kwh
+    charge = state.charge_kwh if state is not None else None
+    return {
+        "schema": STATUS_SCHEMA,
+        "as_of_utc": format_iso_utc(int(now_utc)),
+        "price_last_hour_usd_per_kwh": _usd(last_hour.price_cents_per_kwh if last_hour else None),
+        "price_last_hour_start_utc": format_iso_utc(hour_start - HOUR_S) if last_hour else None,
+        "price_hour_so_far_usd_per_kwh": _usd(
+            fmean(p.price_cents_per_kwh for p in so_far) if so_far else None
+        ),
+        "price_hour_so_far_prints": len(so_far),
+        "price_hour_start_utc": format_iso_utc(hour_start),
+        "day_ahead_usd_per_kwh": _usd(day_ahead),
+        "action": decision.action.wire_name if decision else None,
+        "reason": decision.reason if decision else None,
+        "decision_id": decision.decision_id if decision else None,
+        "valid_until_utc": format_iso_utc(decision.valid_until_utc) if decision else None,
+        "charge_kwh": None if charge is None else round(charge, 4),
+        "charge_percent": None if charge is None else round(100 * charge / capacity, 1),
+        "battery_as_of_utc": state.as_of_utc.isoformat() if state is not None else None,
+        "profit_today_usd": _usd(loop.ledger.reward_cents_between(day_start, until)),
+        "profit_month_usd": _usd(loop.ledger.reward_cents_between(month_start, until)),
+        "day_start_utc": format_iso_utc(day_start),
+        "month_start_utc": format_iso_utc(month_start),
+    }
