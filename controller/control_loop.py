@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import UTC, date, datetime
+from datetime import UTC, date, datetime, timedelta
 from functools import partial
 from typing import TypeVar
 
@@ -40,12 +40,13 @@ from controller.core.day_ahead import (
 from controller.core.decision import Decision, decide
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
+from controller.core.hindsight import hindsight_cents
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
 from controller.core.slots import SlotBattery
-from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.messages import BatteryCommand
 from controller.ports import (
@@ -163,6 +164,8 @@ class ControlLoop:
         self.builder = ObservationBuilder(profile.observation, profile.battery)
         self.slot_battery = SlotBattery(profile.battery)
         self._pnl_settled_hour: int | None = None
+        self._hindsight_day_utc: int | None = None
+        """The Chicago day whose hindsight the metrics hold (computed once per day)."""
         """`update_pnl`'s last settled hour boundary (5min: eleven of twelve ticks skip)."""
         self._logged_failures: set[tuple[int, str]] = set()
         self._policy_lock = threading.Lock()
@@ -313,6 +316,32 @@ class ControlLoop:
                 step_reward_cents(spec, past.charge_kwh, result, price, before),
             )
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
+        self._day_hindsight(hour_start)
+
+    def _day_hindsight(self, hour_start: int) -> None:
+        """Once the previous Chicago day's steps are all rewarded: its P&L next to what
+        perfect foresight would have earned from its first charge (core/hindsight.py)."""
+        today = datetime.fromtimestamp(hour_start, CHICAGO).date()
+        day_end = int(datetime(today.year, today.month, today.day, tzinfo=CHICAGO).timestamp())
+        yesterday = today - timedelta(days=1)
+        day_start = int(
+            datetime(yesterday.year, yesterday.month, yesterday.day, tzinfo=CHICAGO).timestamp()
+        )
+        if self._hindsight_day_utc == day_start:
+            return
+        _, unrewarded, first_start, first_charge = self.ledger.period_summary(day_start, day_end)
+        if first_start != day_start or unrewarded or first_charge is None:
+            return  # only whole days are judged, once their last hours have settled
+        hours = (day_end - day_start) // HOUR_S
+        window = self.store.hourly_window(day_end, hours + 1, day_end)
+        if any(h is None for h in window):
+            return
+        prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
+        slots = self.profile.cadence == "5min"
+        best = hindsight_cents(self.profile.battery, prices[0], prices[1:], first_charge, slots)
+        pnl = self.ledger.reward_cents_between(day_start, day_end)
+        self.metrics.day_result(day_start, pnl, best)
+        self._hindsight_day_utc = day_start
 
     # -- the tick ---------------------------------------------------------------------------
     def publish(self, decision: Decision, now_utc: float) -> bool:

@@ -111,5 +111,8 @@ class Metrics(Protocol):
     def mark_to_market(self, pnl_cents: float) -> None:
         """The running P&L in cents."""
 
+    def day_result(self, day_start_utc: int, pnl_cents: float, hindsight_cents: float) -> None:
+        """The last complete Chicago day: its P&L and what perfect foresight would have earned."""
+
     def day_ahead_known(self, hours: int) -> None:
         """How many consecutive day-ahead hours the decision could see."""

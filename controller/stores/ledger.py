@@ -188,6 +188,24 @@ class Ledger:
         )
         return float(rows[0]["s"])
 
+    def period_summary(
+        self, start_utc: int, end_utc: int
+    ) -> tuple[int, int, int | None, float | None]:
+        """Steps starting in [start_utc, end_utc): (how many, how many still unrewarded, the
+        first one's start and charge) — what a day's hindsight needs before it is computed."""
+        rows = self._db.query(
+            "SELECT COUNT(*) AS n, SUM(reward_cents IS NULL) AS open, MIN(slot_start_utc) AS first "
+            "FROM decisions WHERE slot_start_utc >= ? AND slot_start_utc < ?",
+            (start_utc, end_utc),
+        )
+        n, still_open, first = int(rows[0]["n"]), int(rows[0]["open"] or 0), rows[0]["first"]
+        if first is None:
+            return 0, 0, None, None
+        charge = self._db.query(
+            "SELECT charge_kwh FROM decisions WHERE slot_start_utc = ?", (first,)
+        )[0]["charge_kwh"]
+        return n, still_open, int(first), charge
+
     def _summed_reward_cents(self) -> float:
         return float(
             self._db.query("SELECT COALESCE(SUM(reward_cents), 0) AS s FROM decisions")[0]["s"]

@@ -17,6 +17,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from controller.adapters.comed.client import ComedClient
 from controller.adapters.policy.loader import Sb3DqnPolicy
@@ -187,3 +188,41 @@ def test_an_hour_settles_only_once_the_feed_has_delivered_it(tmp_path: Path) -> 
         rewards[name] = _slot_rewards(work, hour_100, hour_100 + 3600)
     assert None not in rewards["no_outage"] and len(rewards["no_outage"]) == 12
     assert rewards["outage"] == rewards["no_outage"]
+
+
+def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path) -> None:
+    """Once the last hour of a whole Chicago day has settled, the metrics hold its P&L (the
+    ledger's rewards) and what perfect foresight would have earned from its first charge on
+    the same slot battery — never less than the controller did."""
+    from controller.core.hindsight import hindsight_cents
+    from controller.core.slots import SlotBattery
+
+    market = spiky_market(hours=80, seed=7)
+    profile = get_profile("da5-fit")
+    policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "default", profile)
+    clock = {"t": 0.0}
+    loop, source, server = _loop_on_stand_in(tmp_path, market, policy, profile, clock)
+    battery = SlotBattery(profile.battery)
+    charge = 0.0
+    try:
+        for i in range(25 * 12 + 3):  # Jun 3 (hours 48–71), then until hour 71 has settled
+            clock["t"] = float(DEFAULT_TIMING.decision_utc(market.hour_start_utc(48) + i * SLOT_S))
+            now = datetime.fromtimestamp(clock["t"], UTC)
+            source.state = _state(charge, now)
+            decision = loop.tick(now).decision
+            assert decision is not None
+            charge = battery.step(charge, decision.action).charge_kwh
+    finally:
+        server.stop()
+    registry = loop.hourly.metrics.registry  # type: ignore[attr-defined]
+    day_start = market.hour_start_utc(48)
+    assert registry.get_sample_value("rtp_battery_day_start_timestamp_seconds") == day_start
+    pnl = registry.get_sample_value("rtp_battery_day_pnl_cents")
+    best = registry.get_sample_value("rtp_battery_day_perfect_foresight_cents")
+    booked = _slot_rewards(tmp_path, day_start, day_start + 24 * 3600)
+    assert len(booked) == 288 and None not in booked
+    assert pnl == pytest.approx(sum(booked), abs=1e-9)  # type: ignore[arg-type]
+    billed = market.billed_cents_per_kwh
+    expected = hindsight_cents(profile.battery, billed[47], billed[48:72], 0.0, slots=True)
+    assert best == pytest.approx(expected, abs=1e-6)
+    assert best >= pnl - 1e-9

@@ -113,6 +113,8 @@ class ControllerMetrics:
         self.published = Counter(
             f"{PREFIX}_commands_published", "Commands handed to the broker", ["result"], registry=r
         )
+        for result in ("ok", "failed"):  # served from the start, as a dashboard expects
+            self.published.labels(result)
 
     def _process_metrics(self, r: CollectorRegistry) -> None:
         """The daemon itself: MQTT, the scheduler, the model and its reloads, the P&L."""
@@ -129,6 +131,23 @@ class ControllerMetrics:
         self.pnl = Gauge(
             f"{PREFIX}_mark_to_market_pnl_cents",
             "Sum of hourly rewards (cash + stored energy at the latest price)",
+            registry=r,
+        )
+        self.day_pnl = Gauge(
+            f"{PREFIX}_day_pnl_cents",
+            "Mark-to-market P&L of the last complete Chicago day (NaN before the first)",
+            registry=r,
+        )
+        self.day_pnl.set(math.nan)
+        self.day_hindsight = Gauge(
+            f"{PREFIX}_day_perfect_foresight_cents",
+            "What perfect foresight would have earned that day from its starting charge",
+            registry=r,
+        )
+        self.day_hindsight.set(math.nan)
+        self.day_start = Gauge(
+            f"{PREFIX}_day_start_timestamp_seconds",
+            "UTC start of the Chicago day the two day gauges describe",
             registry=r,
         )
         self.reloads = Counter(
@@ -193,6 +212,12 @@ class ControllerMetrics:
     def mark_to_market(self, pnl_cents: float) -> None:
         """Running P&L."""
         self.pnl.set(pnl_cents)
+
+    def day_result(self, day_start_utc: int, pnl_cents: float, hindsight_cents: float) -> None:
+        """The last complete Chicago day."""
+        self.day_start.set(day_start_utc)
+        self.day_pnl.set(pnl_cents)
+        self.day_hindsight.set(hindsight_cents)
 
     def day_ahead_known(self, hours: int) -> None:
         """Consecutive day-ahead hours known from the decided hour on (0: none, not fresh)."""
