@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from controller.cli import controller, demo, evaluate, prices, simulator, train
+from controller.cli import controller, demo, evaluate, prices, report, simulator, train
 from controller.cli.arguments import UsageError
 from controller.errors import RtpBatteryError
 
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     controller.add_controller(sub)
     simulator.add_simulator(sub)
     demo.add_demo(sub)
+    report.add_report(sub)
     return parser
 
 

@@ -188,6 +188,16 @@ class Ledger:
         )
         return float(rows[0]["s"])
 
+    def booked_between(self, start_utc: int, end_utc: int) -> list[tuple[Decision, float | None]]:
+        """Each step starting in [start_utc, end_utc), oldest first, with its reward (None:
+        not settled yet)."""
+        rows = self._db.query(
+            "SELECT * FROM decisions WHERE slot_start_utc >= ? AND slot_start_utc < ? "
+            "ORDER BY slot_start_utc",
+            (start_utc, end_utc),
+        )
+        return [(_to_decision(r), r["reward_cents"]) for r in rows]
+
     def period_summary(
         self, start_utc: int, end_utc: int
     ) -> tuple[int, int, int | None, float | None]:

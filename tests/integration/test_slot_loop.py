@@ -190,14 +190,13 @@ def test_an_hour_settles_only_once_the_feed_has_delivered_it(tmp_path: Path) -> 
     assert rewards["outage"] == rewards["no_outage"]
 
 
-def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path) -> None:
-    """Once the last hour of a whole Chicago day has settled, the metrics hold its P&L (the
-    ledger's rewards) and what perfect foresight would have earned from its first charge on
-    the same slot battery — never less than the controller did."""
-    from controller.core.hindsight import hindsight_cents
+def run_default_model(
+    tmp_path: Path, market: IntraHourMarket, first_hour: int, slots: int
+) -> SlotLoop:
+    """The default bundle ticked slot by slot from `first_hour` on the stand-in, the battery's
+    charge following the decided actions on the core slot battery (a feasible trajectory)."""
     from controller.core.slots import SlotBattery
 
-    market = spiky_market(hours=80, seed=7)
     profile = get_profile("da5-fit")
     policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "default", profile)
     clock = {"t": 0.0}
@@ -205,8 +204,9 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
     battery = SlotBattery(profile.battery)
     charge = 0.0
     try:
-        for i in range(25 * 12 + 3):  # Jun 3 (hours 48–71), then until hour 71 has settled
-            clock["t"] = float(DEFAULT_TIMING.decision_utc(market.hour_start_utc(48) + i * SLOT_S))
+        for i in range(slots):
+            start = market.hour_start_utc(first_hour) + i * SLOT_S
+            clock["t"] = float(DEFAULT_TIMING.decision_utc(start))
             now = datetime.fromtimestamp(clock["t"], UTC)
             source.state = _state(charge, now)
             decision = loop.tick(now).decision
@@ -214,6 +214,18 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
             charge = battery.step(charge, decision.action).charge_kwh
     finally:
         server.stop()
+    return loop
+
+
+def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path) -> None:
+    """Once the last hour of a whole Chicago day has settled, the metrics hold its P&L (the
+    ledger's rewards) and what perfect foresight would have earned from its first charge on
+    the same slot battery — never less than the controller did."""
+    from controller.core.hindsight import hindsight_cents
+
+    market = spiky_market(hours=80, seed=7)
+    # Jun 3 (hours 48–71), then until hour 71 has settled
+    loop = run_default_model(tmp_path, market, 48, 25 * 12 + 3)
     registry = loop.hourly.metrics.registry  # type: ignore[attr-defined]
     day_start = market.hour_start_utc(48)
     assert registry.get_sample_value("rtp_battery_day_start_timestamp_seconds") == day_start
@@ -223,6 +235,7 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
     assert len(booked) == 288 and None not in booked
     assert pnl == pytest.approx(sum(booked), abs=1e-9)  # type: ignore[arg-type]
     billed = market.billed_cents_per_kwh
+    profile = get_profile("da5-fit")
     expected = hindsight_cents(profile.battery, billed[47], billed[48:72], 0.0, slots=True)
     assert best == pytest.approx(expected, abs=1e-6)
     assert best >= pnl - 1e-9

@@ -1,0 +1,149 @@
+"""`rtp-battery report`: the ledger for people who do not run Grafana.
+
+Reads the daemon's own state dir (the ledger and the price store), read-only in spirit: the
+only write is the price store's cache of complete hours it already keeps. Per Chicago day: the
+steps, how many charged / discharged / idled, the profit (the ledger's mark-to-market rewards)
+and — for whole days whose prices are all known — what perfect foresight would have earned from
+the day's first charge (core/hindsight.py, the same DP as the dashboard's day gauge); per month
+the same sums, with the share of perfect foresight over the days it covers.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import date, datetime, timedelta
+
+import numpy as np
+
+from controller.core.decision import Decision
+from controller.core.hindsight import hindsight_cents
+from controller.core.prices import HourlyPrice
+from controller.core.profiles import Profile
+from controller.core.timestamps import CHICAGO, HOUR_S
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
+
+
+@dataclass(frozen=True)
+class DayRow:
+    """One Chicago day of the ledger."""
+
+    day: date
+    steps: int
+    actions: dict[str, int]
+    profit_usd: float
+    unsettled: int
+    hindsight_usd: float | None
+    """Perfect foresight from the day's first charge; None for a partial or unpriced day."""
+
+
+@dataclass
+class LedgerReport:
+    """The days of a period, and its steps (for the table and the plot)."""
+
+    days: list[DayRow] = field(default_factory=list)
+    steps: list[tuple[Decision, float | None]] = field(default_factory=list)
+    prices_cents_per_kwh: dict[int, float] = field(default_factory=dict)
+    """Billed hourly means by hour start (for the plot)."""
+
+    def months(self) -> list[MonthRow]:
+        """The days summed by Chicago month."""
+        months: dict[str, MonthRow] = {}
+        for d in self.days:
+            key = f"{d.day:%Y-%m}"
+            m = months.setdefault(key, MonthRow(key))
+            m.profit_usd += d.profit_usd
+            if d.hindsight_usd is not None:
+                m.judged_days += 1
+                m.judged_profit_usd += d.profit_usd
+                m.hindsight_usd += d.hindsight_usd
+        return list(months.values())
+
+
+@dataclass
+class MonthRow:
+    """A month's profit, and perfect foresight over its whole, priced days."""
+
+    month: str
+    profit_usd: float = 0.0
+    judged_days: int = 0
+    judged_profit_usd: float = 0.0
+    hindsight_usd: float = 0.0
+
+
+def _midnight_utc(day: date) -> int:
+    return int(datetime(day.year, day.month, day.day, tzinfo=CHICAGO).timestamp())
+
+
+def build_report(
+    ledger: Ledger, store: PriceStore, profile: Profile, since: date, until: date
+) -> LedgerReport:
+    """The report of Chicago days since..until (inclusive)."""
+    report = LedgerReport()
+    day = since
+    while day <= until:
+        start, end = _midnight_utc(day), _midnight_utc(day + timedelta(days=1))
+        steps = ledger.booked_between(start, end)
+        window = store.hourly_window(end, (end - start) // HOUR_S + 1, end)
+        for i, hour in enumerate(window):
+            if hour is not None and i > 0:
+                report.prices_cents_per_kwh[hour.hour_start_utc] = hour.price_cents_per_kwh
+        if steps:
+            report.steps.extend(steps)
+            report.days.append(_day_row(day, start, steps, window, profile))
+        day += timedelta(days=1)
+    return report
+
+
+def _day_row(
+    day: date,
+    start: int,
+    steps: list[tuple[Decision, float | None]],
+    window: list[HourlyPrice | None],
+    profile: Profile,
+) -> DayRow:
+    rewards = [r for _, r in steps if r is not None]
+    first, _ = steps[0]
+    whole = first.hour_start_utc == start and len(rewards) == len(steps)
+    best = None
+    if whole and first.charge_kwh is not None and all(h is not None for h in window):
+        prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
+        slots = profile.cadence == "5min"
+        cents = hindsight_cents(profile.battery, prices[0], prices[1:], first.charge_kwh, slots)
+        best = cents / 100
+    return DayRow(
+        day,
+        len(steps),
+        dict(Counter(d.action.wire_name for d, _ in steps)),
+        sum(rewards) / 100,
+        len(steps) - len(rewards),
+        best,
+    )
+
+
+def format_report(report: LedgerReport) -> str:
+    """The days and months as a plain-text table."""
+    lines = [
+        f"{'day (Chicago)':<14}{'steps':>6}{'charge':>8}{'disch.':>8}{'idle':>6}"
+        f"{'profit $':>10}{'perfect $':>11}{'% of perfect':>14}"
+    ]
+    for d in report.days:
+        best = "" if d.hindsight_usd is None else f"{d.hindsight_usd:.2f}"
+        pct = "" if not d.hindsight_usd else f"{100 * d.profit_usd / d.hindsight_usd:.1f}"
+        note = f"  ({d.unsettled} not settled yet)" if d.unsettled else ""
+        lines.append(
+            f"{d.day.isoformat():<14}{d.steps:>6}{d.actions.get('charge', 0):>8}"
+            f"{d.actions.get('discharge', 0):>8}{d.actions.get('idle', 0):>6}"
+            f"{d.profit_usd:>10.2f}{best:>11}{pct:>14}{note}"
+        )
+    for m in report.months():
+        judged = "no whole day to judge"
+        if m.judged_days and m.hindsight_usd:
+            share = 100 * m.judged_profit_usd / m.hindsight_usd
+            judged = (
+                f"${m.judged_profit_usd:.2f} of perfect foresight's ${m.hindsight_usd:.2f} "
+                f"({share:.1f} %) over {m.judged_days} whole day(s)"
+            )
+        lines.append(f"month {m.month}: profit ${m.profit_usd:.2f}; {judged}")
+    return "\n".join(lines)
