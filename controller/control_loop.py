@@ -163,9 +163,9 @@ class ControlLoop:
         self.day_ahead = day_ahead
         self.builder = ObservationBuilder(profile.observation, profile.battery)
         self.slot_battery = SlotBattery(profile.battery)
-        self._pnl_settled_hour: int | None = None
         self._hindsight_day_utc: int | None = None
         """The Chicago day whose hindsight the metrics hold (computed once per day)."""
+        self._pnl_settled_hour: int | None = None
         """`update_pnl`'s last settled hour boundary (5min: eleven of twelve ticks skip)."""
         self._logged_failures: set[tuple[int, str]] = set()
         self._policy_lock = threading.Lock()
@@ -329,16 +329,17 @@ class ControlLoop:
         )
         if self._hindsight_day_utc == day_start:
             return
-        _, unrewarded, first_start, first_charge = self.ledger.period_summary(day_start, day_end)
-        if first_start != day_start or unrewarded or first_charge is None:
+        summary = self.ledger.period_summary(day_start, day_end)
+        if not summary.whole(day_start, day_end) or summary.first_charge_kwh is None:
             return  # only whole days are judged, once their last hours have settled
         hours = (day_end - day_start) // HOUR_S
         window = self.store.hourly_window(day_end, hours + 1, day_end)
         if any(h is None for h in window):
             return
         prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
-        slots = self.profile.cadence == "5min"
-        best = hindsight_cents(self.profile.battery, prices[0], prices[1:], first_charge, slots)
+        slots = summary.slot_s != HOUR_S  # the day's own cadence, not today's bundle's
+        start_charge = summary.first_charge_kwh
+        best = hindsight_cents(self.profile.battery, prices[0], prices[1:], start_charge, slots)
         pnl = self.ledger.reward_cents_between(day_start, day_end)
         self.metrics.day_result(day_start, pnl, best)
         self._hindsight_day_utc = day_start

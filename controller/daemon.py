@@ -308,7 +308,10 @@ def _run_locked(
         if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after a restart
             published = parts.tick(now, budget_s).published
         if bus.discovery is not None:
-            parts.publish_status(now)
+            try:
+                parts.publish_status(now)
+            except Exception:  # the owner's view must never break the decision loop
+                log.exception("publishing the controller status failed")
         return published
 
     ticker: SimClockTicker | SystemTicker

@@ -21,7 +21,7 @@ from controller.core.hindsight import hindsight_cents
 from controller.core.prices import HourlyPrice
 from controller.core.profiles import Profile
 from controller.core.timestamps import CHICAGO, HOUR_S
-from controller.stores.ledger import Ledger
+from controller.stores.ledger import Ledger, PeriodSummary
 from controller.stores.prices import PriceStore
 
 
@@ -36,6 +36,8 @@ class DayRow:
     unsettled: int
     hindsight_usd: float | None
     """Perfect foresight from the day's first charge; None for a partial or unpriced day."""
+    stateless: int = 0
+    """Steps decided without a battery state (never rewarded: the day cannot be judged)."""
 
 
 @dataclass
@@ -91,34 +93,38 @@ def build_report(
                 report.prices_cents_per_kwh[hour.hour_start_utc] = hour.price_cents_per_kwh
         if steps:
             report.steps.extend(steps)
-            report.days.append(_day_row(day, start, steps, window, profile))
+            summary = ledger.period_summary(start, end)
+            report.days.append(_day_row(day, steps, window, profile, summary, end))
         day += timedelta(days=1)
     return report
 
 
 def _day_row(
     day: date,
-    start: int,
     steps: list[tuple[Decision, float | None]],
     window: list[HourlyPrice | None],
     profile: Profile,
+    summary: PeriodSummary,
+    end: int,
 ) -> DayRow:
     rewards = [r for _, r in steps if r is not None]
-    first, _ = steps[0]
-    whole = first.hour_start_utc == start and len(rewards) == len(steps)
+    start = _midnight_utc(day)
     best = None
-    if whole and first.charge_kwh is not None and all(h is not None for h in window):
+    whole = summary.whole(start, end) and summary.first_charge_kwh is not None
+    if whole and all(h is not None for h in window):
         prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
-        slots = profile.cadence == "5min"
-        cents = hindsight_cents(profile.battery, prices[0], prices[1:], first.charge_kwh, slots)
-        best = cents / 100
+        slots = summary.slot_s != HOUR_S  # the day's own cadence
+        charge = summary.first_charge_kwh
+        assert charge is not None
+        best = hindsight_cents(profile.battery, prices[0], prices[1:], charge, slots) / 100
     return DayRow(
         day,
         len(steps),
         dict(Counter(d.action.wire_name for d, _ in steps)),
         sum(rewards) / 100,
-        len(steps) - len(rewards),
+        summary.unsettled,
         best,
+        summary.stateless,
     )
 
 
@@ -131,7 +137,9 @@ def format_report(report: LedgerReport) -> str:
     for d in report.days:
         best = "" if d.hindsight_usd is None else f"{d.hindsight_usd:.2f}"
         pct = "" if not d.hindsight_usd else f"{100 * d.profit_usd / d.hindsight_usd:.1f}"
-        note = f"  ({d.unsettled} not settled yet)" if d.unsettled else ""
+        notes = [f"{d.unsettled} not settled yet"] if d.unsettled else []
+        notes += [f"{d.stateless} without a battery state"] if d.stateless else []
+        note = f"  ({'; '.join(notes)})" if notes else ""
         lines.append(
             f"{d.day.isoformat():<14}{d.steps:>6}{d.actions.get('charge', 0):>8}"
             f"{d.actions.get('discharge', 0):>8}{d.actions.get('idle', 0):>6}"

@@ -46,7 +46,7 @@ def controller_status(
 ) -> dict[str, Any]:
     """The status after a tick: prices from the store, the step's decision, the battery."""
     hour_start = floor_hour(int(now_utc))
-    (last_hour,) = loop.store.hourly_window(hour_start, 1)
+    (last_hour,) = loop.store.hourly_window(hour_start, 1)  # ≥ min_prints: may still gain one
     so_far = loop.store.prints_between(hour_start, hour_start + HOUR_S)
     day_ahead = None
     if loop.day_ahead is not None:
@@ -55,12 +55,17 @@ def controller_status(
     day_start, month_start = _local_bounds_utc(now_utc)
     until = int(now_utc) + 1  # the steps that have started
     capacity = loop.profile.battery.capacity_kwh
-    charge = state.charge_kwh if state is not None else None
+    fresh = (
+        state is not None
+        and now_utc - state.as_of_utc.timestamp() <= loop.limits.max_battery_state_age_s
+    )
+    charge = state.charge_kwh if state is not None and fresh else None  # an old state: unknown
     return {
         "schema": STATUS_SCHEMA,
         "as_of_utc": format_iso_utc(int(now_utc)),
         "price_last_hour_usd_per_kwh": _usd(last_hour.price_cents_per_kwh if last_hour else None),
         "price_last_hour_start_utc": format_iso_utc(hour_start - HOUR_S) if last_hour else None,
+        "price_last_hour_prints": last_hour.n_intervals if last_hour else None,
         "price_hour_so_far_usd_per_kwh": _usd(
             fmean(p.price_cents_per_kwh for p in so_far) if so_far else None
         ),

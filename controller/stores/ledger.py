@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from dataclasses import dataclass
 from pathlib import Path
 
 from controller.core.actions import Action
@@ -79,6 +80,28 @@ def _to_decision(row: sqlite3.Row) -> Decision:
         detail=row["detail"],
         slot_s=row["slot_s"],
     )
+
+
+@dataclass(frozen=True)
+class PeriodSummary:
+    """The steps of a period, as a day's hindsight must check them first."""
+
+    steps: int
+    unsettled: int
+    """Steps with a battery charge whose reward is not booked yet (their hour has not settled)."""
+    stateless: int
+    """Steps decided without a battery state: never rewarded, so the period is never whole."""
+    first_start_utc: int | None
+    first_charge_kwh: float | None
+    slot_s: int | None
+    """The steps' common length (3600 or 300); None when the period mixes both."""
+
+    def whole(self, start_utc: int, end_utc: int) -> bool:
+        """Every step of the period is there, of one cadence, with a charge, and booked."""
+        if self.slot_s is None or self.first_start_utc != start_utc:
+            return False
+        expected = (end_utc - start_utc) // self.slot_s
+        return self.steps == expected and not self.unsettled and not self.stateless
 
 
 class Ledger:
@@ -198,23 +221,29 @@ class Ledger:
         )
         return [(_to_decision(r), r["reward_cents"]) for r in rows]
 
-    def period_summary(
-        self, start_utc: int, end_utc: int
-    ) -> tuple[int, int, int | None, float | None]:
-        """Steps starting in [start_utc, end_utc): (how many, how many still unrewarded, the
-        first one's start and charge) — what a day's hindsight needs before it is computed."""
-        rows = self._db.query(
-            "SELECT COUNT(*) AS n, SUM(reward_cents IS NULL) AS open, MIN(slot_start_utc) AS first "
+    def period_summary(self, start_utc: int, end_utc: int) -> PeriodSummary:
+        """What a day's hindsight needs to know of the steps starting in [start_utc, end_utc)."""
+        row = self._db.query(
+            "SELECT COUNT(*) AS n, MIN(slot_start_utc) AS first, MIN(slot_s) AS lo, "
+            "MAX(slot_s) AS hi, SUM(reward_cents IS NULL AND charge_kwh IS NOT NULL) AS open, "
+            "SUM(charge_kwh IS NULL) AS stateless "
             "FROM decisions WHERE slot_start_utc >= ? AND slot_start_utc < ?",
             (start_utc, end_utc),
-        )
-        n, still_open, first = int(rows[0]["n"]), int(rows[0]["open"] or 0), rows[0]["first"]
-        if first is None:
-            return 0, 0, None, None
+        )[0]
+        if row["first"] is None:
+            return PeriodSummary(0, 0, 0, None, None, None)
         charge = self._db.query(
-            "SELECT charge_kwh FROM decisions WHERE slot_start_utc = ?", (first,)
+            "SELECT charge_kwh FROM decisions WHERE slot_start_utc = ?", (row["first"],)
         )[0]["charge_kwh"]
-        return n, still_open, int(first), charge
+        slot_s = row["lo"] if row["lo"] == row["hi"] else None
+        return PeriodSummary(
+            int(row["n"]),
+            int(row["open"] or 0),
+            int(row["stateless"] or 0),
+            int(row["first"]),
+            charge,
+            slot_s,
+        )
 
     def _summed_reward_cents(self) -> float:
         return float(

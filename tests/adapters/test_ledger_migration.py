@@ -92,3 +92,34 @@ def test_the_running_reward_total_matches_the_rows(tmp_path: Path) -> None:
     assert ledger.total_reward_cents() == 14.0
     ledger.close()
     assert Ledger(path).total_reward_cents() == 14.0
+
+
+def test_a_day_is_whole_only_with_every_step_of_one_cadence_charged_and_booked(
+    tmp_path: Path,
+) -> None:
+    """What `rtp_battery_day_perfect_foresight_cents` and `report` judge: a day missing a
+    step, with a stateless step, of mixed cadences or still unsettled is not whole."""
+    start = 1_717_390_800  # 2024-06-03 00:00 Chicago
+    end = start + 24 * 3600
+
+    def row(at: int, charge: float | None = 1.0, slot_s: int = 3600) -> Decision:
+        return Decision(at, f"t:{at}", Action.IDLE, "policy", "m", charge, (), None, at, "", slot_s)
+
+    def ledger_with(rows: list[Decision], rewarded: bool = True) -> Ledger:
+        ledger = Ledger(tmp_path / f"l{len(list(tmp_path.iterdir()))}.sqlite3")
+        for decision in rows:
+            ledger.record(decision)
+            if rewarded and decision.charge_kwh is not None:
+                ledger.set_reward(decision.hour_start_utc, 1.0)
+        return ledger
+
+    hours = [row(start + h * 3600) for h in range(24)]
+    assert ledger_with(hours).period_summary(start, end).whole(start, end)
+    assert not ledger_with(hours[:12] + hours[13:]).period_summary(start, end).whole(start, end)
+    assert not ledger_with(hours, rewarded=False).period_summary(start, end).whole(start, end)
+    stateless = [*hours[:5], row(start + 5 * 3600, None), *hours[6:]]
+    summary = ledger_with(stateless).period_summary(start, end)
+    assert (summary.stateless, summary.unsettled, summary.whole(start, end)) == (1, 0, False)
+    mixed = [*hours[:23], *(row(start + 23 * 3600 + k * 300, slot_s=300) for k in range(12))]
+    summary = ledger_with(mixed).period_summary(start, end)
+    assert summary.slot_s is None and not summary.whole(start, end)

@@ -24,6 +24,10 @@ from controller import __version__
 
 DISCOVERY_PREFIX = "homeassistant"
 BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
+EXPIRE_AFTER_S = 7200
+"""An entity whose status has not come for two hours shows as unavailable: the daemon publishes
+it at every tick (every minute at 5 minutes, at the attempt minutes of each hour hourly), and a
+stuck daemon that still holds its MQTT session would otherwise leave old values up."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,8 @@ class Entity:
     state_class: str | None = None
     options: tuple[str, ...] = ()
     icon: str | None = None
+    resets: str | None = None
+    """The status field holding when a `total` last restarted (HA's `last_reset`)."""
 
 
 ENTITIES = (
@@ -105,6 +111,7 @@ ENTITIES = (
         "USD",
         device_class="monetary",
         state_class="total",
+        resets="day_start_utc",
     ),
     Entity(
         "profit_month",
@@ -114,6 +121,7 @@ ENTITIES = (
         "USD",
         device_class="monetary",
         state_class="total",
+        resets="month_start_utc",
     ),
 )
 
@@ -133,10 +141,12 @@ def _component(entity: Entity, site_id: str, status_topic: str) -> dict[str, Any
         "p": entity.platform,
         "name": entity.name,
         "unique_id": f"{device_id(site_id)}_{entity.key}",
-        "object_id": f"{device_id(site_id)}_{entity.key}",
         "state_topic": status_topic,
         "value_template": f"{{{{ value_json.{entity.field} }}}}",
+        "expire_after": EXPIRE_AFTER_S,
     }
+    if entity.resets is not None:  # a total that restarts at each Chicago day or month
+        component["last_reset_value_template"] = f"{{{{ value_json.{entity.resets} }}}}"
     extras = {
         "unit_of_measurement": entity.unit,
         "device_class": entity.device_class,
