@@ -32,7 +32,7 @@ from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interva
 from controller.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
-from controller.core.profiles import Profile, get_profile
+from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import HOUR_S
 from controller.errors import ModelBundleError, RtpBatteryError
 from controller.messages import BatteryState, SimClock
@@ -181,8 +181,9 @@ def build(
     on_sim_clock: Callable[[SimClock], None] | None = None,
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
-    profile = served_profile(settings)
-    policy = Sb3DqnPolicy.load(settings.policy.model_dir, profile)
+    trained = served_profile(settings)
+    policy = Sb3DqnPolicy.load(settings.policy.model_dir, trained)
+    profile = with_reserve(trained, settings.battery.reserve_percent)  # what the loop runs
     metrics = ControllerMetrics(clock, day_ahead=profile.observation.needs_day_ahead)
     assert policy.manifest is not None
     metrics.model_loaded(policy.model_id, profile.name, policy.manifest.observation.version)
@@ -244,7 +245,8 @@ def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
     bundle = settings.policy.model_dir
     try:
         resolved = bundle.resolve(strict=True)  # a retrain may have switched a symlink
-        policy = Sb3DqnPolicy.load(resolved, parts.loop.profile)
+        # checked against the trained profile (the loop's may carry the owner's reserve)
+        policy = Sb3DqnPolicy.load(resolved, get_profile(parts.loop.profile.name))
     except (RtpBatteryError, OSError) as error:
         parts.metrics.model_reloaded(False)
         log.error("reload refused, keeping model %s: %s", parts.loop.policy.model_id, error)

@@ -224,7 +224,16 @@ class GuardrailSettings(_Section):
 
 
 class BatterySettings(_Section):
-    """How far the battery's own report may differ from the profile the model was trained for."""
+    """The owner's backup reserve, and how far the battery's own report may differ from the
+    profile the model was trained for."""
+
+    reserve_percent: float = Field(
+        0,
+        ge=0,
+        lt=100,
+        description="backup reserve: never discharge below this share of the capacity (rounded "
+        "up to 1/12 kWh); applied alike live and offline (core/profiles.with_reserve)",
+    )
 
     spec_tolerance_percent: float = Field(
         10,

@@ -37,6 +37,13 @@ def add_evaluate(sub: Subparsers) -> None:
         help="MDP profile (default: the one the --models bundles were trained for, as the "
         "daemon does; paper without --models)",
     )
+    p.add_argument(
+        "--reserve-percent",
+        type=float,
+        default=0.0,
+        help="an owner's backup reserve, as the daemon's battery.reserve_percent: every "
+        "policy, baseline and the optimum run with it (default 0)",
+    )
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--markdown", type=Path, help="write the table as Markdown here")
     p.add_argument("--plots", type=Path, help="write PNG figures into this directory")
@@ -49,11 +56,12 @@ def add_evaluate(sub: Subparsers) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from controller.core.profiles import get_profile
+    from controller.core.profiles import get_profile, with_reserve
     from simulator.evaluation import evaluate as ev
 
-    profile = get_profile(args.profile or _bundles_profile(args.models))
-    models = ev.load_models(args.models, profile)
+    trained = get_profile(args.profile or _bundles_profile(args.models))
+    models = ev.load_models(args.models, trained)
+    profile = with_reserve(trained, args.reserve_percent)
     if profile.cadence == "5min":
         from simulator.evaluation.evaluate_slots import evaluate_slots
 

@@ -15,7 +15,8 @@ daemon serves it only with the same observation spec and battery.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
@@ -129,6 +130,32 @@ PROFILES: dict[str, Profile] = {
         slot_observation=DA5_OBSERVATION,
     ),
 }
+
+
+RESERVE_GRID_KWH = 1 / 12
+"""An owner's reserve is rounded up to this grid: the slot battery's exact unit (5 kW × 5 min
+is 5/12 kWh), so the exact DP stays exact and finite at either cadence."""
+
+
+def with_reserve(profile: Profile, reserve_percent: float) -> Profile:
+    """The profile as operated with an owner's backup reserve (`battery.reserve_percent`).
+
+    The battery then discharges down to the reserve and never below it — as a Powerwall's own
+    backup reserve works — in every model of it: the live decision's plan hint, the
+    simulated battery, the ledger's rewards, the offline rollouts, the baselines and the
+    optimum (so the optimum's cost of the reserve is the optimum without it minus this one).
+    The trained profile stays the one a bundle is checked against. 0 % changes nothing.
+    """
+    if reserve_percent < 0 or reserve_percent >= 100:
+        raise ValueError(f"reserve_percent must be in [0, 100), got {reserve_percent}")
+    spec = profile.battery
+    if reserve_percent == 0:
+        return profile
+    units = math.ceil(spec.capacity_kwh * reserve_percent / 100 / RESERVE_GRID_KWH - 1e-9)
+    reserve = max(
+        spec.reserve_kwh, min(units * RESERVE_GRID_KWH, spec.capacity_kwh - RESERVE_GRID_KWH)
+    )
+    return replace(profile, battery=replace(spec, reserve_kwh=reserve))
 
 
 def get_profile(name: str) -> Profile:

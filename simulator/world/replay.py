@@ -52,7 +52,7 @@ from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp, PricePoint
-from controller.core.profiles import Profile, get_profile
+from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.slots import DEFAULT_TIMING, SLOT_S, SlotBattery, SlotTiming
 from controller.core.timestamps import (
     FIVE_MINUTES_S,
@@ -189,7 +189,9 @@ def replay_config(
     """A replay on the controller's own settings (same broker, credentials, site, profile)."""
     return ReplayConfig(
         series=series,
-        profile=get_profile(settings.policy.resolved_profile()),
+        profile=with_reserve(
+            get_profile(settings.policy.resolved_profile()), settings.battery.reserve_percent
+        ),
         timing=SlotTiming(settings.comed.publication_delay_s, settings.schedule.decision_delay_s),
         slot_decide_by_s=settings.schedule.slot_decide_by_s,
         mqtt=settings.mqtt,

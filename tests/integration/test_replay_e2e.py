@@ -117,3 +117,47 @@ def test_real_5_minute_prints_live_match_offline_hour_by_hour(
     polled = store.prints_between(first_day, first_day + 24 * 3600)
     expected = [p for p in prints.points() if first_day < p.epoch_s <= first_day + 24 * 3600]
     assert polled == expected  # the controller stored ComEd's real prints, print by print
+
+
+def test_an_owners_reserve_holds_live_and_offline_alike(
+    tmp_path: Path, mosquitto: Broker, comed_rt_2024_csv: Path, comed_da_2024_csv: Path
+) -> None:
+    """`battery.reserve_percent = 30` on the real daemon and replay, and `evaluate` with the
+    same reserve: the same hour-by-hour actions and profit; the battery never goes below the
+    reserve once above it; and the optimum pays for the reserve."""
+    from controller.core.profiles import with_reserve
+
+    days = 4
+    series = load_price_file(comed_rt_2024_csv)
+    start = load_price_file(comed_da_2024_csv).start_utc - HISTORY_HOURS * 3600
+    prices = tmp_path / "prices.csv"
+    save_price_file(prices, series.slice_utc(start, start + (HISTORY_HOURS + days * 24) * 3600))
+    summary = replay_through_controller(
+        tmp_path,
+        mosquitto,
+        DEFAULT_MODEL,
+        prices,
+        comed_da_2024_csv,
+        extra_config="[battery]\nreserve_percent = 30\n",
+    )
+    trained = get_profile(read_manifest(DEFAULT_MODEL).profile)
+    profile = with_reserve(trained, 30)
+    reserve = profile.battery.reserve_kwh
+    assert reserve == pytest.approx(49 / 12)  # 30 % of 13.5 kWh, up to the 1/12 kWh grid
+    models = ev.load_models([DEFAULT_MODEL], trained)
+    report = ev.evaluate([prices], models, profile, [comed_da_2024_csv])
+    (entry,) = report.series
+    offline = report.rollouts[(entry.name, entry.entries[-1].name)]
+    with open(summary["ledger"], newline="") as handle:
+        ledger = list(csv.DictReader(handle))
+    assert [row["action"] for row in ledger] == [
+        ("idle", "charge", "discharge")[a] for a in offline.actions
+    ]
+    assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
+    after = [float(row["charge_after_kwh"]) for row in ledger]
+    above = next(i for i, c in enumerate(after) if c >= reserve)
+    assert min(after[above:]) >= reserve - 1e-9
+    assert any(abs(c - reserve) < 1e-9 for c in after)  # it did discharge down to the reserve
+    unreserved = ev.evaluate([prices], models, trained, [comed_da_2024_csv])
+    assert summary["optimum_usd"] == pytest.approx(entry.optimum_usd, abs=1e-9)
+    assert entry.optimum_usd < unreserved.series[0].optimum_usd  # the reserve's cost
