@@ -79,9 +79,9 @@ def step(spec: BatterySpec, charge_kwh: float, action: Action | int) -> StepResu
         room_kwh = max(0.0, spec.capacity_kwh - charge_kwh)
         grid_kwh = min(spec.max_energy_per_hour_kwh, room_kwh / eta)
         stored_in_kwh = min(room_kwh, grid_kwh * eta)
-        return StepResult(
-            charge_kwh=charge_kwh + stored_in_kwh, grid_kwh=grid_kwh, discharged_kwh=0.0
-        )
+        # room / eta * eta can round one ulp above the room: never report more than full
+        charged_kwh = min(spec.capacity_kwh, charge_kwh + stored_in_kwh)
+        return StepResult(charge_kwh=charged_kwh, grid_kwh=grid_kwh, discharged_kwh=0.0)
     if action is Action.DISCHARGE:
         available_kwh = max(0.0, charge_kwh - spec.reserve_kwh)
         stored_out_kwh = min(available_kwh, spec.max_energy_per_hour_kwh / eta)

@@ -80,3 +80,10 @@ def test_invalid_specs_are_refused() -> None:
     ):
         with pytest.raises(ValueError, match="invalid battery spec"):
             BatterySpec(**kwargs)  # type: ignore[arg-type]
+
+
+def test_charging_to_full_never_reports_more_than_the_capacity() -> None:
+    """Hypothesis found it: room / eta * eta rounded one ulp above the room."""
+    spec = BatterySpec(capacity_kwh=3.031010827001874, max_energy_per_hour_kwh=3.0)
+    result = battery.step(spec, spec.capacity_kwh * 0.3389668170144247, Action.CHARGE)
+    assert result.charge_kwh == spec.capacity_kwh
