@@ -40,13 +40,12 @@ from controller.core.day_ahead import (
 from controller.core.decision import Decision, decide
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
-from controller.core.hindsight import hindsight_cents
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile
 from controller.core.slots import SlotBattery
-from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.messages import BatteryCommand
 from controller.ports import (
@@ -57,6 +56,7 @@ from controller.ports import (
     Policy,
     PriceSource,
 )
+from controller.report import day_hindsight_cents
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
@@ -297,6 +297,7 @@ class ControlLoop:
             self._pnl_settled_hour = settled_hour
         n = len(window)
         first = hour_start - n * HOUR_S
+        booked = False
         for past in self.ledger.unrewarded_since(first + HOUR_S):
             index = (past.hour_start_utc - first) // HOUR_S
             hour_end = first + (index + 1) * HOUR_S
@@ -315,31 +316,23 @@ class ControlLoop:
                 past.hour_start_utc,
                 step_reward_cents(spec, past.charge_kwh, result, price, before),
             )
+            booked = True
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
-        self._day_hindsight(hour_start)
+        if booked:
+            self._day_hindsight(hour_start)
 
     def _day_hindsight(self, hour_start: int) -> None:
         """Once the previous Chicago day's steps are all rewarded: its P&L next to what
-        perfect foresight would have earned from its first charge (core/hindsight.py)."""
-        today = datetime.fromtimestamp(hour_start, CHICAGO).date()
-        day_end = int(datetime(today.year, today.month, today.day, tzinfo=CHICAGO).timestamp())
-        yesterday = today - timedelta(days=1)
-        day_start = int(
-            datetime(yesterday.year, yesterday.month, yesterday.day, tzinfo=CHICAGO).timestamp()
-        )
+        perfect foresight would have earned from its first charge (report.day_hindsight_cents).
+        Called only when rewards were booked: only then can a day have become whole."""
+        day_start, day_end = local_day_bounds_utc(chicago_day(hour_start) - timedelta(days=1))
         if self._hindsight_day_utc == day_start:
             return
-        summary = self.ledger.period_summary(day_start, day_end)
-        if not summary.whole(day_start, day_end) or summary.first_charge_kwh is None:
-            return  # only whole days are judged, once their last hours have settled
-        hours = (day_end - day_start) // HOUR_S
-        window = self.store.hourly_window(day_end, hours + 1, day_end)
-        if any(h is None for h in window):
-            return
-        prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
-        slots = summary.slot_s != HOUR_S  # the day's own cadence, not today's bundle's
-        start_charge = summary.first_charge_kwh
-        best = hindsight_cents(self.profile.battery, prices[0], prices[1:], start_charge, slots)
+        best = day_hindsight_cents(
+            self.ledger, self.store, self.profile.battery, day_start, day_end
+        )
+        if best is None:
+            return  # only whole, priced days are judged, once their last hours have settled
         pnl = self.ledger.reward_cents_between(day_start, day_end)
         self.metrics.day_result(day_start, pnl, best)
         self._hindsight_day_utc = day_start

@@ -33,6 +33,7 @@ from controller.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
+from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S
 from controller.errors import ModelBundleError, RtpBatteryError
 from controller.messages import BatteryState, SimClock
@@ -129,20 +130,22 @@ class Parts:
             return self.slot_loop.tick(now, charge_kwh_override=charge_kwh_override)
         return self.loop.tick(now, charge_kwh_override=charge_kwh_override)
 
+    def step_start_utc(self, now: datetime) -> int:
+        """Start of the step (the hour, or the 5-minute slot) containing `now`."""
+        moment = int(now.timestamp())
+        return moment - moment % (SLOT_S if self.slot_loop is not None else HOUR_S)
+
     def needs_tick(self, now: datetime) -> bool:
         """False once the current hour (or slot) is decided and published."""
         if self.slot_loop is None:
             return self.loop.needs_tick(now)
-        moment = int(now.timestamp())
-        return not self.ledger.is_published(moment - moment % 300)
+        return not self.ledger.is_published(self.step_start_utc(now))
 
     def publish_status(self, now: datetime) -> None:
         """The retained `…/controller/status` (controller/status.py) as of `now`: the prices
         in the store, the current step's decision in the ledger, the battery's last state."""
         assert self.bus is not None
-        moment = int(now.timestamp())
-        step = moment - moment % (300 if self.slot_loop is not None else 3600)
-        decision = self.ledger.get(step)
+        decision = self.ledger.get(self.step_start_utc(now))
         self.bus.publish_status(
             controller_status(self.loop, decision, self.bus.latest_state(), now.timestamp())
         )

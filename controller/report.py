@@ -12,15 +12,16 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from datetime import date, datetime, timedelta
+from datetime import date, timedelta
 
 import numpy as np
 
+from controller.core.battery import BatterySpec
+from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.decision import Decision
 from controller.core.hindsight import hindsight_cents
-from controller.core.prices import HourlyPrice
 from controller.core.profiles import Profile
-from controller.core.timestamps import CHICAGO, HOUR_S
+from controller.core.timestamps import HOUR_S
 from controller.stores.ledger import Ledger, PeriodSummary
 from controller.stores.prices import PriceStore
 
@@ -74,8 +75,27 @@ class MonthRow:
     hindsight_usd: float = 0.0
 
 
-def _midnight_utc(day: date) -> int:
-    return int(datetime(day.year, day.month, day.day, tzinfo=CHICAGO).timestamp())
+def day_hindsight_cents(
+    ledger: Ledger,
+    store: PriceStore,
+    spec: BatterySpec,
+    start_utc: int,
+    end_utc: int,
+    summary: PeriodSummary | None = None,
+) -> float | None:
+    """What perfect foresight would have earned over the day [start_utc, end_utc) from its
+    first charge, at the day's own cadence; None unless the day is whole (every step, one
+    cadence, charged, booked) and every hour of it (and the one before, the mark) is priced.
+    The dashboard's day gauge (`ControlLoop`) and the report judge a day with this alone."""
+    summary = summary or ledger.period_summary(start_utc, end_utc)
+    if not summary.whole(start_utc, end_utc) or summary.first_charge_kwh is None:
+        return None
+    window = store.hourly_window(end_utc, (end_utc - start_utc) // HOUR_S + 1, end_utc)
+    if any(h is None for h in window):
+        return None
+    prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
+    slots = summary.slot_s != HOUR_S  # the day's own cadence, not today's bundle's
+    return hindsight_cents(spec, prices[0], prices[1:], summary.first_charge_kwh, slots)
 
 
 def build_report(
@@ -85,16 +105,16 @@ def build_report(
     report = LedgerReport()
     day = since
     while day <= until:
-        start, end = _midnight_utc(day), _midnight_utc(day + timedelta(days=1))
+        start, end = local_day_bounds_utc(day)
         steps = ledger.booked_between(start, end)
-        window = store.hourly_window(end, (end - start) // HOUR_S + 1, end)
-        for i, hour in enumerate(window):
-            if hour is not None and i > 0:
+        for hour in store.hourly_window(end, (end - start) // HOUR_S, end):
+            if hour is not None:
                 report.prices_cents_per_kwh[hour.hour_start_utc] = hour.price_cents_per_kwh
         if steps:
             report.steps.extend(steps)
             summary = ledger.period_summary(start, end)
-            report.days.append(_day_row(day, steps, window, profile, summary, end))
+            best = day_hindsight_cents(ledger, store, profile.battery, start, end, summary)
+            report.days.append(_day_row(day, steps, summary, best))
         day += timedelta(days=1)
     return report
 
@@ -102,28 +122,17 @@ def build_report(
 def _day_row(
     day: date,
     steps: list[tuple[Decision, float | None]],
-    window: list[HourlyPrice | None],
-    profile: Profile,
     summary: PeriodSummary,
-    end: int,
+    hindsight: float | None,
 ) -> DayRow:
     rewards = [r for _, r in steps if r is not None]
-    start = _midnight_utc(day)
-    best = None
-    whole = summary.whole(start, end) and summary.first_charge_kwh is not None
-    if whole and all(h is not None for h in window):
-        prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
-        slots = summary.slot_s != HOUR_S  # the day's own cadence
-        charge = summary.first_charge_kwh
-        assert charge is not None
-        best = hindsight_cents(profile.battery, prices[0], prices[1:], charge, slots) / 100
     return DayRow(
         day,
         len(steps),
         dict(Counter(d.action.wire_name for d, _ in steps)),
         sum(rewards) / 100,
         summary.unsettled,
-        best,
+        None if hindsight is None else hindsight / 100,
         summary.stateless,
     )
 

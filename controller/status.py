@@ -11,11 +11,11 @@ rewards) over the Chicago day and month, ComEd's billing calendar.
 
 from __future__ import annotations
 
-from datetime import datetime
 from statistics import fmean
 from typing import TYPE_CHECKING, Any
 
-from controller.core.timestamps import CHICAGO, HOUR_S, floor_hour, format_iso_utc
+from controller.core.day_ahead import chicago_day, local_day_bounds_utc
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 
 if TYPE_CHECKING:
     from controller.control_loop import ControlLoop
@@ -30,12 +30,9 @@ def _usd(cents: float | None) -> float | None:
 
 
 def _local_bounds_utc(now_utc: float) -> tuple[int, int]:
-    """UTC starts of the Chicago day and month that contain `now_utc` (each midnight with its
-    own offset: a DST change between the 1st and today moves it)."""
-    local = datetime.fromtimestamp(now_utc, CHICAGO)
-    day_start = datetime(local.year, local.month, local.day, tzinfo=CHICAGO)
-    month_start = datetime(local.year, local.month, 1, tzinfo=CHICAGO)
-    return int(day_start.timestamp()), int(month_start.timestamp())
+    """UTC starts of the Chicago day and month that contain `now_utc`."""
+    day = chicago_day(int(now_utc))
+    return local_day_bounds_utc(day)[0], local_day_bounds_utc(day.replace(day=1))[0]
 
 
 def controller_status(
