@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
+from controller.core.actions import Action
 from controller.core.day_ahead import (
     WINDOW_HOURS,
     chicago_day,
@@ -48,6 +49,7 @@ from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.messages import BatteryCommand
+from controller.owner_override import OwnerOverride
 from controller.ports import (
     BatteryStateSource,
     CommandSink,
@@ -148,8 +150,11 @@ class ControlLoop:
         limits: GuardrailLimits,
         decide_by_s: float,
         day_ahead: DayAheadFeed | None = None,
+        owner: OwnerOverride | None = None,
     ) -> None:
         self.site_id = site_id
+        self.owner = owner
+        """The owner's mode (owner_override.py); None: the policy's command is always sent."""
         self.profile = profile
         self.policy = policy
         self.prices = prices
@@ -298,6 +303,7 @@ class ControlLoop:
         n = len(window)
         first = hour_start - n * HOUR_S
         booked = False
+        owner = self._owner_runs(first + HOUR_S, hour_start + HOUR_S)
         for past in self.ledger.unrewarded_since(first + HOUR_S):
             index = (past.hour_start_utc - first) // HOUR_S
             hour_end = first + (index + 1) * HOUR_S
@@ -307,10 +313,11 @@ class ControlLoop:
             if price is None or before is None or past.charge_kwh is None:
                 continue
             spec = self.profile.battery
+            ran = owner.get(past.hour_start_utc, past.action)  # the owner's, if overridden
             if past.slot_s == HOUR_S:
-                result = battery.step(spec, past.charge_kwh, past.action)
+                result = battery.step(spec, past.charge_kwh, ran)
             else:
-                result = self.slot_battery.step(past.charge_kwh, past.action)
+                result = self.slot_battery.step(past.charge_kwh, ran)
                 before = before if past.hour_start_utc % HOUR_S == 0 else price
             self.ledger.set_reward(
                 past.hour_start_utc,
@@ -320,6 +327,14 @@ class ControlLoop:
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
         if booked:
             self._day_hindsight(hour_start)
+
+    def _owner_runs(self, start_utc: int, end_utc: int) -> dict[int, Action]:
+        """The action the battery was last told for each step the owner overrode (its reward
+        is for that action); none to look up while the mode was never set."""
+        if self.owner is None or self.owner.mode.revision == 0:
+            return {}
+        owner = self.ledger.owner_published_between(start_utc, end_utc)
+        return {step: decision.action for step, decision in owner.items()}
 
     def _day_hindsight(self, hour_start: int) -> None:
         """Once the previous Chicago day's steps are all rewarded: its P&L next to what
@@ -339,15 +354,48 @@ class ControlLoop:
 
     # -- the tick ---------------------------------------------------------------------------
     def publish(self, decision: Decision, now_utc: float) -> bool:
-        """Publish the command (and the record); mark the ledger on success."""
+        """Publish the step's command (and its record) — the policy's `decision`, or the
+        owner's while a forced mode holds — and mark the ledger on success."""
         if self.sink is None:
             return False
-        ok = self.sink.publish_command(command_for(decision, now_utc))
+        owner = None
+        if self.owner is not None:
+            owner = self.owner.wanted(decision.hour_start_utc, now_utc, decision)
+        return self._send(decision, owner, now_utc)
+
+    def publish_owner(self, now_utc: float) -> bool:
+        """Publish the owner's command for the step at `now_utc` if one is due and not out yet
+        (a mode change, an expiry, a forced mode's new step — with or without a policy
+        decision for the step). True when it published one."""
+        if self.owner is None or self.sink is None or self.owner.mode.revision == 0:
+            return False  # never set: nothing of the owner's to publish
+        step = self.owner.step_start(now_utc)
+        policy = self.ledger.get(step)
+        owner = self.owner.wanted(step, now_utc, policy)
+        if owner is None or self.ledger.owner_is_published(owner.decision_id):
+            return False
+        return self._send(policy, owner, now_utc)
+
+    def _send(self, policy: Decision | None, owner: Decision | None, now_utc: float) -> bool:
+        sent = owner or policy
+        assert sent is not None and self.sink is not None
+        ok = self.sink.publish_command(command_for(sent, now_utc))
         self.metrics.command_published(ok)
-        if ok:
-            self.ledger.mark_published(decision.hour_start_utc, now_utc)
-            self.sink.publish_decision(decision_record(decision))
-        return ok
+        if not ok:
+            return False
+        if policy is not None:
+            self.ledger.mark_published(policy.hour_start_utc, now_utc)  # the step's command
+        if owner is not None and not self.ledger.owner_is_published(owner.decision_id):
+            self.ledger.mark_owner_published(owner.decision_id, now_utc)
+            self.metrics.decision_made(owner.action.wire_name, owner.reason, 0.0, now_utc)
+            log.info(
+                "owner's override for %s: %s (%s)",
+                format_iso_utc(owner.hour_start_utc),
+                owner.action.wire_name,
+                owner.detail,
+            )
+        self.sink.publish_decision(decision_record(sent))
+        return True
 
     def tick(self, now: datetime, *, charge_kwh_override: float | None = None) -> TickResult:
         """Decide (or republish) the command for the hour containing `now`."""
@@ -458,6 +506,11 @@ class ControlLoop:
         return bool(np.isfinite(day_ahead[:known]).all())
 
     def needs_tick(self, now: datetime) -> bool:
-        """False once the current hour is decided and published (retries can skip)."""
+        """False once the current hour is decided and published (retries can skip) and no
+        owner's command is due."""
         hour_start = floor_hour(int(_utc(now).timestamp()))
-        return not self.ledger.is_published(hour_start)
+        return not self.ledger.is_published(hour_start) or self.owner_pending(now)
+
+    def owner_pending(self, now: datetime) -> bool:
+        """An owner's command for the current step is due and not published yet."""
+        return self.owner is not None and self.owner.pending(_utc(now).timestamp())

@@ -35,8 +35,9 @@ from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S
-from controller.errors import ModelBundleError, RtpBatteryError
-from controller.messages import BatteryState, SimClock
+from controller.errors import ModelBundleError, RtpBatteryError, StateFileError
+from controller.messages import BatteryState, PayloadError, SimClock, parse_mode_request
+from controller.owner_override import OwnerOverride
 from controller.ports import MarketPrices
 from controller.scheduler import SimClockTicker, SystemTicker
 from controller.settings import ControllerSettings
@@ -45,6 +46,7 @@ from controller.status import controller_status
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.instance_lock import acquire_instance_lock
 from controller.stores.ledger import Ledger
+from controller.stores.owner_mode import OwnerModeFile
 from controller.stores.prices import PriceStore
 
 log = logging.getLogger(__name__)
@@ -139,7 +141,8 @@ class Parts:
         """False once the current hour (or slot) is decided and published."""
         if self.slot_loop is None:
             return self.loop.needs_tick(now)
-        return not self.ledger.is_published(self.step_start_utc(now))
+        step = self.step_start_utc(now)
+        return not self.ledger.is_published(step) or self.loop.owner_pending(now)
 
     def publish_status(self, now: datetime) -> None:
         """The retained `…/controller/status` (controller/status.py) as of `now`: the prices
@@ -194,6 +197,13 @@ def build(
     ledger = Ledger(
         ledger_path or settings.state_dir / "ledger.sqlite3", durable=settings.clock == "system"
     )
+    owner = OwnerOverride(
+        settings.site_id,
+        ledger,
+        OwnerModeFile(settings.state_dir),
+        SLOT_S if profile.cadence == "5min" else HOUR_S,
+    )
+    metrics.owner_mode_set(owner.mode, changed=False)
     store = PriceStore(
         settings.state_dir / "prices.sqlite3",
         settings.comed.interval_stamp,
@@ -234,6 +244,7 @@ def build(
         ),
         decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
         day_ahead=day_ahead,
+        owner=owner,
     )
     slot_loop = None
     if profile.cadence == "5min":
@@ -290,6 +301,36 @@ def run(
         return _run_locked(settings, stop, reload)
 
 
+def _job(
+    parts: Parts, settings: ControllerSettings, sim: SimClockTicker | None, owner_view: OwnerView
+) -> Callable[[datetime], bool]:
+    """The tick the ticker runs: the policy's step, the owner's command, the owner's view."""
+    simulated = sim is not None
+    budget_s = None if simulated else settings.comed.tick_deadline_s
+    tick_lock = threading.Lock()  # the cron's tick and an owner's extra tick never overlap
+    loop, bus = parts.loop, parts.bus
+    assert bus is not None
+
+    def job(now: datetime) -> bool:
+        """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
+        with tick_lock:
+            if sim is not None:
+                loop.day_ahead_until_utc = sim.day_ahead_until_utc
+            published = False
+            if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after restart
+                published = parts.tick(now, budget_s).published
+            published = loop.publish_owner(now.timestamp()) or published
+            owner_view.refresh(now.timestamp())
+            if bus.discovery is not None:
+                try:
+                    parts.publish_status(now)
+                except Exception:  # the owner's view must never break the decision loop
+                    log.exception("publishing the controller status failed")
+            return published
+
+    return job
+
+
 def _run_locked(
     settings: ControllerSettings, stop: threading.Event, reload: threading.Event | None
 ) -> int:
@@ -303,28 +344,15 @@ def _run_locked(
     assert parts.bus is not None
     bus = parts.bus
     loop = parts.loop
-    budget_s = None if simulated else settings.comed.tick_deadline_s
-
-    def job(now: datetime) -> bool:
-        """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
-        if sim is not None:
-            loop.day_ahead_until_utc = sim.day_ahead_until_utc
-        published = False
-        if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after a restart
-            published = parts.tick(now, budget_s).published
-        if bus.discovery is not None:
-            try:
-                parts.publish_status(now)
-            except Exception:  # the owner's view must never break the decision loop
-                log.exception("publishing the controller status failed")
-        return published
-
+    owner_view = OwnerView(parts, bus)
+    job = _job(parts, settings, sim, owner_view)
     ticker: SimClockTicker | SystemTicker
     if sim is not None:
         sim.bind(job, parts.metrics.scheduler_errors.inc, bus.publish_sim_ack)
         ticker = sim
     else:
         ticker = SystemTicker(job, settings, parts.metrics, loop.profile.cadence)
+    owner_view.bind(ticker, (lambda: sim.latest_utc) if sim else time.time)
     notifier = SystemdNotifier()
     if settings.metrics.enabled:
         try:
@@ -352,6 +380,65 @@ def _run_locked(
     parts.close()
     log.info("stopped")
     return 0
+
+
+class OwnerView:
+    """The owner's mode on MQTT: requests in (`…/controller/mode/set`, paho's thread), the
+    retained `…/controller/mode` out, and the extra ticks that make a change (or an expiry)
+    take effect at once. A bad request is refused with a typed error, logged once per kind of
+    problem, counted, and changes nothing; a retained request is refused too, because the
+    broker would replay it on every reconnect as a new change."""
+
+    def __init__(self, parts: Parts, bus: ControllerBus) -> None:
+        assert parts.loop.owner is not None
+        self.owner = parts.loop.owner
+        self.metrics = parts.metrics
+        self.bus = bus
+        self._shown: str | None = None
+        self._logged: set[str] = set()
+        self._ticker: SimClockTicker | SystemTicker | None = None
+        self._clock: Callable[[], float] = time.time
+
+    def bind(self, ticker: SimClockTicker | SystemTicker, clock: Callable[[], float]) -> None:
+        """Start listening (before the bus connects); schedule a loaded mode's expiry."""
+        self._ticker, self._clock = ticker, clock
+        self.bus.mode_state = lambda: self.owner.state(self._clock()).to_json()
+        self.bus.on_mode_request = self.request
+        expiry = self.owner.next_expiry_utc(clock())
+        if expiry is not None:
+            ticker.run_at(expiry)
+
+    def request(self, payload: bytes, retained: bool) -> None:
+        """A mode request from the broker (paho's thread)."""
+        now_utc = self._clock()
+        try:
+            if retained:
+                raise PayloadError(
+                    "mode request rejected: retained (publish mode changes without retain)"
+                )
+            mode = self.owner.change(parse_mode_request(payload), now_utc)
+        except (PayloadError, StateFileError) as error:
+            kind = "retained" if retained else "payload"
+            self.metrics.owner_mode_refused(kind)
+            problem = str(error).split(":")[0] if kind == "retained" else str(error)
+            if problem not in self._logged:
+                self._logged.add(problem)
+                log.warning("%s (repeats are only counted)", error)
+            return
+        self.metrics.owner_mode_set(mode, changed=True)
+        self.refresh(now_utc)
+        assert self._ticker is not None
+        self._ticker.run_soon()
+        if mode.until_utc is not None:
+            self._ticker.run_at(mode.until_utc)
+
+    def refresh(self, now_utc: float) -> None:
+        """Publish `…/controller/mode` when what it shows has changed (a change, an expiry)."""
+        state = self.owner.state(now_utc)
+        shown = f"{state.revision}:{state.mode}"
+        if shown != self._shown:
+            self.bus.publish_mode(state.to_json())
+            self._shown = shown
 
 
 def _serve(

@@ -13,6 +13,7 @@ from typing import Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from controller.core.actions import ACTION_NAMES
+from controller.core.owner_mode import ModeName
 from controller.errors import RtpBatteryError
 
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -128,3 +129,61 @@ class SimClock(_Wire):
 def parse_sim_clock(payload: bytes) -> SimClock:
     """Validate a simulated-clock payload."""
     return _parse(SimClock, payload, "sim clock")
+
+
+class ModeRequest(_Wire):
+    """`…/controller/mode/set`: the owner's mode change (core/owner_mode.py). JSON, or just
+    the mode's name — what Home Assistant's select sends; `until_utc` or `for_minutes` (not
+    both) ends a forced mode, at most `MAX_OVERRIDE_S` ahead (checked on receipt)."""
+
+    schema_version: Literal[1] = Field(default=1, alias="schema")
+    mode: ModeName
+    until_utc: datetime | None = None
+    for_minutes: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+
+    @field_validator("until_utc")
+    @classmethod
+    def _until(cls, value: datetime | None) -> datetime | None:
+        return None if value is None else _aware_utc(value)
+
+    def expiry_utc(self, now_utc: float, max_ahead_s: float) -> float | None:
+        """When the mode ends (None: until changed); PayloadError if both ways are given,
+        or it is past, or further ahead than `max_ahead_s`."""
+        if self.until_utc is not None and self.for_minutes is not None:
+            raise PayloadError("mode request rejected: give until_utc or for_minutes, not both")
+        if self.until_utc is not None:
+            until = self.until_utc.timestamp()
+        elif self.for_minutes is not None:
+            until = now_utc + self.for_minutes * 60
+        else:
+            return None
+        if self.mode == "auto":
+            raise PayloadError("mode request rejected: auto takes no expiry")
+        if until <= now_utc or until > now_utc + max_ahead_s:
+            raise PayloadError(
+                f"mode request rejected: expiry {iso_utc(datetime.fromtimestamp(until, UTC))} "
+                f"must be in the future and at most {max_ahead_s / 86400:g} days ahead"
+            )
+        return until
+
+
+def parse_mode_request(payload: bytes) -> ModeRequest:
+    """A mode request: JSON (`{"mode": "charge", "for_minutes": 90}`), or a bare mode name."""
+    text = payload.strip()
+    if text and not text.startswith(b"{"):
+        name = text.decode("utf-8", errors="replace")
+        text = json.dumps({"mode": name}).encode()
+    return _parse(ModeRequest, text, "mode request")
+
+
+class ModeState(_Wire):
+    """`…/controller/mode` (retained): the owner's mode in force, and what was set."""
+
+    schema_version: Literal[1] = Field(default=1, alias="schema")
+    mode: ModeName
+    """In force now (`auto` once a forced mode has expired): Home Assistant's select shows it."""
+    set_mode: ModeName
+    until_utc: datetime | None
+    set_at_utc: datetime | None
+    revision: int
+    description: str

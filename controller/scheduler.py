@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 JOB_ID = "hourly-decision"
+OWNER_JOB_ID = "owner-mode"
 
 
 def attempt_minutes(schedule: ScheduleSettings) -> list[int]:
@@ -109,7 +110,7 @@ class SimClockTicker:
         self._job: Callable[[datetime], bool] = lambda now: False
         self._on_error: Callable[[], None] = lambda: None
         self._on_done: Callable[[datetime], None] = lambda now: None
-        self._queue: queue.Queue[datetime | None] = queue.Queue()
+        self._queue: queue.Queue[tuple[datetime, bool] | None] = queue.Queue()
         self._thread = threading.Thread(target=self._work, name="sim-clock", daemon=True)
         self.latest_utc = 0.0
         self.day_ahead_until_utc: float | None = None
@@ -120,17 +121,26 @@ class SimClockTicker:
         if clock.day_ahead_until_utc is not None:
             self.day_ahead_until_utc = clock.day_ahead_until_utc.timestamp()
         self.latest_utc = max(self.latest_utc, now.timestamp())
-        self._queue.put(now)
+        self._queue.put((now, True))
+
+    def run_soon(self) -> None:
+        """One more tick at the latest simulated time (an owner's mode change), which
+        acknowledges nothing: the replay's clock did not ask for it."""
+        self._queue.put((datetime.fromtimestamp(self.latest_utc, UTC), False))
+
+    def run_at(self, when_utc: float) -> None:
+        """Nothing to schedule: every clock message ticks, the first past `when_utc` too."""
 
     def _work(self) -> None:
-        while (now := self._queue.get()) is not None:
+        while (item := self._queue.get()) is not None:
+            now, acknowledge = item
             published = False
             try:
                 published = self._job(now)
             except Exception:  # a failed tick is counted and logged, the loop goes on
                 self._on_error()
                 log.exception("tick for simulated time %s failed", now)
-            if not published:  # the command itself tells the replay the tick is over
+            if not published and acknowledge:  # a command tells the replay the tick is over
                 self._on_done(now)
 
     def bind(
@@ -167,12 +177,30 @@ class SystemTicker:
         metrics: ControllerMetrics,
         cadence: Cadence,
     ) -> None:
+        self._job = lambda: job(datetime.now(UTC))
+        self._misfire_grace_s = settings.schedule.misfire_grace_s
         self.scheduler = build_scheduler(
-            lambda: job(datetime.now(UTC)),
+            self._job,
             settings.schedule,
             metrics.scheduler_errors.inc,
             metrics.scheduler_misfires.inc,
             cadence=cadence,
+        )
+
+    def run_soon(self) -> None:
+        """One extra tick now (an owner's mode change takes effect at once)."""
+        self.run_at(datetime.now(UTC).timestamp())
+
+    def run_at(self, when_utc: float) -> None:
+        """One extra tick at `when_utc` (a forced mode's expiry); a later call for the same
+        moment replaces it. It may overlap the cron's tick: the daemon's job serialises them."""
+        self.scheduler.add_job(
+            self._job,
+            "date",
+            run_date=datetime.fromtimestamp(when_utc, UTC),
+            id=f"{OWNER_JOB_ID}-{when_utc:.0f}",
+            replace_existing=True,
+            misfire_grace_time=self._misfire_grace_s,
         )
 
     def start(self) -> None:

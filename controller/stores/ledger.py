@@ -7,6 +7,12 @@ Ledgers written before slots existed (keyed by `hour_start_utc`) are migrated in
 first open: the column is renamed and every old row gets `slot_s` = 3600 — never recreated.
 `published_at_utc` records whether the command reached the broker; `reward_cents` is filled in
 once the slot's price is known (mark-to-market P&L).
+
+The owner's decisions (a forced mode, core/owner_mode.py) live beside them in
+`owner_decisions`, keyed by their own `decision_id`, any number per step: the policy's row
+stays first-wins, and a step's reward is booked on it for the action of the last command
+published for the step (the owner's, if one was). A ledger from before the owner's mode gets
+the table in place on first open.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from pathlib import Path
 
 from controller.core.actions import Action
 from controller.core.decision import Decision
+from controller.core.owner_mode import OWNER_MODEL_ID, REASON_OWNER_OVERRIDE
 from controller.errors import CorruptDatabaseError, LedgerError
 from controller.stores.sqlite import Database, Migration
 
@@ -58,11 +65,32 @@ CREATE TABLE IF NOT EXISTS decisions (
     slot_s INTEGER NOT NULL DEFAULT 3600
 );
 """
+OWNER_SCHEMA = """
+CREATE TABLE IF NOT EXISTS owner_decisions (
+    decision_id TEXT PRIMARY KEY,
+    slot_start_utc INTEGER NOT NULL,
+    slot_s INTEGER NOT NULL,
+    action TEXT NOT NULL,
+    charge_kwh REAL,
+    decided_at_utc REAL NOT NULL,
+    valid_until_utc INTEGER NOT NULL,
+    detail TEXT NOT NULL,
+    published_at_utc REAL
+);
+CREATE INDEX IF NOT EXISTS owner_decisions_by_step
+    ON owner_decisions (slot_start_utc, decided_at_utc);
+"""
+"""The owner's decisions (core/owner_mode.py): any number per step, beside the policy's one."""
+
+SLOT_SCHEMA = SCHEMA
+"""The ledger with slots but before the owner's mode (kept to recognise and migrate it)."""
+SCHEMA = SLOT_SCHEMA + OWNER_SCHEMA
 SLOT_MIGRATION = Migration(
     HOURLY_SCHEMA,
     "ALTER TABLE decisions RENAME COLUMN hour_start_utc TO slot_start_utc;"
-    "ALTER TABLE decisions ADD COLUMN slot_s INTEGER NOT NULL DEFAULT 3600",
+    "ALTER TABLE decisions ADD COLUMN slot_s INTEGER NOT NULL DEFAULT 3600;" + OWNER_SCHEMA,
 )
+OWNER_MIGRATION = Migration(SLOT_SCHEMA, OWNER_SCHEMA)
 
 
 def _to_decision(row: sqlite3.Row) -> Decision:
@@ -76,6 +104,22 @@ def _to_decision(row: sqlite3.Row) -> Decision:
         charge_kwh=row["charge_kwh"],
         prices_cents_per_kwh=tuple(json.loads(row["prices_json"])),
         q_values=None if q is None else tuple(q),
+        decided_at_utc=row["decided_at_utc"],
+        detail=row["detail"],
+        slot_s=row["slot_s"],
+    )
+
+
+def _to_owner_decision(row: sqlite3.Row) -> Decision:
+    return Decision(
+        hour_start_utc=row["slot_start_utc"],
+        decision_id=row["decision_id"],
+        action=Action.from_wire_name(row["action"]),
+        reason=REASON_OWNER_OVERRIDE,
+        model_id=OWNER_MODEL_ID,
+        charge_kwh=row["charge_kwh"],
+        prices_cents_per_kwh=(),
+        q_values=None,
         decided_at_utc=row["decided_at_utc"],
         detail=row["detail"],
         slot_s=row["slot_s"],
@@ -119,7 +163,9 @@ class Ledger:
 
     def __init__(self, path: Path, durable: bool = True) -> None:
         try:
-            self._db = Database(path, SCHEMA, migrations=(SLOT_MIGRATION,), durable=durable)
+            self._db = Database(
+                path, SCHEMA, migrations=(SLOT_MIGRATION, OWNER_MIGRATION), durable=durable
+            )
         except CorruptDatabaseError as error:
             raise LedgerError(str(path), error.problem) from error
         self._total_reward_cents = self._summed_reward_cents()
@@ -172,6 +218,72 @@ class Ledger:
                 (at_utc, slot_start_utc),
             )
 
+    # -- the owner's decisions ------------------------------------------------------------
+    def record_owner(self, decision: Decision) -> Decision:
+        """Store an owner's decision unless its id is stored already; return the stored one."""
+        with self._db.transaction() as conn:
+            conn.execute(
+                "INSERT OR IGNORE INTO owner_decisions (decision_id, slot_start_utc, slot_s, "
+                "action, charge_kwh, decided_at_utc, valid_until_utc, detail) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    decision.decision_id,
+                    decision.hour_start_utc,
+                    decision.slot_s,
+                    decision.action.wire_name,
+                    decision.charge_kwh,
+                    decision.decided_at_utc,
+                    decision.valid_until_utc,
+                    decision.detail,
+                ),
+            )
+        stored = self.owner_decision(decision.decision_id)
+        assert stored is not None
+        return stored
+
+    def owner_decision(self, decision_id: str) -> Decision | None:
+        """The owner's decision with this id, if stored."""
+        rows = self._db.query("SELECT * FROM owner_decisions WHERE decision_id = ?", (decision_id,))
+        return _to_owner_decision(rows[0]) if rows else None
+
+    def has_owner_decision(self, slot_start_utc: int) -> bool:
+        """Whether the owner decided anything for the step starting then."""
+        rows = self._db.query(
+            "SELECT 1 FROM owner_decisions WHERE slot_start_utc = ? LIMIT 1", (slot_start_utc,)
+        )
+        return bool(rows)
+
+    def owner_is_published(self, decision_id: str) -> bool:
+        """Whether the owner's decision reached the broker."""
+        rows = self._db.query(
+            "SELECT published_at_utc FROM owner_decisions WHERE decision_id = ?", (decision_id,)
+        )
+        return bool(rows) and rows[0]["published_at_utc"] is not None
+
+    def mark_owner_published(self, decision_id: str, at_utc: float) -> None:
+        """Record the owner's decision's first successful publish (as `mark_published`)."""
+        with self._db.transaction(durable=False) as conn:
+            conn.execute(
+                "UPDATE owner_decisions SET published_at_utc = ? WHERE decision_id = ? "
+                "AND published_at_utc IS NULL",
+                (at_utc, decision_id),
+            )
+
+    def owner_published_between(self, start_utc: int, end_utc: int) -> dict[int, Decision]:
+        """For each step starting in [start_utc, end_utc) that the owner overrode: the last
+        owner's decision published for it (the command the battery ran last)."""
+        rows = self._db.query(
+            "SELECT * FROM owner_decisions WHERE slot_start_utc >= ? AND slot_start_utc < ? "
+            "AND published_at_utc IS NOT NULL ORDER BY slot_start_utc, published_at_utc",
+            (start_utc, end_utc),
+        )
+        return {row["slot_start_utc"]: _to_owner_decision(row) for row in rows}
+
+    def effective(self, slot_start_utc: int) -> Decision | None:
+        """The step's command as it stands: the owner's last published one, else the policy's."""
+        owner = self.owner_published_between(slot_start_utc, slot_start_utc + 1)
+        return owner.get(slot_start_utc) or self.get(slot_start_utc)
+
     def unrewarded_since(self, start_utc: int) -> list[Decision]:
         """Decisions since `start_utc` whose reward is not known yet."""
         rows = self._db.query(
@@ -212,14 +324,18 @@ class Ledger:
         return float(rows[0]["s"])
 
     def booked_between(self, start_utc: int, end_utc: int) -> list[tuple[Decision, float | None]]:
-        """Each step starting in [start_utc, end_utc), oldest first, with its reward (None:
+        """Each step starting in [start_utc, end_utc), oldest first, as it was run (the
+        owner's last published decision where the owner overrode it), with its reward (None:
         not settled yet)."""
         rows = self._db.query(
             "SELECT * FROM decisions WHERE slot_start_utc >= ? AND slot_start_utc < ? "
             "ORDER BY slot_start_utc",
             (start_utc, end_utc),
         )
-        return [(_to_decision(r), r["reward_cents"]) for r in rows]
+        owner = self.owner_published_between(start_utc, end_utc)
+        return [
+            (owner.get(r["slot_start_utc"]) or _to_decision(r), r["reward_cents"]) for r in rows
+        ]
 
     def period_summary(self, start_utc: int, end_utc: int) -> PeriodSummary:
         """What a day's hindsight needs to know of the steps starting in [start_utc, end_utc)."""

@@ -216,7 +216,7 @@ def _migrate(path: Path, migrations: Sequence[Migration], busy_timeout_s: float)
     """Apply the first migration whose old schema the file has exactly (see `Migration`)."""
     for migration in migrations:
         try:
-            _verify(path, migration.from_schema, busy_timeout_s)
+            _verify(path, migration.from_schema, busy_timeout_s, exact=True)
         except CorruptDatabaseError:
             continue
         conn = _connect(path, busy_timeout_s)
@@ -224,7 +224,7 @@ def _migrate(path: Path, migrations: Sequence[Migration], busy_timeout_s: float)
             conn.execute("BEGIN IMMEDIATE")
             try:
                 try:  # again under the write lock: another opener may have migrated it
-                    _verify_open(conn, path, migration.from_schema)
+                    _verify_open(conn, path, migration.from_schema, exact=True)
                 except CorruptDatabaseError:
                     conn.execute("ROLLBACK")
                     return
@@ -325,7 +325,7 @@ def _fsync_directory(directory: Path) -> None:
         os.close(fd)
 
 
-def _verify(path: Path, schema: str, busy_timeout_s: float) -> None:
+def _verify(path: Path, schema: str, busy_timeout_s: float, *, exact: bool = False) -> None:
     """Raise `CorruptDatabaseError` unless the file is sound and has the schema's tables.
 
     On a read-only connection: closing a writable one lets SQLite checkpoint the WAL into the
@@ -333,12 +333,14 @@ def _verify(path: Path, schema: str, busy_timeout_s: float) -> None:
     """
     conn = sqlite3.connect(f"{path.absolute().as_uri()}?mode=ro", uri=True, timeout=busy_timeout_s)
     try:
-        _verify_open(conn, path, schema)
+        _verify_open(conn, path, schema, exact=exact)
     finally:
         conn.close()
 
 
-def _verify_open(conn: sqlite3.Connection, path: Path, schema: str) -> None:
+def _verify_open(conn: sqlite3.Connection, path: Path, schema: str, *, exact: bool = False) -> None:
+    """Sound, with the schema's tables and columns; `exact` (a migration's old schema): and
+    no other table, so a file already migrated is never taken for its older self."""
     problems = [str(row[0]) for row in conn.execute("PRAGMA quick_check") if row[0] != "ok"]
     if problems:
         shown = "; ".join(problems[:_MAX_REPORTED_PROBLEMS])
@@ -346,7 +348,12 @@ def _verify_open(conn: sqlite3.Connection, path: Path, schema: str) -> None:
     tables = {
         str(row[0]) for row in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
     }
-    for table, expected in _schema_columns(schema).items():
+    wanted = _schema_columns(schema)
+    if exact and tables != set(wanted):
+        raise CorruptDatabaseError(
+            str(path), f"has tables {sorted(tables)}, the old schema {sorted(wanted)}"
+        )
+    for table, expected in wanted.items():
         if table not in tables:
             raise CorruptDatabaseError(
                 str(path), f"has no table {table!r} (another program's database, or damaged)"

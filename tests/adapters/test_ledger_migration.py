@@ -123,3 +123,27 @@ def test_a_day_is_whole_only_with_every_step_of_one_cadence_charged_and_booked(
     mixed = [*hours[:23], *(row(start + 23 * 3600 + k * 300, slot_s=300) for k in range(12))]
     summary = ledger_with(mixed).period_summary(start, end)
     assert summary.slot_s is None and not summary.whole(start, end)
+
+
+def test_a_slot_ledger_gets_the_owners_table_in_place(tmp_path: Path) -> None:
+    """A ledger from before the owner's mode (slots, no `owner_decisions`) keeps its file and
+    rows and gains the table; opening it again migrates nothing twice."""
+    path = tmp_path / "ledger.sqlite3"
+    _old_ledger(path, 3)
+    Ledger(path).close()  # hourly -> current
+    conn = sqlite3.connect(path)
+    conn.execute("DROP TABLE owner_decisions")  # now exactly the slot-era file
+    conn.commit()
+    conn.close()
+    inode = path.stat().st_ino
+    ledger = Ledger(path)
+    assert path.stat().st_ino == inode
+    assert len(ledger.all()) == 3 and not ledger.has_owner_decision(HOUR)
+    owner = Decision(
+        HOUR, "site:owner:1", Action.CHARGE, "owner_override", "owner", 5.0, (), None, 1.0
+    )
+    assert ledger.record_owner(owner).action is Action.CHARGE
+    ledger.close()
+    again = Ledger(path)  # the current file is not taken for the slot-era one
+    assert again.has_owner_decision(HOUR) and len(again.all()) == 3
+    again.close()

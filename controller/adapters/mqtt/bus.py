@@ -54,6 +54,11 @@ class Topics:
         self.decision = f"{self.prefix}/controller/decision"
         self.status = f"{self.prefix}/controller/status"
         """What an owner's dashboard shows (controller/status.py), retained."""
+        self.mode = f"{self.prefix}/controller/mode"
+        """The owner's mode in force (messages.ModeState), retained."""
+        self.mode_set = f"{self.prefix}/controller/mode/set"
+        """The owner's mode requests (messages.ModeRequest): the one topic Home Assistant
+        writes."""
         self.sim_clock = f"{self.prefix}/sim/clock"
         self.sim_ack = f"{self.prefix}/sim/ack"
         """The controller's "done with that clock message" (lockstep replay only)."""
@@ -143,6 +148,10 @@ class ControllerBus:
         self.announce = announce
         self._on_sim_clock = on_sim_clock
         self.discovery = discovery
+        self.on_mode_request: Callable[[bytes, bool], None] | None = None
+        """Set by the daemon before `start` (payload, retained): the owner's mode requests."""
+        self.mode_state: Callable[[], bytes] | None = None
+        """The retained `…/controller/mode` payload, published on every connect."""
         self.client = make_client(
             settings, client_id, topics.controller_availability if announce else None
         )
@@ -173,6 +182,10 @@ class ControllerBus:
             client.subscribe(self.discovery.birth_topic, qos=1)
         if self._on_sim_clock is not None:
             client.subscribe(self.topics.sim_clock, qos=1)
+        if self.on_mode_request is not None:
+            client.subscribe(self.topics.mode_set, qos=1)
+        if self.mode_state is not None:
+            self.publish_mode(self.mode_state())
         self.connected.set()
         self._on_connection(True)
         log.info("MQTT connected to %s:%s", self.settings.host, self.settings.port)
@@ -191,6 +204,9 @@ class ControllerBus:
                 self._on_sim_clock(parse_sim_clock(bytes(message.payload)))
             except PayloadError as error:
                 log.warning("%s", error)
+            return
+        if message.topic == self.topics.mode_set and self.on_mode_request is not None:
+            self.on_mode_request(bytes(message.payload), bool(message.retain))
             return
         if self.discovery is not None and message.topic == self.discovery.birth_topic:
             if bytes(message.payload) == b"online":
@@ -251,6 +267,10 @@ class ControllerBus:
     def publish_status(self, status: dict[str, object]) -> None:
         """The controller's status (controller/status.py), retained, QoS 1."""
         self.client.publish(self.topics.status, json.dumps(status), qos=1, retain=True)
+
+    def publish_mode(self, payload: bytes) -> None:
+        """The owner's mode in force (`…/controller/mode`), retained, QoS 1."""
+        self.client.publish(self.topics.mode, payload, qos=1, retain=True)
 
     def publish_sim_ack(self, now: datetime) -> None:
         """`…/sim/ack` (QoS 1, not retained): the tick for simulated time `now` is over without

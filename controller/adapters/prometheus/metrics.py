@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info, start_http_server
 
 from controller.core.actions import ACTION_NAMES
 from controller.core.guardrails import REASONS
+from controller.core.owner_mode import MODE_NAMES, REASON_OWNER_OVERRIDE, OwnerMode
 from controller.errors import PortBindError
 
 PREFIX = "rtp_battery"
@@ -36,6 +38,7 @@ class ControllerMetrics:
         self._price_metrics(self.registry, day_ahead)
         self._battery_metrics(self.registry)
         self._decision_metrics(self.registry)
+        self._owner_metrics(self.registry)
         self._process_metrics(self.registry)
 
     def _price_metrics(self, r: CollectorRegistry, day_ahead: bool) -> None:
@@ -97,7 +100,7 @@ class ControllerMetrics:
             f"{PREFIX}_decisions", "Hourly decisions", ["action", "reason"], registry=r
         )
         for action in ACTION_NAMES:
-            for reason in REASONS:
+            for reason in (*REASONS, REASON_OWNER_OVERRIDE):
                 self.decisions.labels(action, reason)
         self.latency = Histogram(
             f"{PREFIX}_decision_latency_seconds",
@@ -115,6 +118,52 @@ class ControllerMetrics:
         )
         for result in ("ok", "failed"):  # served from the start, as a dashboard expects
             self.published.labels(result)
+
+    def _owner_metrics(self, r: CollectorRegistry) -> None:
+        """The owner's mode (core/owner_mode.py), as in force at scrape time (an expired mode
+        reads `auto` at once), its changes and the requests refused."""
+        self._owner_mode = OwnerMode()
+        self.owner_mode = Gauge(
+            f"{PREFIX}_owner_mode", "1 for the owner's mode in force", ["mode"], registry=r
+        )
+        for name in MODE_NAMES:
+            self.owner_mode.labels(name).set_function(partial(self._owner_in_force, name))
+        self.owner_mode_until = Gauge(
+            f"{PREFIX}_owner_mode_until_timestamp_seconds",
+            "When the owner's forced mode expires (NaN: no expiry, or auto)",
+            registry=r,
+        )
+        self.owner_mode_until.set_function(self._owner_until)
+        self.owner_mode_changes = Counter(
+            f"{PREFIX}_owner_mode_changes", "Owner's mode changes applied", registry=r
+        )
+        self.owner_mode_rejected = Counter(
+            f"{PREFIX}_owner_mode_rejected",
+            "Owner's mode requests refused (bad payload, retained request)",
+            ["kind"],
+            registry=r,
+        )
+        for kind in ("payload", "retained"):
+            self.owner_mode_rejected.labels(kind)
+
+    def _owner_in_force(self, name: str) -> float:
+        return float(self._owner_mode.in_force(self._clock()) == name)
+
+    def _owner_until(self) -> float:
+        mode = self._owner_mode
+        if mode.until_utc is None or mode.in_force(self._clock()) == "auto":
+            return math.nan
+        return mode.until_utc
+
+    def owner_mode_set(self, mode: OwnerMode, changed: bool) -> None:
+        """The owner's mode now (at start-up, `changed` False: loaded from the state dir)."""
+        self._owner_mode = mode
+        if changed:
+            self.owner_mode_changes.inc()
+
+    def owner_mode_refused(self, kind: str) -> None:
+        """A mode request refused: `payload` (invalid) or `retained` (see bus.py)."""
+        self.owner_mode_rejected.labels(kind).inc()
 
     def _process_metrics(self, r: CollectorRegistry) -> None:
         """The daemon itself: MQTT, the scheduler, the model and its reloads, the P&L."""
