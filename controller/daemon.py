@@ -409,7 +409,10 @@ class OwnerView:
             ticker.run_at(expiry)
 
     def request(self, payload: bytes, retained: bool) -> None:
-        """A mode request from the broker (paho's thread)."""
+        """A mode request from the broker (paho's thread). An empty payload is the owner
+        clearing a retained request, not a request."""
+        if not payload:
+            return
         now_utc = self._clock()
         try:
             if retained:

@@ -97,19 +97,25 @@ HEADER = (
 
 
 @dataclass
-class _Watcher:
-    """Records decision records and the battery's applied decision ids."""
+class Watcher:
+    """Records decision records, the owner's mode and the battery's applied decision ids."""
 
     broker: MosquittoBroker
     decisions: list[dict[str, Any]] = field(default_factory=list)
     applied: list[str] = field(default_factory=list)
+    modes: list[dict[str, Any]] = field(default_factory=list)
+    """`…/controller/mode` payloads (the owner's mode), in arrival order."""
     states: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
         self.client = mqtt.Client(CallbackAPIVersion.VERSION2, client_id=f"watch-{free_port()}")
         self.client.on_connect = lambda c, u, f, rc, p: c.subscribe(
-            [(f"{PREFIX}/controller/decision", 1), (f"{PREFIX}/battery/state", 1)]
+            [
+                (f"{PREFIX}/controller/decision", 1),
+                (f"{PREFIX}/battery/state", 1),
+                (f"{PREFIX}/controller/mode", 1),
+            ]
         )
         self.client.on_message = self._on_message
         self.client.reconnect_delay_set(1, 1)
@@ -122,11 +128,15 @@ class _Watcher:
             if message.topic.endswith("/decision"):
                 self.decisions.append(data)
                 return
+            if message.topic.endswith("/mode"):
+                self.modes.append(data)
+                return
             self.states += 1
             if data.get("applied_decision_id"):
                 self.applied.append(data["applied_decision_id"])
 
     def wait(self, predicate: Any, timeout_s: float, what: str) -> None:
+        """Until `predicate(self)` holds; TimeoutError naming `what` after `timeout_s`."""
         deadline = time.monotonic() + timeout_s
         while True:
             with self.lock:
@@ -137,11 +147,12 @@ class _Watcher:
             time.sleep(0.05)
 
     def stop(self) -> None:
+        """Disconnect."""
         self.client.disconnect()
         self.client.loop_stop()
 
 
-class _Holdable:
+class Holdable:
     """A ComEd fault hook that can hang every request until released (a hung ComEd)."""
 
     def __init__(self) -> None:
@@ -149,13 +160,14 @@ class _Holdable:
         self.requests_while_held = 0
 
     def __call__(self, params: dict[str, str]) -> Fault | None:
+        """A 30 s 503 while held, else no fault."""
         if not self.hold.is_set():
             return None
         self.requests_while_held += 1
         return Fault(status=503, body="", delay_s=30.0)
 
 
-def _write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path) -> Path:
+def write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, model: Path) -> Path:
     """No `[schedule] cadence`: the daemon follows the bundle's, as an owner's would."""
     config = work / "controller.toml"
     config.write_text(
@@ -170,7 +182,8 @@ def _write_config(work: Path, broker: MosquittoBroker, api: ComedApiServer, mode
     return config
 
 
-def _spawn(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
+def spawn(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
+    """`rtp-battery ARGS` as a process, its output appended to `log_path`."""
     log = log_path.open("ab")
     return subprocess.Popen(
         [sys.executable, "-m", "controller.cli", *args],
@@ -180,7 +193,7 @@ def _spawn(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
     )
 
 
-def _stand_in(now_utc: float, hook: _Holdable) -> ComedApiServer:
+def stand_in(now_utc: float, hook: Holdable) -> ComedApiServer:
     """Synthetic prints up to the real now and the day-ahead prices around it."""
     hour = floor_hour(int(now_utc))
     series = synthetic_series(hour - HISTORY_HOURS * HOUR_S, HISTORY_HOURS + 2, seed=11)
@@ -195,16 +208,16 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         raise ValueError(f"unknown system-clock row {name!r}; choose one of {ROWS}")
     work.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
-    hook = _Holdable()
-    api = _stand_in(time.time(), hook)
+    hook = Holdable()
+    api = stand_in(time.time(), hook)
     broker = MosquittoBroker.start_in(work / "broker", persistence=True)
-    watcher = _Watcher(broker)
-    config = _write_config(work, broker, api, model_dir)
+    watcher = Watcher(broker)
+    config = write_config(work, broker, api, model_dir)
     cadence = get_profile(read_manifest(model_dir).profile).cadence
     step_s = SLOT_S if cadence == "5min" else HOUR_S
     battery_args = ["simulator", "battery", "--config", str(config)]
     battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]
-    battery = _spawn(battery_args, work / "battery.log")
+    battery = spawn(battery_args, work / "battery.log")
     controller: subprocess.Popen[bytes] | None = None
     starts = 0
     try:
@@ -219,7 +232,7 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
             starts += 1
         if name == "broker_restart":
             broker.stop()
-        controller = _spawn(run_args, work / "controller.log")
+        controller = spawn(run_args, work / "controller.log")
         starts += 1
         if name == "broker_restart":
             time.sleep(3.0)  # the outage itself: the daemon starts while the broker is down
@@ -247,8 +260,8 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
     except TimeoutError:
         pass  # the result shows what was missing
     finally:
-        exit_code = _stop(controller)
-        _stop(battery)
+        exit_code = stop_process(controller)
+        stop_process(battery)
         watcher.stop()
         broker.stop()
         api.stop()
@@ -263,10 +276,10 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
     )
 
 
-def _start_and_kill_while_ticking(run_args: list[str], work: Path, hook: _Holdable) -> None:
+def _start_and_kill_while_ticking(run_args: list[str], work: Path, hook: Holdable) -> None:
     """A daemon whose first tick hangs on ComEd is SIGKILLed: it has decided nothing."""
     hook.hold.set()
-    first = _spawn(run_args, work / "controller.log")
+    first = spawn(run_args, work / "controller.log")
     deadline = time.monotonic() + 60
     while hook.requests_while_held == 0:  # its first tick is waiting on ComEd
         if time.monotonic() > deadline or first.poll() is not None:
@@ -277,7 +290,8 @@ def _start_and_kill_while_ticking(run_args: list[str], work: Path, hook: _Holdab
     hook.hold.clear()
 
 
-def _stop(process: subprocess.Popen[bytes] | None) -> int | None:
+def stop_process(process: subprocess.Popen[bytes] | None) -> int | None:
+    """SIGTERM, then its exit code (SIGKILL and None after 30 s)."""
     if process is None:
         return None
     if process.poll() is None:
