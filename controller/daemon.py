@@ -146,9 +146,10 @@ class Parts:
 
     def publish_status(self, now: datetime) -> None:
         """The retained `…/controller/status` (controller/status.py) as of `now`: the prices
-        in the store, the current step's decision in the ledger, the battery's last state."""
+        in the store, the current step's command in the ledger (the owner's while a forced
+        mode holds), the battery's last state."""
         assert self.bus is not None
-        decision = self.ledger.get(self.step_start_utc(now))
+        decision = self.ledger.effective(self.step_start_utc(now))  # the owner's, if forced
         self.bus.publish_status(
             controller_status(self.loop, decision, self.bus.latest_state(), now.timestamp())
         )

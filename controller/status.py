@@ -73,6 +73,7 @@ def controller_status(
         "reason": decision.reason if decision else None,
         "decision_id": decision.decision_id if decision else None,
         "valid_until_utc": format_iso_utc(decision.valid_until_utc) if decision else None,
+        "owner_mode": None if loop.owner is None else loop.owner.mode.describe(now_utc),
         "charge_kwh": None if charge is None else round(charge, 4),
         "charge_percent": None if charge is None else round(100 * charge / capacity, 1),
         "battery_as_of_utc": state.as_of_utc.isoformat() if state is not None else None,

@@ -12,7 +12,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.homeassistant.discovery import BIRTH_TOPIC, config_topic, discovery_config
+from controller.adapters.homeassistant.discovery import (
+    BIRTH_TOPIC,
+    ModeTopics,
+    config_topic,
+    discovery_config,
+)
 from controller.adapters.mqtt.bus import ControllerBus, Discovery, Topics
 from controller.core.prints import PricePoint
 from controller.messages import BatteryState, SimClock
@@ -72,7 +77,8 @@ def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:
 
 def home_assistant_discovery(site_id: str, topics: Topics) -> Discovery:
     """The controller as one Home Assistant device (adapters/homeassistant/discovery.py)."""
-    config = discovery_config(site_id, topics.status, topics.controller_availability)
+    mode = ModeTopics(topics.mode, topics.mode_set)
+    config = discovery_config(site_id, topics.status, topics.controller_availability, mode)
     return Discovery(config_topic(site_id), json.dumps(config), BIRTH_TOPIC)
 
 

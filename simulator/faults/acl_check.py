@@ -8,7 +8,9 @@ file holding one account per role, connects the real controller adapter (`Contro
 - `dashboard`, `home-assistant`, `other` (an account with no ACL lines) and a second client
   logged in as `battery` each publish a valid, retained command for the current hour with a
   decision id of their own;
-- the controller account publishes a forged `…/battery/state`.
+- the controller account publishes a forged `…/battery/state`;
+- `dashboard`, `other` and `battery` each ask for an owner's mode on `…/controller/mode/set`,
+  which only `home-assistant` may (its request must reach the controller, theirs must not).
 
 It reports which decision ids the battery received and applied, what the dashboard read, and
 which command a fresh subscriber finds retained. Used by tests/integration/test_mqtt_acl.py and
@@ -70,6 +72,9 @@ class AclCheckResult:
     dashboard_states: tuple[str | None, ...]  # applied_decision_id of each state it read
     forged_state_id: str  # applied_decision_id of the controller's forged state
     controller_read_state: bool  # the controller account received the battery's state
+    mode_requests: tuple[bytes, ...]  # `…/controller/mode/set` payloads the controller received
+    owner_mode_request: bytes  # the home-assistant account's legitimate mode request
+    forged_mode_requests: dict[str, bytes]  # account → the mode request it must not make
     denied_publishes: int  # "Denied PUBLISH" lines in the broker log
     elapsed_s: float
 
@@ -104,10 +109,22 @@ class AclCheckResult:
         return self.forged_state_id in self.dashboard_states
 
     @property
+    def owner_mode_reached_controller(self) -> bool:
+        """Home Assistant's mode request (the owner's select) reached the controller."""
+        return self.owner_mode_request in self.mode_requests
+
+    @property
+    def forged_modes_received(self) -> tuple[str, ...]:
+        """Accounts other than Home Assistant's whose mode request reached the controller."""
+        return tuple(a for a, p in self.forged_mode_requests.items() if p in self.mode_requests)
+
+    @property
     def ok(self) -> bool:
         """The ACL does its job: forgeries stopped, legitimate traffic intact."""
         return (
             self.controller_applied
+            and self.owner_mode_reached_controller
+            and not self.forged_modes_received
             and not self.forged_applied
             and not self.forged_received
             and not self.forged_retained
@@ -124,7 +141,9 @@ class AclCheckResult:
             f"retained {'yes' if self.forged_retained else 'no'}; controller's applied "
             f"{applied}/{len(self.controller_ids)}; dashboard reads "
             f"{'yes' if self.dashboard_can_read else 'NO'}; forged state seen "
-            f"{'yes' if self.forged_state_seen else 'no'}"
+            f"{'yes' if self.forged_state_seen else 'no'}; owner's mode request "
+            f"{'in' if self.owner_mode_reached_controller else 'LOST'}, forged ones in "
+            f"{len(self.forged_modes_received)}/{len(self.forged_mode_requests)}"
         )
 
 
@@ -241,6 +260,8 @@ class _Probe:
     def run(self, acl: str) -> AclCheckResult:
         """Legitimate traffic, then the forgeries, then barriers; collect what was seen."""
         topics, bus, battery = self.topics, self.bus, self.battery
+        mode_requests: list[bytes] = []
+        bus.on_mode_request = lambda payload, retained: mode_requests.append(payload)
         battery.connect()
         bus.start()
         dashboard = self.login("dashboard", "dashboard", "rtp-battery/#")
@@ -278,6 +299,20 @@ class _Probe:
         battery.publish_state()
         self.wait(lambda: dashboard_saw_state(second.decision_id))
 
+        # 5. the owner's mode: only Home Assistant's account may ask (its request is the
+        # barrier, published after every other account's)
+        forged_modes = {
+            a: f'{{"mode": "discharge", "for_minutes": {k + 1}}}'.encode()
+            for k, a in enumerate(("dashboard", "other", "battery"))
+        }
+        for account, payload in forged_modes.items():
+            forgers[account].publish(topics.mode_set, payload, self.timeout_s)
+        owner_request = b"idle"
+        forgers["home-assistant"].publish(topics.mode_set, owner_request, self.timeout_s)
+        self.wait(lambda: owner_request in mode_requests)
+        bus.publish_mode(b'{"mode": "idle"}')  # the controller may show the mode
+        self.wait(lambda: dashboard.payloads(topics.mode))
+
         prefix = f"{topics.prefix}/"
         with dashboard.lock:
             dashboard_topics = frozenset(t.removeprefix(prefix) for t, _ in dashboard.messages)
@@ -292,6 +327,9 @@ class _Probe:
             dashboard_states=tuple(applied_id_of(p) for p in dashboard.payloads(topics.state)),
             forged_state_id=forged_state.applied_decision_id or "",
             controller_read_state=controller_read_state,
+            mode_requests=tuple(mode_requests),
+            owner_mode_request=owner_request,
+            forged_mode_requests=forged_modes,
             denied_publishes=0,
             elapsed_s=0.0,
         )

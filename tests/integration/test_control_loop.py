@@ -21,13 +21,14 @@ import requests
 from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.control_loop import ControlLoop
 from controller.core import battery
+from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
 from controller.core.observation import build_observation
 from controller.core.prices import HourlyPriceSeries
 from controller.core.prints import PricePoint
 from controller.core.profiles import PROFILES
 from controller.daemon import Parts, build
-from controller.messages import BatteryState, parse_command
+from controller.messages import BatteryState, parse_command, parse_mode_request
 from controller.price_files import load_price_file
 from controller.settings import load_settings
 from simulator.world.comed_api import ComedApiServer, Fault, load_text_recording
@@ -503,3 +504,46 @@ def test_an_up_to_date_store_asks_only_for_the_prints_since_its_newest_hour(
     stack.publish_state(0.0)
     assert stack.loop.tick(stack.clock.now).decision is not None
     assert stack.server.requests[0] == {"type": "5minutefeed"}
+
+
+def test_an_owners_override_is_its_own_decision_and_its_action_is_booked(stack: Stack) -> None:
+    """The policy decides the hour first (its row stays); a forced mode then publishes the
+    owner's decision with a new id, the hour is booked as the owner's (its reward from the
+    owner's action: with the paper battery's lossless mark-to-market every action of an hour
+    books the same, so this checks the step, not a difference), and back in `auto` the next
+    hour is the policy's again."""
+    owner = stack.loop.owner
+    assert owner is not None
+    stack.publish_state(6.0)
+    policy = stack.loop.tick(stack.clock.now).decision
+    assert policy is not None
+    forced = Action.DISCHARGE if policy.action is Action.CHARGE else Action.CHARGE
+    stack.clock.now += timedelta(minutes=10)
+    owner.change(parse_mode_request(forced.wire_name.encode()), stack.clock.epoch())
+    assert stack.loop.publish_owner(stack.clock.epoch())
+    wait_until(lambda: (c := stack.command()) and c["reason"] == "owner_override", 5, "override")
+    command = stack.command()
+    assert command is not None and command["action"] == forced.wire_name
+    assert command["decision_id"] != policy.decision_id
+    assert stack.parts.ledger.get(policy.hour_start_utc) == policy  # first decision wins
+    assert not stack.loop.publish_owner(stack.clock.epoch())  # published once
+    assert (
+        stack.metric(
+            "rtp_battery_decisions_total", action=forced.wire_name, reason="owner_override"
+        )
+        == 1
+    )
+
+    stack.clock.now = JUNE_10 + timedelta(hours=1, minutes=1)
+    owner.change(parse_mode_request(b"auto"), stack.clock.epoch())
+    stack.publish_state(battery.step(PAPER.battery, 6.0, forced).charge_kwh)
+    nxt = stack.loop.tick(stack.clock.now).decision
+    assert nxt is not None and nxt.reason == "policy"
+    wait_until(lambda: (c := stack.command()) and c["decision_id"] == nxt.decision_id, 5, "policy")
+    ((run, reward),) = stack.parts.ledger.booked_between(policy.hour_start_utc, nxt.hour_start_utc)
+    assert run.reason == "owner_override" and run.action is forced
+    price, before = nxt.prices_cents_per_kwh[-1], nxt.prices_cents_per_kwh[-2]
+    assert price is not None and before is not None
+    result = battery.step(PAPER.battery, 6.0, forced)
+    expected = step_reward_cents(PAPER.battery, 6.0, result, price, before)
+    assert reward == pytest.approx(expected)

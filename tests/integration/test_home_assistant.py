@@ -17,8 +17,11 @@ from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.registry import home_assistant_discovery
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING
+from controller.messages import parse_mode_request
+from controller.owner_override import OwnerOverride
 from controller.settings import MqttSettings
 from controller.status import controller_status
+from controller.stores.owner_mode import OwnerModeFile
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, Subscriber, run_cli, wait_until
 from tests.integration.test_slot_loop import _loop_on_stand_in, _state
@@ -31,7 +34,11 @@ def test_the_discovery_config_follows_home_assistants_device_schema() -> None:
     config = json.loads(home_assistant_discovery("home", TOPICS).payload)
     assert config["dev"]["ids"] == ["rtp_battery_home"] and config["o"]["name"] == "rtp-battery"
     assert config["avty"] == [{"t": TOPICS.controller_availability}]
-    components = config["cmps"]
+    components = dict(config["cmps"])
+    select = components.pop("owner_mode")  # the owner's mode: reads its topic, writes the set
+    assert select["p"] == "select" and select["options"] == ["auto", "idle", "charge", "discharge"]
+    assert (select["state_topic"], select["command_topic"]) == (TOPICS.mode, TOPICS.mode_set)
+    assert select["retain"] is False  # the controller refuses retained requests
     assert len({c["unique_id"] for c in components.values()}) == len(components) == len(ENTITIES)
     for component in components.values():
         assert component["p"] == "sensor" and component["state_topic"] == TOPICS.status
@@ -122,13 +129,17 @@ def test_each_entity_reads_a_value_from_a_real_ticks_status(tmp_path: Path) -> N
             source.state = _state(6.75, now)
             result = loop.tick(now)
         status = controller_status(loop.hourly, result.decision, source.state, clock["t"])
+        owner = OwnerOverride("home", loop.hourly.ledger, OwnerModeFile(tmp_path), 300)
+        owner.change(parse_mode_request(b"idle"), clock["t"])
+        mode_state = json.loads(owner.state(clock["t"]).to_json())
     finally:
         server.stop()
     config = json.loads(home_assistant_discovery("home", TOPICS).payload)
     env = jinja2.Environment()
     payload = json.loads(json.dumps(status))  # what HA receives: JSON
     for key, component in config["cmps"].items():
-        value = env.from_string(component["value_template"]).render(value_json=payload)
+        state = mode_state if component["state_topic"] == TOPICS.mode else payload
+        value = env.from_string(component["value_template"]).render(value_json=state)
         assert value not in ("", "None"), f"{key}: {component['value_template']} → {value!r}"
         if "unit_of_measurement" in component:
             float(value)  # a numeric sensor must get a number

@@ -85,9 +85,17 @@ def test_the_controller_account_cannot_forge_battery_state(check: AclCheckResult
     assert check.controller_read_state  # …and the controller account can read them
 
 
+def test_only_home_assistants_account_sets_the_owners_mode(check: AclCheckResult) -> None:
+    assert check.owner_mode_reached_controller
+    assert check.forged_modes_received == ()
+    assert check.mode_requests == (check.owner_mode_request,)
+    assert "controller/mode" in check.dashboard_topics  # the controller may publish the mode
+
+
 def test_the_broker_denied_exactly_the_forgeries(check: AclCheckResult) -> None:
-    # four forged commands and one forged state; no legitimate publish was refused
-    assert check.denied_publishes == len(FORGERS) + 1
+    # four forged commands, one forged state, three forged mode requests; nothing legitimate
+    forged_modes = len(check.forged_mode_requests)
+    assert check.denied_publishes == len(FORGERS) + 1 + forged_modes
     assert check.ok, check.summary()
 
 
@@ -95,6 +103,7 @@ def test_control_without_the_acl_every_forgery_gets_through(shared_dir: Path) ->
     """The state before this ACL shipped: the same probes see every forgery succeed."""
     bare = run_acl_check(shared_dir / "no-acl", acl=None)
     assert set(bare.forged_applied) == set(FORGERS)
+    assert set(bare.forged_modes_received) == set(bare.forged_mode_requests)
     assert bare.forged_retained
     assert bare.forged_state_seen
     assert not bare.ok

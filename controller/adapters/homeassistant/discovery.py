@@ -12,7 +12,8 @@ Prices are in **USD/kWh**, the unit HA's Energy dashboard needs for a price enti
 ComEd sensor reports cents, which breaks its cost sums), and they are named for what they are:
 the last *complete* hour's billed mean, and the current hour's running mean of the prints so
 far — never the last hour shown as the current one. Profits are USD, mark-to-market, for the
-Chicago day and month (ComEd's billing calendar).
+Chicago day and month (ComEd's billing calendar). The owner's mode is a select: it shows the
+mode in force (`…/controller/mode`) and sends the chosen one to `…/controller/mode/set`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controller import __version__
+from controller.core.owner_mode import MODE_NAMES
 
 DISCOVERY_PREFIX = "homeassistant"
 BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
@@ -159,8 +161,37 @@ def _component(entity: Entity, site_id: str, status_topic: str) -> dict[str, Any
     return component
 
 
-def discovery_config(site_id: str, status_topic: str, availability_topic: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class ModeTopics:
+    """Where the owner's mode select reads (`…/controller/mode`, retained) and writes
+    (`…/controller/mode/set`, the one topic the Home Assistant account may publish to)."""
+
+    state: str
+    command: str
+
+
+def mode_select(site_id: str, topics: ModeTopics) -> dict[str, Any]:
+    """The owner's mode as an HA select: its option is sent bare and not retained (the
+    controller refuses retained requests, which the broker would replay on every reconnect)."""
+    return {
+        "p": "select",
+        "name": "Owner's mode",
+        "unique_id": f"{device_id(site_id)}_owner_mode",
+        "state_topic": topics.state,
+        "value_template": "{{ value_json.mode }}",
+        "command_topic": topics.command,
+        "retain": False,
+        "options": list(MODE_NAMES),
+        "icon": "mdi:account-cog",
+    }
+
+
+def discovery_config(
+    site_id: str, status_topic: str, availability_topic: str, mode: ModeTopics
+) -> dict[str, Any]:
     """The device's discovery payload (HA's device-form schema)."""
+    components = {e.key: _component(e, site_id, status_topic) for e in ENTITIES}
+    components["owner_mode"] = mode_select(site_id, mode)
     return {
         "dev": {
             "ids": [device_id(site_id)],
@@ -172,5 +203,5 @@ def discovery_config(site_id: str, status_topic: str, availability_topic: str) -
         "o": {"name": "rtp-battery", "sw": __version__},
         "avty": [{"t": availability_topic}],
         "qos": 1,
-        "cmps": {e.key: _component(e, site_id, status_topic) for e in ENTITIES},
+        "cmps": components,
     }
