@@ -302,6 +302,35 @@ class HomeAssistantSettings(_Section):
     )
 
 
+class RetrainSettings(_Section):
+    """`rtp-battery retrain`: a candidate trained on recent prices, promoted only if it is not
+    worse than the running bundle on the latest weeks it never saw (simulator/evaluation/
+    retrain.py)."""
+
+    history_days: int = Field(
+        56, ge=21, le=400, description="days of ComEd prices to fetch, ending yesterday"
+    )
+    evaluation_days: int = Field(
+        7, ge=1, le=60, description="the latest days: both bundles are scored there"
+    )
+    validation_days: int = Field(
+        7, ge=1, le=60, description="the days before those: the candidate's checkpoint choice"
+    )
+    steps: int = Field(300_000, ge=1, description="training steps of the candidate")
+    seed: int = Field(0, ge=0, description="the candidate's random seed")
+    margin_usd: float = Field(
+        0.0,
+        allow_inf_nan=False,
+        description="promote when candidate >= running - margin on the evaluation days (a "
+        "negative margin asks the candidate to be better by that much)",
+    )
+    reload_command: list[str] = Field(
+        default_factory=lambda: ["systemctl", "reload", "rtp-battery-controller.service"],
+        description="run after a promotion or rollback so the daemon loads the new bundle "
+        "(its SIGHUP reload, through systemd); [] = do not reload",
+    )
+
+
 class MetricsSettings(_Section):
     """Prometheus endpoint."""
 
@@ -344,6 +373,7 @@ class ControllerSettings(BaseSettings):
     homeassistant: HomeAssistantSettings = Field(
         default_factory=HomeAssistantSettings  # type: ignore[arg-type]
     )
+    retrain: RetrainSettings = Field(default_factory=RetrainSettings)  # type: ignore[arg-type]
 
     @classmethod
     def settings_customise_sources(

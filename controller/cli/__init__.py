@@ -11,7 +11,16 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from controller.cli import controller, demo, evaluate, prices, report, simulator, train
+from controller.cli import (
+    controller,
+    demo,
+    evaluate,
+    prices,
+    report,
+    retrain,
+    simulator,
+    train,
+)
 from controller.cli.arguments import UsageError
 from controller.errors import RtpBatteryError
 
@@ -34,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulator.add_simulator(sub)
     demo.add_demo(sub)
     report.add_report(sub)
+    retrain.add_retrain(sub)
     return parser
 
 

@@ -1,0 +1,286 @@
+"""`rtp-battery retrain`: train a candidate on recent ComEd prices, promote it only if it is not
+worse than the running bundle on the latest days it never saw, reload the daemon.
+
+1. Fetch `retrain.history_days` of ComEd prints ending yesterday (Chicago), and the day-ahead
+   prices for profiles that observe them, into `<state_dir>/retrain/prices` (the monthly cache
+   `prices fetch` keeps, so a monthly run fetches one new month).
+2. Split them in time: the candidate trains on the days before the last
+   `validation_days + evaluation_days`, chooses its checkpoint on the next `validation_days`,
+   and both bundles are scored on the last `evaluation_days` — which the candidate's training
+   file does not even contain.
+3. Train the candidate with the running bundle's profile (its defaults, `retrain.steps`,
+   `retrain.seed`) into a new directory under `bundles/` beside `policy.model_dir`.
+4. Score both on the evaluation days with the battery the daemon runs (with the owner's
+   reserve), the same offline evaluation `rtp-battery evaluate` prints.
+5. Promote when candidate >= running - `retrain.margin_usd` (stores/bundles.py: one atomic
+   symlink switch, the old bundle kept for `--rollback`), then run `retrain.reload_command`
+   (`systemctl reload`, the daemon's SIGHUP reload, which verifies the new bundle first and
+   keeps the old one if it fails). A refused candidate's directory is deleted.
+
+Everything is logged; the summary is returned, printed as JSON and kept in
+`<state_dir>/retrain/last.json`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import subprocess
+from dataclasses import asdict, dataclass, field
+from datetime import date, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+from controller.adapters.comed.archive import (
+    FetchOptions,
+    fetch_day_ahead_to_csv,
+    fetch_to_csv,
+)
+from controller.bundle import read_manifest
+from controller.core.profiles import Profile, get_profile, with_reserve
+from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.price_files import (
+    load_price_file,
+    load_print_file,
+    save_price_file,
+    save_print_file,
+)
+from controller.settings import ControllerSettings
+from controller.stores.bundles import BundleSlot
+from simulator.evaluation.evaluate import Evaluation, evaluate, load_models
+from simulator.evaluation.evaluate_slots import evaluate_slots
+from simulator.training.agents import run_from_files, train_agent
+from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
+
+log = logging.getLogger(__name__)
+HISTORY_HOURS = 48
+"""Hours before the evaluation days that only fill the first observation."""
+
+
+@dataclass
+class RetrainSummary:
+    """What a retrain (or a rollback) did, as JSON."""
+
+    action: str
+    """`promoted`, `refused`, or `rolled_back`."""
+    running_bundle: str
+    candidate_bundle: str | None = None
+    profile: str = ""
+    now_utc: str = ""
+    periods: dict[str, str] = field(default_factory=dict)
+    running_usd: float | None = None
+    candidate_usd: float | None = None
+    perfect_foresight_usd: float | None = None
+    margin_usd: float = 0.0
+    reload: str = "not run"
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> str:
+        """Indented JSON."""
+        return json.dumps(asdict(self), indent=2)
+
+
+@dataclass(frozen=True)
+class _Files:
+    """The fetched prices, cut for training and for the evaluation."""
+
+    train: Path
+    evaluation: Path
+    day_ahead: Path | None
+    periods: dict[str, str]
+
+
+def _midnight_utc(day: date) -> int:
+    return int(datetime.combine(day, datetime.min.time(), tzinfo=CHICAGO).timestamp())
+
+
+def _fetch(
+    settings: ControllerSettings, profile: Profile, now_utc: float, progress: bool
+) -> _Files:
+    """Steps 1–2: fetch into the state dir's cache and write the cut files."""
+    r = settings.retrain
+    work = settings.state_dir / "retrain" / "prices"
+    yesterday = datetime.fromtimestamp(now_utc, CHICAGO).date() - timedelta(days=1)
+    first = yesterday - timedelta(days=r.history_days - 1)
+    options = FetchOptions(
+        start_day=first.isoformat(),
+        end_day=yesterday.isoformat(),
+        out_dir=work,
+        base_url=settings.comed.base_url,
+        cache_dir=work / "cache",
+        interval_stamp=settings.comed.interval_stamp,
+        read_timeout_s=settings.comed.read_timeout_s,
+        progress=progress,
+        now_utc=now_utc,
+        day_ahead_url=settings.comed.resolved_day_ahead_url(),
+    )
+    hourly_path = fetch_to_csv(options)
+    five_minute_path = hourly_path.with_name(hourly_path.name.replace("hourly", "5min"))
+    day_ahead = None
+    if profile.observation.needs_day_ahead or profile.cadence == "5min":
+        day_ahead = fetch_day_ahead_to_csv(options)
+    evaluation_start = _midnight_utc(yesterday - timedelta(days=r.evaluation_days - 1))
+    validate_from = evaluation_start - r.validation_days * 24 * HOUR_S
+    end = _midnight_utc(yesterday + timedelta(days=1))
+    periods = {
+        "train_from": format_iso_utc(_midnight_utc(first)),
+        "validate_from": format_iso_utc(validate_from),
+        "evaluate_from": format_iso_utc(evaluation_start),
+        "evaluate_until": format_iso_utc(end),
+    }
+    history = evaluation_start - HISTORY_HOURS * HOUR_S
+    if profile.cadence == "5min":
+        prints = load_print_file(five_minute_path)
+        train, evaluation = work / "train_5min.csv", work / "evaluation_5min.csv"
+        save_print_file(train, prints.hours_between(_midnight_utc(first), evaluation_start))
+        save_print_file(evaluation, prints.hours_between(history, end))
+    else:
+        series = load_price_file(hourly_path)
+        train, evaluation = work / "train_hourly.csv", work / "evaluation_hourly.csv"
+        save_price_file(train, series.slice_utc(None, evaluation_start), 6)
+        save_price_file(evaluation, series.slice_utc(history, end), 6)
+    return _Files(train, evaluation, day_ahead, periods)
+
+
+def _train(
+    settings: ControllerSettings, profile: Profile, files: _Files, out: Path, progress: bool
+) -> None:
+    """Step 3: the candidate, checkpoint chosen on the validation days."""
+    r = settings.retrain
+    validation = (files.periods["validate_from"], files.periods["evaluate_from"])
+    options: dict[str, Any] = {
+        "seed": r.seed,
+        "steps": r.steps,
+        "eval_every": max(1, min(10_000, r.steps // 10)),
+        "learning_rate": profile.training.learning_rate,
+    }
+    if profile.cadence == "5min":
+        slot_run = slot_run_from_files(
+            profile.name, files.train, files.day_ahead, validation, **options
+        )
+        train_slot_agent(slot_run, out, progress=progress, name=out.name)
+    else:
+        run = run_from_files(profile.name, files.train, files.day_ahead, validation, **options)
+        train_agent(run, out, progress=progress, name=out.name)
+
+
+def _score(
+    settings: ControllerSettings, profile: Profile, files: _Files, bundles: list[Path]
+) -> tuple[list[float], float]:
+    """Step 4: each bundle's profit on the evaluation days, and perfect foresight's."""
+    operated = with_reserve(profile, settings.battery.reserve_percent)
+    models = load_models(bundles, profile)
+    for model, bundle in zip(models, bundles, strict=True):
+        model.name = bundle.name  # two bundles may share a manifest name
+    day_ahead = None if files.day_ahead is None else [files.day_ahead]
+    report: Evaluation
+    if profile.cadence == "5min":
+        assert day_ahead is not None
+        report = evaluate_slots([files.evaluation], models, operated, day_ahead)
+    else:
+        report = evaluate([files.evaluation], models, operated, day_ahead)
+    (series,) = report.series
+    by_name = {e.name: e.profit_usd for e in series.entries if e.kind == "model"}
+    return [by_name[m.name] for m in models], series.optimum_usd
+
+
+def should_promote(candidate_usd: float, running_usd: float, margin_usd: float) -> bool:
+    """The candidate is not worse than the running bundle, allowing `margin_usd` (negative:
+    it must be better by that much)."""
+    return candidate_usd >= running_usd - margin_usd
+
+
+def reload_daemon(settings: ControllerSettings) -> str:
+    """Run `retrain.reload_command`; what happened, for the summary."""
+    command = settings.retrain.reload_command
+    if not command:
+        return "not configured (retrain.reload_command = [])"
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    except (OSError, subprocess.TimeoutExpired) as error:
+        log.error("reload command %s failed: %s", command, error)
+        return f"failed: {error}"
+    if done.returncode != 0:
+        log.error("reload command %s exited %d: %s", command, done.returncode, done.stderr.strip())
+        return f"failed: exit {done.returncode}: {done.stderr.strip()}"
+    log.info("reload command %s done", command)
+    return "ok"
+
+
+def retrain(settings: ControllerSettings, now_utc: float, progress: bool = True) -> RetrainSummary:
+    """Steps 1–5 (see the module docstring)."""
+    slot = BundleSlot(settings.policy.model_dir)
+    slot.check()
+    running = slot.current()
+    profile = get_profile(read_manifest(running).profile)
+    stamp = datetime.fromtimestamp(now_utc, CHICAGO).strftime("%Y%m%d-%H%M")
+    summary = RetrainSummary(
+        "refused",
+        str(running),
+        profile=profile.name,
+        now_utc=format_iso_utc(int(now_utc)),
+        margin_usd=settings.retrain.margin_usd,
+    )
+    log.info("retrain: running bundle %s (profile %s)", running, profile.name)
+    files = _fetch(settings, profile, now_utc, progress)
+    summary.periods = files.periods
+    candidate = slot.new_bundle_dir(f"{profile.name}-{stamp}")
+    summary.candidate_bundle = str(candidate)
+    log.info("retrain: training candidate %s", candidate)
+    _train(settings, profile, files, candidate, progress)
+    (running_usd, candidate_usd), optimum_usd = _score(
+        settings, profile, files, [running, candidate]
+    )
+    summary.running_usd, summary.candidate_usd = round(running_usd, 4), round(candidate_usd, 4)
+    summary.perfect_foresight_usd = round(optimum_usd, 4)
+    log.info(
+        "retrain: evaluation days %s … %s: running $%.2f, candidate $%.2f, perfect foresight $%.2f",
+        files.periods["evaluate_from"],
+        files.periods["evaluate_until"],
+        running_usd,
+        candidate_usd,
+        optimum_usd,
+    )
+    if should_promote(candidate_usd, running_usd, settings.retrain.margin_usd):
+        slot.promote(candidate)
+        summary.action = "promoted"
+        log.info("retrain: promoted %s (previous %s kept for --rollback)", candidate, running)
+        summary.reload = reload_daemon(settings)
+    else:
+        shutil.rmtree(candidate)
+        summary.notes.append("the refused candidate's directory was deleted")
+        log.warning(
+            "retrain: candidate refused: $%.2f < running $%.2f - margin $%.2f",
+            candidate_usd,
+            running_usd,
+            settings.retrain.margin_usd,
+        )
+    _keep(settings, summary)
+    return summary
+
+
+def rollback(settings: ControllerSettings, now_utc: float) -> RetrainSummary:
+    """`retrain --rollback`: serve the previous bundle again, then reload."""
+    slot = BundleSlot(settings.policy.model_dir)
+    slot.check()
+    was = slot.current()
+    now_serving = slot.rollback()
+    summary = RetrainSummary(
+        "rolled_back",
+        str(now_serving),
+        candidate_bundle=str(was),
+        now_utc=format_iso_utc(int(now_utc)),
+        profile=read_manifest(now_serving).profile,
+    )
+    summary.notes.append(f"{was} is now the previous bundle (a second --rollback returns to it)")
+    log.info("retrain --rollback: serving %s again (was %s)", now_serving, was)
+    summary.reload = reload_daemon(settings)
+    _keep(settings, summary)
+    return summary
+
+
+def _keep(settings: ControllerSettings, summary: RetrainSummary) -> None:
+    where = settings.state_dir / "retrain" / "last.json"
+    where.parent.mkdir(parents=True, exist_ok=True)
+    where.write_text(summary.to_json() + "\n")

@@ -1,0 +1,246 @@
+"""Retrain and promote end to end (issue 13, part 3), against the replay's ComEd stand-in.
+
+One controller daemon (lockstep clock, mosquitto, SQLite, real bundles) serves
+`policy.model_dir` = a symlink under its state dir. Three replays of a synthetic market run
+through it; between them `rtp-battery retrain` (a real process) fetches 21 days from a ComEd
+stand-in, trains a candidate with the running bundle's profile and scores both:
+
+1. it promotes (margin $1000: any candidate passes) — the link switches, the daemon reloads
+   through the configured reload command (SIGHUP), and the next replay's hours are all
+   decided, by the candidate;
+2. it refuses (margin −$1000: no candidate can pass) — the link stays and the candidate's
+   directory is gone;
+3. `--rollback` serves the first bundle again, and the last replay is decided by it.
+
+The margins only force the branch; `test_the_comparison_and_the_margin` checks the rule on
+numbers. Waits are for real events (a metric, a process), each with a deadline.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from controller.bundle import read_manifest
+from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.price_files import save_price_file
+from controller.stores.bundles import BundleSlot, BundleSlotError
+from simulator.evaluation.retrain import should_promote
+from simulator.faults.system_clock import spawn, stop_process
+from simulator.shared_data import REPO_ROOT
+from simulator.world.comed_api import ComedApiServer
+from simulator.world.replay import prints_for_hours
+from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
+from tests.conftest import Broker, free_port, run_cli
+from tests.replay_run import controller_config
+
+START = int(datetime(2024, 5, 1, tzinfo=CHICAGO).timestamp())
+DAYS = 30
+RETRAIN_AT = START + 25 * 24 * HOUR_S  # after day 24: the retrain's "now"
+
+
+def _market(tmp_path: Path) -> tuple[Path, Path, Any, Any]:
+    series = synthetic_series(START, DAYS * 24, seed=5)
+    day_ahead = synthetic_day_ahead(START, DAYS * 24)
+    prices, da = tmp_path / "prices.csv", tmp_path / "day_ahead.csv"
+    save_price_file(prices, series, 6)
+    save_price_file(da, day_ahead, 6)
+    return prices, da, series, day_ahead
+
+
+def _day(k: int) -> str:
+    return format_iso_utc(START + k * 24 * HOUR_S)
+
+
+def _replay(
+    config: Path, prices: Path, day_ahead: Path, api_port: int, days: tuple[int, int], out: Path
+) -> dict[str, Any]:
+    replay = run_cli(
+        "simulator", "replay", "--prices", str(prices), "--day-ahead", str(day_ahead),
+        "--config", str(config), "--summary", str(out), "--http-port", str(api_port),
+        "--start", _day(days[0]), "--end", _day(days[1]), "--no-progress",
+        "--hour-timeout-s", "20",
+    )  # fmt: skip
+    _, err = replay.communicate(timeout=300)
+    assert replay.returncode == 0, err
+    summary: dict[str, Any] = json.loads(out.read_text())
+    return summary
+
+
+def _retrain(config: Path, *extra: str) -> dict[str, Any]:
+    done = subprocess.run(
+        [sys.executable, "-m", "controller.cli", "retrain", "--config", str(config),
+         "--now", format_iso_utc(RETRAIN_AT), "--no-progress", *extra],
+        capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary: dict[str, Any] = json.loads(done.stdout)
+    return summary
+
+
+def _served_model(metrics_port: int) -> str | None:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{metrics_port}/metrics", timeout=5) as r:
+            text = r.read().decode()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("rtp_battery_model_info{"):
+            return line.split('model_id="')[1].split('"')[0]
+    return None
+
+
+def _await_model(metrics_port: int, model_id: str) -> None:
+    deadline = time.monotonic() + 60
+    while _served_model(metrics_port) != model_id:
+        assert time.monotonic() < deadline, f"the daemon never served {model_id}"
+        time.sleep(0.1)
+
+
+def _models_between(ledger: Path, first: int, last: int) -> set[str]:
+    import sqlite3
+
+    conn = sqlite3.connect(ledger)
+    try:
+        rows = conn.execute(
+            "SELECT model_id, COUNT(*) FROM decisions WHERE slot_start_utc >= ? AND "
+            "slot_start_utc < ? GROUP BY model_id",
+            (START + first * 24 * HOUR_S, START + last * 24 * HOUR_S),
+        ).fetchall()
+    finally:
+        conn.close()
+    assert sum(n for _, n in rows) == (last - first) * 24  # every hour decided: none missed
+    return {model for model, _ in rows}
+
+
+def _model_id(bundle: Path) -> str:
+    manifest = read_manifest(bundle)
+    return f"{manifest.name}@{manifest.policy_sha256[:12]}"
+
+
+@dataclass
+class _House:
+    """The daemon's config and the retrain's (same state dir, its own ComEd stand-in)."""
+
+    config: Path
+    retrain_config: Path
+    stand_in: ComedApiServer
+    pidfile: Path
+    api_port: int
+    metrics_port: int
+    state: Path
+    initial: Path
+
+
+def _house(tmp_path: Path, mosquitto: Broker, series: Any, da_series: Any) -> _House:
+    state = tmp_path / "controller"
+    (state / "bundles").mkdir(parents=True)
+    initial = state / "bundles" / "initial"
+    shutil.copytree(REPO_ROOT / "models" / "da-hourly", initial)
+    (state / "model").symlink_to("bundles/initial")
+    api_port, metrics_port = free_port(), free_port()
+    config = controller_config(tmp_path, mosquitto, api_port, state / "model")
+    pidfile = tmp_path / "controller.pid"
+    reload_command = json.dumps(["sh", "-c", f"kill -HUP $(cat {pidfile})"])
+    text = config.read_text().replace(
+        "[metrics]\nenabled = false\n", f"[metrics]\nport = {metrics_port}\n"
+    )
+    config.write_text(text)
+    stand_in = ComedApiServer(
+        prints_for_hours(series), now_utc=lambda: float(RETRAIN_AT), day_ahead=da_series
+    ).start()
+    retrain_config = tmp_path / "retrain.toml"
+    retrain_config.write_text(
+        text.replace(f"http://127.0.0.1:{api_port}/api", stand_in.base_url)
+        + "[retrain]\nhistory_days = 21\nevaluation_days = 3\nvalidation_days = 3\n"
+        f"steps = 3000\nmargin_usd = 1000\nreload_command = {reload_command}\n"
+    )
+    return _House(config, retrain_config, stand_in, pidfile, api_port, metrics_port, state, initial)
+
+
+@pytest.mark.slow
+def test_retrain_promotes_reloads_refuses_and_rolls_back(tmp_path: Path, mosquitto: Broker) -> None:
+    prices, day_ahead, series, da_series = _market(tmp_path)
+    h = _house(tmp_path, mosquitto, series, da_series)
+    config, retrain_config, state, initial = h.config, h.retrain_config, h.state, h.initial
+    api_port, metrics_port = h.api_port, h.metrics_port
+    controller = spawn(["controller", "run", "--config", str(config)], tmp_path / "ctl.log")
+    h.pidfile.write_text(str(controller.pid))
+    try:
+        first = _replay(config, prices, day_ahead, api_port, (22, 25), tmp_path / "r1.json")
+        assert first["missed_hours"] == 0
+
+        promoted = _retrain(retrain_config)
+        candidate = Path(promoted["candidate_bundle"])
+        assert promoted["action"] == "promoted" and promoted["reload"] == "ok", promoted
+        assert (state / "model").resolve() == candidate and candidate.parent == state / "bundles"
+        assert (state / "model.previous").resolve() == initial
+        assert promoted["periods"]["evaluate_from"] == _day(22)
+        scores = (promoted["running_usd"], promoted["candidate_usd"])
+        assert promoted["perfect_foresight_usd"] >= max(scores) > 0  # real rollouts, scored
+        assert read_manifest(candidate).training_series.end_utc <= _day(22)  # never saw them
+        _await_model(metrics_port, _model_id(candidate))
+        second = _replay(config, prices, day_ahead, api_port, (25, 27), tmp_path / "r2.json")
+        assert second["missed_hours"] == 0
+
+        retrain_config.write_text(retrain_config.read_text().replace(
+            "margin_usd = 1000", "margin_usd = -1000"))  # fmt: skip
+        refused = _retrain(retrain_config)
+        assert refused["action"] == "refused" and refused["reload"] == "not run", refused
+        assert not Path(refused["candidate_bundle"]).exists()
+        assert (state / "model").resolve() == candidate  # unchanged
+
+        back = _retrain(retrain_config, "--rollback")
+        assert back["action"] == "rolled_back" and back["reload"] == "ok", back
+        assert (state / "model").resolve() == initial
+        _await_model(metrics_port, _model_id(initial))
+        third = _replay(config, prices, day_ahead, api_port, (27, 28), tmp_path / "r3.json")
+        assert third["missed_hours"] == 0
+    finally:
+        stop_process(controller)
+        h.stand_in.stop()
+    ledger = state / "ledger.sqlite3"
+    assert _models_between(ledger, 22, 25) == {_model_id(initial)}
+    assert _models_between(ledger, 25, 27) == {_model_id(candidate)}
+    assert _models_between(ledger, 27, 28) == {_model_id(initial)}
+    last = json.loads((state / "retrain" / "last.json").read_text())
+    assert last["action"] == "rolled_back"
+
+
+def test_a_model_dir_that_is_not_a_link_is_refused_saying_how(tmp_path: Path) -> None:
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    with pytest.raises(BundleSlotError, match="ln -s bundles/initial"):
+        BundleSlot(bundle).check()
+    link = tmp_path / "model"
+    link.symlink_to("bundle")
+    slot = BundleSlot(link)
+    slot.check()
+    with pytest.raises(BundleSlotError, match="no previous bundle"):
+        slot.rollback()
+
+
+@pytest.mark.parametrize(
+    ("candidate", "running", "margin", "promote"),
+    [
+        (10.0, 10.0, 0.0, True),  # not worse: equal is enough
+        (9.99, 10.0, 0.0, False),
+        (9.5, 10.0, 0.5, True),  # worse, but within the margin
+        (10.4, 10.0, -0.5, False),  # a negative margin asks for a better candidate
+        (10.5, 10.0, -0.5, True),
+    ],
+)
+def test_the_comparison_and_the_margin(
+    candidate: float, running: float, margin: float, promote: bool
+) -> None:
+    assert should_promote(candidate, running, margin) is promote
