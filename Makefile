@@ -9,7 +9,7 @@ $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	# torch first, pinned: 2.13.0 is the CPU wheel on disk (a loose pin pulls a CUDA build)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[sim,dev]'
+	$(BIN)/pip install --quiet -e '.[sim,dev,powerwall]'
 	touch $@
 
 install: $(BIN)/rtp-battery

@@ -302,6 +302,37 @@ class HomeAssistantSettings(_Section):
     )
 
 
+class PowerwallSettings(_Section):
+    """`rtp-battery bridge powerwall` (adapters/powerwall/): the Tesla gateway it drives.
+
+    No default host: the bridge never tries the gateway's usual LAN address, nor Tesla's
+    cloud, on its own (the library's failover is off)."""
+
+    host: str | None = Field(
+        None, description="gateway host[:port] on your LAN (required for the bridge)"
+    )
+    password: SecretStr | None = Field(
+        None, description="the gateway's customer password (never logged)"
+    )
+    gw_pwd: SecretStr | None = Field(
+        None, description="the full gateway password (QR sticker), for strategy = dispatch"
+    )
+    rsa_key_path: Path | None = Field(
+        None, description="the paired RSA-4096 key (PEM), for strategy = dispatch (v1r)"
+    )
+    strategy: Literal["mode", "dispatch"] = Field(
+        "mode",
+        description="mode = the gateway's operation mode and reserve (local API: charge = "
+        "backup, discharge = self-powered to the reserve, idle = reserve at the charge); "
+        "dispatch = a timed battery power setpoint (v1r TEDAPI, paired key)",
+    )
+    poll_s: float = Field(30.0, ge=1, le=600, description="state poll and publish interval")
+    timeout_s: float = Field(10.0, gt=0, le=120, description="HTTP timeout per gateway call")
+    cache_file: Path | None = Field(
+        None, description="the library's login cache (default: STATE/powerwall/auth.json)"
+    )
+
+
 class RetrainSettings(_Section):
     """`rtp-battery retrain`: a candidate trained on recent prices, promoted only if it is not
     worse than the running bundle on the latest weeks it never saw (simulator/evaluation/
@@ -374,6 +405,7 @@ class ControllerSettings(BaseSettings):
         default_factory=HomeAssistantSettings  # type: ignore[arg-type]
     )
     retrain: RetrainSettings = Field(default_factory=RetrainSettings)  # type: ignore[arg-type]
+    powerwall: PowerwallSettings = Field(default_factory=PowerwallSettings)  # type: ignore[arg-type]
 
     @classmethod
     def settings_customise_sources(

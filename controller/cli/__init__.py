@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from controller.cli import (
+    bridge,
     controller,
     demo,
     evaluate,
@@ -44,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_demo(sub)
     report.add_report(sub)
     retrain.add_retrain(sub)
+    bridge.add_bridge(sub)
     return parser
 
 

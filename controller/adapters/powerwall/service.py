@@ -1,0 +1,126 @@
+"""`rtp-battery bridge powerwall`: the Powerwall on MQTT, in the battery's place.
+
+It logs in to the broker as the battery (ACL account `battery`: it reads commands, writes the
+state and its availability, last will `offline`), applies each command through the bridge's
+rules (bridge.py), publishes the state read from the gateway after each command and every
+`powerwall.poll_s`, and on SIGTERM gives the Powerwall back to the owner's setting before it
+says `offline`. Commands are handled on one worker thread, never on paho's.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import paho.mqtt.client as mqtt
+
+from controller.adapters.mqtt.bus import Topics, make_client
+from controller.adapters.powerwall.bridge import BridgeError, OwnerSetting, PowerwallBridge
+from controller.price_files import atomic_write_text
+from controller.settings import ControllerSettings
+
+log = logging.getLogger(__name__)
+
+
+class BridgeService:
+    """The MQTT side of the bridge (see the module docstring)."""
+
+    def __init__(
+        self,
+        settings: ControllerSettings,
+        bridge: PowerwallBridge,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.settings = settings
+        self.bridge = bridge
+        self.clock = clock
+        self.topics = Topics(settings.topic_prefix)
+        self.client = make_client(
+            settings.mqtt,
+            f"rtp-battery-powerwall-{settings.site_id}",
+            self.topics.battery_availability,
+        )
+        self.client.on_connect = self._on_connect
+        self.client.on_message = self._on_message
+        self._commands: queue.Queue[bytes] = queue.Queue()
+        self.connected = threading.Event()
+
+    def _on_connect(
+        self, client: mqtt.Client, userdata: Any, flags: Any, reason_code: Any, properties: Any
+    ) -> None:
+        if reason_code.is_failure:
+            log.error("broker refused the bridge: %s (check the battery account)", reason_code)
+            return
+        client.publish(self.topics.battery_availability, "online", qos=1, retain=True)
+        client.subscribe(self.topics.command, qos=1)
+        self.connected.set()
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
+        self._commands.put(bytes(message.payload))
+
+    @property
+    def owner_file(self) -> Path:
+        """The owner's setting while the bridge drives the gateway (removed on a clean stop)."""
+        return self.settings.state_dir / "powerwall" / "owner_setting.json"
+
+    def _remembered(self) -> OwnerSetting | None:
+        try:
+            data = json.loads(self.owner_file.read_text())
+            return OwnerSetting(str(data["mode"]), float(data["reserve_percent"]))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise BridgeError(
+                f"{self.owner_file}: unreadable ({error}); set the Powerwall's mode and reserve "
+                "in the Tesla app, then delete the file"
+            ) from None
+
+    def _remember(self, owner: OwnerSetting) -> None:
+        self.owner_file.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.owner_file, json.dumps(asdict(owner)))
+
+    def _publish_state(self, now_utc: float) -> None:
+        state = self.bridge.poll(now_utc)
+        if state is None:
+            log.warning("the gateway did not report its charge; no state published")
+            return
+        self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
+
+    def run(self, stop: threading.Event) -> int:
+        """Until `stop`: commands as they come, the state every poll; then restore, offline."""
+        owner = self.bridge.start(self._remembered())
+        self._remember(owner)
+        self.client.connect_async(self.settings.mqtt.host, self.settings.mqtt.port)
+        self.client.loop_start()
+        next_poll = 0.0
+        try:
+            while not stop.is_set():
+                if time.monotonic() >= next_poll:
+                    next_poll = time.monotonic() + self.settings.powerwall.poll_s
+                    self._publish_state(self.clock())
+                try:
+                    payload = self._commands.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                outcome = self.bridge.on_command(payload, self.clock())
+                log.info("command: %s", outcome)
+                if outcome.startswith("applied"):
+                    self._publish_state(self.clock())
+        finally:
+            if self.bridge.release("the bridge is stopping"):
+                self.owner_file.unlink(missing_ok=True)  # a clean stop: nothing to restore
+            info = self.client.publish(
+                self.topics.battery_availability, "offline", qos=1, retain=True
+            )
+            if self.connected.is_set():
+                info.wait_for_publish(5)
+            self.client.disconnect()
+            self.client.loop_stop()
+        return 0

@@ -1,0 +1,55 @@
+"""`rtp-battery bridge powerwall`: drive a real Tesla Powerwall from the command topic
+(controller/adapters/powerwall/)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from controller.cli.arguments import settings_from
+
+if TYPE_CHECKING:
+    from controller.cli.arguments import Subparsers
+
+
+def add_bridge(sub: Subparsers) -> None:
+    """The `bridge` command group's parser."""
+    group = sub.add_parser("bridge", help="drive a real battery from the command topic")
+    inner = group.add_subparsers(dest="bridge", required=True)
+    p = inner.add_parser(
+        "powerwall",
+        help="a Tesla Powerwall through its gateway (pypowerwall); NOT run on hardware here",
+        description="Subscribe to the command topic as the battery and drive a Tesla "
+        "Powerwall through pypowerwall: [powerwall] strategy = mode (the gateway's "
+        "operation mode and reserve, customer password) or dispatch (a timed power setpoint "
+        "over v1r TEDAPI, a paired RSA key). Publishes the battery state (charge from the "
+        "gateway's state of charge), keeps battery.reserve_percent itself, and gives the "
+        "Powerwall back to the owner's mode and reserve on SIGTERM and whenever no valid "
+        "command holds. Needs the powerwall extra: pip install 'rtp-battery[powerwall]'.",
+    )
+    p.add_argument("--config", type=Path, help="the controller's TOML ($RTP_BATTERY_CONFIG)")
+    p.set_defaults(func=_cmd_bridge_powerwall)
+
+
+def _cmd_bridge_powerwall(args: argparse.Namespace) -> int:
+    import threading
+
+    from controller.adapters.powerwall.bridge import PowerwallBridge
+    from controller.adapters.powerwall.gateway import open_gateway
+    from controller.adapters.powerwall.service import BridgeService
+    from controller.core.battery import PAPER_BATTERY
+
+    settings = settings_from(args)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    bridge = PowerwallBridge(
+        open_gateway(settings),
+        settings.powerwall.strategy,
+        PAPER_BATTERY.capacity_kwh,
+        PAPER_BATTERY.max_energy_per_hour_kwh,
+        settings.battery.reserve_percent,
+    )
+    return BridgeService(settings, bridge).run(stop)
