@@ -1,0 +1,138 @@
+"""`rtp-battery bridge powerwall` as a real process: real mosquitto, the real pypowerwall (local
+mode, failover off) against an HTTPS gateway stand-in on 127.0.0.1 (strategy `mode`).
+
+The bridge reads the owner's mode and reserve, turns the controller's commands into operation
+writes, publishes the battery state from the gateway's state of charge, gives the owner's
+setting back on SIGTERM, and after a SIGKILL restores the setting it had remembered rather
+than the forced one it finds. Every request the library made is recorded: all went to the
+stand-in. The `dispatch` strategy (signed TEDAPI protobuf) is checked on a recording of the
+library calls in tests/adapters/test_powerwall_bridge.py. Not run on hardware.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from controller.adapters.powerwall.bridge import BridgeError
+from controller.adapters.powerwall.gateway import open_gateway
+from controller.control_loop import command_for
+from controller.core.actions import Action
+from controller.core.decision import Decision
+from controller.core.timestamps import HOUR_S, floor_hour
+from controller.settings import load_settings
+from simulator.faults.system_clock import spawn, stop_process
+from simulator.world.powerwall_gateway import GatewayStandIn, GatewayState
+from tests.conftest import Broker, Subscriber, free_port
+
+pytestmark = pytest.mark.skipif(
+    shutil.which("mosquitto") is None,
+    reason="mosquitto not installed: apt-get install mosquitto (.ci/run does)",
+)
+PREFIX = "rtp-battery/pw"
+
+
+def _await(predicate: Callable[[], object], what: str, timeout_s: float = 30) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def _config(tmp_path: Path, broker: Broker, host: str) -> Path:
+    path = tmp_path / "bridge.toml"
+    path.write_text(
+        f'site_id = "pw"\nstate_dir = "{tmp_path / "state"}"\n'
+        f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
+        "[battery]\nreserve_percent = 30\n"
+        f'[powerwall]\nhost = "{host}"\npassword = "customer-pw"\npoll_s = 1\n'
+    )
+    return path
+
+
+def _command(subscriber: Subscriber, action: str, decision_id: str) -> None:
+    now = time.time()
+    hour = floor_hour(int(now))
+    decision = Decision(
+        hour, decision_id, Action.from_wire_name(action), "policy", "m", 6.0, (), None, now,
+        slot_s=HOUR_S,
+    )  # fmt: skip
+    subscriber.publish(f"{PREFIX}/battery/command", command_for(decision, now).to_json())
+
+
+def _state(subscriber: Subscriber) -> dict[str, object] | None:
+    raw = subscriber.last(f"{PREFIX}/battery/state")
+    return None if raw is None else dict(json.loads(raw))
+
+
+def test_the_bridge_drives_the_gateway_and_gives_it_back(
+    tmp_path: Path, mosquitto: Broker, subscriber: Subscriber
+) -> None:
+    state = GatewayState(soe_percent=50.0, mode="self_consumption", reserve_percent=20.0)
+    with GatewayStandIn(state) as gateway:
+        config = _config(tmp_path, mosquitto, gateway.host)
+        bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")
+        try:
+            _await(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 6.75, "state")
+            _command(subscriber, "charge", "c1")
+            _await(state.operations, "the charge reaching the gateway")
+            assert state.operations()[-1] == {
+                "backup_reserve_percent": 20.0, "real_mode": "backup"
+            }  # fmt: skip
+            _await(lambda: (s := _state(subscriber)) and s["applied_decision_id"] == "c1", "c1")
+            state.soe_percent = 64.0
+            _command(subscriber, "discharge", "d1")  # down to the reserve (30 % > the owner's)
+            _await(lambda: len(state.operations()) >= 2, "the discharge")
+            assert state.operations()[-1]["real_mode"] == "self_consumption"
+            assert state.operations()[-1]["backup_reserve_percent"] == 30
+            _await(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 8.64, "new charge")
+        finally:
+            assert stop_process(bridge) == 0, (tmp_path / "bridge.log").read_text()[-2000:]
+        assert state.operations()[-1] == {
+            "backup_reserve_percent": 20.0, "real_mode": "self_consumption"
+        }  # fmt: skip  # the owner's own, back on SIGTERM
+        assert subscriber.last(f"{PREFIX}/battery/availability") == b"offline"
+        assert not (tmp_path / "state" / "powerwall" / "owner_setting.json").exists()
+        paths = {path for _, path, _ in state.requests}
+        assert paths <= {"/api/login/Basic", "/api/status", "/api/operation",
+                         "/api/system_status/soe"}  # fmt: skip
+
+        # a SIGKILLed bridge leaves the gateway forced; the next one restores the owner's
+        bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")
+        try:
+            _command(subscriber, "charge", "c2")
+            _await(lambda: state.mode == "backup", "the forced mode")
+            bridge.send_signal(signal.SIGKILL)
+            bridge.wait(10)
+            done = len(state.operations())
+            bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "b2.log")
+            _await(lambda: len(state.operations()) > done, "the restore at start")
+            assert state.operations()[done] == {
+                "backup_reserve_percent": 20.0, "real_mode": "self_consumption"
+            }  # fmt: skip
+        finally:
+            stop_process(bridge)
+
+
+def test_an_unreachable_gateway_is_an_error_not_a_fall_back_to_the_cloud(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """pypowerwall's failover would try FleetAPI and Tesla's cloud next: it is off."""
+    settings = load_settings(
+        None,
+        state_dir=tmp_path,
+        powerwall={"host": f"127.0.0.1:{free_port()}", "password": "x", "timeout_s": 2},
+    )
+    with caplog.at_level(logging.DEBUG), pytest.raises(BridgeError, match="cannot log in"):
+        open_gateway(settings)
+    said = caplog.text.lower()
+    assert "fleetapi mode" not in said and "cloud mode" not in said, caplog.text
+    with pytest.raises(BridgeError, match=r"powerwall\.host is not set"):
+        open_gateway(load_settings(None, state_dir=tmp_path))
