@@ -330,8 +330,8 @@ class ControlLoop:
 
     def _owner_runs(self, start_utc: int, end_utc: int) -> dict[int, Action]:
         """The action the battery was last told for each step the owner overrode (its reward
-        is for that action); none to look up while the mode was never set."""
-        if self.owner is None or self.owner.mode.revision == 0:
+        is for that action)."""
+        if self.owner is None:
             return {}
         owner = self.ledger.owner_published_between(start_utc, end_utc)
         return {step: decision.action for step, decision in owner.items()}
@@ -367,9 +367,11 @@ class ControlLoop:
         """Publish the owner's command for the step at `now_utc` if one is due and not out yet
         (a mode change, an expiry, a forced mode's new step — with or without a policy
         decision for the step). True when it published one."""
-        if self.owner is None or self.sink is None or self.owner.mode.revision == 0:
-            return False  # never set: nothing of the owner's to publish
+        if self.owner is None or self.sink is None:
+            return False
         step = self.owner.step_start(now_utc)
+        if not self.owner.involved(step, now_utc):
+            return False  # auto, and nothing of the owner's in this step
         policy = self.ledger.get(step)
         owner = self.owner.wanted(step, now_utc, policy)
         if owner is None or self.ledger.owner_is_published(owner.decision_id):
@@ -387,7 +389,7 @@ class ControlLoop:
             self.ledger.mark_published(policy.hour_start_utc, now_utc)  # the step's command
         if owner is not None and not self.ledger.owner_is_published(owner.decision_id):
             self.ledger.mark_owner_published(owner.decision_id, now_utc)
-            self.metrics.decision_made(owner.action.wire_name, owner.reason, 0.0, now_utc)
+            self.metrics.decision_counted(owner.action.wire_name, owner.reason)
             log.info(
                 "owner's override for %s: %s (%s)",
                 format_iso_utc(owner.hour_start_utc),

@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 
 from controller.adapters.mqtt.bus import ControllerBus
@@ -315,7 +315,9 @@ def _job(
     def job(now: datetime) -> bool:
         """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
         with tick_lock:
-            if sim is not None:
+            if sim is None:  # a tick that waited for the lock decides for when it runs
+                now = datetime.now(UTC)
+            else:
                 loop.day_ahead_until_utc = sim.day_ahead_until_utc
             published = False
             if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked after restart
@@ -396,6 +398,7 @@ class OwnerView:
         self.metrics = parts.metrics
         self.bus = bus
         self._shown: str | None = None
+        self._lock = threading.Lock()
         self._logged: set[str] = set()
         self._ticker: SimClockTicker | SystemTicker | None = None
         self._clock: Callable[[], float] = time.time
@@ -438,11 +441,12 @@ class OwnerView:
 
     def refresh(self, now_utc: float) -> None:
         """Publish `…/controller/mode` when what it shows has changed (a change, an expiry)."""
-        state = self.owner.state(now_utc)
-        shown = f"{state.revision}:{state.mode}"
-        if shown != self._shown:
-            self.bus.publish_mode(state.to_json())
-            self._shown = shown
+        with self._lock:  # paho's thread (a change) and the tick (an expiry) both call it
+            state = self.owner.state(now_utc)
+            shown = f"{state.revision}:{state.mode}"
+            if shown != self._shown:
+                self.bus.publish_mode(state.to_json())
+                self._shown = shown
 
 
 def _serve(

@@ -17,6 +17,7 @@ from controller.core.decision import Decision
 from controller.core.owner_mode import (
     MAX_OVERRIDE_S,
     OwnerMode,
+    decision_key,
     owner_decision,
     owner_decision_id,
 )
@@ -70,24 +71,27 @@ class OwnerOverride:
         """The owner's decision that is the step's command now, or None when the policy's
         is (core/owner_mode.py). `create` records a new one in the ledger."""
         mode = self.mode
-        forced = mode.in_force(now_utc) != "auto"
-        if not forced and (mode.revision == 0 or not self.ledger.has_owner_decision(step_start)):
+        if not self.involved(step_start, now_utc):
             return None  # auto, and nothing of the owner's in this step to take back
-        key = mode.key(now_utc)
+        key = decision_key(mode, now_utc, policy is not None)
         stored = self.ledger.owner_decision(owner_decision_id(self.site_id, step_start, key))
         if stored is not None:
             return stored
         decision = owner_decision(self.site_id, mode, step_start, self.step_s, now_utc, policy)
-        if decision is None or not create:
-            return decision
-        return self.ledger.record_owner(decision)
+        return self.ledger.record_owner(decision) if create else decision
+
+    def involved(self, step_start: int, now_utc: float) -> bool:
+        """A forced mode holds, or the owner decided something in this step (a mode file
+        deleted since does not make the ledger's owner's decisions go away)."""
+        forced = self.mode.in_force(now_utc) != "auto"
+        return forced or self.ledger.has_owner_decision(step_start)
 
     def pending(self, now_utc: float) -> bool:
         """Whether the step's owner's command is still to be published (a change, an expiry,
         or a new step under a forced mode)."""
-        if self.mode.revision == 0:
-            return False
         step = self.step_start(now_utc)
+        if not self.involved(step, now_utc):
+            return False
         wanted = self.wanted(step, now_utc, self.ledger.get(step), create=False)
         return wanted is not None and not self.ledger.owner_is_published(wanted.decision_id)
 

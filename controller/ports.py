@@ -105,6 +105,10 @@ class Metrics(Protocol):
     def decision_made(self, action: str, reason: str, latency_s: float, at_utc: float) -> None:
         """A new decision."""
 
+    def decision_counted(self, action: str, reason: str) -> None:
+        """An owner's decision: counted, without a latency or a "last decision" time (those
+        stay the policy's, so a forced mode never hides a policy that stopped deciding)."""
+
     def command_published(self, ok: bool) -> None:
         """A publish attempt and whether it reached the broker."""
 

@@ -170,7 +170,8 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
                 parts.bus.connected.wait(args.wait_state_s)
         result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         assert result.decision is not None
-        record = decision_record(result.decision) | {
+        sent = parts.ledger.effective(result.decision.hour_start_utc)  # the owner's, if forced
+        record = decision_record(sent or result.decision) | {
             "published": result.published,
             "new": result.new,
         }

@@ -75,6 +75,13 @@ def forced_action(mode: ModeName) -> Action | None:
     return None if mode == "auto" else Action.from_wire_name(mode)
 
 
+def decision_key(mode: OwnerMode, now_utc: float, policy_decided: bool) -> str:
+    """The key of the owner's decision for a step now: the mode's, and in `auto` before the
+    policy has decided, a `-waiting` one (its idle gives way once the policy decides)."""
+    waiting = mode.in_force(now_utc) == "auto" and not policy_decided
+    return f"{mode.key(now_utc)}{'-waiting' if waiting else ''}"
+
+
 def owner_decision_id(site_id: str, step_start_utc: int, key: str) -> str:
     """The owner's decision for a step under a mode key (see `OwnerMode.key`)."""
     return f"{site_id}:{format_iso_utc(step_start_utc)}:owner:{key}"
@@ -87,14 +94,14 @@ def owner_decision(
     slot_s: int,
     now_utc: float,
     policy: Decision | None,
-) -> Decision | None:
-    """The owner's decision for the step at `now_utc` under `mode`, or None when the
-    policy's stands (`auto`, and no owner decision of this step to take back — the caller
-    asks only when there is one, or when a forced mode holds).
+) -> Decision:
+    """The owner's decision for the step at `now_utc` under `mode` (the caller asks only
+    when a forced mode holds, or when the owner decided something in this step to take back).
 
     Back in `auto` mid-step the owner's decision carries the policy's action; if the policy
-    has not decided the step yet, None: its own decision, when it comes, is new to the
-    battery.
+    has not decided the step yet, it is `idle` — what the battery does with no valid command —
+    under a key of its own (`decision_key`), so the policy's decision, when it comes, gets
+    one more owner's decision with its action instead of leaving the forced one running.
     """
     forced = forced_action(mode.in_force(now_utc))
     if forced is not None:
@@ -102,15 +109,19 @@ def owner_decision(
     elif policy is not None:
         action = policy.action
     else:
-        return None
+        action = Action.IDLE
     detail = f"owner's mode {mode.describe(now_utc)}"
-    if forced is None:
+    if forced is None and policy is None:
+        detail += ": idle until the policy decides the step"
+    elif forced is None:
         detail += f": the policy's {action.wire_name} for the rest of the step"
     elif policy is not None:
         detail += f" (the policy decided {policy.action.wire_name})"
     return Decision(
         hour_start_utc=step_start_utc,
-        decision_id=owner_decision_id(site_id, step_start_utc, mode.key(now_utc)),
+        decision_id=owner_decision_id(
+            site_id, step_start_utc, decision_key(mode, now_utc, policy is not None)
+        ),
         action=action,
         reason=REASON_OWNER_OVERRIDE,
         model_id=OWNER_MODEL_ID,

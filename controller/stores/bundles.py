@@ -63,7 +63,10 @@ class BundleSlot:
         return candidate
 
     def promote(self, bundle: Path) -> Path:
-        """Serve `bundle`; the bundle served until now becomes the previous one. Returns it."""
+        """Serve `bundle` (its files synced to disk first, so a power cut never leaves the
+        link at a half-written bundle); the bundle served until now becomes the previous one.
+        Returns it."""
+        _sync_tree(bundle)
         old = self.current()
         _switch(self.previous_link, old)
         _switch(self.link, bundle)
@@ -86,9 +89,9 @@ class BundleSlot:
 
 def _switch(link: Path, target: Path) -> None:
     """Point `link` at `target` atomically (a new link renamed over the old), durably."""
-    target = target.absolute()
-    try:
-        shown: Path | str = target.relative_to(link.parent)
+    target = target.resolve()
+    try:  # against the real directory: under DynamicUser /var/lib/X is a link to private/X
+        shown: Path | str = target.relative_to(link.parent.resolve())
     except ValueError:
         shown = target
     tmp = link.with_name(f".{link.name}.new-{os.getpid()}")
@@ -100,3 +103,20 @@ def _switch(link: Path, target: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _sync_tree(directory: Path) -> None:
+    """fsync every file under `directory`, then the directories."""
+    for path in sorted(directory.rglob("*")):
+        if path.is_file():
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+    for path in (directory, directory.parent):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)

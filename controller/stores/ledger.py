@@ -274,7 +274,7 @@ class Ledger:
         owner's decision published for it (the command the battery ran last)."""
         rows = self._db.query(
             "SELECT * FROM owner_decisions WHERE slot_start_utc >= ? AND slot_start_utc < ? "
-            "AND published_at_utc IS NOT NULL ORDER BY slot_start_utc, published_at_utc",
+            "AND published_at_utc IS NOT NULL ORDER BY slot_start_utc, published_at_utc, rowid",
             (start_utc, end_utc),
         )
         return {row["slot_start_utc"]: _to_owner_decision(row) for row in rows}

@@ -49,13 +49,18 @@ from controller.price_files import (
 from controller.settings import ControllerSettings
 from controller.stores.bundles import BundleSlot
 from simulator.evaluation.evaluate import Evaluation, evaluate, load_models
+from simulator.evaluation.evaluate_slots import HISTORY_HOURS as SLOT_HISTORY_HOURS
 from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.training.agents import run_from_files, train_agent
 from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 
 log = logging.getLogger(__name__)
-HISTORY_HOURS = 48
-"""Hours before the evaluation days that only fill the first observation."""
+
+
+def _history_hours(profile: Profile) -> int:
+    """Hours before the evaluation days that only fill the first observation: what the
+    evaluation skips, so scoring starts exactly at the first evaluation day."""
+    return SLOT_HISTORY_HOURS if profile.cadence == "5min" else profile.observation.n_prices
 
 
 @dataclass
@@ -129,7 +134,7 @@ def _fetch(
         "evaluate_from": format_iso_utc(evaluation_start),
         "evaluate_until": format_iso_utc(end),
     }
-    history = evaluation_start - HISTORY_HOURS * HOUR_S
+    history = evaluation_start - _history_hours(profile) * HOUR_S
     if profile.cadence == "5min":
         prints = load_print_file(five_minute_path)
         train, evaluation = work / "train_5min.csv", work / "evaluation_5min.csv"

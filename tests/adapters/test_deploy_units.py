@@ -33,13 +33,19 @@ def test_the_retrain_runs_as_the_controllers_user_on_its_state_dir() -> None:
 
 def test_the_retrain_reloads_the_daemon_through_systemd() -> None:
     retrain = _unit("rtp-battery-retrain.service")["Service"]
-    assert retrain["ExecStartPost"] == "+/bin/systemctl reload rtp-battery-controller.service"
+    assert retrain["ExecStartPost"] == (
+        "+/bin/systemctl try-reload-or-restart rtp-battery-controller.service"
+    )
     assert "kill" in _unit("rtp-battery-controller.service")["Service"]["ExecReload"]
     assert (DEPLOY / "rtp-battery-retrain.timer").is_file()
 
 
 def test_the_units_command_lines_parse_with_the_cli() -> None:
-    for name in ("rtp-battery-controller.service", "rtp-battery-retrain.service"):
+    for name in (
+        "rtp-battery-controller.service",
+        "rtp-battery-retrain.service",
+        "rtp-battery-powerwall.service",
+    ):
         argv = shlex.split(_unit(name)["Service"]["ExecStart"])
         assert Path(argv[0]).name == "rtp-battery"
         args = build_parser().parse_args(argv[1:])

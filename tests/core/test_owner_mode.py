@@ -41,9 +41,12 @@ def test_a_forced_step_is_the_owners_action_with_its_own_id(mode_name: str) -> N
     assert decision.valid_until_utc == HOUR + 3600 and "policy decided discharge" in decision.detail
 
 
-def test_back_to_auto_mid_step_follows_the_policy_or_waits_for_it() -> None:
-    mode = OwnerMode().changed_to("charge", None, HOUR).changed_to("auto", None, HOUR + 900)
+def test_back_to_auto_mid_step_follows_the_policy_or_idles_until_it_decides() -> None:
+    """Before the policy has decided, the forced command must not run on: idle, under a key
+    of its own, so the policy's decision gets a decision of its own when it comes."""
+    mode = OwnerMode().changed_to("charge", None, HOUR).changed_to("auto", None, HOUR + 120)
+    waiting = owner_decision("s", mode, HOUR, 3600, HOUR + 120, None)
+    assert waiting.action is Action.IDLE and "until the policy decides" in waiting.detail
     resumed = owner_decision("s", mode, HOUR, 3600, HOUR + 900, _policy(Action.DISCHARGE))
-    assert resumed is not None and resumed.action is Action.DISCHARGE
-    assert resumed.reason == "owner_override"
-    assert owner_decision("s", mode, HOUR, 3600, HOUR + 900, None) is None
+    assert resumed.action is Action.DISCHARGE and resumed.reason == "owner_override"
+    assert resumed.decision_id != waiting.decision_id

@@ -29,8 +29,10 @@ from controller.core.prints import PricePoint
 from controller.core.profiles import PROFILES
 from controller.daemon import Parts, build
 from controller.messages import BatteryState, parse_command, parse_mode_request
+from controller.owner_override import OwnerOverride
 from controller.price_files import load_price_file
 from controller.settings import load_settings
+from controller.stores.owner_mode import OwnerModeFile
 from simulator.world.comed_api import ComedApiServer, Fault, load_text_recording
 from tests.conftest import Broker, Subscriber, wait_until
 
@@ -547,3 +549,54 @@ def test_an_owners_override_is_its_own_decision_and_its_action_is_booked(stack: 
     result = battery.step(PAPER.battery, 6.0, forced)
     expected = step_reward_cents(PAPER.battery, 6.0, result, price, before)
     assert reward == pytest.approx(expected)
+
+
+def test_back_to_auto_before_the_policy_decides_idles_then_follows_it(stack: Stack) -> None:
+    """A forced `charge` at HH:00:30, `auto` a minute later: the battery must not go on
+    charging until the policy's first tick — it idles, and the policy's decision then arrives
+    as one more owner's decision carrying the policy's action."""
+    owner = stack.loop.owner
+    assert owner is not None
+    hour = int(JUNE_10.timestamp())
+    owner.change(parse_mode_request(b"charge"), hour + 30.0)
+    assert stack.loop.publish_owner(hour + 30.0)
+    owner.change(parse_mode_request(b"auto"), hour + 90.0)
+    assert stack.loop.needs_tick(datetime.fromtimestamp(hour + 90, UTC))
+    assert stack.loop.publish_owner(hour + 90.0)
+    wait_until(lambda: (c := stack.command()) and c["action"] == "idle", 5, "idle")
+    command = stack.command()
+    assert command is not None and command["reason"] == "owner_override"
+    stack.clock.now = JUNE_10 + timedelta(minutes=2)
+    stack.publish_state(6.0)
+    policy = stack.loop.tick(stack.clock.now).decision
+    assert policy is not None and policy.reason == "policy"
+    wait_until(
+        lambda: (c := stack.command()) and c["decision_id"].endswith(str(int(hour + 90))),
+        5,
+        "the policy's action",
+    )
+    command = stack.command()
+    assert command is not None and command["action"] == policy.action.wire_name
+    assert not stack.loop.owner_pending(stack.clock.now)
+
+
+def test_owner_decisions_outlive_a_deleted_mode_file(stack: Stack, tmp_path: Path) -> None:
+    """The mode file gone (revision 0 again) does not hide the step's owner's decisions: the
+    step stays booked as the owner's and its command is not the policy's stale one."""
+    owner = stack.loop.owner
+    assert owner is not None
+    stack.publish_state(6.0)
+    policy = stack.loop.tick(stack.clock.now).decision
+    assert policy is not None
+    forced = "idle" if policy.action is not Action.IDLE else "charge"
+    owner.change(parse_mode_request(forced.encode()), stack.clock.epoch())
+    assert stack.loop.publish_owner(stack.clock.epoch())
+    owner.file.path.unlink()
+    fresh = OwnerOverride("test", stack.parts.ledger, OwnerModeFile(tmp_path / "none"), 3600)
+    stack.loop.owner = fresh
+    assert fresh.mode.revision == 0
+    resumed = fresh.wanted(policy.hour_start_utc, stack.clock.epoch() + 60, policy)
+    assert resumed is not None and resumed.action is policy.action  # a new id: accepted
+    assert stack.loop._owner_runs(policy.hour_start_utc, policy.hour_start_utc + 1) == {
+        policy.hour_start_utc: Action.from_wire_name(forced)
+    }

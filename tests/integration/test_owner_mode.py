@@ -23,6 +23,7 @@ import paho.mqtt.client as mqtt
 import pytest
 from paho.mqtt.enums import CallbackAPIVersion
 
+from controller.core.timestamps import format_iso_utc
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.system_clock import (
     PREFIX,
@@ -138,8 +139,14 @@ def test_the_owners_mode_takes_effect_at_once_survives_a_restart_and_expires(
         api.stop()
     ledger = sqlite3.connect(tmp_path / "state" / "ledger.sqlite3")
     (first,) = ledger.execute(
-        "SELECT decision_id FROM decisions WHERE decision_id = ?", (policy["decision_id"],)
+        "SELECT action, model_id, CAST(decided_at_utc AS INTEGER) FROM decisions "
+        "WHERE decision_id = ?",
+        (policy["decision_id"],),
     ).fetchall()  # the policy's row is untouched: first decision wins
+    decided_at = format_iso_utc(first[2])
+    assert (first[0], first[1], decided_at) == (
+        policy["action"], policy["model_id"], policy["decided_at_utc"]
+    )  # fmt: skip
     actions = [r[0] for r in ledger.execute("SELECT action FROM owner_decisions ORDER BY rowid")]
     (policy_then,) = ledger.execute(  # the expiry hands the rest of the step to the policy
         "SELECT action FROM decisions WHERE slot_start_utc = CAST(strftime('%s', ?) AS INTEGER)",

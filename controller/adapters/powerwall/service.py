@@ -86,6 +86,30 @@ class BridgeService:
         self.owner_file.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.owner_file, json.dumps(asdict(owner)))
 
+    def _handle(self, payload: bytes) -> None:
+        def apply() -> bool:
+            outcome = self.bridge.on_command(payload, self.clock())
+            log.info("command: %s", outcome)
+            if outcome.startswith("applied"):
+                self._publish_state(self.clock())
+            return True
+
+        if not self._safely(apply):
+            self._safely(lambda: self.bridge.release("a gateway call raised"))
+
+    def _safely(self, call: Callable[[], bool]) -> bool:
+        """Run a gateway call; an exception from the library (pypowerwall re-raises some) is
+        logged and is a False, never the end of the bridge."""
+        try:
+            return call()
+        except Exception:
+            log.exception("the Powerwall gateway call failed")
+            return False
+
+    def _poll(self) -> bool:
+        self._publish_state(self.clock())
+        return True
+
     def _publish_state(self, now_utc: float) -> None:
         state = self.bridge.poll(now_utc)
         if state is None:
@@ -104,17 +128,14 @@ class BridgeService:
             while not stop.is_set():
                 if time.monotonic() >= next_poll:
                     next_poll = time.monotonic() + self.settings.powerwall.poll_s
-                    self._publish_state(self.clock())
+                    self._safely(self._poll)
                 try:
                     payload = self._commands.get(timeout=0.2)
                 except queue.Empty:
                     continue
-                outcome = self.bridge.on_command(payload, self.clock())
-                log.info("command: %s", outcome)
-                if outcome.startswith("applied"):
-                    self._publish_state(self.clock())
+                self._handle(payload)
         finally:
-            if self.bridge.release("the bridge is stopping"):
+            if self._safely(lambda: self.bridge.release("the bridge is stopping")):
                 self.owner_file.unlink(missing_ok=True)  # a clean stop: nothing to restore
             info = self.client.publish(
                 self.topics.battery_availability, "offline", qos=1, retain=True

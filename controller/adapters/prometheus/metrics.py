@@ -250,6 +250,10 @@ class ControllerMetrics:
         self.latency.observe(latency_s)
         self.last_decision.set(at_utc)
 
+    def decision_counted(self, action: str, reason: str) -> None:
+        """Count an owner's decision only (see `Metrics.decision_counted`)."""
+        self.decisions.labels(action, reason).inc()
+
     def command_published(self, ok: bool) -> None:
         """Count a publish attempt."""
         self.published.labels("ok" if ok else "failed").inc()
