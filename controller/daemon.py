@@ -421,7 +421,9 @@ class OwnerView:
         try:
             if retained:
                 raise PayloadError(
-                    "mode request rejected: retained (publish mode changes without retain)"
+                    "mode request rejected: retained (publish mode changes without retain; "
+                    "clear this one with mosquitto_pub -r -n -t "
+                    f"{self.bus.topics.mode_set})"
                 )
             mode = self.owner.change(parse_mode_request(payload), now_utc)
         except (PayloadError, StateFileError) as error:

@@ -4,6 +4,7 @@ checks, and its Home Assistant announcement."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -203,11 +204,22 @@ def _cmd_discovery(args: argparse.Namespace) -> int:
         print(f"subscribes to {discovery.birth_topic}: 'online' → the config again")
         return 0
     client = make_client(settings.mqtt, f"rtp-battery-discovery-{settings.site_id}", None)
+    refused: list[str] = []
+    client.on_connect = lambda c, u, f, reason, p: (
+        refused.append(str(reason)) if reason.is_failure else None
+    )
     client.connect(settings.mqtt.host, settings.mqtt.port, keepalive=settings.mqtt.keepalive_s)
     client.loop_start()
     try:
         info = client.publish(discovery.topic, payload, qos=1, retain=True)
-        info.wait_for_publish(10)
+        with contextlib.suppress(RuntimeError, ValueError):
+            info.wait_for_publish(10)
+        if refused:
+            raise ConnectionError(
+                f"the broker at {settings.mqtt.host}:{settings.mqtt.port} refused the login "
+                f"({refused[0]}): give the controller account's mqtt.username/password, e.g. "
+                "`set -a; . /etc/rtp-battery/controller.env; set +a` first"
+            )
         if not info.is_published():
             raise ConnectionError(
                 f"the broker at {settings.mqtt.host}:{settings.mqtt.port} did not acknowledge "

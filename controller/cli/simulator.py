@@ -32,6 +32,7 @@ def add_simulator(sub: Subparsers) -> None:
     ssub = p.add_subparsers(dest="simulator_command", required=True)
     _add_battery(ssub)
     _add_replay(ssub)
+    _add_comed_api(ssub)
 
 
 def _common(q: argparse.ArgumentParser) -> None:
@@ -57,6 +58,50 @@ def _add_battery(ssub: Subparsers) -> None:
         "--metrics-port", type=port_number, default=9465, help="/metrics port (0: off)"
     )
     bat.set_defaults(func=_cmd_simulator_battery)
+
+
+def _add_comed_api(ssub: Subparsers) -> None:
+    api = ssub.add_parser(
+        "comed-api",
+        help="serve ComEd's API from price files on 127.0.0.1 (no internet needed)",
+        description="Serve ComEd's 5-minute feed (and, with --day-ahead, its day-ahead feed) "
+        "from price files on 127.0.0.1, as the replay's stand-in does, frozen at --now: "
+        "prints after it are not served. Point comed.base_url at http://127.0.0.1:PORT/api "
+        "to try `prices fetch`, `retrain` or the controller without reaching ComEd. Runs "
+        "until Ctrl-C / SIGTERM.",
+    )
+    api.add_argument(
+        "--prices", type=Path, required=True, help="an hourly or a 5-minute price file"
+    )
+    api.add_argument("--day-ahead", type=Path, help="a day-ahead price file to serve too")
+    api.add_argument("--now", required=True, help="the instant it plays, ISO UTC")
+    api.add_argument("--port", type=port_number, default=8089, help="port (default 8089)")
+    api.set_defaults(func=_cmd_simulator_comed_api)
+
+
+def _cmd_simulator_comed_api(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.core.timestamps import parse_iso_utc
+    from controller.price_files import is_print_file, load_price_file, load_print_file
+    from simulator.world.comed_api import ComedApiServer
+    from simulator.world.replay import prints_for_hours
+
+    if is_print_file(args.prices):
+        points = load_print_file(args.prices).points()
+    else:
+        points = prints_for_hours(load_price_file(args.prices))
+    day_ahead = load_price_file(args.day_ahead) if args.day_ahead else None
+    now_utc = float(parse_iso_utc(args.now))
+    server = ComedApiServer(points, now_utc=lambda: now_utc, port=args.port, day_ahead=day_ahead)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with server:
+        print(f"serving ComEd's API at {server.base_url} as of {args.now}", flush=True)
+        stop.wait()
+    return 0
 
 
 def _add_replay(ssub: Subparsers) -> None:

@@ -40,6 +40,7 @@ from controller.adapters.comed.archive import (
 from controller.bundle import read_manifest
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.errors import PriceFeedEmpty
 from controller.price_files import (
     load_price_file,
     load_print_file,
@@ -124,7 +125,13 @@ def _fetch(
     five_minute_path = hourly_path.with_name(hourly_path.name.replace("hourly", "5min"))
     day_ahead = None
     if profile.observation.needs_day_ahead or profile.cadence == "5min":
-        day_ahead = fetch_day_ahead_to_csv(options)
+        try:
+            day_ahead = fetch_day_ahead_to_csv(options)
+        except PriceFeedEmpty as error:
+            raise PriceFeedEmpty(
+                f"{error}; ComEd has no day-ahead prices that far back: shorten "
+                "retrain.history_days"
+            ) from error
     evaluation_start = _midnight_utc(yesterday - timedelta(days=r.evaluation_days - 1))
     validate_from = evaluation_start - r.validation_days * 24 * HOUR_S
     end = _midnight_utc(yesterday + timedelta(days=1))
@@ -207,7 +214,14 @@ def reload_daemon(settings: ControllerSettings) -> str:
         log.error("reload command %s failed: %s", command, error)
         return f"failed: {error}"
     if done.returncode != 0:
-        log.error("reload command %s exited %d: %s", command, done.returncode, done.stderr.strip())
+        log.error(
+            "reload command %s exited %d: %s; the bundle is switched, so reload the daemon "
+            "yourself (systemctl reload rtp-battery-controller, or SIGHUP to its pid) or set "
+            "retrain.reload_command",
+            command,
+            done.returncode,
+            done.stderr.strip(),
+        )
         return f"failed: exit {done.returncode}: {done.stderr.strip()}"
     log.info("reload command %s done", command)
     return "ok"
@@ -277,6 +291,7 @@ def rollback(settings: ControllerSettings, now_utc: float) -> RetrainSummary:
         candidate_bundle=str(was),
         now_utc=format_iso_utc(int(now_utc)),
         profile=read_manifest(now_serving).profile,
+        margin_usd=settings.retrain.margin_usd,
     )
     summary.notes.append(f"{was} is now the previous bundle (a second --rollback returns to it)")
     log.info("retrain --rollback: serving %s again (was %s)", now_serving, was)

@@ -577,5 +577,7 @@ def wait_for_controller(replay: Replay, timeout_s: float) -> None:
         raise TimeoutError(
             f"no controller online on {replay.topics.controller_availability} "
             f"after {timeout_s} s; start `rtp-battery controller run` with "
-            f'clock = "mqtt" and comed.base_url = {replay.base_url}'
+            f'clock = "mqtt" and comed.base_url = {replay.base_url} (on a broker with '
+            "deploy/mosquitto.acl, run this replay as the `replay` account: another account "
+            "may not read the controller's availability)"
         )

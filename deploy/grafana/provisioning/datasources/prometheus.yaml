@@ -1,5 +1,5 @@
-# Grafana provisioning: the Prometheus that scrapes the controller's /metrics (deploy/README or
-# the README's "Dashboard" section). Copy to /etc/grafana/provisioning/datasources/.
+# Grafana provisioning: the Prometheus that scrapes the controller's /metrics (the README's
+# "For owners: a Grafana dashboard" section). Copy to /etc/grafana/provisioning/datasources/.
 apiVersion: 1
 datasources:
   - name: Prometheus
