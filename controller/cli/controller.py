@@ -201,7 +201,12 @@ def _cmd_discovery(args: argparse.Namespace) -> int:
             f"{topics.status} (retained, QoS 1, after every tick): the status JSON its "
             "entities read (controller/status.py)"
         )
+        print(
+            f"{topics.mode} (retained, QoS 1, on connect and on every change): the owner's "
+            "mode in force, which the select shows (messages.ModeState)"
+        )
         print(f"subscribes to {discovery.birth_topic}: 'online' → the config again")
+        print(f"subscribes to {topics.mode_set}: the select's choice (a bare mode name)")
         return 0
     client = make_client(settings.mqtt, f"rtp-battery-discovery-{settings.site_id}", None)
     refused: list[str] = []

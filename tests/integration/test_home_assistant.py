@@ -184,3 +184,15 @@ def test_the_daemon_announces_itself_and_keeps_its_status_current(
     assert (status["decision_id"], status["action"]) == (decision_id, action)
     assert status["price_last_hour_usd_per_kwh"] is not None
     assert status["day_ahead_usd_per_kwh"] is not None and status["charge_kwh"] is not None
+
+
+def test_discovery_print_names_every_topic_it_publishes_and_reads(tmp_path: Path) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text(f'site_id = "home"\nstate_dir = "{tmp_path}"\n')
+    done = run_cli("controller", "discovery", "--config", str(config), "--print")
+    out, err = done.communicate(timeout=60)
+    assert done.returncode == 0, err
+    for topic in (config_topic("home"), TOPICS.status, TOPICS.mode, BIRTH_TOPIC, TOPICS.mode_set):
+        assert topic in out, topic
+    body = out.split(":\n", 1)[1].split(f"\n{TOPICS.status}", 1)[0]
+    assert "owner_mode" in json.loads(body)["cmps"]
