@@ -369,11 +369,7 @@ class ControlLoop:
         decision for the step). True when it published one."""
         if self.owner is None or self.sink is None:
             return False
-        step = self.owner.step_start(now_utc)
-        if not self.owner.involved(step, now_utc):
-            return False  # auto, and nothing of the owner's in this step
-        policy = self.ledger.get(step)
-        owner = self.owner.wanted(step, now_utc, policy)
+        policy, owner = self.owner.due(now_utc)
         if owner is None or self.ledger.owner_is_published(owner.decision_id):
             return False
         return self._send(policy, owner, now_utc)

@@ -444,10 +444,10 @@ class OwnerView:
     def refresh(self, now_utc: float) -> None:
         """Publish `…/controller/mode` when what it shows has changed (a change, an expiry)."""
         with self._lock:  # paho's thread (a change) and the tick (an expiry) both call it
-            state = self.owner.state(now_utc)
-            shown = f"{state.revision}:{state.mode}"
-            if shown != self._shown:
-                self.bus.publish_mode(state.to_json())
+            mode = self.owner.mode
+            shown = f"{mode.revision}:{mode.in_force(now_utc)}"
+            if shown != self._shown:  # the payload is built only then, not at every tick
+                self.bus.publish_mode(self.owner.state(now_utc).to_json())
                 self._shown = shown
 
 

@@ -71,29 +71,49 @@ class OwnerOverride:
         """The owner's decision that is the step's command now, or None when the policy's
         is (core/owner_mode.py). `create` records a new one in the ledger."""
         mode = self.mode
-        if not self.involved(step_start, now_utc):
+        if not self._involved(mode, step_start, now_utc):
             return None  # auto, and nothing of the owner's in this step to take back
+        return self._decision(mode, step_start, now_utc, policy, create)
+
+    def due(
+        self, now_utc: float, *, create: bool = True
+    ) -> tuple[Decision | None, Decision | None]:
+        """For the step at `now_utc`: the policy's decision and the owner's that is its
+        command now — (None, None) without a look at the ledger's decisions when the owner
+        has nothing to do with the step."""
+        mode = self.mode
+        step = self.step_start(now_utc)
+        if not self._involved(mode, step, now_utc):
+            return None, None
+        policy = self.ledger.get(step)
+        return policy, self._decision(mode, step, now_utc, policy, create)
+
+    def pending(self, now_utc: float) -> bool:
+        """Whether the step's owner's command is still to be published (a change, an expiry,
+        or a new step under a forced mode)."""
+        _, wanted = self.due(now_utc, create=False)
+        return wanted is not None and not self.ledger.owner_is_published(wanted.decision_id)
+
+    def _involved(self, mode: OwnerMode, step_start: int, now_utc: float) -> bool:
+        """A forced mode holds, or the owner decided something in this step (a mode file
+        deleted since does not make the ledger's owner's decisions go away)."""
+        forced = mode.in_force(now_utc) != "auto"
+        return forced or self.ledger.has_owner_decision(step_start)
+
+    def _decision(
+        self,
+        mode: OwnerMode,
+        step_start: int,
+        now_utc: float,
+        policy: Decision | None,
+        create: bool,
+    ) -> Decision:
         key = decision_key(mode, now_utc, policy is not None)
         stored = self.ledger.owner_decision(owner_decision_id(self.site_id, step_start, key))
         if stored is not None:
             return stored
         decision = owner_decision(self.site_id, mode, step_start, self.step_s, now_utc, policy)
         return self.ledger.record_owner(decision) if create else decision
-
-    def involved(self, step_start: int, now_utc: float) -> bool:
-        """A forced mode holds, or the owner decided something in this step (a mode file
-        deleted since does not make the ledger's owner's decisions go away)."""
-        forced = self.mode.in_force(now_utc) != "auto"
-        return forced or self.ledger.has_owner_decision(step_start)
-
-    def pending(self, now_utc: float) -> bool:
-        """Whether the step's owner's command is still to be published (a change, an expiry,
-        or a new step under a forced mode)."""
-        step = self.step_start(now_utc)
-        if not self.involved(step, now_utc):
-            return False
-        wanted = self.wanted(step, now_utc, self.ledger.get(step), create=False)
-        return wanted is not None and not self.ledger.owner_is_published(wanted.decision_id)
 
     def state(self, now_utc: float) -> ModeState:
         """The retained `…/controller/mode` payload."""

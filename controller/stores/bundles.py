@@ -98,25 +98,22 @@ def _switch(link: Path, target: Path) -> None:
     tmp.unlink(missing_ok=True)
     os.symlink(shown, tmp)
     os.replace(tmp, link)
-    fd = os.open(link.parent, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    _fsync(link.parent)
 
 
 def _sync_tree(directory: Path) -> None:
     """fsync every file under `directory`, then the directories."""
     for path in sorted(directory.rglob("*")):
         if path.is_file():
-            fd = os.open(path, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-    for path in (directory, directory.parent):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            _fsync(path)
+    _fsync(directory)
+    _fsync(directory.parent)
+
+
+def _fsync(path: Path) -> None:
+    """fsync a file or a directory (its entries)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

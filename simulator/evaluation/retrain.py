@@ -28,7 +28,7 @@ import logging
 import shutil
 import subprocess
 from dataclasses import asdict, dataclass, field
-from datetime import date, datetime, timedelta
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ from controller.adapters.comed.archive import (
     fetch_to_csv,
 )
 from controller.bundle import read_manifest
+from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
@@ -97,10 +98,6 @@ class _Files:
     periods: dict[str, str]
 
 
-def _midnight_utc(day: date) -> int:
-    return int(datetime.combine(day, datetime.min.time(), tzinfo=CHICAGO).timestamp())
-
-
 def _fetch(
     settings: ControllerSettings, profile: Profile, now_utc: float, progress: bool
 ) -> _Files:
@@ -132,11 +129,12 @@ def _fetch(
                 f"{error}; ComEd has no day-ahead prices that far back: shorten "
                 "retrain.history_days"
             ) from error
-    evaluation_start = _midnight_utc(yesterday - timedelta(days=r.evaluation_days - 1))
+    train_start = local_day_bounds_utc(first)[0]
+    evaluation_start = local_day_bounds_utc(yesterday - timedelta(days=r.evaluation_days - 1))[0]
     validate_from = evaluation_start - r.validation_days * 24 * HOUR_S
-    end = _midnight_utc(yesterday + timedelta(days=1))
+    end = local_day_bounds_utc(yesterday)[1]
     periods = {
-        "train_from": format_iso_utc(_midnight_utc(first)),
+        "train_from": format_iso_utc(train_start),
         "validate_from": format_iso_utc(validate_from),
         "evaluate_from": format_iso_utc(evaluation_start),
         "evaluate_until": format_iso_utc(end),
@@ -145,7 +143,7 @@ def _fetch(
     if profile.cadence == "5min":
         prints = load_print_file(five_minute_path)
         train, evaluation = work / "train_5min.csv", work / "evaluation_5min.csv"
-        save_print_file(train, prints.hours_between(_midnight_utc(first), evaluation_start))
+        save_print_file(train, prints.hours_between(train_start, evaluation_start))
         save_print_file(evaluation, prints.hours_between(history, end))
     else:
         series = load_price_file(hourly_path)
