@@ -16,12 +16,11 @@ import socket
 import time
 from pathlib import Path
 
-import requests
-
 from controller.bundle import sha256_file
+from controller.stores.bundles import BundleSlot
 from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import ComedApiServer, Fault
-from tests.conftest import Broker, Subscriber, free_port, run_cli, wait_until
+from tests.conftest import Broker, Subscriber, free_port, metric_lines, run_cli, wait_until
 
 PREFIX = "rtp-battery/signals"
 DEFAULT = REPO_ROOT / "models" / "da-hourly"
@@ -70,8 +69,7 @@ def test_sigterm_with_a_hung_comed_exits_0_within_15_s_and_says_offline(
 
 
 def _metric(port: int, name: str) -> str:
-    body = requests.get(f"http://127.0.0.1:{port}/metrics", timeout=5).text
-    return "\n".join(line for line in body.splitlines() if line.startswith(name))
+    return "\n".join(metric_lines(port, name))
 
 
 def _renamed_copy(tmp_path: Path, name: str) -> Path:
@@ -129,15 +127,13 @@ def test_sighup_reloads_a_switched_bundle_and_keeps_the_old_one_when_the_new_is_
 def _ready(port: int) -> bool:
     try:
         return bool(_metric(port, "rtp_battery_model_info"))
-    except requests.RequestException:
+    except OSError:  # nothing serves there yet
         return False
 
 
 def _switch(link: Path, target: Path) -> None:
-    """Atomically repoint a symlink, as a retrain's promotion does."""
-    temp = link.with_name(link.name + ".new")
-    temp.symlink_to(target)
-    temp.replace(link)
+    """Repoint the symlink with a retrain's own promotion (stores/bundles.py)."""
+    BundleSlot(link).promote(target)
 
 
 def test_a_metrics_port_in_use_is_one_clear_line(tmp_path: Path, mosquitto: Broker) -> None:

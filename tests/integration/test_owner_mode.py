@@ -15,7 +15,6 @@ import shutil
 import sqlite3
 import time
 import tomllib
-import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +34,7 @@ from simulator.faults.system_clock import (
     write_config,
 )
 from simulator.shared_data import REPO_ROOT
+from tests.conftest import metric_lines
 
 pytestmark = pytest.mark.skipif(
     shutil.which("mosquitto") is None,
@@ -67,10 +67,8 @@ def _await_owner(watcher: Watcher, count: int, what: str) -> dict[str, Any]:
 
 def _metric(config: Path, line_start: str) -> float:
     port = tomllib.loads(config.read_text())["metrics"]["port"]
-    with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5) as response:
-        text = response.read().decode()
-    (value,) = [ln.split()[-1] for ln in text.splitlines() if ln.startswith(line_start)]
-    return float(value)
+    (line,) = metric_lines(port, line_start)
+    return float(line.split()[-1])
 
 
 def _requests_take_effect_at_once(broker: MosquittoBroker, watcher: Watcher, config: Path) -> None:

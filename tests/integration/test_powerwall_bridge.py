@@ -16,7 +16,6 @@ import logging
 import shutil
 import signal
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -30,20 +29,13 @@ from controller.core.timestamps import HOUR_S, floor_hour
 from controller.settings import load_settings
 from simulator.faults.system_clock import spawn, stop_process
 from simulator.world.powerwall_gateway import GatewayStandIn, GatewayState
-from tests.conftest import Broker, Subscriber, free_port
+from tests.conftest import Broker, Subscriber, free_port, wait_until
 
 pytestmark = pytest.mark.skipif(
     shutil.which("mosquitto") is None,
     reason="mosquitto not installed: apt-get install mosquitto (.ci/run does)",
 )
 PREFIX = "rtp-battery/pw"
-
-
-def _await(predicate: Callable[[], object], what: str, timeout_s: float = 30) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
 
 
 def _config(tmp_path: Path, broker: Broker, host: str) -> Path:
@@ -80,19 +72,23 @@ def test_the_bridge_drives_the_gateway_and_gives_it_back(
         config = _config(tmp_path, mosquitto, gateway.host)
         bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")
         try:
-            _await(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 6.75, "state")
+            wait_until(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 6.75, 30, "state")
             _command(subscriber, "charge", "c1")
-            _await(state.operations, "the charge reaching the gateway")
+            wait_until(state.operations, 30, "the charge reaching the gateway")
             assert state.operations()[-1] == {
                 "backup_reserve_percent": 20.0, "real_mode": "backup"
             }  # fmt: skip
-            _await(lambda: (s := _state(subscriber)) and s["applied_decision_id"] == "c1", "c1")
+            wait_until(
+                lambda: (s := _state(subscriber)) and s["applied_decision_id"] == "c1", 30, "c1"
+            )
             state.soe_percent = 64.0
             _command(subscriber, "discharge", "d1")  # down to the reserve (30 % > the owner's)
-            _await(lambda: len(state.operations()) >= 2, "the discharge")
+            wait_until(lambda: len(state.operations()) >= 2, 30, "the discharge")
             assert state.operations()[-1]["real_mode"] == "self_consumption"
             assert state.operations()[-1]["backup_reserve_percent"] == 30
-            _await(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 8.64, "new charge")
+            wait_until(
+                lambda: (s := _state(subscriber)) and s["charge_kwh"] == 8.64, 30, "new charge"
+            )
         finally:
             assert stop_process(bridge) == 0, (tmp_path / "bridge.log").read_text()[-2000:]
         assert state.operations()[-1] == {
@@ -108,12 +104,12 @@ def test_the_bridge_drives_the_gateway_and_gives_it_back(
         bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")
         try:
             _command(subscriber, "charge", "c2")
-            _await(lambda: state.mode == "backup", "the forced mode")
+            wait_until(lambda: state.mode == "backup", 30, "the forced mode")
             bridge.send_signal(signal.SIGKILL)
             bridge.wait(10)
             done = len(state.operations())
             bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "b2.log")
-            _await(lambda: len(state.operations()) > done, "the restore at start")
+            wait_until(lambda: len(state.operations()) > done, 30, "the restore at start")
             assert state.operations()[done] == {
                 "backup_reserve_percent": 20.0, "real_mode": "self_consumption"
             }  # fmt: skip

@@ -22,8 +22,6 @@ import json
 import shutil
 import subprocess
 import sys
-import time
-import urllib.request
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -41,7 +39,7 @@ from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import ComedApiServer
 from simulator.world.replay import prints_for_hours
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
-from tests.conftest import Broker, free_port, run_cli
+from tests.conftest import Broker, free_port, metric_lines, run_cli, wait_until
 from tests.replay_run import controller_config
 
 START = int(datetime(2024, 5, 1, tzinfo=CHICAGO).timestamp())
@@ -90,21 +88,16 @@ def _retrain(config: Path, *extra: str) -> dict[str, Any]:
 
 def _served_model(metrics_port: int) -> str | None:
     try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{metrics_port}/metrics", timeout=5) as r:
-            text = r.read().decode()
+        lines = metric_lines(metrics_port, "rtp_battery_model_info{")
     except OSError:
         return None
-    for line in text.splitlines():
-        if line.startswith("rtp_battery_model_info{"):
-            return line.split('model_id="')[1].split('"')[0]
-    return None
+    return lines[0].split('model_id="')[1].split('"')[0] if lines else None
 
 
 def _await_model(metrics_port: int, model_id: str) -> None:
-    deadline = time.monotonic() + 60
-    while _served_model(metrics_port) != model_id:
-        assert time.monotonic() < deadline, f"the daemon never served {model_id}"
-        time.sleep(0.1)
+    wait_until(
+        lambda: _served_model(metrics_port) == model_id, 60, f"the daemon serving {model_id}"
+    )
 
 
 def _models_between(ledger: Path, first: int, last: int) -> set[str]:
