@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 SITE = "faults"
 PREFIX = f"rtp-battery/{SITE}"
 HISTORY_HOURS = 48
+LOG_TAIL_LINES = 25
+"""Lines of each process's log that a failed scenario's error carries."""
 
 
 @dataclass
@@ -267,6 +269,17 @@ class Stack:
             time.sleep(fault.seconds or 1.0)  # the outage itself
             self.broker.start()
 
+    def failure_report(self, what: str) -> str:
+        """`what`, with the controller's state and the end of both logs: CI keeps only the
+        test's output, not the scenario's directory, so the cause must travel in the error."""
+        code = self.controller.poll()
+        lines = [f"{what}; controller {'running' if code is None else f'exited with {code}'}"]
+        for name in ("replay", "controller"):
+            path = self.work / f"{name}.log"
+            text = path.read_text(errors="replace") if path.is_file() else ""
+            lines += [f"--- last lines of {path} ---", *text.splitlines()[-LOG_TAIL_LINES:]]
+        return "\n".join(lines)
+
     def scrape(self) -> str:
         """The controller's /metrics text ("" if it does not answer)."""
         try:
@@ -309,11 +322,9 @@ def run_scenario(
     try:
         while (code := stack.replay.poll()) is None or code != 0:
             if code is not None:
-                raise RuntimeError(
-                    f"replay exited with {stack.replay.returncode}; see {work / 'replay.log'}"
-                )
+                raise RuntimeError(stack.failure_report(f"replay exited with {code}"))
             if time.monotonic() - started > deadline_s:
-                raise TimeoutError(f"scenario {name} exceeded {deadline_s} s")
+                raise TimeoutError(stack.failure_report(f"scenario {name} exceeded {deadline_s} s"))
             try:
                 hour = watcher.hours.get(timeout=0.2)
             except queue.Empty:

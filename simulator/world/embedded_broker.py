@@ -13,12 +13,30 @@ import socket
 import threading
 from typing import Any
 
+_given_ports: set[int] = set()
+_given_ports_lock = threading.Lock()
+FREE_PORT_TRIES = 100
+
 
 def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free right now on `host`."""
-    with socket.socket() as sock:
-        sock.bind((host, 0))
-        return int(sock.getsockname()[1])
+    """A TCP port that is free right now on `host` and that this process has not been given
+    before.
+
+    Callers take several ports before anything listens on them (a broker's, a ComEd stand-in's,
+    a metrics port), and the kernel may hand the same closed port to two binds in a row (2 in
+    10,000 triples here): a controller's metrics port equal to its replay's API port leaves one
+    of the two unable to start. Remembering what was handed out makes one process's ports
+    distinct.
+    """
+    with _given_ports_lock:
+        for _ in range(FREE_PORT_TRIES):
+            with socket.socket() as sock:
+                sock.bind((host, 0))
+                port = int(sock.getsockname()[1])
+            if port not in _given_ports:
+                _given_ports.add(port)
+                return port
+    raise OSError(f"no free port on {host} that this process was not given already")
 
 
 class EmbeddedBroker:
