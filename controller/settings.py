@@ -327,6 +327,13 @@ class PowerwallSettings(_Section):
         "dispatch = a timed battery power setpoint (v1r TEDAPI, paired key)",
     )
     poll_s: float = Field(30.0, ge=1, le=600, description="state poll and publish interval")
+    metrics_port: int = Field(
+        9465,
+        ge=0,
+        le=65535,
+        description="the bridge's own /metrics port, on metrics.host when metrics.enabled "
+        "(the controller has 9464; 0 = any free port)",
+    )
     timeout_s: float = Field(10.0, gt=0, le=120, description="HTTP timeout per gateway call")
     cache_file: Path | None = Field(
         None, description="the library's login cache (default: STATE/powerwall/auth.json)"

@@ -2,11 +2,12 @@
 mode, failover off) against an HTTPS gateway stand-in on 127.0.0.1 (strategy `mode`).
 
 The bridge reads the owner's mode and reserve, turns the controller's commands into operation
-writes, publishes the battery state from the gateway's state of charge, gives the owner's
-setting back on SIGTERM, and after a SIGKILL restores the setting it had remembered rather
-than the forced one it finds. Every request the library made is recorded: all went to the
-stand-in. The `dispatch` strategy (signed TEDAPI protobuf) is checked on a recording of the
-library calls in tests/adapters/test_powerwall_bridge.py. Not run on hardware.
+writes, publishes the battery state from the gateway's state of charge, counts what it did on
+its own /metrics, gives the owner's setting back on SIGTERM, and after a SIGKILL restores the
+setting it had remembered rather than the forced one it finds. Every request the library made
+is recorded: all went to the stand-in. The `dispatch` strategy (signed TEDAPI protobuf) is
+checked on a recording of the library calls in tests/adapters/test_powerwall_bridge.py. Not
+run on hardware.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from controller.core.timestamps import HOUR_S, floor_hour
 from controller.settings import load_settings
 from simulator.faults.system_clock import spawn, stop_process
 from simulator.world.powerwall_gateway import GatewayStandIn, GatewayState
-from tests.conftest import Broker, Subscriber, free_port, wait_until
+from tests.conftest import Broker, Subscriber, free_port, metric_lines, wait_until
 
 pytestmark = pytest.mark.skipif(
     shutil.which("mosquitto") is None,
@@ -38,15 +39,25 @@ pytestmark = pytest.mark.skipif(
 PREFIX = "rtp-battery/pw"
 
 
-def _config(tmp_path: Path, broker: Broker, host: str) -> Path:
+def _config(tmp_path: Path, broker: Broker, host: str, metrics_port: int = 0) -> Path:
     path = tmp_path / "bridge.toml"
     path.write_text(
         f'site_id = "pw"\nstate_dir = "{tmp_path / "state"}"\n'
         f'[mqtt]\nhost = "{broker.host}"\nport = {broker.port}\n'
         "[battery]\nreserve_percent = 30\n"
         f'[powerwall]\nhost = "{host}"\npassword = "customer-pw"\npoll_s = 1\n'
+        f"metrics_port = {metrics_port}\n"
     )
     return path
+
+
+def _metric(port: int, line_start: str) -> float | None:
+    """One sample of the bridge's real /metrics (None while it does not serve it yet)."""
+    try:
+        lines = metric_lines(port, line_start + " ")
+    except OSError:
+        return None
+    return float(lines[0].split()[-1]) if lines else None
 
 
 def _command(subscriber: Subscriber, action: str, decision_id: str) -> None:
@@ -69,7 +80,8 @@ def test_the_bridge_drives_the_gateway_and_gives_it_back(
 ) -> None:
     state = GatewayState(soe_percent=50.0, mode="self_consumption", reserve_percent=20.0)
     with GatewayStandIn(state) as gateway:
-        config = _config(tmp_path, mosquitto, gateway.host)
+        metrics_port = free_port()
+        config = _config(tmp_path, mosquitto, gateway.host, metrics_port)
         bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")
         try:
             wait_until(lambda: (s := _state(subscriber)) and s["charge_kwh"] == 6.75, 30, "state")
@@ -81,6 +93,16 @@ def test_the_bridge_drives_the_gateway_and_gives_it_back(
             wait_until(
                 lambda: (s := _state(subscriber)) and s["applied_decision_id"] == "c1", 30, "c1"
             )
+            subscriber.publish(f"{PREFIX}/battery/command", b"{not a command")
+            commands = "rtp_battery_bridge_commands_total"
+            rejected = commands + '{outcome="rejected"}'
+            wait_until(lambda: _metric(metrics_port, rejected) == 1, 30, "the rejection counted")
+            assert _metric(metrics_port, commands + '{outcome="applied"}') == 1
+            assert _metric(metrics_port, "rtp_battery_bridge_forced") == 1
+            assert _metric(metrics_port, "rtp_battery_bridge_mqtt_connected") == 1
+            assert _metric(metrics_port, "rtp_battery_bridge_charge_kwh") == 6.75
+            age = _metric(metrics_port, "rtp_battery_bridge_state_age_seconds")
+            assert age is not None and 0 <= age < 10  # polled every second
             state.soe_percent = 64.0
             _command(subscriber, "discharge", "d1")  # down to the reserve (30 % > the owner's)
             wait_until(lambda: len(state.operations()) >= 2, 30, "the discharge")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal, Protocol
@@ -89,7 +90,10 @@ class PowerwallBridge:
         capacity_kwh: float,
         power_kw: float,
         reserve_percent: float,
+        on_failure: Callable[[str], None] | None = None,
     ) -> None:
+        """`on_failure(kind)` hears each refused call (`drive_refused`, `restore_refused`):
+        the service counts them in its metrics."""
         self.gateway = gateway
         self.strategy = strategy
         self.capacity_kwh = capacity_kwh
@@ -99,6 +103,7 @@ class PowerwallBridge:
         self.applied: Applied | None = None
         self.applied_ids: list[str] = []
         self.failures = 0
+        self.on_failure = on_failure or (lambda kind: None)
 
     # -- start and stop ---------------------------------------------------------------------
     def start(self, remembered: OwnerSetting | None = None) -> OwnerSetting:
@@ -149,9 +154,13 @@ class PowerwallBridge:
         if ok:
             log.info("gave the Powerwall back to the owner's setting (%s)", why)
         else:
-            self.failures += 1
+            self._failed("restore_refused")
             log.error("could not restore the owner's Powerwall setting (%s): check the app", why)
         return ok
+
+    def _failed(self, kind: str) -> None:
+        self.failures += 1
+        self.on_failure(kind)
 
     # -- commands ---------------------------------------------------------------------------
     def on_command(self, payload: bytes, now_utc: float) -> str:
@@ -188,7 +197,7 @@ class PowerwallBridge:
         until = command.valid_until_utc.timestamp() + HOLD_S
         ok = self._drive(action, charge_percent, until - now_utc)
         if not ok:
-            self.failures += 1
+            self._failed("drive_refused")
             log.error("the gateway refused %s for %s; restoring", action, command.decision_id)
             self.release("a gateway call failed")
             return None

@@ -4,7 +4,8 @@ It logs in to the broker as the battery (ACL account `battery`: it reads command
 state and its availability, last will `offline`), applies each command through the bridge's
 rules (bridge.py), publishes the state read from the gateway after each command and every
 `powerwall.poll_s`, and on SIGTERM gives the Powerwall back to the owner's setting before it
-says `offline`. Commands are handled on one worker thread, never on paho's.
+says `offline`. Commands are handled on one worker thread, never on paho's. Its metrics
+(adapters/prometheus/bridge_metrics.py) are served on `metrics.host`:`powerwall.metrics_port`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import paho.mqtt.client as mqtt
 
 from controller.adapters.mqtt.bus import Topics, make_client
 from controller.adapters.powerwall.bridge import BridgeError, OwnerSetting, PowerwallBridge
+from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings
 
@@ -37,10 +39,15 @@ class BridgeService:
         settings: ControllerSettings,
         bridge: PowerwallBridge,
         clock: Callable[[], float] = time.time,
+        metrics: BridgeMetrics | None = None,
     ) -> None:
         self.settings = settings
         self.bridge = bridge
         self.clock = clock
+        self.metrics = metrics or BridgeMetrics(clock)
+        bridge.on_failure = self.metrics.gateway_failed
+        self.metrics.watch_forced(lambda: bridge.applied is not None)
+        self._charge_missing = False
         self.topics = Topics(settings.topic_prefix)
         self.client = make_client(
             settings.mqtt,
@@ -49,6 +56,7 @@ class BridgeService:
         )
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
+        self.client.on_disconnect = self._on_disconnect
         self._commands: queue.Queue[bytes] = queue.Queue()
         self.connected = threading.Event()
 
@@ -61,6 +69,11 @@ class BridgeService:
         client.publish(self.topics.battery_availability, "online", qos=1, retain=True)
         client.subscribe(self.topics.command, qos=1)
         self.connected.set()
+        self.metrics.connected.set(1)
+
+    def _on_disconnect(self, *args: Any) -> None:
+        self.connected.clear()
+        self.metrics.connected.set(0)
 
     def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
         self._commands.put(bytes(message.payload))
@@ -90,11 +103,13 @@ class BridgeService:
         def apply() -> bool:
             outcome = self.bridge.on_command(payload, self.clock())
             log.info("command: %s", outcome)
+            self.metrics.command_handled(outcome)
             if outcome.startswith("applied"):
                 self._publish_state(self.clock())
             return True
 
         if not self._safely(apply):
+            self.metrics.command_handled("failed")
             self._safely(lambda: self.bridge.release("a gateway call raised"))
 
     def _safely(self, call: Callable[[], bool]) -> bool:
@@ -104,6 +119,7 @@ class BridgeService:
             return call()
         except Exception:
             log.exception("the Powerwall gateway call failed")
+            self.metrics.gateway_failed("raised")
             return False
 
     def _poll(self) -> bool:
@@ -113,12 +129,38 @@ class BridgeService:
     def _publish_state(self, now_utc: float) -> None:
         state = self.bridge.poll(now_utc)
         if state is None:
-            log.warning("the gateway did not report its charge; no state published")
+            if not self._charge_missing:  # once until it comes back; the metric counts each
+                log.warning("the gateway did not report its charge; no state published")
+            self._charge_missing = True
+            self.metrics.gateway_failed("no_charge")
+            self.metrics.state_published(None, None)
             return
+        if self._charge_missing:
+            log.info("the gateway reports its charge again")
+        self._charge_missing = False
         self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
+        self.metrics.state_published(state.charge_kwh, state.as_of_utc.timestamp())
 
     def run(self, stop: threading.Event) -> int:
         """Until `stop`: commands as they come, the state every poll; then restore, offline."""
+        server = self._serve_metrics()
+        try:
+            return self._run(stop)
+        finally:
+            if server is not None:
+                server.shutdown()
+                server.server_close()
+
+    def _serve_metrics(self) -> Any:
+        """/metrics before the gateway is touched, so a taken port fails fast (exit 2)."""
+        if not self.settings.metrics.enabled:
+            return None
+        host = self.settings.metrics.host
+        server, port = self.metrics.serve(host, self.settings.powerwall.metrics_port)
+        log.info("bridge metrics on http://%s:%d/metrics", host, port)
+        return server
+
+    def _run(self, stop: threading.Event) -> int:
         owner = self.bridge.start(self._remembered())
         self._remember(owner)
         self.client.connect_async(self.settings.mqtt.host, self.settings.mqtt.port)

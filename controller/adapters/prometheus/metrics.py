@@ -22,6 +22,16 @@ from controller.errors import PortBindError
 PREFIX = "rtp_battery"
 
 
+def serve_registry(registry: CollectorRegistry, what: str, host: str, port: int) -> tuple[Any, int]:
+    """Serve `registry` on host:port (port 0 = free port); returns (server, port). A port in
+    use or out of range is a `PortBindError` naming `what`: one clear line, no traceback."""
+    try:
+        server, _thread = start_http_server(port, addr=host, registry=registry)
+    except (OSError, OverflowError) as error:
+        raise PortBindError.from_os_error(what, host, port, error) from None
+    return server, int(server.server_port)
+
+
 class ControllerMetrics:
     """Every controller metric; implements the `Metrics` port."""
 
@@ -207,11 +217,7 @@ class ControllerMetrics:
 
     def serve(self, host: str, port: int) -> tuple[Any, int]:
         """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
-        try:
-            server, _thread = start_http_server(port, addr=host, registry=self.registry)
-        except (OSError, OverflowError) as error:  # in use, or not a port: one clear line
-            raise PortBindError.from_os_error("controller /metrics", host, port, error) from None
-        return server, int(server.server_port)
+        return serve_registry(self.registry, "controller /metrics", host, port)
 
     def model_loaded(self, model_id: str, profile: str, observation_version: str) -> None:
         """Set the model info labels."""
