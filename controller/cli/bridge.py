@@ -35,21 +35,25 @@ def add_bridge(sub: Subparsers) -> None:
 
 def _cmd_bridge_powerwall(args: argparse.Namespace) -> int:
     import threading
+    import time
 
     from controller.adapters.powerwall.bridge import PowerwallBridge
     from controller.adapters.powerwall.gateway import open_gateway
-    from controller.adapters.powerwall.service import BridgeService
+    from controller.adapters.powerwall.service import BridgeService, serve_bridge_metrics
+    from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
     from controller.core.battery import PAPER_BATTERY
 
     settings = settings_from(args)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    bridge = PowerwallBridge(
-        open_gateway(settings),
-        settings.powerwall.strategy,
-        PAPER_BATTERY.capacity_kwh,
-        PAPER_BATTERY.max_energy_per_hour_kwh,
-        settings.battery.reserve_percent,
-    )
-    return BridgeService(settings, bridge).run(stop)
+    metrics = BridgeMetrics(time.time)
+    with serve_bridge_metrics(settings, metrics):  # a taken port fails before the login
+        bridge = PowerwallBridge(
+            open_gateway(settings),
+            settings.powerwall.strategy,
+            PAPER_BATTERY.capacity_kwh,
+            PAPER_BATTERY.max_energy_per_hour_kwh,
+            settings.battery.reserve_percent,
+        )
+        return BridgeService(settings, bridge, metrics=metrics).run(stop)

@@ -1,99 +1,189 @@
 """The Powerwall bridge's metrics (adapters/prometheus/bridge_metrics.py), fed by the bridge's
-service on a recording of the library calls: every way the gateway can fail is counted by
-kind, a command by its outcome, and a silent gateway shows as an ageing state, never a fresh
-one. The same metrics are scraped from the real process in
-tests/integration/test_powerwall_bridge.py."""
+service on a recording of the library calls and a real mosquitto: a command is counted once by
+its outcome, every way the gateway can fail is counted by kind, a Powerwall whose restore was
+refused still shows as forced (and each poll retries), and a state that never reached the
+broker or a silent gateway shows as ageing, never fresh. The same metrics are scraped from the
+real process in tests/integration/test_powerwall_bridge.py."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
 from prometheus_client import generate_latest
 
-from controller.adapters.powerwall.bridge import PowerwallBridge
+from controller.adapters.powerwall.bridge import PowerwallBridge, Strategy
 from controller.adapters.powerwall.service import BridgeService
-from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
+from controller.adapters.prometheus.bridge_metrics import (
+    COMMAND_OUTCOMES,
+    GATEWAY_FAILURES,
+    BridgeMetrics,
+)
 from controller.settings import load_settings
 from tests.adapters.test_powerwall_bridge import HOUR, RecordingGateway, _command
+from tests.conftest import Broker, wait_until
+
+COMMANDS = "rtp_battery_bridge_commands_total"
+FAILURES = "rtp_battery_bridge_gateway_failures_total"
 
 
 class _RaisingGateway(RecordingGateway):
+    """Raises on the calls named in `raising` (pypowerwall re-raises some library errors);
+    `level` answers `levels_left` more reads first."""
+
+    raising: set[str]
+    levels_left: int
+
+    def __init__(self, raising: set[str], levels_left: int = 0, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.raising, self.levels_left = raising, levels_left
+
     def dispatch_battery_power(self, power_watts: float, duration_seconds: int) -> Any:
-        raise RuntimeError("TEDAPI said no")
+        if "dispatch" in self.raising:
+            raise RuntimeError("TEDAPI said no")
+        return super().dispatch_battery_power(power_watts, duration_seconds)
+
+    def level(self, scale: bool = False) -> float | None:
+        if "level" in self.raising:
+            if self.levels_left <= 0:
+                raise TimeoutError("the gateway did not answer")
+            self.levels_left -= 1
+        return super().level(scale)
 
 
-def _value(metrics: BridgeMetrics, line_start: str) -> float:
+def _value(metrics: BridgeMetrics, sample: str) -> float:
     for line in generate_latest(metrics.registry).decode().splitlines():
-        if line.startswith(line_start + " "):
+        if line.startswith(sample + " "):
             return float(line.split()[-1])
-    raise AssertionError(f"{line_start} not served")
+    raise AssertionError(f"{sample} not served")
 
 
-def _service(
-    gateway: RecordingGateway, now: list[float], tmp_path: Any
-) -> tuple[BridgeService, BridgeMetrics]:
-    metrics = BridgeMetrics(lambda: now[0])
-    bridge = PowerwallBridge(gateway, "dispatch", 13.5, 5.0, 30.0)
-    bridge.start()
-    settings = load_settings(None, state_dir=tmp_path)
-    return BridgeService(settings, bridge, lambda: now[0], metrics), metrics
+def _counts(metrics: BridgeMetrics) -> dict[str, float]:
+    """Every outcome and failure kind, so a test sees what else moved, not just its label."""
+    counts = {o: _value(metrics, f'{COMMANDS}{{outcome="{o}"}}') for o in COMMAND_OUTCOMES}
+    counts |= {k: _value(metrics, f'{FAILURES}{{kind="{k}"}}') for k in GATEWAY_FAILURES}
+    return {name: n for name, n in counts.items() if n}
 
 
-def test_commands_are_counted_by_outcome_and_forcing_is_seen(tmp_path: Any) -> None:
-    now = [HOUR + 30.0]
-    service, metrics = _service(RecordingGateway(), now, tmp_path)
+class _Services:
+    """Bridge services on a recording gateway; `online=True` ones are connected to mosquitto."""
+
+    def __init__(self, broker: Broker, tmp_path: Path) -> None:
+        self.broker, self.tmp_path = broker, tmp_path
+        self.now = [HOUR + 30.0]
+        self.started: list[BridgeService] = []
+
+    def make(
+        self, gateway: RecordingGateway, strategy: Strategy = "dispatch", online: bool = True
+    ) -> tuple[BridgeService, BridgeMetrics]:
+        metrics = BridgeMetrics(lambda: self.now[0])
+        bridge = PowerwallBridge(gateway, strategy, 13.5, 5.0, 30.0)
+        settings = load_settings(
+            None,
+            state_dir=self.tmp_path,
+            mqtt={"host": self.broker.host, "port": self.broker.port},
+        )
+        service = BridgeService(settings, bridge, lambda: self.now[0], metrics)
+        bridge.start()
+        if online:
+            service.client.connect(self.broker.host, self.broker.port)
+            service.client.loop_start()
+            self.started.append(service)
+            wait_until(service.connected.is_set, 10, "the bridge's broker connection")
+        return service, metrics
+
+    def stop(self) -> None:
+        for service in self.started:
+            service.client.disconnect()
+            service.client.loop_stop()
+
+
+@pytest.fixture
+def services(mosquitto: Broker, tmp_path: Path) -> Iterator[_Services]:
+    made = _Services(mosquitto, tmp_path)
+    yield made
+    made.stop()
+
+
+def test_commands_are_counted_once_by_outcome_and_forcing_is_seen(services: _Services) -> None:
+    service, metrics = services.make(RecordingGateway())
     assert _value(metrics, "rtp_battery_bridge_forced") == 0
+    assert _value(metrics, "rtp_battery_bridge_mqtt_connected") == 1
     service._handle(_command("charge", "c1"))
     service._handle(_command("charge", "c1"))
     service._handle(b"{not json")
-    assert _value(metrics, 'rtp_battery_bridge_commands_total{outcome="applied"}') == 1
-    assert _value(metrics, 'rtp_battery_bridge_commands_total{outcome="duplicate"}') == 1
-    assert _value(metrics, 'rtp_battery_bridge_commands_total{outcome="rejected"}') == 1
+    assert _counts(metrics) == {"applied": 1, "duplicate": 1, "rejected": 1}
     assert _value(metrics, "rtp_battery_bridge_forced") == 1
-    assert _value(metrics, "rtp_battery_bridge_charge_kwh") == pytest.approx(8.1)
-    now[0] += 20
+    assert _value(metrics, "rtp_battery_bridge_charge_kwh") == pytest.approx(8.1)  # 60 %
+    services.now[0] += 20
     assert _value(metrics, "rtp_battery_bridge_state_age_seconds") == pytest.approx(20)
-    service.bridge.release("stop")
+    assert service.bridge.release("stop")
     assert _value(metrics, "rtp_battery_bridge_forced") == 0
 
 
-def test_every_gateway_failure_is_counted_by_kind(tmp_path: Any) -> None:
-    now = [HOUR + 30.0]
+def test_a_failed_state_read_after_an_applied_command_neither_undoes_nor_recounts_it(
+    services: _Services,
+) -> None:
+    gateway = _RaisingGateway(set())
+    service, metrics = services.make(gateway)
+    gateway.raising, gateway.levels_left = {"level"}, 1  # the command's read passes, the next not
+    service._handle(_command("charge", "c1"))
+    assert _counts(metrics) == {"applied": 1, "raised": 1}
+    assert service.bridge.applied is not None and gateway.calls[-1][0] == "dispatch"
+    assert math.isnan(_value(metrics, "rtp_battery_bridge_charge_kwh"))  # unknown, not old
+
+
+def test_every_gateway_failure_is_counted_by_kind(services: _Services) -> None:
     gateway = RecordingGateway()
-    service, metrics = _service(gateway, now, tmp_path)
+    service, metrics = services.make(gateway)
     gateway.refuse = True
     service._handle(_command("charge", "c1"))  # refused; the release that follows succeeds
-    assert _value(metrics, 'rtp_battery_bridge_gateway_failures_total{kind="drive_refused"}') == 1
-    assert _value(metrics, 'rtp_battery_bridge_commands_total{outcome="failed"}') == 1
+    assert _counts(metrics) == {"failed": 1, "drive_refused": 1}
+    assert _value(metrics, "rtp_battery_bridge_forced") == 0
 
-    raising, now = _RaisingGateway(), [HOUR + 30.0]
-    service, metrics = _service(raising, now, tmp_path)
+    raising = _RaisingGateway({"dispatch"})
+    service, metrics = services.make(raising)
     service._handle(_command("charge", "c2"))
-    assert _value(metrics, 'rtp_battery_bridge_gateway_failures_total{kind="raised"}') == 1
-    assert _value(metrics, 'rtp_battery_bridge_commands_total{outcome="failed"}') == 1
+    assert _counts(metrics) == {"failed": 1, "raised": 1}
     assert raising.calls[-1] == ("resume", None)  # given back after the raise
 
-    mode_gateway = RecordingGateway(tedapi_mode="off")
-    metrics = BridgeMetrics(lambda: now[0])
-    bridge = PowerwallBridge(mode_gateway, "mode", 13.5, 5.0, 0.0, metrics.gateway_failed)
-    bridge.start()
-    mode_gateway.refuse = True
-    assert not bridge.release("stop")
-    assert _value(metrics, 'rtp_battery_bridge_gateway_failures_total{kind="restore_refused"}') == 1
+
+def test_a_refused_restore_stays_forced_and_each_poll_retries(services: _Services) -> None:
+    gateway = RecordingGateway(tedapi_mode="off")
+    service, metrics = services.make(gateway, "mode")
+    service._handle(_command("charge", "c1"))
+    gateway.refuse = True
+    assert not service.bridge.release("stop")
+    assert _counts(metrics) == {"applied": 1, "restore_refused": 1}
+    assert _value(metrics, "rtp_battery_bridge_forced") == 1  # the gateway may still be forced
+    service._poll()  # still refused: counted again, still forced
+    assert _counts(metrics)["restore_refused"] == 2
+    gateway.refuse = False
+    service._poll()
+    assert gateway.calls[-1] == ("set_operation", ("autonomous", 20.0))  # the owner's own
+    assert _value(metrics, "rtp_battery_bridge_forced") == 0
 
 
-def test_a_silent_gateway_ages_and_is_counted_once_per_poll(tmp_path: Any) -> None:
-    now = [HOUR + 30.0]
+def test_a_silent_gateway_ages_and_is_counted_at_each_poll(services: _Services) -> None:
     gateway = RecordingGateway()
-    service, metrics = _service(gateway, now, tmp_path)
+    service, metrics = services.make(gateway)
     assert math.isnan(_value(metrics, "rtp_battery_bridge_state_age_seconds"))
     service._poll()
     gateway.soe_percent = None
-    now[0] += 60
+    services.now[0] += 60
     service._poll()
     service._poll()
-    assert _value(metrics, 'rtp_battery_bridge_gateway_failures_total{kind="no_charge"}') == 2
+    assert _counts(metrics) == {"no_charge": 2}
     assert math.isnan(_value(metrics, "rtp_battery_bridge_charge_kwh"))
     assert _value(metrics, "rtp_battery_bridge_state_age_seconds") == pytest.approx(60)
+
+
+def test_a_state_the_broker_never_got_does_not_look_fresh(services: _Services) -> None:
+    service, metrics = services.make(RecordingGateway(), online=False)
+    service._poll()
+    assert _value(metrics, "rtp_battery_bridge_charge_kwh") == pytest.approx(8.1)  # it was read
+    assert math.isnan(_value(metrics, "rtp_battery_bridge_state_age_seconds"))  # never sent
+    assert _value(metrics, "rtp_battery_bridge_mqtt_connected") == 0

@@ -110,6 +110,22 @@ def test_battery_metrics_port_in_use_is_one_line(mosquitto: Broker, taken_port: 
     assert code == 2 and "already in use" in err and "Traceback" not in err, err
 
 
+def test_powerwall_bridge_metrics_port_in_use_is_one_line_before_any_login(
+    tmp_path: Path, taken_port: int
+) -> None:
+    """The port is taken before the gateway is contacted: the error names the setting, not a
+    failed login (nothing listens at the configured gateway address)."""
+    config = tmp_path / "bridge.toml"
+    config.write_text(
+        f'state_dir = "{tmp_path / "state"}"\n'
+        f'[powerwall]\nhost = "127.0.0.1:{free_port()}"\npassword = "x"\n'
+        f"metrics_port = {taken_port}\n"
+    )
+    code, err = _finish(run_cli("bridge", "powerwall", "--config", str(config)))
+    assert code == 2 and "powerwall.metrics_port" in err and "already in use" in err, err
+    assert "Traceback" not in err and "log in" not in err
+
+
 def test_battery_at_the_largest_time_scale_has_metrics_from_the_start_and_stops_on_sigterm(
     mosquitto: Broker, subscriber: Subscriber
 ) -> None:

@@ -90,10 +90,7 @@ class PowerwallBridge:
         capacity_kwh: float,
         power_kw: float,
         reserve_percent: float,
-        on_failure: Callable[[str], None] | None = None,
     ) -> None:
-        """`on_failure(kind)` hears each refused call (`drive_refused`, `restore_refused`):
-        the service counts them in its metrics."""
         self.gateway = gateway
         self.strategy = strategy
         self.capacity_kwh = capacity_kwh
@@ -103,7 +100,17 @@ class PowerwallBridge:
         self.applied: Applied | None = None
         self.applied_ids: list[str] = []
         self.failures = 0
-        self.on_failure = on_failure or (lambda kind: None)
+        self.on_failure: Callable[[str], None] = lambda kind: None
+        """Hears each refused call (`drive_refused`, `restore_refused`): the service counts
+        them in its metrics."""
+        self.restore_pending = False
+        """The owner's setting could not be written back: the Powerwall may still be forced,
+        and each poll tries again."""
+
+    @property
+    def forced(self) -> bool:
+        """Whether the Powerwall may be running on the bridge's orders, not the owner's."""
+        return self.applied is not None or self.restore_pending
 
     # -- start and stop ---------------------------------------------------------------------
     def start(self, remembered: OwnerSetting | None = None) -> OwnerSetting:
@@ -155,7 +162,13 @@ class PowerwallBridge:
             log.info("gave the Powerwall back to the owner's setting (%s)", why)
         else:
             self._failed("restore_refused")
-            log.error("could not restore the owner's Powerwall setting (%s): check the app", why)
+            if not self.restore_pending:  # once; each poll retries, and the metric counts
+                log.error(
+                    "could not restore the owner's Powerwall setting (%s): retrying at each "
+                    "poll; check the app",
+                    why,
+                )
+        self.restore_pending = not ok
         return ok
 
     def _failed(self, kind: str) -> None:
@@ -221,11 +234,16 @@ class PowerwallBridge:
 
     # -- the poll -----------------------------------------------------------------------------
     def poll(self, now_utc: float) -> BatteryState | None:
-        """Release an expired command, keep the reserve, and the state to publish (None when
-        the gateway does not say its charge: never a made-up one)."""
+        """Release an expired command (or retry a refused restore), keep the reserve, and the
+        state to publish (None when the gateway does not say its charge: never a made-up
+        one)."""
         charge_percent = self.gateway.level(scale=False)
         applied = self.applied
-        if applied is not None and now_utc >= applied.command.valid_until_utc.timestamp() + HOLD_S:
+        if applied is None and self.restore_pending:
+            self.release("retrying after a refused restore")
+        elif (
+            applied is not None and now_utc >= applied.command.valid_until_utc.timestamp() + HOLD_S
+        ):
             self.release("no valid command holds the step")
         elif (
             applied is not None

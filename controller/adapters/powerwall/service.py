@@ -4,18 +4,20 @@ It logs in to the broker as the battery (ACL account `battery`: it reads command
 state and its availability, last will `offline`), applies each command through the bridge's
 rules (bridge.py), publishes the state read from the gateway after each command and every
 `powerwall.poll_s`, and on SIGTERM gives the Powerwall back to the owner's setting before it
-says `offline`. Commands are handled on one worker thread, never on paho's. Its metrics
-(adapters/prometheus/bridge_metrics.py) are served on `metrics.host`:`powerwall.metrics_port`.
+says `offline`. Commands are handled on one worker thread, never on paho's. It reports into
+the bridge's metrics (adapters/prometheus/bridge_metrics.py), which `serve_bridge_metrics`
+puts on `metrics.host`:`powerwall.metrics_port` before the gateway is contacted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -46,7 +48,7 @@ class BridgeService:
         self.clock = clock
         self.metrics = metrics or BridgeMetrics(clock)
         bridge.on_failure = self.metrics.gateway_failed
-        self.metrics.watch_forced(lambda: bridge.applied is not None)
+        self.metrics.watch_forced(lambda: bridge.forced)
         self._charge_missing = False
         self.topics = Topics(settings.topic_prefix)
         self.client = make_client(
@@ -100,17 +102,21 @@ class BridgeService:
         atomic_write_text(self.owner_file, json.dumps(asdict(owner)))
 
     def _handle(self, payload: bytes) -> None:
+        """One command, counted once by its outcome; an applied one is followed by a state
+        read that may fail on its own without undoing the command."""
+        outcome = "failed"  # what a raising gateway call leaves
+
         def apply() -> bool:
+            nonlocal outcome
             outcome = self.bridge.on_command(payload, self.clock())
-            log.info("command: %s", outcome)
-            self.metrics.command_handled(outcome)
-            if outcome.startswith("applied"):
-                self._publish_state(self.clock())
             return True
 
         if not self._safely(apply):
-            self.metrics.command_handled("failed")
             self._safely(lambda: self.bridge.release("a gateway call raised"))
+        log.info("command: %s", outcome)
+        self.metrics.command_handled(outcome)
+        if outcome.startswith("applied"):
+            self._poll()
 
     def _safely(self, call: Callable[[], bool]) -> bool:
         """Run a gateway call; an exception from the library (pypowerwall re-raises some) is
@@ -122,9 +128,15 @@ class BridgeService:
             self.metrics.gateway_failed("raised")
             return False
 
-    def _poll(self) -> bool:
-        self._publish_state(self.clock())
-        return True
+    def _poll(self) -> None:
+        """Read and publish the state; a raising read shows the charge as unknown."""
+
+        def read_and_publish() -> bool:
+            self._publish_state(self.clock())
+            return True
+
+        if not self._safely(read_and_publish):
+            self.metrics.charge_read(None)
 
     def _publish_state(self, now_utc: float) -> None:
         state = self.bridge.poll(now_utc)
@@ -133,34 +145,18 @@ class BridgeService:
                 log.warning("the gateway did not report its charge; no state published")
             self._charge_missing = True
             self.metrics.gateway_failed("no_charge")
-            self.metrics.state_published(None, None)
+            self.metrics.charge_read(None)
             return
         if self._charge_missing:
             log.info("the gateway reports its charge again")
         self._charge_missing = False
-        self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
-        self.metrics.state_published(state.charge_kwh, state.as_of_utc.timestamp())
+        self.metrics.charge_read(state.charge_kwh)
+        info = self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
+        if info.rc == mqtt.MQTT_ERR_SUCCESS:  # not sent: the controller has not got it either
+            self.metrics.state_published(state.as_of_utc.timestamp())
 
     def run(self, stop: threading.Event) -> int:
         """Until `stop`: commands as they come, the state every poll; then restore, offline."""
-        server = self._serve_metrics()
-        try:
-            return self._run(stop)
-        finally:
-            if server is not None:
-                server.shutdown()
-                server.server_close()
-
-    def _serve_metrics(self) -> Any:
-        """/metrics before the gateway is touched, so a taken port fails fast (exit 2)."""
-        if not self.settings.metrics.enabled:
-            return None
-        host = self.settings.metrics.host
-        server, port = self.metrics.serve(host, self.settings.powerwall.metrics_port)
-        log.info("bridge metrics on http://%s:%d/metrics", host, port)
-        return server
-
-    def _run(self, stop: threading.Event) -> int:
         owner = self.bridge.start(self._remembered())
         self._remember(owner)
         self.client.connect_async(self.settings.mqtt.host, self.settings.mqtt.port)
@@ -170,7 +166,7 @@ class BridgeService:
             while not stop.is_set():
                 if time.monotonic() >= next_poll:
                     next_poll = time.monotonic() + self.settings.powerwall.poll_s
-                    self._safely(self._poll)
+                    self._poll()
                 try:
                     payload = self._commands.get(timeout=0.2)
                 except queue.Empty:
@@ -187,3 +183,22 @@ class BridgeService:
             self.client.disconnect()
             self.client.loop_stop()
         return 0
+
+
+@contextlib.contextmanager
+def serve_bridge_metrics(settings: ControllerSettings, metrics: BridgeMetrics) -> Iterator[None]:
+    """The bridge's /metrics while the block runs (nothing when `metrics.enabled` is off).
+
+    Entered before the gateway is contacted, so a taken port fails at once with a
+    `PortBindError` naming the setting (exit 2), not after a login."""
+    if not settings.metrics.enabled:
+        yield
+        return
+    host = settings.metrics.host
+    server, port = metrics.serve(host, settings.powerwall.metrics_port)
+    log.info("bridge metrics on http://%s:%d/metrics", host, port)
+    try:
+        yield
+    finally:
+        server.shutdown()
+        server.server_close()

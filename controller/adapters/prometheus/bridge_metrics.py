@@ -18,7 +18,8 @@ from controller.adapters.prometheus.metrics import PREFIX, serve_registry
 
 COMMAND_OUTCOMES = ("applied", "rejected", "duplicate", "failed")
 """What became of a command: `applied`, `rejected` (bad payload, expired, not started yet),
-`duplicate` (its decision_id was applied already), `failed` (the gateway refused it)."""
+`duplicate` (its decision_id was applied already), `failed` (the gateway refused it or the
+library raised)."""
 GATEWAY_FAILURES = ("drive_refused", "restore_refused", "raised", "no_charge")
 """`drive_refused`: a command's call returned nothing; `restore_refused`: giving the owner's
 setting back did; `raised`: the library raised; `no_charge`: a poll got no state of charge."""
@@ -55,7 +56,7 @@ class BridgeMetrics:
         self.charge.set(math.nan)
         self.state_age = Gauge(
             f"{PREFIX}_bridge_state_age_seconds",
-            "Age of the last battery state published (NaN before the first)",
+            "Age of the last battery state handed to the broker (NaN before the first)",
             registry=r,
         )
         self.state_age.set_function(lambda: self._clock() - self._state_as_of_utc)
@@ -72,7 +73,7 @@ class BridgeMetrics:
 
     def serve(self, host: str, port: int) -> tuple[Any, int]:
         """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
-        return serve_registry(self.registry, "bridge /metrics", host, port)
+        return serve_registry(self.registry, "bridge /metrics (powerwall.metrics_port)", host, port)
 
     def watch_forced(self, is_forced: Callable[[], bool]) -> None:
         """Read whether the gateway is forced at each scrape (the bridge knows, not we)."""
@@ -88,8 +89,10 @@ class BridgeMetrics:
         """Count one failure of `GATEWAY_FAILURES`."""
         self.failures.labels(kind).inc()
 
-    def state_published(self, charge_kwh: float | None, as_of_utc: float | None) -> None:
-        """The state just published (None: the gateway did not say; the age keeps growing)."""
+    def charge_read(self, charge_kwh: float | None) -> None:
+        """The charge a poll read (None: the gateway did not say, or the read raised)."""
         self.charge.set(math.nan if charge_kwh is None else charge_kwh)
-        if as_of_utc is not None:
-            self._state_as_of_utc = as_of_utc
+
+    def state_published(self, as_of_utc: float) -> None:
+        """A state went to the broker: its age starts again (a state not sent does not)."""
+        self._state_as_of_utc = as_of_utc
