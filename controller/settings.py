@@ -362,6 +362,14 @@ class RetrainSettings(_Section):
         description="promote when candidate >= running - margin on the evaluation days (a "
         "negative margin asks the candidate to be better by that much)",
     )
+    fill_gap_hours: int = Field(
+        3,
+        ge=0,
+        le=24,
+        description="a run of up to this many hours without any ComEd print is filled by "
+        "interpolating between the prints around it (0 = never); a longer one stops the "
+        "retrain with nothing promoted",
+    )
     reload_command: list[str] = Field(
         default_factory=lambda: ["systemctl", "reload", "rtp-battery-controller.service"],
         description="run after a promotion or rollback so the daemon loads the new bundle "

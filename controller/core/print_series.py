@@ -152,6 +152,39 @@ class PrintSeries:
         return cls(first, prices, name=name)
 
 
+def fill_empty_hours(prints: PrintSeries, max_hours: int) -> tuple[PrintSeries, list[int]]:
+    """The prints with each run of at most `max_hours` hours that hold no print at all filled
+    by linear interpolation in time between the prints on either side, and the filled hours'
+    UTC starts.
+
+    Why: training and evaluation need a gap-free hourly series, and ComEd's feed sometimes
+    drops its prints for more than an hour (80 minutes once in May–Jul 2024); one empty hour
+    would stop an unattended retrain for as long as it stays in the window. Only whole empty
+    hours are filled — a partly printed hour keeps its gaps, as the live daemon sees it — and
+    a longer run, or one at either end of the series, stays a gap for the caller to refuse.
+    `prints` must cover whole hours (`hours_between` cuts it so).
+    """
+    first_hour_utc = prints.first_end_utc - FIVE_MINUTES_S
+    if first_hour_utc % HOUR_S or len(prints) % PRINTS_PER_HOUR:
+        raise ValueError("fill_empty_hours needs whole hours of prints: cut with hours_between")
+    values = prints.prices_cents_per_kwh.copy()
+    empty = np.asarray(np.isnan(values.reshape(-1, PRINTS_PER_HOUR)).all(axis=1))
+    known = np.flatnonzero(~np.isnan(values))
+    filled: list[int] = []
+    hour = 0
+    while hour < empty.size:
+        end = hour
+        while end < empty.size and empty[end]:
+            end += 1
+        if hour < end <= hour + max_hours and hour > 0 and end < empty.size:
+            slots = np.arange(hour * PRINTS_PER_HOUR, end * PRINTS_PER_HOUR)
+            values[slots] = np.interp(slots, known, values[known])
+            filled += [first_hour_utc + h * HOUR_S for h in range(hour, end)]
+        hour = max(end, hour + 1)
+    series = PrintSeries(prints.first_end_utc, values, name=prints.name, source=prints.source)
+    return series, filled
+
+
 def is_print_csv(text: str) -> bool:
     """True when the text's header is the 5-minute format's (how price files are told apart)."""
     first_line = text.removeprefix(BYTE_ORDER_MARK).split("\n", 1)[0]

@@ -3,7 +3,9 @@ worse than the running bundle on the latest days it never saw, reload the daemon
 
 1. Fetch `retrain.history_days` of ComEd prints ending yesterday (Chicago), and the day-ahead
    prices for profiles that observe them, into `<state_dir>/retrain/prices` (the monthly cache
-   `prices fetch` keeps, so a monthly run fetches one new month).
+   `prices fetch` keeps, so a monthly run fetches one new month). A run of up to
+   `retrain.fill_gap_hours` hours without any print is interpolated (core
+   `fill_empty_hours`) and listed in the summary; a longer one stops the retrain.
 2. Split them in time: the candidate trains on the days before the last
    `validation_days + evaluation_days`, chooses its checkpoint on the next `validation_days`,
    and both bundles are scored on the last `evaluation_days` — which the candidate's training
@@ -36,14 +38,17 @@ from controller.adapters.comed.archive import (
     FetchOptions,
     fetch_day_ahead_to_csv,
     fetch_to_csv,
+    hourly_series,
 )
 from controller.bundle import read_manifest
 from controller.core.day_ahead import local_day_bounds_utc
+from controller.core.errors import PriceGapError
+from controller.core.prices import HourlyPriceSeries
+from controller.core.print_series import fill_empty_hours
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.price_files import (
-    load_price_file,
     load_print_file,
     save_price_file,
     save_print_file,
@@ -81,6 +86,8 @@ class RetrainSummary:
     perfect_foresight_usd: float | None = None
     margin_usd: float = 0.0
     reload: str = "not run"
+    filled_hours: list[str] = field(default_factory=list)
+    """Hours without any ComEd print, interpolated for training and scoring."""
     notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> str:
@@ -96,6 +103,7 @@ class _Files:
     evaluation: Path
     day_ahead: Path | None
     periods: dict[str, str]
+    filled_hours: list[str]
 
 
 def _fetch(
@@ -120,6 +128,10 @@ def _fetch(
     )
     hourly_path = fetch_to_csv(options)
     five_minute_path = hourly_path.with_name(hourly_path.name.replace("hourly", "5min"))
+    if not five_minute_path.is_file():
+        raise PriceFeedEmpty(
+            f"ComEd returned no prints for {first} … {yesterday}: nothing to train on"
+        )
     day_ahead = None
     if profile.observation.needs_day_ahead or profile.cadence == "5min":
         try:
@@ -140,17 +152,36 @@ def _fetch(
         "evaluate_until": format_iso_utc(end),
     }
     history = evaluation_start - _history_hours(profile) * HOUR_S
+    fetched = load_print_file(five_minute_path).hours_between(train_start, end)
+    prints, filled = fill_empty_hours(fetched, r.fill_gap_hours)
+    series = hourly_series(prints.points(), train_start, end, "end")  # as `prices fetch` does
+    _refuse_gaps(series, r.fill_gap_hours)
+    if filled:
+        log.warning("retrain: %d hour(s) without any ComEd print interpolated", len(filled))
     if profile.cadence == "5min":
-        prints = load_print_file(five_minute_path)
         train, evaluation = work / "train_5min.csv", work / "evaluation_5min.csv"
         save_print_file(train, prints.hours_between(train_start, evaluation_start))
         save_print_file(evaluation, prints.hours_between(history, end))
     else:
-        series = load_price_file(hourly_path)
         train, evaluation = work / "train_hourly.csv", work / "evaluation_hourly.csv"
         save_price_file(train, series.slice_utc(None, evaluation_start), 6)
         save_price_file(evaluation, series.slice_utc(history, end), 6)
-    return _Files(train, evaluation, day_ahead, periods)
+    return _Files(train, evaluation, day_ahead, periods, [format_iso_utc(h) for h in filled])
+
+
+def _refuse_gaps(series: HourlyPriceSeries, fill_gap_hours: int) -> None:
+    """A gap the fill left (longer than allowed, or at either end of the window) stops the
+    retrain here with advice that fits it, before any training."""
+    runs = series.gaps()
+    if not runs:
+        return
+    shown = ", ".join(f"{format_iso_utc(start)} ({n} h)" for start, n in runs[:3])
+    raise PriceGapError(
+        f"the fetched ComEd prices have {len(runs)} gap(s) without any print that "
+        f"retrain.fill_gap_hours = {fill_gap_hours} does not fill (longer, or at the start "
+        f"or end of the window): {shown}; nothing was trained or promoted. The retrain works "
+        "again once the gap is older than retrain.history_days, or raise fill_gap_hours"
+    )
 
 
 def _train(
@@ -242,6 +273,7 @@ def retrain(settings: ControllerSettings, now_utc: float, progress: bool = True)
     log.info("retrain: running bundle %s (profile %s)", running, profile.name)
     files = _fetch(settings, profile, now_utc, progress)
     summary.periods = files.periods
+    summary.filled_hours = files.filled_hours
     candidate = slot.new_bundle_dir(f"{profile.name}-{stamp}")
     summary.candidate_bundle = str(candidate)
     log.info("retrain: training candidate %s", candidate)

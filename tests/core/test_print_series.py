@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from controller.core.errors import PriceFileError
-from controller.core.print_series import PrintSeries, format_print_csv, parse_print_csv
+from controller.core.print_series import (
+    PrintSeries,
+    fill_empty_hours,
+    format_print_csv,
+    parse_print_csv,
+)
 from controller.core.prints import PricePoint, hourly_means
 from controller.price_files import load_price_file, load_print_file, save_print_file
 
@@ -84,3 +89,39 @@ def test_start_stamped_prints_are_moved_to_their_interval_end() -> None:
     series = PrintSeries.from_points(points, "start")
     assert series.first_end_utc == HOUR + 300
     assert series.hourly().start_utc == HOUR
+
+
+def _hours(*rows: list[float]) -> PrintSeries:
+    return PrintSeries(HOUR + 300, [p for row in rows for p in row])
+
+
+def test_short_runs_of_empty_hours_are_interpolated_between_the_prints_around_them() -> None:
+    nan = float("nan")
+    prints = _hours(
+        [1.0] * 12,
+        [nan] * 12,  # one empty hour: filled
+        [nan] * 6 + [13.0] * 6,  # partly printed: keeps its gaps
+        [2.0] * 12,
+        [nan] * 12,  # at the end: stays a gap (nothing after it to interpolate to)
+    )
+    filled, hours = fill_empty_hours(prints, max_hours=1)
+    assert hours == [HOUR + 3600]
+    values = filled.prices_cents_per_kwh
+    # linear in time from the last print before (1.0 at slot 11) to the first after (13.0)
+    np.testing.assert_allclose(values[12:24], 1.0 + 12.0 * np.arange(1, 13) / 19)
+    assert np.isnan(values[24:30]).all() and np.isnan(values[48:]).all()
+    empty_hours = np.isnan(filled.hour_grid(HOUR, 5)).all(axis=1)
+    assert empty_hours.tolist() == [False, False, False, False, True]
+    np.testing.assert_array_equal(prints.prices_cents_per_kwh[:12], values[:12])
+
+
+def test_a_run_longer_than_allowed_stays_a_gap_and_nothing_needs_no_fill() -> None:
+    nan = float("nan")
+    prints = _hours([1.0] * 12, [nan] * 12, [nan] * 12, [2.0] * 12)
+    assert fill_empty_hours(prints, max_hours=1)[1] == []
+    assert fill_empty_hours(prints, max_hours=2)[1] == [HOUR + 3600, HOUR + 7200]
+    whole = _hours([1.0] * 12, [2.0] * 12)
+    same, hours = fill_empty_hours(whole, max_hours=3)
+    assert hours == [] and np.array_equal(same.prices_cents_per_kwh, whole.prices_cents_per_kwh)
+    with pytest.raises(ValueError, match="whole hours"):
+        fill_empty_hours(PrintSeries(HOUR + 600, [1.0] * 12), max_hours=1)

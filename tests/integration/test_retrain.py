@@ -30,6 +30,7 @@ from typing import Any
 import pytest
 
 from controller.bundle import read_manifest
+from controller.core.prints import hour_of_print
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.price_files import save_price_file
 from controller.stores.bundles import BundleSlot, BundleSlotError
@@ -208,6 +209,55 @@ def test_retrain_promotes_reloads_refuses_and_rolls_back(tmp_path: Path, mosquit
     assert _models_between(ledger, 27, 28) == {_model_id(initial)}
     last = json.loads((state / "retrain" / "last.json").read_text())
     assert last["action"] == "rolled_back"
+
+
+def _retrain_with_outage(
+    tmp_path: Path, mosquitto: Broker, first_missing_utc: int, hours: int
+) -> tuple[subprocess.CompletedProcess[str], _House]:
+    """A retrain whose ComEd stand-in has no print for `hours` hours (reload off, any
+    candidate promoted)."""
+    _, _, series, da_series = _market(tmp_path)
+    missing = range(first_missing_utc, first_missing_utc + hours * HOUR_S)
+    h = _house(tmp_path, mosquitto, series, da_series)
+    h.stand_in.stop()
+    served = [p for p in prints_for_hours(series) if hour_of_print(p.epoch_s) not in missing]
+    stand_in = ComedApiServer(served, now_utc=lambda: float(RETRAIN_AT), day_ahead=da_series)
+    stand_in.start()
+    text = h.retrain_config.read_text().replace(h.stand_in.base_url, stand_in.base_url)
+    h.retrain_config.write_text(text.split("reload_command =")[0] + "reload_command = []\n")
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "controller.cli", "retrain", "--config",
+             str(h.retrain_config), "--now", format_iso_utc(RETRAIN_AT), "--no-progress"],
+            capture_output=True, text=True, timeout=600, check=False,
+        )  # fmt: skip
+    finally:
+        stand_in.stop()
+    return done, h
+
+
+@pytest.mark.slow
+def test_a_short_outage_is_interpolated_and_listed(tmp_path: Path, mosquitto: Broker) -> None:
+    outage = START + 10 * 24 * HOUR_S + 3 * HOUR_S  # two hours on a training day
+    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours=2)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(done.stdout)
+    assert summary["filled_hours"] == [format_iso_utc(outage), format_iso_utc(outage + HOUR_S)]
+    assert summary["action"] == "promoted" and summary["candidate_usd"] is not None
+    assert (h.state / "model").resolve() == Path(summary["candidate_bundle"])
+    assert "interpolated" in done.stderr
+
+
+def test_a_long_outage_stops_the_retrain_before_training_saying_what_to_do(
+    tmp_path: Path, mosquitto: Broker
+) -> None:
+    outage = START + 10 * 24 * HOUR_S + 3 * HOUR_S
+    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours=4)  # > fill_gap_hours 3
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert f"{format_iso_utc(outage)} (4 h)" in done.stderr and "fill_gap_hours" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert (h.state / "model").resolve() == h.initial
+    assert sorted(p.name for p in (h.state / "bundles").iterdir()) == ["initial"]
 
 
 def test_a_model_dir_that_is_not_a_link_is_refused_saying_how(tmp_path: Path) -> None:
