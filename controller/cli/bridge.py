@@ -27,7 +27,8 @@ def add_bridge(sub: Subparsers) -> None:
         "over v1r TEDAPI, a paired RSA key). Publishes the battery state (charge from the "
         "gateway's state of charge), keeps battery.reserve_percent itself, and gives the "
         "Powerwall back to the owner's mode and reserve on SIGTERM and whenever no valid "
-        "command holds. Needs the powerwall extra: pip install 'rtp-battery[powerwall]'.",
+        "command holds. Its metrics are on metrics.host:powerwall.metrics_port (9465). "
+        "Needs the powerwall extra: pip install 'rtp-battery[powerwall]'.",
     )
     p.add_argument("--config", type=Path, help="the controller's TOML ($RTP_BATTERY_CONFIG)")
     p.set_defaults(func=_cmd_bridge_powerwall)

@@ -26,7 +26,9 @@ def add_retrain(sub: Subparsers) -> None:
         "the evaluation days, and promote it when candidate >= running - margin_usd: "
         "policy.model_dir (a symlink) switches atomically, the old bundle is kept for "
         "--rollback, and reload_command (systemctl reload) makes the daemon load it. Prints "
-        "a JSON summary (kept in STATE/retrain/last.json). policy.model_dir must be a "
+        "a JSON summary (kept in STATE/retrain/last.json). Up to fill_gap_hours hours "
+        "without any ComEd print are interpolated (listed as filled_hours); a longer "
+        "outage stops the retrain before training. policy.model_dir must be a "
         "symlink under a writable directory; the error says how to set one up.",
     )
     p.add_argument("--config", type=Path, help="the controller's TOML ($RTP_BATTERY_CONFIG)")

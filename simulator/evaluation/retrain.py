@@ -31,8 +31,11 @@ import shutil
 import subprocess
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timedelta
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from controller.adapters.comed.archive import (
     FetchOptions,
@@ -44,9 +47,9 @@ from controller.bundle import read_manifest
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.errors import PriceGapError
 from controller.core.prices import HourlyPriceSeries
-from controller.core.print_series import fill_empty_hours
+from controller.core.print_series import PrintSeries, fill_empty_hours
 from controller.core.profiles import Profile, get_profile, with_reserve
-from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.price_files import (
     load_print_file,
@@ -152,8 +155,10 @@ def _fetch(
         "evaluate_until": format_iso_utc(end),
     }
     history = evaluation_start - _history_hours(profile) * HOUR_S
-    fetched = load_print_file(five_minute_path).hours_between(train_start, end)
-    prints, filled = fill_empty_hours(fetched, r.fill_gap_hours)
+    fetched = load_print_file(five_minute_path)
+    prints, filled = _fill_by_period(
+        fetched, (train_start, validate_from, evaluation_start, end), r.fill_gap_hours
+    )
     series = hourly_series(prints.points(), train_start, end, "end")  # as `prices fetch` does
     _refuse_gaps(series, r.fill_gap_hours)
     if filled:
@@ -169,6 +174,18 @@ def _fetch(
     return _Files(train, evaluation, day_ahead, periods, [format_iso_utc(h) for h in filled])
 
 
+def _fill_by_period(
+    prints: PrintSeries, bounds: tuple[int, ...], max_hours: int
+) -> tuple[PrintSeries, list[int]]:
+    """`fill_empty_hours` within each period between consecutive `bounds` (training,
+    validation, evaluation) on its own, so no filled hour leans on a later period's prints:
+    a gap across a boundary stays a gap, refused with the rest."""
+    parts = [fill_empty_hours(prints.hours_between(a, b), max_hours) for a, b in pairwise(bounds)]
+    values = np.concatenate([part.prices_cents_per_kwh for part, _ in parts])
+    joined = PrintSeries(bounds[0] + FIVE_MINUTES_S, values, prints.name, prints.source)
+    return joined, [hour for _, hours in parts for hour in hours]
+
+
 def _refuse_gaps(series: HourlyPriceSeries, fill_gap_hours: int) -> None:
     """A gap the fill left (longer than allowed, or at either end of the window) stops the
     retrain here with advice that fits it, before any training."""
@@ -178,9 +195,10 @@ def _refuse_gaps(series: HourlyPriceSeries, fill_gap_hours: int) -> None:
     shown = ", ".join(f"{format_iso_utc(start)} ({n} h)" for start, n in runs[:3])
     raise PriceGapError(
         f"the fetched ComEd prices have {len(runs)} gap(s) without any print that "
-        f"retrain.fill_gap_hours = {fill_gap_hours} does not fill (longer, or at the start "
-        f"or end of the window): {shown}; nothing was trained or promoted. The retrain works "
-        "again once the gap is older than retrain.history_days, or raise fill_gap_hours"
+        f"retrain.fill_gap_hours = {fill_gap_hours} does not fill (longer, or at the edge of "
+        f"the training, validation or evaluation days): {shown}; nothing was trained or "
+        "promoted. The retrain works again once the gap is older than retrain.history_days, "
+        "or raise fill_gap_hours"
     )
 
 

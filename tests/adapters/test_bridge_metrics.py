@@ -167,6 +167,24 @@ def test_a_refused_restore_stays_forced_and_each_poll_retries(services: _Service
     assert _value(metrics, "rtp_battery_bridge_forced") == 0
 
 
+def test_a_restore_that_raises_stays_forced_and_is_retried(services: _Services) -> None:
+    """The library raised instead of refusing: the restore may not have happened either."""
+    gateway = _RaisingGateway({"dispatch"})
+    service, metrics = services.make(gateway)
+    gateway.resume_battery_operation = _raise  # type: ignore[method-assign]
+    service._handle(_command("charge", "c1"))  # the drive raises, then the release does too
+    assert _counts(metrics) == {"failed": 1, "raised": 2}
+    assert _value(metrics, "rtp_battery_bridge_forced") == 1
+    del gateway.resume_battery_operation  # the gateway answers again
+    service._poll()
+    assert gateway.calls[-1] == ("resume", None)
+    assert _value(metrics, "rtp_battery_bridge_forced") == 0
+
+
+def _raise() -> Any:
+    raise ConnectionError("the gateway reset the connection")
+
+
 def test_a_silent_gateway_ages_and_is_counted_at_each_poll(services: _Services) -> None:
     gateway = RecordingGateway()
     service, metrics = services.make(gateway)

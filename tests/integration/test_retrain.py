@@ -248,13 +248,22 @@ def test_a_short_outage_is_interpolated_and_listed(tmp_path: Path, mosquitto: Br
     assert "interpolated" in done.stderr
 
 
-def test_a_long_outage_stops_the_retrain_before_training_saying_what_to_do(
-    tmp_path: Path, mosquitto: Broker
+@pytest.mark.parametrize(
+    ("outage", "hours"),
+    [
+        (START + 10 * 24 * HOUR_S + 3 * HOUR_S, 4),  # longer than fill_gap_hours = 3
+        # two hours across the first evaluation day's start: filling them would lean the last
+        # training hour on an evaluation print, so each side is an edge gap, not filled
+        (START + 22 * 24 * HOUR_S - HOUR_S, 2),
+    ],
+)
+def test_an_outage_it_may_not_fill_stops_the_retrain_before_training_saying_what_to_do(
+    tmp_path: Path, mosquitto: Broker, outage: int, hours: int
 ) -> None:
-    outage = START + 10 * 24 * HOUR_S + 3 * HOUR_S
-    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours=4)  # > fill_gap_hours 3
+    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours)
     assert done.returncode == 2, done.stderr[-3000:]
-    assert f"{format_iso_utc(outage)} (4 h)" in done.stderr and "fill_gap_hours" in done.stderr
+    assert f"{format_iso_utc(outage)} ({hours} h)" in done.stderr, done.stderr[-3000:]
+    assert "fill_gap_hours" in done.stderr
     assert "Traceback" not in done.stderr
     assert (h.state / "model").resolve() == h.initial
     assert sorted(p.name for p in (h.state / "bundles").iterdir()) == ["initial"]

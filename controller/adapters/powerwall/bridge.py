@@ -148,7 +148,14 @@ class PowerwallBridge:
         return self.owner
 
     def release(self, why: str) -> bool:
-        """Give the Powerwall back to the owner's own setting; False if the gateway refused."""
+        """Give the Powerwall back to the owner's own setting; False if the gateway refused.
+
+        Pending until the gateway says yes: a call that raises (the service catches it) or
+        refuses leaves the Powerwall possibly forced, so it shows as forced and each poll
+        tries again."""
+        was_pending = self.restore_pending
+        self.applied = None
+        self.restore_pending = True
         if self.strategy == "dispatch":
             ok = self.gateway.resume_battery_operation() is not None
         else:
@@ -157,18 +164,17 @@ class PowerwallBridge:
                 level=self.owner.reserve_percent, mode=self.owner.mode
             )
             ok = result is not None
-        self.applied = None
         if ok:
+            self.restore_pending = False
             log.info("gave the Powerwall back to the owner's setting (%s)", why)
         else:
             self._failed("restore_refused")
-            if not self.restore_pending:  # once; each poll retries, and the metric counts
+            if not was_pending:  # once; each poll retries, and the metric counts
                 log.error(
                     "could not restore the owner's Powerwall setting (%s): retrying at each "
                     "poll; check the app",
                     why,
                 )
-        self.restore_pending = not ok
         return ok
 
     def _failed(self, kind: str) -> None:

@@ -152,7 +152,7 @@ class BridgeService:
         self._charge_missing = False
         self.metrics.charge_read(state.charge_kwh)
         info = self.client.publish(self.topics.state, state.to_json(), qos=1, retain=True)
-        if info.rc == mqtt.MQTT_ERR_SUCCESS:  # not sent: the controller has not got it either
+        if info.rc == mqtt.MQTT_ERR_SUCCESS:  # refused (no connection): the age keeps growing
             self.metrics.state_published(state.as_of_utc.timestamp())
 
     def run(self, stop: threading.Event) -> int:

@@ -56,7 +56,7 @@ class BridgeMetrics:
         self.charge.set(math.nan)
         self.state_age = Gauge(
             f"{PREFIX}_bridge_state_age_seconds",
-            "Age of the last battery state handed to the broker (NaN before the first)",
+            "Age of the last battery state the MQTT client accepted to send (NaN before the first)",
             registry=r,
         )
         self.state_age.set_function(lambda: self._clock() - self._state_as_of_utc)
@@ -94,5 +94,7 @@ class BridgeMetrics:
         self.charge.set(math.nan if charge_kwh is None else charge_kwh)
 
     def state_published(self, as_of_utc: float) -> None:
-        """A state went to the broker: its age starts again (a state not sent does not)."""
+        """The MQTT client accepted a state for sending: its age starts again. A publish it
+        refused (no connection) does not; a half-open link counts as sent until the client's
+        keepalive notices, which `…_mqtt_connected` then shows."""
         self._state_as_of_utc = as_of_utc
