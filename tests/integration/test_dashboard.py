@@ -1,9 +1,10 @@
 """The Grafana dashboard (deploy/grafana/) against the exporter and a real Prometheus.
 
 Grafana is not installable here, so the dashboard has not been opened in Grafana (README). What
-is checked instead: every metric its queries name is one the controller's exporter serves, and
-every query is valid PromQL with data behind it, asked of Debian's `prometheus` scraping the
-controller's own exporter (`ControllerMetrics.serve`, as the daemon serves it) on 127.0.0.1.
+is checked instead: every metric its queries name is one the controller's or the Powerwall
+bridge's exporter serves, and every query is valid PromQL with data behind it, asked of Debian's
+`prometheus` scraping both exporters (`ControllerMetrics.serve` and `BridgeMetrics.serve`, as
+the daemon and the bridge serve them) on 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from urllib.request import urlopen
 import pytest
 from prometheus_client import generate_latest
 
+from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from simulator.shared_data import REPO_ROOT
 from simulator.world.embedded_broker import free_port
@@ -52,10 +54,25 @@ def _exporter(now: float) -> ControllerMetrics:
     return metrics
 
 
-def test_every_metric_the_dashboard_queries_is_one_the_exporter_serves() -> None:
+def _bridge_exporter(now: float) -> BridgeMetrics:
+    """The Powerwall bridge's exporter after a command, a poll and a failed one."""
+    metrics = BridgeMetrics(time.time)
+    metrics.command_handled("applied charge")
+    metrics.command_handled("rejected: expired")
+    metrics.gateway_failed("no_charge")
+    metrics.charge_read(6.5)
+    metrics.state_published(now - 10)
+    metrics.connected.set(1)
+    metrics.watch_forced(lambda: True)
+    return metrics
+
+
+def test_every_metric_the_dashboard_queries_is_one_an_exporter_serves() -> None:
+    now = time.time()
     served = {
         line.split("{")[0].split(" ")[0]
-        for line in generate_latest(_exporter(time.time()).registry).decode().splitlines()
+        for registry in (_exporter(now).registry, _bridge_exporter(now).registry)
+        for line in generate_latest(registry).decode().splitlines()
         if line and not line.startswith("#")
     }
     queries = _queries()
@@ -72,16 +89,18 @@ def test_every_metric_the_dashboard_queries_is_one_the_exporter_serves() -> None
 
 @pytest.fixture
 def prometheus(tmp_path: Path) -> Iterator[str]:
-    """Debian's prometheus scraping the exporter every second; yields its base URL."""
+    """Debian's prometheus scraping both exporters every second; yields its base URL."""
     binary = shutil.which("prometheus")
     if binary is None:
         pytest.skip("prometheus not installed: apt-get install prometheus (.ci/run does)")
-    _, exporter_port = _exporter(time.time()).serve("127.0.0.1", 0)
+    controller_server, exporter_port = _exporter(time.time()).serve("127.0.0.1", 0)
+    bridge_server, bridge_port = _bridge_exporter(time.time()).serve("127.0.0.1", 0)
     config = tmp_path / "prometheus.yml"
     config.write_text(
         "global:\n  scrape_interval: 1s\n"
         "scrape_configs:\n  - job_name: rtp-battery\n"
-        f"    static_configs:\n      - targets: ['127.0.0.1:{exporter_port}']\n"
+        "    static_configs:\n"
+        f"      - targets: ['127.0.0.1:{exporter_port}', '127.0.0.1:{bridge_port}']\n"
     )
     port = free_port()
     log = (tmp_path / "prometheus.log").open("wb")
@@ -98,12 +117,16 @@ def prometheus(tmp_path: Path) -> Iterator[str]:
     base = f"http://127.0.0.1:{port}"
     try:
         wait_until(lambda: _ready(base), 30, "prometheus ready")
-        wait_until(lambda: _query(base, 'up{job="rtp-battery"} == 1')["result"], 30, "a scrape")
+        both_up = 'count(up{job="rtp-battery"} == 1) == 2'
+        wait_until(lambda: _query(base, both_up)["result"], 30, "a scrape of both exporters")
         yield base
     finally:
         process.terminate()
         process.wait(30)
         log.close()
+        for server in (controller_server, bridge_server):
+            server.shutdown()
+            server.server_close()
 
 
 def _ready(base: str) -> bool:
