@@ -136,11 +136,13 @@ class _House:
     initial: Path
 
 
-def _house(tmp_path: Path, mosquitto: Broker, series: Any, da_series: Any) -> _House:
+def _house(
+    tmp_path: Path, mosquitto: Broker, series: Any, da_series: Any, bundle: str = "da-hourly"
+) -> _House:
     state = tmp_path / "controller"
     (state / "bundles").mkdir(parents=True)
     initial = state / "bundles" / "initial"
-    shutil.copytree(REPO_ROOT / "models" / "da-hourly", initial)
+    shutil.copytree(REPO_ROOT / "models" / bundle, initial)
     (state / "model").symlink_to("bundles/initial")
     api_port, metrics_port = free_port(), free_port()
     config = controller_config(tmp_path, mosquitto, api_port, state / "model")
@@ -212,13 +214,13 @@ def test_retrain_promotes_reloads_refuses_and_rolls_back(tmp_path: Path, mosquit
 
 
 def _retrain_with_outage(
-    tmp_path: Path, mosquitto: Broker, first_missing_utc: int, hours: int
+    tmp_path: Path, mosquitto: Broker, first_missing_utc: int, hours: int, bundle: str = "da-hourly"
 ) -> tuple[subprocess.CompletedProcess[str], _House]:
-    """A retrain whose ComEd stand-in has no print for `hours` hours (reload off, any
-    candidate promoted)."""
+    """A retrain of `bundle` whose ComEd stand-in has no print for `hours` hours (reload off,
+    any candidate promoted)."""
     _, _, series, da_series = _market(tmp_path)
     missing = range(first_missing_utc, first_missing_utc + hours * HOUR_S)
-    h = _house(tmp_path, mosquitto, series, da_series)
+    h = _house(tmp_path, mosquitto, series, da_series, bundle)
     h.stand_in.stop()
     served = [p for p in prints_for_hours(series) if hour_of_print(p.epoch_s) not in missing]
     stand_in = ComedApiServer(served, now_utc=lambda: float(RETRAIN_AT), day_ahead=da_series)
@@ -237,9 +239,12 @@ def _retrain_with_outage(
 
 
 @pytest.mark.slow
-def test_a_short_outage_is_interpolated_and_listed(tmp_path: Path, mosquitto: Broker) -> None:
+@pytest.mark.parametrize("bundle", ["da-hourly", "default"])  # the hourly and the 5-minute path
+def test_a_short_outage_is_interpolated_and_listed(
+    tmp_path: Path, mosquitto: Broker, bundle: str
+) -> None:
     outage = START + 10 * 24 * HOUR_S + 3 * HOUR_S  # two hours on a training day
-    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours=2)
+    done, h = _retrain_with_outage(tmp_path, mosquitto, outage, hours=2, bundle=bundle)
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(done.stdout)
     assert summary["filled_hours"] == [format_iso_utc(outage), format_iso_utc(outage + HOUR_S)]
