@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 from controller.errors import RtpBatteryError
+from controller.stores.state_dir import fsync_path
 
 
 class BundleSlotError(RtpBatteryError):
@@ -98,22 +99,13 @@ def _switch(link: Path, target: Path) -> None:
     tmp.unlink(missing_ok=True)
     os.symlink(shown, tmp)
     os.replace(tmp, link)
-    _fsync(link.parent)
+    fsync_path(link.parent)
 
 
 def _sync_tree(directory: Path) -> None:
     """fsync every file under `directory`, then the directories."""
     for path in sorted(directory.rglob("*")):
         if path.is_file():
-            _fsync(path)
-    _fsync(directory)
-    _fsync(directory.parent)
-
-
-def _fsync(path: Path) -> None:
-    """fsync a file or a directory (its entries)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+            fsync_path(path)
+    fsync_path(directory)
+    fsync_path(directory.parent)

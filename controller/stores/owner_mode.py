@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from controller.core.owner_mode import ModeName, OwnerMode
 from controller.errors import StateFileError
+from controller.stores.state_dir import fsync_path
 
 FILE_NAME = "owner_mode.json"
 
@@ -73,10 +74,6 @@ class OwnerModeFile:
                 handle.flush()
                 os.fsync(handle.fileno())
             tmp.replace(self.path)
-            fd = os.open(self.path.parent, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            fsync_path(self.path.parent)
         except OSError as error:
             raise StateFileError(str(self.path), f"cannot be written ({error})") from error

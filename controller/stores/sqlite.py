@@ -38,6 +38,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from controller.errors import CorruptDatabaseError, StateFileError
+from controller.stores.state_dir import fsync_path
 
 log = logging.getLogger(__name__)
 
@@ -308,21 +309,12 @@ def _create(path: Path, schema: str) -> None:
         except OSError:  # a filesystem without hard links
             if not path.exists():
                 tmp.replace(path)
-        _fsync_directory(path.parent)
+        fsync_path(path.parent)
     except (OSError, sqlite3.Error) as error:
         raise StateFileError(str(path), f"cannot be created ({error})") from error
     finally:
         with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)
-
-
-def _fsync_directory(directory: Path) -> None:
-    """Make the new directory entry durable, like SQLite does for its journals."""
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _verify(path: Path, schema: str, busy_timeout_s: float, *, exact: bool = False) -> None:

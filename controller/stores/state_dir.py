@@ -74,3 +74,13 @@ def _probe_write(where: str, directory: Path) -> None:
         os.unlink(probe)
     except OSError as error:
         raise StateDirError(where, f"cannot remove a file in it ({error})") from error
+
+
+def fsync_path(path: Path) -> None:
+    """fsync a file, or a directory (its entries: a rename or a new file in it is durable only
+    then), as SQLite does for its journals. Used by every store that replaces files."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
