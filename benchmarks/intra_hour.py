@@ -44,7 +44,6 @@ from typing import Any
 import numpy as np
 
 from controller.adapters.comed.feed import parse_raw_export
-from controller.bundle import read_manifest
 from controller.core.baselines import mpc
 from controller.core.battery import BatterySpec
 from controller.core.forecasts import median7_forecast
@@ -59,6 +58,7 @@ from controller.core.print_series import PrintSeries
 from controller.core.profiles import PROFILES, DqnSettings, get_profile
 from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
 from controller.core.slots import SlotTiming
+from controller.model.bundle import read_manifest
 from controller.price_files import load_price_file
 from simulator.shared_data import REPO_ROOT, shared_data_dir
 from simulator.training.agents import load_q_network

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
+from controller.model.bundle import read_manifest
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation import plots
 from simulator.shared_data import REPO_ROOT, full_year_series_paths, shared_data_dir

@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from controller.adapters.comed.archive import import_raw_export
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
+from controller.model.bundle import read_manifest
 from controller.price_files import load_price_file, load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots

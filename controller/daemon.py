@@ -26,31 +26,31 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from controller.adapters.mqtt.bus import ControllerBus
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.prometheus.metrics import ControllerMetrics
-from controller.adapters.registry import BATTERY_LINKS, PRICE_SOURCES, LinkHooks
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
-from controller.control_loop import ControlLoop, DayAheadFeed, TickResult
+from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
+from controller.app.owner_override import OwnerOverride
+from controller.app.owner_view import OwnerView
+from controller.app.ports import MarketPrices
+from controller.app.scheduler import SimClockTicker, SystemTicker
+from controller.app.slot_loop import SlotLoop, timing_from
+from controller.app.status import controller_status
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import ModelBundleError, RtpBatteryError, TickAborted
-from controller.messages import BatteryState, SimClock
-from controller.owner_override import OwnerOverride
-from controller.owner_view import OwnerView
-from controller.ports import MarketPrices
-from controller.scheduler import SimClockTicker, SystemTicker
+from controller.model.loader import Sb3DqnPolicy
+from controller.registry import BATTERY_LINKS, PRICE_SOURCES, LinkHooks
 from controller.settings import ControllerSettings
-from controller.slot_loop import SlotLoop, timing_from
-from controller.status import controller_status
 from controller.stores.client_id import install_client_id
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.instance_lock import acquire_instance_lock
 from controller.stores.ledger import Ledger
 from controller.stores.owner_mode import OwnerModeFile
 from controller.stores.prices import PriceStore
+from controller.wire.messages import BatteryState, SimClock
 
 log = logging.getLogger(__name__)
 EXIT_PART_DIED = 3
@@ -166,7 +166,7 @@ class Parts:
         return not self.ledger.is_published(step) or self.loop.owner_pending(now)
 
     def publish_status(self, now: datetime) -> None:
-        """The retained `…/controller/status` (controller/status.py) as of `now`: the prices
+        """The retained `…/controller/status` (controller/app/status.py) as of `now`: the prices
         in the store, the current step's command in the ledger (the owner's while a forced
         mode holds), the battery's last state."""
         assert self.bus is not None
@@ -417,11 +417,11 @@ def _run_locked(
         on_sim_clock=sim.offer if sim else None,
     )
     assert parts.bus is not None
-    bus = parts.bus
-    loop = parts.loop
+    bus, loop = parts.bus, parts.loop
     if sim is None:
         loop.wall_clock = time.time  # decisions are stamped when taken (control_loop.py)
-    owner_view = OwnerView(parts, bus)
+    assert loop.owner is not None
+    owner_view = OwnerView(loop.owner, parts.metrics, bus)
     job = _job(parts, settings, sim, owner_view)
     ticker: SimClockTicker | SystemTicker
     if sim is not None:

@@ -39,7 +39,7 @@ class TickAborted(RtpBatteryError):
 class StorageWriteError(RtpBatteryError):
     """A write to a store under the state dir failed: the disk is full, an I/O error, a
     read-only remount. The loop treats caches as expendable and a ledger it cannot write as
-    a reason to idle (controller/storage_guard.py); the message names the file."""
+    a reason to idle (controller/app/storage_guard.py); the message names the file."""
 
     def __init__(self, path: str, problem: str) -> None:
         super().__init__(f"{path}: cannot be written ({problem}); free space in the state dir")

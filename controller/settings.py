@@ -288,7 +288,7 @@ class PolicySettings(_Section):
         """The profile to serve: the configured one, or the one the bundle was trained for."""
         if self.profile:
             return self.profile
-        from controller.bundle import read_manifest
+        from controller.model.bundle import read_manifest
 
         try:
             return read_manifest(self.checked_model_dir()).profile
@@ -525,10 +525,10 @@ class ControllerSettings(BaseSettings):
     )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="log level")
     price_source: Literal["comed"] = Field(
-        "comed", description="where prices come from (controller/adapters/registry.py)"
+        "comed", description="where prices come from (controller/registry.py)"
     )
     battery_link: Literal["mqtt"] = Field(
-        "mqtt", description="how commands reach the battery (controller/adapters/registry.py)"
+        "mqtt", description="how commands reach the battery (controller/registry.py)"
     )
     clock: Literal["system", "mqtt"] = Field(
         "system",

@@ -10,12 +10,12 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from controller.control_loop import ControlLoop
+from controller.app.control_loop import ControlLoop
 from controller.core.prices import HourlyPriceSeries
 from controller.core.prints import PricePoint
 from controller.daemon import Parts, build
-from controller.messages import BatteryState
 from controller.settings import load_settings
+from controller.wire.messages import BatteryState
 from simulator.world.comed_api import ComedApiServer
 from tests.conftest import Broker, Subscriber, wait_until
 

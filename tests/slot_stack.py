@@ -11,19 +11,19 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.adapters.prometheus.metrics import ControllerMetrics
-from controller.control_loop import ControlLoop, DayAheadFeed
+from controller.app.control_loop import ControlLoop, DayAheadFeed
+from controller.app.slot_loop import SlotLoop
 from controller.core.guardrails import GuardrailLimits
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile
 from controller.core.slots import DEFAULT_TIMING, SLOT_S
-from controller.messages import BatteryState
-from controller.slot_loop import SlotLoop
+from controller.model.loader import Sb3DqnPolicy
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
+from controller.wire.messages import BatteryState
 from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import ComedApiServer, Fault
 

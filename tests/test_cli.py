@@ -31,9 +31,9 @@ def test_train_defaults_are_the_paper_protocol() -> None:
 def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from controller.bundle import read_manifest
     from controller.cli import main
     from controller.core.timestamps import format_iso_utc
+    from controller.model.bundle import read_manifest
     from controller.price_files import save_price_file
     from tests.conftest import random_series
 

@@ -15,12 +15,15 @@ from simulator.shared_data import REPO_ROOT
 
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 VIOLATIONS = {
-    "core -> controller.status": ("controller/core/battery.py", "import controller.status"),
-    "controller.report -> simulator": ("controller/report.py", "import simulator.world.replay"),
+    "core -> controller.app.status": ("controller/core/battery.py", "import controller.app.status"),
+    "controller.app.report -> simulator": (
+        "controller/app/report.py",
+        "import simulator.world.replay",
+    ),
     "stores -> adapters": ("controller/stores/prices.py", "import controller.adapters.comed.feed"),
     "adapter -> control loop": (
         "controller/adapters/comed/feed.py",
-        "import controller.control_loop",
+        "import controller.app.control_loop",
     ),
     "adapter -> daemon": ("controller/adapters/systemd/notify.py", "import controller.daemon"),
     "adapter -> another adapter": (

@@ -15,7 +15,7 @@ MAX_FUNCTION_LINES = 60
 PRODUCTION = ("controller", "simulator")
 MODULES_STILL_OVER = {
     "controller/settings.py": 720,
-    "controller/control_loop.py": 427,
+    "controller/app/control_loop.py": 427,
     "controller/daemon.py": 521,
     "simulator/world/replay.py": 589,
 }

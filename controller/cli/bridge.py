@@ -40,9 +40,9 @@ def _cmd_bridge_powerwall(args: argparse.Namespace) -> int:
 
     from controller.adapters.powerwall.bridge import PowerwallBridge
     from controller.adapters.powerwall.gateway import open_gateway
-    from controller.adapters.powerwall.service import BridgeService, serve_bridge_metrics
     from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
     from controller.core.battery import PAPER_BATTERY
+    from controller.powerwall_bridge import BridgeService, serve_bridge_metrics
 
     settings = settings_from(args)
     stop = threading.Event()

@@ -101,10 +101,10 @@ def _cmd_controller_run(args: argparse.Namespace) -> int:
 def _cmd_check_config(args: argparse.Namespace) -> int:
     import json
 
-    from controller.adapters.policy.loader import Sb3DqnPolicy
     from controller.core.profiles import get_profile
     from controller.daemon import served_profile
     from controller.errors import ModelBundleError
+    from controller.model.loader import Sb3DqnPolicy
     from controller.stores.state_dir import check_state_dir
 
     settings = settings_from(args)
@@ -177,7 +177,7 @@ def _dry_run(args: argparse.Namespace, settings: ControllerSettings, now: dateti
 def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: datetime) -> int:
     import json
 
-    from controller.control_loop import decision_record
+    from controller.app.control_loop import decision_record
     from controller.core.profiles import get_profile
     from controller.daemon import build
 
@@ -260,8 +260,8 @@ def _rounded(value: object) -> object:
 def _cmd_discovery(args: argparse.Namespace) -> int:
     import json
 
-    from controller.adapters.mqtt.bus import Topics, make_client
-    from controller.adapters.registry import home_assistant_discovery
+    from controller.registry import home_assistant_discovery
+    from controller.wire.topics import Topics, make_client
 
     settings = settings_from(args)
     topics = Topics(settings.topic_prefix)
@@ -272,7 +272,7 @@ def _cmd_discovery(args: argparse.Namespace) -> int:
         print(json.dumps(json.loads(discovery.payload), indent=2))
         print(
             f"{topics.status} (retained, QoS 1, after every tick): the status JSON its "
-            "entities read (controller/status.py)"
+            "entities read (controller/app/status.py)"
         )
         print(
             f"{topics.mode} (retained, QoS 1, on connect and on every change): the owner's "

@@ -88,7 +88,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _bundles_profile(bundles: Sequence[Path]) -> str:
     """The profile every bundle's manifest names (paper when there are none)."""
-    from controller.bundle import read_manifest
+    from controller.model.bundle import read_manifest
 
     profiles = {read_manifest(bundle).profile for bundle in bundles}
     if len(profiles) > 1:

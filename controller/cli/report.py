@@ -1,4 +1,4 @@
-"""`rtp-battery report`: the ledger as a table and a PNG (controller/report.py)."""
+"""`rtp-battery report`: the ledger as a table and a PNG (controller/app/report.py)."""
 
 from __future__ import annotations
 
@@ -34,9 +34,9 @@ def add_report(sub: Subparsers) -> None:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from controller.app.report import build_report, format_report
     from controller.core.profiles import get_profile
     from controller.core.timestamps import CHICAGO
-    from controller.report import build_report, format_report
     from controller.stores.ledger import Ledger
     from controller.stores.prices import PriceStore
 

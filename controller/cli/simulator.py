@@ -230,9 +230,9 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from controller.adapters.mqtt.bus import Topics
     from controller.core.profiles import get_profile
     from controller.stores.client_id import install_client_id
+    from controller.wire.topics import Topics
     from simulator.world.battery_device import BatteryDevice
     from simulator.world.realtime_battery import RealtimeBattery
 

@@ -20,7 +20,7 @@ REASON_POLICY_ERROR = "policy_error"
 REASON_STALE_DAY_AHEAD = "stale_day_ahead"
 REASON_STORAGE_ERROR = "storage_error"
 """The ledger could not record the step's decision (a full disk): the battery idles, and the
-idle is recorded once the ledger can be written again (controller/storage_guard.py)."""
+idle is recorded once the ledger can be written again (controller/app/storage_guard.py)."""
 REASONS = (
     REASON_POLICY,
     REASON_STALE_PRICES,

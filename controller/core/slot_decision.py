@@ -1,6 +1,6 @@
 """One 5-minute slot's decision: the hourly guardrails per slot, then the `da5-v1` policy.
 
-The core half of the daemon's `5min` cadence (`controller/slot_loop.py` is the other). Mirrors
+The core half of the daemon's `5min` cadence (`controller/app/slot_loop.py` is the other). Mirrors
 `decision.decide`: the same guardrail reasons and policy checks, with the slot's own
 `decision_id` (its start) and `slot_s` = 300, so the command is valid until the slot ends. A
 slot's prints are stale when the two newest prints the timing model says are known are both

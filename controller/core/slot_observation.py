@@ -40,6 +40,9 @@ from controller.core.observation import (
 from controller.core.slots import SLOTS_PER_HOUR
 
 N_HOURLY = 48
+HISTORY_HOURS = N_HOURLY + 2
+"""Hours a live or replayed market keeps before the decided one: the 48-hour window, plus two
+whose prints the recent prints may reach into (their means are never read: NaN)."""
 DAY_AHEAD_HOURS = 32
 RECENT_PRINTS = 12
 

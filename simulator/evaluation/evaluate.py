@@ -14,7 +14,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import RolloutResult
 from controller.core.baselines import baseline_rollouts
 from controller.core.intra_hour import SlotRolloutResult
@@ -23,6 +22,7 @@ from controller.core.optimum import OptimumResult, perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 from controller.core.timestamps import format_iso_utc
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import load_price_file, price_file_sha256
 from simulator.evaluation.markets import day_ahead_for
 from simulator.training.policy_rollout import evaluate_policy

@@ -18,10 +18,10 @@ import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
 import numpy as np
 
-from controller.bundle import CURVE_FILE, read_manifest
 from controller.core.accounting import RolloutResult
 from controller.core.actions import Action
 from controller.core.prices import HourlyPriceSeries
+from controller.model.bundle import CURVE_FILE, read_manifest
 from simulator.evaluation.evaluate import Evaluation
 
 ACTION_COLOURS = {Action.IDLE: "#bbbbbb", Action.CHARGE: "#2ca02c", Action.DISCHARGE: "#d62728"}

@@ -1,4 +1,4 @@
-"""`rtp-battery report --plot`: the ledger at a glance (controller/report.py builds the data).
+"""`rtp-battery report --plot`: the ledger at a glance (controller/app/report.py builds the data).
 
 Four panels over the period — the billed hourly price, the action of every step, the battery's
 charge at each decision, the cumulative profit — and a fifth with each Chicago day's profit
@@ -18,9 +18,9 @@ import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 
+from controller.app.report import LedgerReport
 from controller.core.actions import Action
 from controller.core.timestamps import CHICAGO
-from controller.report import LedgerReport
 from simulator.evaluation.plots import ACTION_COLOURS
 
 

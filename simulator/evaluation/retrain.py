@@ -48,7 +48,6 @@ from controller.adapters.comed.archive import (
     fetch_to_csv,
     hourly_series,
 )
-from controller.bundle import read_manifest
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.errors import PriceGapError
 from controller.core.prices import HourlyPriceSeries
@@ -56,6 +55,7 @@ from controller.core.print_series import PrintSeries, fill_empty_hours
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
+from controller.model.bundle import read_manifest
 from controller.price_files import (
     load_print_file,
     save_price_file,

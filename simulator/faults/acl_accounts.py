@@ -16,10 +16,10 @@ from typing import Any
 
 import paho.mqtt.client as mqtt
 
-from controller.adapters.mqtt.bus import make_client
 from controller.core.timestamps import HOUR_S, floor_hour
-from controller.messages import BatteryCommand, PayloadError, parse_state
 from controller.settings import MqttSettings
+from controller.wire.messages import BatteryCommand, PayloadError, parse_state
+from controller.wire.topics import make_client
 from simulator.world.realtime_battery import RealtimeBattery
 
 ACCOUNTS = ("controller", "battery", "dashboard", "home-assistant", "other")

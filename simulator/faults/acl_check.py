@@ -33,10 +33,11 @@ from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.adapters.mqtt.bus import ControllerBus
 from controller.core.battery import BatterySpec
-from controller.messages import BatteryCommand, BatteryState
 from controller.settings import MqttSettings
+from controller.wire.messages import BatteryCommand, BatteryState
+from controller.wire.topics import Topics
 from simulator.faults.acl_accounts import (
     AccountClient,
     RecordingBattery,

@@ -35,9 +35,9 @@ from paho.mqtt.enums import CallbackAPIVersion
 from controller.core.decision import Decision
 from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import HOUR_S
-from controller.messages import parse_sim_clock
 from controller.price_files import load_price_file
 from controller.stores.ledger import Ledger
+from controller.wire.messages import parse_sim_clock
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.schedule import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedule, FaultSpec
 from simulator.world.embedded_broker import free_port

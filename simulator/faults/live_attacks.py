@@ -32,10 +32,10 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.model.bundle import read_manifest
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.system_clock import (
     PREFIX,

@@ -33,10 +33,10 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.model.bundle import read_manifest
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.world.comed_api import ComedApiServer, Fault
 from simulator.world.embedded_broker import free_port

@@ -13,14 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.bundle import (
-    CURVE_FILE,
-    MANIFEST_FILE,
-    POLICY_FILE,
-    Manifest,
-    write_manifest,
-)
 from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import ObservationTable, build_table
@@ -28,6 +20,14 @@ from controller.core.optimum import Planner
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceSeriesTooShortError
+from controller.model.bundle import (
+    CURVE_FILE,
+    MANIFEST_FILE,
+    POLICY_FILE,
+    Manifest,
+    write_manifest,
+)
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import atomic_write_text
 from simulator.training.battery_env import BatteryEnv
 from simulator.training.fast_dqn import (
@@ -128,7 +128,7 @@ def new_model(profile: Profile, env: BatteryEnv, settings: DqnSettings, seed: in
     import torch
     from stable_baselines3 import DQN
 
-    from controller.adapters.policy.plan_hint import PlanHintDQNPolicy
+    from controller.model.plan_hint import PlanHintDQNPolicy
 
     torch.set_num_threads(1)  # two threads are 5-8x slower here; before any torch work
     policy: Any = PlanHintDQNPolicy if profile.observation.hint != "none" else "MlpPolicy"

@@ -4,7 +4,7 @@ Why: with a 64×64 MLP and batches of 32, a torch gradient step is almost all pe
 overhead (~0.5 ms, ten times the arithmetic). Here the parameters live in one flat float32
 vector, so Adam and the gradient-norm clip are a handful of vector operations, and a step
 costs ~0.1 ms. The arithmetic is torch's: `Linear` (y = x Wᵀ + b), ReLU, the optional
-plan-hint skip connection (`controller/adapters/policy/plan_hint.py`), Huber loss
+plan-hint skip connection (`controller/model/plan_hint.py`), Huber loss
 (`smooth_l1_loss`, beta 1, mean), `clip_grad_norm_` and `Adam` (betas 0.9/0.999, eps 1e-8,
 bias-corrected). A test checks gradients and updates against torch. Weights are read from and
 written back to the SB3 network, so the saved model is an ordinary SB3 policy.

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import DecideFn, RolloutResult, rollout
 from controller.core.actions import Action
 from controller.core.day_ahead import WINDOW_HOURS
@@ -18,6 +17,7 @@ from controller.core.market import Market, Period
 from controller.core.observation import ObservationBuilder
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
+from controller.model.loader import Sb3DqnPolicy
 
 
 def policy_decide_fn(

@@ -18,12 +18,12 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.bundle import CURVE_FILE, Manifest, write_manifest
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import format_iso_utc
+from controller.model.bundle import CURVE_FILE, Manifest, write_manifest
 from controller.price_files import atomic_write_text
 from simulator.training.agents import TableFit, fit_and_save, new_model
 from simulator.training.fast_dqn import EvalPoint

@@ -18,18 +18,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.bundle import (
-    CURVE_FILE,
-    POLICY_FILE,
-    Manifest,
-    write_manifest,
-)
 from controller.core.market import Period
 from controller.core.optimum import perfect_foresight
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile, get_profile
 from controller.core.timestamps import format_iso_utc
+from controller.model.bundle import (
+    CURVE_FILE,
+    POLICY_FILE,
+    Manifest,
+    write_manifest,
+)
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import atomic_write_text, load_price_file, price_file_sha256
 from simulator.training.battery_env import BatteryEnv
 from simulator.training.policy_rollout import evaluate_policy

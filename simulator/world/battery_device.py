@@ -22,8 +22,8 @@ from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
 from controller.core.slots import SlotBattery
-from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 from controller.price_files import atomic_write_text
+from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
 log = logging.getLogger(__name__)
 STATE_FILE = "battery_state.json"

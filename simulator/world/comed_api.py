@@ -36,9 +36,9 @@ from controller.adapters.comed.feed import parse_feed_body
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
 from controller.core.prints import IntervalStamp, PricePoint, merge_points
+from controller.core.slot_observation import HISTORY_HOURS
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PortBindError, PriceSeriesTooShortError
-from controller.slot_inputs import HISTORY_HOURS
 
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
 DAY_MS = 24 * 3600 * 1000

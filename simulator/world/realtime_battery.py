@@ -34,11 +34,11 @@ from wsgiref.simple_server import WSGIServer
 import paho.mqtt.client as mqtt
 from prometheus_client import CollectorRegistry, Counter, Gauge, start_http_server
 
-from controller.adapters.mqtt.bus import Topics, make_client
 from controller.core.actions import Action
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.errors import PortBindError
 from controller.settings import MqttSettings
+from controller.wire.topics import Topics, make_client
 from simulator.world.battery_device import RESULTS, BatteryDevice, is_slot_command
 from simulator.world.comed_api import MAX_PORT
 

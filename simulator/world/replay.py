@@ -43,7 +43,6 @@ from typing import Any, Protocol
 import paho.mqtt.client as mqtt
 from tqdm import tqdm
 
-from controller.adapters.mqtt.bus import Topics, make_client
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
@@ -61,9 +60,10 @@ from controller.core.timestamps import (
     format_iso_utc,
     parse_iso_utc,
 )
-from controller.messages import BatteryCommand, PayloadError, iso_utc, parse_sim_clock
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings, MqttSettings
+from controller.wire.messages import BatteryCommand, PayloadError, iso_utc, parse_sim_clock
+from controller.wire.topics import Topics, make_client
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.comed_api import ComedApiServer, Fault, FaultHook
 from simulator.world.replay_ledger import HourRecord, LedgerFile

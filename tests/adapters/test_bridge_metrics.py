@@ -18,12 +18,12 @@ import pytest
 from prometheus_client import generate_latest
 
 from controller.adapters.powerwall.bridge import PowerwallBridge, Strategy
-from controller.adapters.powerwall.service import BridgeService
 from controller.adapters.prometheus.bridge_metrics import (
     COMMAND_OUTCOMES,
     GATEWAY_FAILURES,
     BridgeMetrics,
 )
+from controller.powerwall_bridge import BridgeService
 from controller.settings import load_settings
 from tests.adapters.powerwall_recording import HOUR, RecordingGateway, command_payload
 from tests.conftest import Broker, Subscriber, wait_until
@@ -218,7 +218,7 @@ def test_a_charge_that_is_not_one_is_counted_logged_once_and_never_published(
     state_topic = service.topics.state
     service._poll()  # a good state first
     wait_until(lambda: subscriber.count(state_topic) == 1, 10, "the first state")
-    caplog.set_level(logging.WARNING, logger="controller.adapters.powerwall.service")
+    caplog.set_level(logging.WARNING, logger="controller.powerwall_bridge")
     for reading in (math.nan, 150.0, -3.0, math.inf):
         gateway.soe_percent = reading
         service._poll()

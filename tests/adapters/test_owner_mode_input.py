@@ -10,8 +10,8 @@ import pytest
 
 from controller.core.owner_mode import MAX_OVERRIDE_S, OwnerMode
 from controller.errors import StateFileError
-from controller.messages import PayloadError, parse_mode_request
 from controller.stores.owner_mode import OwnerModeFile
+from controller.wire.messages import PayloadError, parse_mode_request
 
 NOW = 1_717_218_000.0
 

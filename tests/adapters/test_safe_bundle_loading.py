@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.bundle import read_manifest, sha256_file
 from controller.core.profiles import get_profile
 from controller.errors import ModelBundleError
+from controller.model.bundle import read_manifest, sha256_file
+from controller.model.loader import Sb3DqnPolicy
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import run_cli
 
@@ -119,7 +119,7 @@ def test_bundles_written_before_the_network_was_recorded_load_and_agree_with_sb3
     assert manifest.network is None  # written by earlier trainers
     profile = get_profile(manifest.profile)
     policy = Sb3DqnPolicy.load(bundle, profile)
-    from controller.adapters.policy.plan_hint import PlanHintDQNPolicy
+    from controller.model.plan_hint import PlanHintDQNPolicy
 
     # trusted files: SB3's own loader (given the hint class, which has moved since they were
     # written: our loader never follows the pickled module path)

@@ -9,8 +9,13 @@ from datetime import UTC, datetime, timedelta
 import pytest
 from apscheduler.events import EVENT_JOB_ERROR, EVENT_JOB_MISSED, JobExecutionEvent
 
+from controller.app.scheduler import (
+    attempt_minutes,
+    build_scheduler,
+    event_listener,
+    hourly_trigger,
+)
 from controller.core.timestamps import CHICAGO
-from controller.scheduler import attempt_minutes, build_scheduler, event_listener, hourly_trigger
 from controller.settings import ScheduleSettings
 
 
@@ -70,8 +75,8 @@ def test_errors_and_misfires_become_counts() -> None:
 def test_the_sim_clock_acknowledges_every_tick_that_sent_no_command() -> None:
     """The replay waits for a command, or for `…/sim/ack` instead of a fixed pause: the ack
     must come once a tick is over without a command, whether it was pending or raised."""
-    from controller.messages import SimClock
-    from controller.scheduler import SimClockTicker
+    from controller.app.scheduler import SimClockTicker
+    from controller.wire.messages import SimClock
 
     ticker = SimClockTicker()
     ticked: list[datetime] = []

@@ -15,13 +15,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controller.adapters.comed.feed import parse_feed_body
-from controller.bundle import check_compatible, read_manifest, verify_policy_file
 from controller.core.battery import PAPER_BATTERY
 from controller.core.prices import parse_price_csv
 from controller.core.profiles import PROFILES
 from controller.errors import ModelBundleError, PriceFeedMalformed, PriceFileError
-from controller.messages import PayloadError, parse_command, parse_state
+from controller.model.bundle import check_compatible, read_manifest, verify_policy_file
 from controller.settings import ConfigError, ControllerSettings, load_settings
+from controller.wire.messages import PayloadError, parse_command, parse_state
 from simulator.world.battery_device import BatteryDevice
 
 json_values = st.recursive(
@@ -156,8 +156,8 @@ def test_corrupted_manifests_are_bundle_errors(bundle_copy: Path, key: str, valu
 def test_corrupted_zips_are_bundle_errors(
     bundle_copy: Path, tmp_path_factory: pytest.TempPathFactory, offset: int, junk: bytes
 ) -> None:
-    from controller.adapters.policy.loader import Sb3DqnPolicy
-    from controller.bundle import sha256_file
+    from controller.model.bundle import sha256_file
+    from controller.model.loader import Sb3DqnPolicy
 
     work = tmp_path_factory.mktemp("zip")
     shutil.copytree(bundle_copy, work / "b")

@@ -7,9 +7,10 @@ import json
 import random
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import ControllerBus, Topics
+from controller.adapters.mqtt.bus import ControllerBus
 from controller.core.battery import PAPER_BATTERY
 from controller.settings import MqttSettings
+from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import RealtimeBattery
 from tests.conftest import Broker, Subscriber, wait_until

@@ -15,17 +15,17 @@ import numpy as np
 import pytest
 import requests
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
+from controller.app.owner_override import OwnerOverride
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
 from controller.core.observation import build_observation
 from controller.core.prints import PricePoint
 from controller.core.profiles import PROFILES
-from controller.messages import parse_command, parse_mode_request
-from controller.owner_override import OwnerOverride
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import load_price_file
 from controller.stores.owner_mode import OwnerModeFile
+from controller.wire.messages import parse_command, parse_mode_request
 from simulator.world.comed_api import Fault
 from tests.conftest import Broker, Subscriber, wait_until
 from tests.loop_stack import JUNE_10, Clock, Stack, make_stack

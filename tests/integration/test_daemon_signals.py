@@ -16,7 +16,7 @@ import socket
 import time
 from pathlib import Path
 
-from controller.bundle import sha256_file
+from controller.model.bundle import sha256_file
 from controller.stores.bundles import BundleSlot
 from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import ComedApiServer, Fault

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.bundle import read_manifest
-from controller.control_loop import TickResult
+from controller.app.control_loop import TickResult
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
 from controller.core.observation import ObservationBuilder
 from controller.core.prints import PricePoint
 from controller.core.profiles import get_profile
+from controller.model.bundle import read_manifest
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import load_price_file
 from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import Fault, load_text_recording

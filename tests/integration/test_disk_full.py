@@ -118,7 +118,7 @@ def test_a_full_disk_under_a_forced_mode_idles_once_and_books_the_idle(
     the owner's decision cannot be recorded, so the step idles — counted once however many
     ticks follow — and once there is room the idle is booked as the step's last owner's
     command (the battery ran it), after which the owner's `charge` takes over."""
-    from controller.messages import parse_mode_request
+    from controller.wire.messages import parse_mode_request
 
     start = JUNE_10 + timedelta(minutes=2)
     stack = make_stack(small_disk, mosquitto, subscriber, smoke_bundle, recorded, Clock(start))

@@ -64,7 +64,7 @@ def _tick(stack: Stack, hour: int) -> None:
 def test_an_outage_is_logged_once_then_its_end_then_the_next_outage(
     stack: Stack, feed_down: dict[str, bool], caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.INFO, logger="controller.price_refresh")
+    caplog.set_level(logging.INFO, logger="controller.app.price_refresh")
 
     def said(*texts: str) -> int:
         return sum(any(t in r.getMessage() for t in texts) for r in caplog.records)

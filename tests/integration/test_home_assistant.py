@@ -13,16 +13,17 @@ import jinja2
 import pytest
 
 from controller.adapters.homeassistant.discovery import BIRTH_TOPIC, ENTITIES, config_topic
-from controller.adapters.mqtt.bus import ControllerBus, Topics
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.adapters.registry import home_assistant_discovery
+from controller.adapters.mqtt.bus import ControllerBus
+from controller.app.owner_override import OwnerOverride
+from controller.app.status import controller_status
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING
-from controller.messages import parse_mode_request
-from controller.owner_override import OwnerOverride
+from controller.model.loader import Sb3DqnPolicy
+from controller.registry import home_assistant_discovery
 from controller.settings import MqttSettings
-from controller.status import controller_status
 from controller.stores.owner_mode import OwnerModeFile
+from controller.wire.messages import parse_mode_request
+from controller.wire.topics import Topics
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, Subscriber, run_cli, wait_until
 from tests.intra_hour_market import spiky_market

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.adapters.mqtt.bus import Topics
 from controller.price_files import save_price_file
+from controller.wire.topics import Topics
 from simulator.world.embedded_broker import free_port
 from tests.conftest import Broker, Subscriber, random_series, run_cli, wait_until
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
+from controller.model.bundle import read_manifest
 from controller.price_files import load_price_file, save_price_file
 from simulator.evaluation import evaluate as ev
 from simulator.shared_data import REPO_ROOT

@@ -32,9 +32,9 @@ from typing import Any
 
 import pytest
 
-from controller.bundle import read_manifest
 from controller.core.prints import hour_of_print
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
+from controller.model.bundle import read_manifest
 from controller.price_files import save_price_file
 from controller.stores.bundles import BundleSlot, BundleSlotError
 from simulator.evaluation.retrain import should_promote

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.app.slot_inputs import HISTORY_HOURS, live_market
 from controller.core.intra_hour import SlotView
 from controller.core.prints import PricePoint
 from controller.core.profiles import get_profile
 from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SLOT_S
-from controller.slot_inputs import HISTORY_HOURS, live_market
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.prices import PriceStore
 from tests.intra_hour_market import spiky_market

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.intra_hour import slot_rollout
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING, SLOT_S
+from controller.model.loader import Sb3DqnPolicy
 from simulator.shared_data import REPO_ROOT
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.training.slot_table import slot_policy_decide

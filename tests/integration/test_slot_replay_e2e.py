@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from controller.bundle import read_manifest
 from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import parse_iso_utc
+from controller.model.bundle import read_manifest
 from controller.price_files import load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots

@@ -8,7 +8,7 @@ import pytest
 from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY
-from controller.messages import BatteryCommand
+from controller.wire.messages import BatteryCommand
 from simulator.world.battery_device import BatteryDevice
 
 HOUR = datetime(2025, 6, 1, 17, tzinfo=UTC)

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.accounting import rollout
 from controller.core.baselines import day_ahead_mpc
 from controller.core.market import Market, Period
@@ -18,6 +17,7 @@ from controller.core.observation import ObservationBuilder
 from controller.core.observation_table import build_table
 from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import get_profile
+from controller.model.loader import Sb3DqnPolicy
 from simulator.training.agents import AgentRun, new_model, settings_for, train_agent
 from simulator.training.battery_env import BatteryEnv
 from simulator.training.fast_dqn import greedy_actions

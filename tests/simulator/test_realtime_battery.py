@@ -3,10 +3,10 @@
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import Topics
 from controller.core.battery import PAPER_BATTERY
-from controller.messages import BatteryCommand, parse_state
 from controller.settings import MqttSettings
+from controller.wire.messages import BatteryCommand, parse_state
+from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import RealtimeBattery
 from tests.conftest import Broker, Subscriber, wait_until

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 from prometheus_client import generate_latest
 
-from controller.adapters.mqtt.bus import Topics
 from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY, StepResult
 from controller.errors import PortBindError
-from controller.messages import BatteryCommand
 from controller.settings import MqttSettings
+from controller.wire.messages import BatteryCommand
+from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import (
     MAX_TIME_SCALE,

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
 from controller.core.intra_hour import IntraHourMarket, SlotView, slot_rollout
 from controller.core.nowcast import nowcast_mpc
 from controller.core.profiles import get_profile
 from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
+from controller.model.loader import Sb3DqnPolicy
 from simulator.training.fast_dqn import greedy_actions
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.training.slot_table import build_slot_table, slot_policy_decide

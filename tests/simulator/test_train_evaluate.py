@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.adapters.policy.loader import Sb3DqnPolicy
-from controller.bundle import read_manifest, sha256_file
 from controller.cli import main
 from controller.core.observation import build_observation
 from controller.core.profiles import PROFILES
 from controller.errors import ModelBundleError
+from controller.model.bundle import read_manifest, sha256_file
+from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import save_price_file
 from simulator.training.train import TrainConfig, train
 from tests.conftest import random_series

@@ -293,7 +293,7 @@ class ComedClient:
             raise PriceFeedEmpty("ComEd API returned no prices for the last 24 h", "latest 24 h")
         return points
 
-    # -- the ports (controller/ports.py): the domain's names for ComEd's requests ---------------
+    # -- the ports (controller/app/ports.py): the domain's names for ComEd's requests -----------
     def latest_prints(self) -> list[PricePoint]:
         """`PriceSource`: the live feed."""
         return self.five_minute_latest()

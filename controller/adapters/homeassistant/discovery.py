@@ -3,7 +3,7 @@
 Device form (one retained message for the whole device): `homeassistant/device/<id>/config`
 with `dev` (the device), `o` (origin: this software), `avty` (the controller's availability,
 the daemon's last will) and `cmps`, one component per entity. Every entity reads the retained
-status topic (`…/controller/status`, `controller/status.py`) through a `value_template`, so one
+status topic (`…/controller/status`, `controller/app/status.py`) through a `value_template`, so one
 message per tick updates all of them. An empty retained payload on the config topic removes the
 device (`rtp-battery controller discovery --remove`); Home Assistant's birth message
 (`homeassistant/status` = `online`) makes the daemon publish the config again, as HA asks.

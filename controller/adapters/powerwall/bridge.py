@@ -36,7 +36,7 @@ from datetime import UTC, datetime
 from typing import Any, Literal, Protocol
 
 from controller.errors import RtpBatteryError
-from controller.messages import BatteryCommand, BatteryState, PayloadError, parse_command
+from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
 log = logging.getLogger(__name__)
 Strategy = Literal["mode", "dispatch"]

@@ -25,8 +25,8 @@ from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 
 from controller.core.profiles import Cadence
-from controller.messages import SimClock
 from controller.settings import ControllerSettings, ScheduleSettings
+from controller.wire.messages import SimClock
 
 if TYPE_CHECKING:
     from controller.adapters.prometheus.metrics import ControllerMetrics

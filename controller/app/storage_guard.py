@@ -16,8 +16,8 @@ import logging
 from collections.abc import Callable
 from typing import TypeVar
 
+from controller.app.ports import Metrics
 from controller.errors import StorageWriteError
-from controller.ports import Metrics
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")

@@ -11,6 +11,9 @@ from __future__ import annotations
 from datetime import timedelta
 from functools import partial
 
+from controller.app.ports import Metrics
+from controller.app.report import day_hindsight_cents
+from controller.app.storage_guard import StorageGuard
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
@@ -18,9 +21,6 @@ from controller.core.battery import BatterySpec
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour
-from controller.ports import Metrics
-from controller.report import day_hindsight_cents
-from controller.storage_guard import StorageGuard
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
 

@@ -21,9 +21,9 @@ from controller.core.owner_mode import (
     owner_decision,
     owner_decision_id,
 )
-from controller.messages import ModeRequest, ModeState
 from controller.stores.ledger import Ledger
 from controller.stores.owner_mode import OwnerModeFile
+from controller.wire.messages import ModeRequest, ModeState
 
 log = logging.getLogger(__name__)
 

@@ -13,9 +13,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.decision import PolicyDecision
+from controller.core.owner_mode import OwnerMode
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
-from controller.messages import BatteryCommand, BatteryState
+from controller.wire.messages import BatteryCommand, BatteryState
 
 
 class PriceSource(Protocol):
@@ -110,7 +111,7 @@ class Metrics(Protocol):
         stay the policy's, so a forced mode never hides a policy that stopped deciding)."""
 
     def storage_failed(self, store: str) -> None:
-        """Count a failed write to a store (controller/storage_guard.py)."""
+        """Count a failed write to a store (controller/app/storage_guard.py)."""
 
     def command_published(self, ok: bool) -> None:
         """A publish attempt and whether it reached the broker."""
@@ -123,3 +124,9 @@ class Metrics(Protocol):
 
     def day_ahead_known(self, hours: int) -> None:
         """How many consecutive day-ahead hours the decision could see."""
+
+    def owner_mode_set(self, mode: OwnerMode, changed: bool) -> None:
+        """The owner's mode now (`changed` False: loaded from the state dir at start-up)."""
+
+    def owner_mode_refused(self, kind: str) -> None:
+        """A mode request refused: `payload` (invalid) or `retained`."""

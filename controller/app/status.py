@@ -18,9 +18,9 @@ from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 
 if TYPE_CHECKING:
-    from controller.control_loop import ControlLoop
+    from controller.app.control_loop import ControlLoop
     from controller.core.decision import Decision
-    from controller.messages import BatteryState
+    from controller.wire.messages import BatteryState
 
 STATUS_SCHEMA = 1
 

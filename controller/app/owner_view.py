@@ -10,15 +10,13 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 from controller.adapters.mqtt.bus import ControllerBus
+from controller.app.owner_override import OwnerOverride
+from controller.app.ports import Metrics
+from controller.app.scheduler import SimClockTicker, SystemTicker
 from controller.errors import StateFileError
-from controller.messages import PayloadError, parse_mode_request
-from controller.scheduler import SimClockTicker, SystemTicker
-
-if TYPE_CHECKING:
-    from controller.daemon import Parts
+from controller.wire.messages import PayloadError, parse_mode_request
 
 log = logging.getLogger(__name__)
 
@@ -30,10 +28,9 @@ class OwnerView:
     problem, counted, and changes nothing; a retained request is refused too, because the
     broker would replay it on every reconnect as a new change."""
 
-    def __init__(self, parts: Parts, bus: ControllerBus) -> None:
-        assert parts.loop.owner is not None
-        self.owner = parts.loop.owner
-        self.metrics = parts.metrics
+    def __init__(self, owner: OwnerOverride, metrics: Metrics, bus: ControllerBus) -> None:
+        self.owner = owner
+        self.metrics = metrics
         self.bus = bus
         self._shown: str | None = None
         self._lock = threading.Lock()

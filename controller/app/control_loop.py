@@ -32,26 +32,26 @@ from functools import partial
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.accountant import Accountant
-from controller.core.decision import Decision, decide, storage_error_decision
-from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
-from controller.core.observation import ObservationBuilder
-from controller.core.profiles import Profile
-from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
-from controller.errors import StorageWriteError
-from controller.messages import BatteryCommand
-from controller.owner_override import OwnerOverride
-from controller.ports import (
+from controller.app.accountant import Accountant
+from controller.app.owner_override import OwnerOverride
+from controller.app.ports import (
     BatteryStateSource,
     CommandSink,
     Metrics,
     Policy,
     PriceSource,
 )
-from controller.price_refresh import DayAheadFeed, PriceRefresher
-from controller.storage_guard import StorageGuard
+from controller.app.price_refresh import DayAheadFeed, PriceRefresher
+from controller.app.storage_guard import StorageGuard
+from controller.core.decision import Decision, decide, storage_error_decision
+from controller.core.guardrails import GUARDRAIL_REASONS, GuardrailLimits
+from controller.core.observation import ObservationBuilder
+from controller.core.profiles import Profile
+from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.errors import StorageWriteError
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
+from controller.wire.messages import BatteryCommand
 
 __all__ = ["ControlLoop", "DayAheadFeed", "TickResult", "command_for", "decision_record"]
 

@@ -20,6 +20,8 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.app.ports import DayAheadSource, Metrics, PriceSource
+from controller.app.storage_guard import StorageGuard
 from controller.core.day_ahead import (
     WINDOW_HOURS,
     chicago_day,
@@ -31,8 +33,6 @@ from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint, split_future
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedError
-from controller.ports import DayAheadSource, Metrics, PriceSource
-from controller.storage_guard import StorageGuard
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.prices import PriceStore
 

@@ -25,7 +25,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.bundle import (
+from controller.core.actions import Action
+from controller.core.decision import PolicyDecision
+from controller.core.profiles import Profile
+from controller.errors import ModelBundleError
+from controller.model.bundle import (
     Manifest,
     NetworkManifest,
     check_compatible,
@@ -33,10 +37,6 @@ from controller.bundle import (
     read_manifest,
     verify_policy_file,
 )
-from controller.core.actions import Action
-from controller.core.decision import PolicyDecision
-from controller.core.profiles import Profile
-from controller.errors import ModelBundleError
 
 WEIGHTS_MEMBER = "policy.pth"
 """SB3's policy state dict inside policy.zip (tensors only)."""
@@ -63,7 +63,7 @@ def _build_mlp_q(obs_length: int, net_arch: list[int]) -> Any:
 def _build_plan_hint_q(obs_length: int, net_arch: list[int]) -> Any:
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
-    from controller.adapters.policy.plan_hint import PlanHintQNetwork
+    from controller.model.plan_hint import PlanHintQNetwork
 
     box, actions = _spaces(obs_length)
     return PlanHintQNetwork(box, actions, FlattenExtractor(box), obs_length, net_arch)

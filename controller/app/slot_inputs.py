@@ -20,14 +20,13 @@ from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.print_series import PrintSeries
 from controller.core.prints import PRINTS_PER_HOUR
-from controller.core.slot_observation import N_HOURLY
+from controller.core.slot_observation import HISTORY_HOURS, N_HOURLY
 from controller.core.timestamps import HOUR_S
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.prices import PriceStore
 
-HISTORY_HOURS = N_HOURLY + 2
-"""Hours kept before the decided one: the 48-hour window, plus two whose prints the recent
-prints may reach into (their means are never read: NaN)."""
+__all__ = ["HISTORY_HOURS", "PRINT_HOURS", "live_market"]
+
 PRINT_HOURS = 3
 """Hours whose prints a `SlotView` reads: the decided hour and the two before it (the recent
 prints reach back 12 positions); older hours are read only as their means. Reading just these

@@ -18,11 +18,12 @@ from controller.adapters.homeassistant.discovery import (
     config_topic,
     discovery_config,
 )
-from controller.adapters.mqtt.bus import ControllerBus, Discovery, Topics
+from controller.adapters.mqtt.bus import ControllerBus, Discovery
+from controller.app.ports import MarketPrices
 from controller.core.prints import PricePoint
-from controller.messages import BatteryState, SimClock
-from controller.ports import MarketPrices
 from controller.settings import ControllerSettings
+from controller.wire.messages import BatteryState, SimClock
+from controller.wire.topics import Topics
 
 
 def comed(

@@ -1,4 +1,6 @@
-"""`rtp-battery bridge powerwall`: the Powerwall on MQTT, in the battery's place.
+"""`rtp-battery bridge powerwall`: the Powerwall on MQTT, in the battery's place — the bridge's
+composition root, beside the daemon (it composes the Powerwall adapter, the MQTT wire and its
+exporter).
 
 It logs in to the broker as the battery (ACL account `battery`: it reads commands, writes the
 state and its availability, last will `offline`), applies each command through the bridge's
@@ -24,12 +26,12 @@ from typing import Any
 
 import paho.mqtt.client as mqtt
 
-from controller.adapters.mqtt.bus import Topics, make_client
 from controller.adapters.powerwall.bridge import BridgeError, OwnerSetting, PowerwallBridge
 from controller.adapters.prometheus.bridge_metrics import BridgeMetrics
 from controller.price_files import atomic_write_text
 from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
+from controller.wire.topics import Topics, make_client
 
 log = logging.getLogger(__name__)
 

@@ -19,14 +19,14 @@ from __future__ import annotations
 import time
 from datetime import datetime
 
-from controller.control_loop import STEP_OVER, ControlLoop, TickResult, _utc
+from controller.app.control_loop import STEP_OVER, ControlLoop, TickResult, _utc
+from controller.app.slot_inputs import HISTORY_HOURS, live_market
 from controller.core.intra_hour import SlotView
 from controller.core.slot_decision import decide_slot
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import SLOT_S, SlotTiming
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.settings import ControllerSettings
-from controller.slot_inputs import HISTORY_HOURS, live_market
 
 
 def timing_from(settings: ControllerSettings) -> SlotTiming:
