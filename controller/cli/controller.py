@@ -39,8 +39,9 @@ def add_controller(sub: Subparsers) -> None:
     check = csub.add_parser("check-config", help="validate and print the effective config")
     once = csub.add_parser(
         "decide-once",
-        help="decide the current (or --now) hour and print why",
-        description="Decide one hour and print the decision as JSON (hour, "
+        help="decide the current (or --now) step, hour or 5-minute slot, and print why",
+        description="Decide one step (the hour, or the 5-minute slot for a 5-minute "
+        "bundle such as the bundled default) and print the decision as JSON (step, "
         "action, reason, model, prices used). Publishes the command unless "
         "--dry-run; a dry run needs no broker and writes no ledger row.",
     )
@@ -195,32 +196,31 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         ledger_path=Path(":memory:") if args.dry_run else None,
         one_off=True,
     )
-    if parts.slot_loop is not None:
-        parts.slot_loop.decide_by_s = 0  # decide-once decides the slot now, as it does an hour
     try:
-        if parts.bus is not None:
-            parts.bus.start()
+        if parts.session is not None and parts.link is not None:
+            parts.session.start()
             if args.charge_kwh is None:
-                parts.bus.wait_ready(args.wait_state_s)
+                parts.link.wait_ready(args.wait_state_s)
             else:
-                parts.bus.connected.wait(args.wait_state_s)
+                parts.session.connected.wait(args.wait_state_s)
         result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         record: dict[str, object]
         if result.decision is None:  # not expected with a decide-by of 0; never a crash
-            step = format_iso_utc(parts.step_start_utc(now))
+            step = format_iso_utc(parts.loop.step_start_utc(now))
             record = {"hour_start_utc": step, "pending": True, "detail": result.pending_detail}
         else:
             sent = parts.ledger.effective(result.decision.hour_start_utc)  # the owner's, if forced
             record = decision_record(sent or result.decision)
             if args.dry_run:
                 record |= _daemon_would_wait(
-                    settings, parts.slot_loop is not None, sent or result.decision
+                    settings, parts.loop.cadence.decides_inside_the_hour, sent or result.decision
                 )
         record |= {"published": result.published, "new": result.new}
-        print(json.dumps(display_record(record, parts.slot_loop is not None), indent=2))
+        slots = parts.loop.cadence.decides_inside_the_hour
+        print(json.dumps(display_record(record, slots), indent=2))
     finally:
-        if parts.bus is not None:
-            parts.bus.stop()
+        if parts.session is not None:
+            parts.session.stop()
         parts.close()
     return 0
 

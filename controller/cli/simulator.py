@@ -155,9 +155,10 @@ def _add_replay(ssub: Subparsers) -> None:
         "replay",
         help="replay a price series in lockstep with the controller",
         description="Serve a ComEd-compatible API on 127.0.0.1 that reveals "
-        "prices up to the simulated now, advance the simulated clock one hour "
-        "at a time on …/sim/clock, apply each hour's command to the simulated "
-        "battery, then write the hour-by-hour ledger (CSV) and a summary "
+        "prices up to the simulated now, advance the simulated clock one step "
+        "(an hour, or a 5-minute slot for a 5-minute profile) at a time on "
+        "…/sim/clock, apply each step's command to the simulated battery, then "
+        "write the step-by-step ledger (CSV) and a summary "
         "(JSON: profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, "
         "ledger).",
     )
