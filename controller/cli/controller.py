@@ -196,31 +196,32 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         ledger_path=Path(":memory:") if args.dry_run else None,
         one_off=True,
     )
+    if parts.slot_loop is not None:
+        parts.slot_loop.decide_by_s = 0  # decide-once decides the slot now, as it does an hour
     try:
-        if parts.session is not None and parts.link is not None:
-            parts.session.start()
+        if parts.bus is not None:
+            parts.bus.start()
             if args.charge_kwh is None:
-                parts.link.wait_ready(args.wait_state_s)
+                parts.bus.wait_ready(args.wait_state_s)
             else:
-                parts.session.connected.wait(args.wait_state_s)
+                parts.bus.connected.wait(args.wait_state_s)
         result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         record: dict[str, object]
         if result.decision is None:  # not expected with a decide-by of 0; never a crash
-            step = format_iso_utc(parts.loop.step_start_utc(now))
+            step = format_iso_utc(parts.step_start_utc(now))
             record = {"hour_start_utc": step, "pending": True, "detail": result.pending_detail}
         else:
             sent = parts.ledger.effective(result.decision.hour_start_utc)  # the owner's, if forced
             record = decision_record(sent or result.decision)
             if args.dry_run:
                 record |= _daemon_would_wait(
-                    settings, parts.loop.cadence.decides_inside_the_hour, sent or result.decision
+                    settings, parts.slot_loop is not None, sent or result.decision
                 )
         record |= {"published": result.published, "new": result.new}
-        slots = parts.loop.cadence.decides_inside_the_hour
-        print(json.dumps(display_record(record, slots), indent=2))
+        print(json.dumps(display_record(record, parts.slot_loop is not None), indent=2))
     finally:
-        if parts.session is not None:
-            parts.session.stop()
+        if parts.bus is not None:
+            parts.bus.stop()
         parts.close()
     return 0
 
