@@ -33,7 +33,7 @@ from controller.app.owner_override import OwnerOverride
 from controller.app.owner_view import OwnerView
 from controller.app.ports import MarketPrices
 from controller.app.scheduler import SimClockTicker, SystemTicker
-from controller.app.slot_loop import SlotLoop, timing_from
+from controller.app.slot_loop import SlotLoop
 from controller.app.status import controller_status
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
@@ -257,7 +257,7 @@ def build(
     )
     slot_loop = None
     if profile.cadence == "5min":
-        slot_loop = SlotLoop(loop, timing_from(settings), settings.schedule.slot_decide_by_s)
+        slot_loop = SlotLoop(loop, settings.slot_timing(), settings.schedule.slot_decide_by_s)
     return Parts(
         loop, metrics, bus, store, ledger, prices, day_ahead.store if day_ahead else None, slot_loop
     )
@@ -428,7 +428,7 @@ def _run_locked(
         sim.bind(job, parts.metrics.scheduler_errors.inc, bus.publish_sim_ack)
         ticker = sim
     else:
-        ticker = SystemTicker(job, settings, parts.metrics, loop.profile.cadence)
+        ticker = SystemTicker(job, settings.schedule, parts.metrics, loop.profile.cadence)
     owner_view.bind(ticker, (lambda: sim.latest_utc) if sim else time.time)
     notifier = SystemdNotifier()
     _serve_metrics(parts, settings)

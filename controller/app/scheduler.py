@@ -24,8 +24,8 @@ from apscheduler.events import EVENT_JOB_ERROR, EVENT_JOB_MISSED, JobExecutionEv
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 
+from controller.app.settings import ScheduleSettings
 from controller.core.profiles import Cadence
-from controller.settings import ControllerSettings, ScheduleSettings
 from controller.wire.messages import SimClock
 
 if TYPE_CHECKING:
@@ -185,19 +185,19 @@ class SystemTicker:
     def __init__(
         self,
         job: Callable[[datetime], object],
-        settings: ControllerSettings,
+        schedule: ScheduleSettings,
         metrics: ControllerMetrics,
         cadence: Cadence,
     ) -> None:
         self._job: Callable[[], object] = lambda: job(datetime.now(UTC))
-        self._misfire_grace_s = settings.schedule.misfire_grace_s
+        self._misfire_grace_s = schedule.misfire_grace_s
         self._on_error = metrics.scheduler_errors.inc
         self._again = threading.Event()
         self._stopping = False
         self._extra = threading.Thread(target=self._run_extra, name="owner-ticks", daemon=True)
         self.scheduler = build_scheduler(
             self._job,
-            settings.schedule,
+            schedule,
             metrics.scheduler_errors.inc,
             metrics.scheduler_misfires.inc,
             cadence=cadence,

@@ -23,7 +23,7 @@ import pytest
 
 from controller.adapters.powerwall.bridge import BridgeError
 from controller.adapters.powerwall.gateway import open_gateway
-from controller.app.control_loop import command_for
+from controller.app.publisher import command_for
 from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.core.timestamps import HOUR_S, floor_hour
@@ -149,8 +149,8 @@ def test_an_unreachable_gateway_is_an_error_not_a_fall_back_to_the_cloud(
         powerwall={"host": f"127.0.0.1:{free_port()}", "password": "x", "timeout_s": 2},
     )
     with caplog.at_level(logging.DEBUG), pytest.raises(BridgeError, match="cannot log in"):
-        open_gateway(settings)
+        open_gateway(settings.powerwall, settings.state_dir)
     said = caplog.text.lower()
     assert "fleetapi mode" not in said and "cloud mode" not in said, caplog.text
     with pytest.raises(BridgeError, match=r"powerwall\.host is not set"):
-        open_gateway(load_settings(None, state_dir=tmp_path))
+        open_gateway(load_settings(None, state_dir=tmp_path).powerwall, tmp_path)
