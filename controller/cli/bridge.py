@@ -51,7 +51,7 @@ def _cmd_bridge_powerwall(args: argparse.Namespace) -> int:
     metrics = BridgeMetrics(time.time)
     with serve_bridge_metrics(settings, metrics):  # a taken port fails before the login
         bridge = PowerwallBridge(
-            open_gateway(settings),
+            open_gateway(settings.powerwall, settings.state_dir),
             settings.powerwall.strategy,
             PAPER_BATTERY.capacity_kwh,
             PAPER_BATTERY.max_energy_per_hour_kwh,

@@ -8,7 +8,7 @@ from datetime import date
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controller.settings import COMED_API_URL
+from controller.adapters.comed.settings import COMED_API_URL
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers

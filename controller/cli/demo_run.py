@@ -28,12 +28,12 @@ from datetime import date
 from pathlib import Path
 from urllib.parse import urlparse
 
+from controller.adapters.comed.settings import COMED_API_URL
 from controller.cli.demo_prices import HISTORY_HOURS, DemoPrices, resolve_prices
 from controller.core.baselines import baseline_rollouts
 from controller.core.profiles import Profile, get_profile
 from controller.daemon import run as run_controller
 from controller.price_files import save_price_file, save_print_file
-from controller.adapters.comed.settings import COMED_API_URL
 from controller.settings import ControllerSettings, load_settings
 from simulator.shared_data import REPO_ROOT
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controller.settings import COMED_API_URL
+from controller.adapters.comed.settings import COMED_API_URL
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers

@@ -95,7 +95,7 @@ def _add_comed_api(ssub: Subparsers) -> None:
         type=int,
         default=300,
         help="a print is served this long after its interval ends (default 300, as "
-        "comed.publication_delay_s)",
+        "prices.publication_delay_s)",
     )
     api.add_argument("--port", type=port_number, default=8089, help="port (default 8089)")
     api.set_defaults(func=_cmd_simulator_comed_api)

@@ -14,7 +14,7 @@ from typing import Any
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
-from controller.settings import MqttSettings
+from controller.wire.mqtt_settings import MqttSettings
 
 __all__ = ["Topics", "loop_alive", "make_client"]
 

@@ -17,8 +17,8 @@ from typing import Any
 import paho.mqtt.client as mqtt
 
 from controller.core.timestamps import HOUR_S, floor_hour
-from controller.settings import MqttSettings
 from controller.wire.messages import BatteryCommand, PayloadError, parse_state
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import make_client
 from simulator.world.realtime_battery import RealtimeBattery
 

@@ -35,8 +35,8 @@ from pathlib import Path
 
 from controller.adapters.mqtt.bus import ControllerBus
 from controller.core.battery import BatterySpec
-from controller.settings import MqttSettings
 from controller.wire.messages import BatteryCommand, BatteryState
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
 from simulator.faults.acl_accounts import (
     AccountClient,

@@ -37,7 +37,7 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, start_http_serv
 from controller.core.actions import Action
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.errors import PortBindError
-from controller.settings import MqttSettings
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics, make_client
 from simulator.world.battery_device import RESULTS, BatteryDevice, is_slot_command
 from simulator.world.comed_api import MAX_PORT

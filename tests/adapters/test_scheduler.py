@@ -15,8 +15,8 @@ from controller.app.scheduler import (
     event_listener,
     hourly_trigger,
 )
+from controller.app.settings import ScheduleSettings
 from controller.core.timestamps import CHICAGO
-from controller.settings import ScheduleSettings
 
 
 def _fire_times(start: datetime, end: datetime, schedule: ScheduleSettings) -> list[datetime]:

@@ -140,7 +140,7 @@ def test_a_5_minute_schedule_the_cron_cannot_keep_is_refused(
     """The decision delay is the cron's second (0–59), and the slot's decide-by comes after it."""
     from pydantic import ValidationError
 
-    from controller.settings import ScheduleSettings
+    from controller.app.settings import ScheduleSettings
 
     with pytest.raises(ValidationError, match=problem):
         ScheduleSettings.model_validate(schedule)
@@ -176,6 +176,7 @@ HUGE_VALUES = [
     ("guardrails.max_price_age_s", "[guardrails]\nmax_price_age_s = 1e308"),
     ("guardrails.max_battery_state_age_s", "[guardrails]\nmax_battery_state_age_s = 1e308"),
     ("comed.publication_delay_s", "[comed]\npublication_delay_s = 1000000000"),
+    ("prices.publication_delay_s", "[prices]\npublication_delay_s = 1000000000"),
     ("retrain.steps", "[retrain]\nsteps = 1000000000000"),
     ("retrain.seed", "[retrain]\nseed = 1099511627776"),
     ("retrain.margin_usd", "[retrain]\nmargin_usd = 1e300"),
@@ -270,7 +271,7 @@ def test_an_unknown_variable_gets_the_nearest_one(monkeypatch: pytest.MonkeyPatc
 
 
 def test_redact_url_masks_the_user_and_password() -> None:
-    from controller.settings import redact_url
+    from controller.setting_fields import redact_url
 
     assert redact_url("https://u:hunter2@comed.example/api") == "https://********@comed.example/api"
     assert redact_url("https://token@comed.example/api") == "https://********@comed.example/api"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from controller.adapters.mqtt.bus import ControllerBus
 from controller.core.battery import PAPER_BATTERY
-from controller.settings import MqttSettings
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import RealtimeBattery

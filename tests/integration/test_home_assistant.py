@@ -20,9 +20,9 @@ from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING
 from controller.model.loader import Sb3DqnPolicy
 from controller.registry import home_assistant_discovery
-from controller.settings import MqttSettings
 from controller.stores.owner_mode import OwnerModeFile
 from controller.wire.messages import parse_mode_request
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker, Subscriber, run_cli, wait_until

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.settings import MqttSettings
+from controller.wire.mqtt_settings import MqttSettings
 from simulator.faults.acl_accounts import AccountClient, write_password_file
 from simulator.faults.acl_check import (
     FORGERS,

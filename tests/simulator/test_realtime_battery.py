@@ -4,8 +4,8 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from controller.core.battery import PAPER_BATTERY
-from controller.settings import MqttSettings
 from controller.wire.messages import BatteryCommand, parse_state
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import RealtimeBattery

@@ -16,8 +16,8 @@ from prometheus_client import generate_latest
 from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY, StepResult
 from controller.errors import PortBindError
-from controller.settings import MqttSettings
 from controller.wire.messages import BatteryCommand
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.realtime_battery import (

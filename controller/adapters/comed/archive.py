@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from controller.adapters.comed.client import ComedClient
 from controller.adapters.comed.feed import FeedParse, parse_raw_export
+from controller.adapters.comed.settings import COMED_API_URL, day_ahead_url_beside
 from controller.core.day_ahead import chicago_day
 from controller.core.prices import FETCH_PRICE_DECIMALS, HourlyPrice, HourlyPriceSeries
 from controller.core.print_series import PrintSeries
@@ -42,7 +43,6 @@ from controller.core.prints import (
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFileError
 from controller.price_files import atomic_write_text, save_price_file, save_print_file
-from controller.settings import COMED_API_URL, day_ahead_url_beside
 
 CACHE_SCHEMA = 1
 

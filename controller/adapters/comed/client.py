@@ -33,6 +33,7 @@ import requests
 
 import controller
 from controller.adapters.comed.feed import parse_day_ahead_body, parse_feed
+from controller.adapters.comed.settings import COMED_API_URL, DAY_AHEAD_FEED_URL
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.core.timestamps import CHICAGO, HOUR_S
@@ -42,7 +43,6 @@ from controller.errors import (
     PriceFeedUnavailable,
     TickAborted,
 )
-from controller.settings import COMED_API_URL, DAY_AHEAD_FEED_URL
 
 DEFAULT_BASE_URL = COMED_API_URL
 USER_AGENT = (

@@ -29,7 +29,6 @@ from typing import Any
 
 import paho.mqtt.client as mqtt
 
-from controller.settings import MqttSettings
 from controller.wire.messages import (
     BatteryCommand,
     BatteryState,
@@ -38,6 +37,7 @@ from controller.wire.messages import (
     parse_sim_clock,
     parse_state,
 )
+from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics, loop_alive, make_client
 
 log = logging.getLogger(__name__)

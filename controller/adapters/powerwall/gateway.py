@@ -15,14 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from controller.adapters.powerwall.bridge import BridgeError, Gateway
-from controller.settings import ControllerSettings
+from controller.adapters.powerwall.settings import PowerwallSettings
 
 log = logging.getLogger(__name__)
 
 
-def open_gateway(settings: ControllerSettings) -> Gateway:
-    """Connect to `powerwall.host`; BridgeError saying what to set when it cannot."""
-    p = settings.powerwall
+def open_gateway(p: PowerwallSettings, state_dir: Path) -> Gateway:
+    """Connect to `powerwall.host` (the login cache under `state_dir` unless set); BridgeError
+    saying what to set when it cannot."""
     if not p.host:
         raise BridgeError(
             "powerwall.host is not set: give the gateway's address on your LAN (the bridge "
@@ -34,7 +34,7 @@ def open_gateway(settings: ControllerSettings) -> Gateway:
         )
     if p.strategy == "mode" and p.password is None:
         raise BridgeError('strategy = "mode" needs powerwall.password (the customer password)')
-    cache = p.cache_file or settings.state_dir / "powerwall" / "auth.json"
+    cache = p.cache_file or state_dir / "powerwall" / "auth.json"
     cache.parent.mkdir(parents=True, exist_ok=True)
     import pypowerwall  # heavy (protobuf, httpx): only the bridge needs it
 
