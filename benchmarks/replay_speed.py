@@ -194,7 +194,7 @@ def slot_row(raw_export: Path, day_ahead: Path, model: Path, repeat: int) -> Row
         work = Path(scratch)
         imported = import_raw_export(raw_export, work / "imported").five_minute_path
         profile = get_profile(read_manifest(model).profile)
-        if profile.cadence != "5min":
+        if not profile.cadence.decides_inside_the_hour:
             raise SystemExit(f"{model}: profile {profile.name} decides hours; give a da5 bundle")
         prints = month_of_prints(imported, day_ahead, work)
         runs = [replay_live(prints, day_ahead, model, "5min") for _ in range(repeat)]

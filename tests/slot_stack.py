@@ -13,7 +13,6 @@ from pathlib import Path
 from controller.adapters.comed.client import ComedClient
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.app.control_loop import ControlLoop, DayAheadFeed
-from controller.app.slot_loop import SlotLoop
 from controller.core.guardrails import GuardrailLimits
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prints import PricePoint
@@ -62,8 +61,9 @@ def loop_on_stand_in(
     profile: Profile,
     clock: dict[str, float],
     fault: Callable[[dict[str, str]], Fault | None] | None = None,
-) -> tuple[SlotLoop, StateSource, ComedApiServer]:
-    """A slot loop on real stores, polling a ComEd stand-in of `market` at `clock`'s now."""
+) -> tuple[ControlLoop, StateSource, ComedApiServer]:
+    """The loop at the profile's cadence on real stores, polling a ComEd stand-in of `market`
+    at `clock`'s now."""
     assert market.day_ahead is not None
     points = [
         PricePoint((market.start_utc + 300 * (k + 1)) * 1000, float(v))
@@ -80,7 +80,7 @@ def loop_on_stand_in(
         base_url=server.base_url, day_ahead_url=server.day_ahead_url, sleep=lambda s: None
     )
     source = StateSource()
-    hourly = ControlLoop(
+    loop = ControlLoop(
         site_id="t",
         profile=profile,
         policy=policy,
@@ -91,10 +91,11 @@ def loop_on_stand_in(
         battery_state=source,
         metrics=ControllerMetrics(lambda: clock["t"]),
         limits=GuardrailLimits(),
-        decide_by_s=840,
+        decide_by_s=150,
         day_ahead=DayAheadFeed(client, DayAheadStore(tmp_path / "day_ahead.sqlite3")),
+        timing=DEFAULT_TIMING,
     )
-    return SlotLoop(hourly, DEFAULT_TIMING, decide_by_s=150), source, server
+    return loop, source, server
 
 
 def slot_rewards(tmp_path: Path, first_utc: int, end_utc: int) -> list[float | None]:
@@ -109,7 +110,7 @@ def slot_rewards(tmp_path: Path, first_utc: int, end_utc: int) -> list[float | N
 
 def run_default_model(
     tmp_path: Path, market: IntraHourMarket, first_hour: int, slots: int
-) -> SlotLoop:
+) -> ControlLoop:
     """The default bundle ticked slot by slot from `first_hour` on the stand-in, the battery's
     charge following the decided actions on the core slot battery (a feasible trajectory)."""
     from controller.core.slots import SlotBattery

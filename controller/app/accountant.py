@@ -14,10 +14,10 @@ from functools import partial
 from controller.app.ports import Metrics
 from controller.app.report import day_hindsight_cents
 from controller.app.storage_guard import StorageGuard
-from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
+from controller.core.cadence import Cadence
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour
@@ -42,7 +42,8 @@ class Accountant:
         self.ledger = ledger
         self.store = store
         self.battery_spec = battery_spec
-        self.slot_battery = SlotBattery(battery_spec)
+        self._batteries: dict[int, SlotBattery] = {}
+        """The step battery of each step length the ledger holds (a day may mix cadences)."""
         self.metrics = metrics
         self.storage = storage
         self.owned = owned
@@ -56,10 +57,10 @@ class Accountant:
     ) -> None:
         """Fill in the rewards the hourly window now prices; export the running total.
 
-        An hourly row is one `battery.step` at its hour's price; a 5-minute row (`slot_s` =
-        300) one slot of the core's slot battery at its hour's billed mean, its stored energy
-        marked at that mean (the hour's first slot at the previous hour's), so a slot ledger's
-        rewards add up as the offline slot rollout's profit does. Rows of the current hour wait
+        A row is one step of the core's step battery for its `slot_s` (core/slots.py; an
+        hour's is `battery.step`) at its hour's billed mean, its stored energy marked at that
+        mean (the hour's first step at the previous hour's), so a ledger's rewards add up as
+        the offline rollout's profit does. Rows of the current hour wait
         until its mean is known, and with `settled_until_utc` (the `5min` cadence: now minus
         the publication delay and an hour) rows of an hour ending later wait too: a late print
         of it may still be on its way, and a reward is booked once — so the ledger is read
@@ -83,14 +84,12 @@ class Accountant:
             price, before = window[index], window[index - 1]
             if price is None or before is None or past.charge_kwh is None:
                 continue
-            spec = self.battery_spec
             ran = owner.get(past.hour_start_utc, past.action)  # the owner's, if overridden
-            if past.slot_s == HOUR_S:
-                result = battery.step(spec, past.charge_kwh, ran)
-            else:
-                result = self.slot_battery.step(past.charge_kwh, ran)
-                before = before if past.hour_start_utc % HOUR_S == 0 else price
-            reward_cents = step_reward_cents(spec, past.charge_kwh, result, price, before)
+            result = self._battery(past.slot_s).step(past.charge_kwh, ran)
+            before = before if past.hour_start_utc % HOUR_S == 0 else price
+            reward_cents = step_reward_cents(
+                self.battery_spec, past.charge_kwh, result, price, before
+            )
             if not self.storage.write(
                 "ledger",
                 partial(self.ledger.set_reward, past.hour_start_utc, reward_cents),
@@ -101,6 +100,12 @@ class Accountant:
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
         if booked:
             self._day_hindsight(hour_start)
+
+    def _battery(self, step_s: int) -> SlotBattery:
+        """The step battery of a ledger row's step length (`battery.step` for an hour)."""
+        if step_s not in self._batteries:
+            self._batteries[step_s] = SlotBattery(self.battery_spec, Cadence(step_s))
+        return self._batteries[step_s]
 
     def owner_runs(self, start_utc: int, end_utc: int) -> dict[int, Action]:
         """The action the battery was last told for each step the owner overrode (its reward

@@ -17,6 +17,7 @@ from datetime import date, timedelta
 import numpy as np
 
 from controller.core.battery import BatterySpec
+from controller.core.cadence import Cadence
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.decision import Decision
 from controller.core.hindsight import hindsight_cents
@@ -94,8 +95,9 @@ def day_hindsight_cents(
     if any(h is None for h in window):
         return None
     prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
-    slots = summary.slot_s != HOUR_S  # the day's own cadence, not today's bundle's
-    return hindsight_cents(spec, prices[0], prices[1:], summary.first_charge_kwh, slots)
+    assert summary.slot_s is not None  # a whole day has one step length
+    cadence = Cadence(summary.slot_s)  # the day's own cadence, not today's bundle's
+    return hindsight_cents(spec, prices[0], prices[1:], summary.first_charge_kwh, cadence)
 
 
 def build_report(

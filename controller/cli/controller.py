@@ -39,8 +39,9 @@ def add_controller(sub: Subparsers) -> None:
     check = csub.add_parser("check-config", help="validate and print the effective config")
     once = csub.add_parser(
         "decide-once",
-        help="decide the current (or --now) hour and print why",
-        description="Decide one hour and print the decision as JSON (hour, "
+        help="decide the current (or --now) step, hour or 5-minute slot, and print why",
+        description="Decide one step (the hour, or the 5-minute slot for a 5-minute "
+        "bundle such as the bundled default) and print the decision as JSON (step, "
         "action, reason, model, prices used). Publishes the command unless "
         "--dry-run; a dry run needs no broker and writes no ledger row.",
     )

@@ -62,7 +62,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     trained = get_profile(args.profile or _bundles_profile(args.models))
     models = ev.load_models(args.models, trained)
     profile = with_reserve(trained, args.reserve_percent)
-    if profile.cadence == "5min":
+    if profile.cadence.decides_inside_the_hour:
         from simulator.evaluation.evaluate_slots import evaluate_slots
 
         if args.plots:

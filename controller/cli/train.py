@@ -62,9 +62,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from simulator.training.train import TrainConfig, train
 
     trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
-    if get_profile(args.profile).cadence == "5min" and args.trainer == "sb3":
+    if get_profile(args.profile).cadence.decides_inside_the_hour and args.trainer == "sb3":
         raise ValueError(f"profile {args.profile} trains on the fast trainer only")
-    if trainer == "fast" or get_profile(args.profile).cadence == "5min":
+    if trainer == "fast" or get_profile(args.profile).cadence.decides_inside_the_hour:
         return _train_fast(args)
     if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
         raise ValueError(
@@ -99,7 +99,7 @@ def _train_fast(args: argparse.Namespace) -> int:
     from simulator.training.agents import run_from_files, train_agent
     from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 
-    slots = get_profile(args.profile).cadence == "5min"
+    slots = get_profile(args.profile).cadence.decides_inside_the_hour
     files = (args.profile, args.prices, args.day_ahead, (args.validate_from, args.validate_until))
     options: dict[str, Any] = {
         "seed": args.seed,

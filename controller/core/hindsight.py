@@ -1,8 +1,8 @@
 """What perfect foresight would have earned over a past day, from the charge the day began with.
 
 The owner's yardstick (the dashboard's "profit vs perfect foresight"): the same exact DP as the
-optimum (`optimum.Planner`), over the day's billed hourly prices — stepped per hour, or per
-5-minute slot on the slot battery at the `5min` cadence — from the day's first recorded charge,
+optimum (`optimum.Planner`), over the day's billed hourly prices — stepped at the day's cadence
+on its step battery (core/slots.py; the hour's is `battery.step`) — from the day's first charge,
 with the same mark-to-market reward the ledger books. A live battery's charge need not be one
 of the DP's levels; the nearest one stands in for it.
 """
@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.battery import BatterySpec
+from controller.core.cadence import Cadence
 from controller.core.intra_hour import slot_prices
-from controller.core.optimum import Planner
 from controller.core.slots import SlotBattery
 
 
@@ -23,12 +23,12 @@ def hindsight_cents(
     previous_price_cents_per_kwh: float,
     prices_cents_per_kwh: NDArray[np.float64],
     start_charge_kwh: float,
-    slots: bool,
+    cadence: Cadence,
 ) -> float:
     """Best total reward over the hours `prices` (after `previous_price`) from the level
-    nearest `start_charge_kwh`; `slots` steps 5-minute slots on the slot battery."""
-    planner = SlotBattery(spec).planner() if slots else Planner(spec)
-    steps = slot_prices(prices_cents_per_kwh) if slots else prices_cents_per_kwh
+    nearest `start_charge_kwh`, in steps of `cadence`."""
+    planner = SlotBattery(spec, cadence).planner()
+    steps = slot_prices(prices_cents_per_kwh, cadence)
     values = planner.values(previous_price_cents_per_kwh, steps)
     level = int(np.argmin(np.abs(planner.levels_kwh - start_charge_kwh)))
     return float(values[level])

@@ -26,11 +26,12 @@ from numpy.typing import NDArray
 from controller.core.accounting import step_cash_cents
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
+from controller.core.cadence import FIVE_MINUTES, PRINTS_PER_HOUR, Cadence
 from controller.core.day_ahead import day_ahead_window
 from controller.core.optimum import OptimumResult
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
-from controller.core.slots import DEFAULT_TIMING, SLOTS_PER_HOUR, SlotBattery, SlotTiming
+from controller.core.slots import DEFAULT_TIMING, SlotBattery, SlotTiming
 from controller.core.timestamps import HOUR_S
 
 
@@ -102,7 +103,8 @@ class IntraHourMarket:
 
 @dataclass(frozen=True)
 class SlotView:
-    """What the decision of slot `slot` of hour `hour` knows (see the module docstring)."""
+    """What the decision of the step at print position `slot` of hour `hour` knows (see the
+    module docstring; a 5-minute slot's position is its index, a 15-minute step's 0, 3, 6, 9)."""
 
     market: IntraHourMarket
     hour: int
@@ -112,7 +114,7 @@ class SlotView:
     def known_prints(self, hour: int) -> NDArray[np.float64]:
         """The 12 prints of `hour` (≤ this hour) as known now; NaN = not known (or missing)."""
         row: NDArray[np.float64] = self.market.prints_cents_per_kwh[hour].copy()
-        known_slots = (self.hour - hour) * SLOTS_PER_HOUR + self.slot - self.latency_prints
+        known_slots = (self.hour - hour) * PRINTS_PER_HOUR + self.slot - self.latency_prints
         row[max(0, known_slots) :] = np.nan
         return row
 
@@ -137,7 +139,7 @@ class SlotView:
         Decided on the view, not on what the feed happened to deliver, so the offline
         rollout and the daemon idle on exactly the same slots.
         """
-        newest = self.hour * SLOTS_PER_HOUR + self.slot - self.latency_prints - 1
+        newest = self.hour * PRINTS_PER_HOUR + self.slot - self.latency_prints - 1
         flat = self.market.prints_cents_per_kwh.ravel()
         recent = flat[max(0, newest - 1) : newest + 1]
         return not np.isfinite(recent).any()
@@ -159,11 +161,11 @@ SlotDecideFn = Callable[[SlotView, float], Action | int]
 
 @dataclass(frozen=True)
 class SlotRolloutResult:
-    """Slot-by-slot record of one policy over hours [first_hour, first_hour + n) of a market."""
+    """Step-by-step record of one policy over hours [first_hour, first_hour + n) of a market."""
 
     first_hour: int
     actions: NDArray[np.int64]
-    """Shape (hours, 12)."""
+    """Shape (hours, steps per hour): 12 for 5-minute slots, 4 for 15-minute steps."""
     charge_before_kwh: NDArray[np.float64]
     grid_kwh: NDArray[np.float64]
     cash_cents: NDArray[np.float64]
@@ -190,13 +192,14 @@ def slot_rollout(
     first_hour: int = 48,
     last_hour: int | None = None,
     timing: SlotTiming = DEFAULT_TIMING,
+    cadence: Cadence = FIVE_MINUTES,
 ) -> SlotRolloutResult:
-    """Run `decide` slot by slot over hours [first_hour, last_hour); hourly billing."""
+    """Run `decide` step by step over hours [first_hour, last_hour); hourly billing."""
     end = market.hours if last_hour is None else last_hour
     if not 2 <= first_hour < end <= market.hours:
         raise ValueError(f"need 2 <= first_hour < last_hour <= {market.hours}")
-    slot_battery = SlotBattery(spec)
-    shape = (end - first_hour, SLOTS_PER_HOUR)
+    slot_battery = SlotBattery(spec, cadence)
+    shape = (end - first_hour, cadence.steps_per_hour)
     actions = np.zeros(shape, dtype=np.int64)
     charges, grids, cash = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     charge = spec.initial_charge_kwh
@@ -204,8 +207,8 @@ def slot_rollout(
     for offset in range(shape[0]):
         hour = first_hour + offset
         price = float(market.billed_cents_per_kwh[hour])
-        for slot in range(SLOTS_PER_HOUR):
-            action = Action(int(decide(SlotView(market, hour, slot, latency), charge)))
+        for slot, position in enumerate(cadence.print_positions()):
+            action = Action(int(decide(SlotView(market, hour, position, latency), charge)))
             result = slot_battery.step(charge, action)
             actions[offset, slot], charges[offset, slot] = int(action), charge
             grids[offset, slot] = result.grid_kwh
@@ -223,16 +226,24 @@ def slot_rollout(
     )
 
 
-def slot_prices(billed_cents_per_kwh: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Each hour's price repeated for its 12 slots (what every slot of the hour is billed)."""
-    return np.repeat(billed_cents_per_kwh, SLOTS_PER_HOUR)
+def slot_prices(
+    billed_cents_per_kwh: NDArray[np.float64], cadence: Cadence = FIVE_MINUTES
+) -> NDArray[np.float64]:
+    """Each hour's price repeated for its steps (what every step of the hour is billed)."""
+    return np.repeat(billed_cents_per_kwh, cadence.steps_per_hour)
 
 
 def slot_perfect_foresight(
-    market: IntraHourMarket, spec: BatterySpec, first_hour: int = 48, last_hour: int | None = None
+    market: IntraHourMarket,
+    spec: BatterySpec,
+    first_hour: int = 48,
+    last_hour: int | None = None,
+    cadence: Cadence = FIVE_MINUTES,
 ) -> OptimumResult:
-    """Hourly perfect foresight on the slot battery: the exact bound of intra-hour control."""
+    """Hourly perfect foresight on the step battery: the exact bound of control at this
+    cadence (at the hourly cadence, the hourly optimum)."""
     end = market.hours if last_hour is None else last_hour
     billed = market.billed_cents_per_kwh
-    planner = SlotBattery(spec).planner()
-    return planner.solve(float(billed[first_hour - 1]), slot_prices(billed[first_hour:end]))
+    planner = SlotBattery(spec, cadence).planner()
+    prices = slot_prices(billed[first_hour:end], cadence)
+    return planner.solve(float(billed[first_hour - 1]), prices)

@@ -23,10 +23,11 @@ from controller.core.accounting import DecideFn
 from controller.core.actions import Action
 from controller.core.baselines import day_ahead_mpc
 from controller.core.battery import BatterySpec
+from controller.core.cadence import FIVE_MINUTES, PRINTS_PER_HOUR, Cadence
 from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, slot_prices
-from controller.core.slots import SLOTS_PER_HOUR, SlotBattery
+from controller.core.slots import SlotBattery
 
 Estimate = Literal["last", "last_day_ahead"]
 ESTIMATES: tuple[Estimate, ...] = ("last", "last_day_ahead")
@@ -81,14 +82,17 @@ def nowcast_hour_mean(view: SlotView, estimate: Estimate | float, day_ahead_pric
     guess = last
     if weight < 1.0 and np.isfinite(day_ahead_price):
         guess = weight * last + (1.0 - weight) * day_ahead_price
-    return float((seen.sum() + guess * (SLOTS_PER_HOUR - seen.size)) / SLOTS_PER_HOUR)
+    return float((seen.sum() + guess * (PRINTS_PER_HOUR - seen.size)) / PRINTS_PER_HOUR)
 
 
 class NowcastPlanner:
-    """The slot DP of one hour: the rest of the hour at the nowcast, then the day-ahead run."""
+    """The step DP of one hour: the rest of the hour at the nowcast, then the day-ahead run."""
 
-    def __init__(self, spec: BatterySpec, carry: Sequence[float]):
-        self.planner = SlotBattery(spec).planner()
+    def __init__(
+        self, spec: BatterySpec, carry: Sequence[float], cadence: Cadence = FIVE_MINUTES
+    ) -> None:
+        self.cadence = cadence
+        self.planner = SlotBattery(spec, cadence).planner()
         self.carry = np.asarray(carry, dtype=np.float64)
         self._key: tuple[int, bytes] | None = None
         self._ahead = np.empty(0)
@@ -111,9 +115,8 @@ class NowcastPlanner:
         self._key, self._day_ahead_now = key, float(run[0]) if run.size else float("nan")
         self._ahead = run[1:]
         tail = self._ahead[self.carry.size :]
-        self._tail_value = (
-            self.planner.values(float(tail[0]), slot_prices(tail)) if tail.size else None
-        )
+        tail_prices = slot_prices(tail, self.cadence)
+        self._tail_value = self.planner.values(float(tail[0]), tail_prices) if tail.size else None
 
     def q_values(
         self, view: SlotView, charge_kwh: float, estimate: Estimate | float
@@ -133,7 +136,8 @@ class NowcastPlanner:
             first_tail = self._ahead[self.carry.size]
             before_tail = head[-1] if head.size else now
             terminal = self._tail_value + self.planner.levels_kwh * (first_tail - before_tail)
-        rest = np.concatenate([np.full(SLOTS_PER_HOUR - view.slot, now), slot_prices(head)])
+        steps_left = (PRINTS_PER_HOUR - view.slot) // self.cadence.prints_per_step
+        rest = np.concatenate([np.full(steps_left, now), slot_prices(head, self.cadence)])
         return self.planner.q_table(now, rest, terminal)
 
 
@@ -141,10 +145,11 @@ def nowcast_mpc(
     spec: BatterySpec,
     estimate: Estimate | float = "last_day_ahead",
     carry: Sequence[float] = (),
+    cadence: Cadence = FIVE_MINUTES,
 ) -> SlotDecideFn:
-    """Re-plan every slot on the nowcast of this hour and the day-ahead prices of later ones."""
+    """Re-plan every step on the nowcast of this hour and the day-ahead prices of later ones."""
     last_weight(estimate)  # a bad estimate fails here, not at the first slot
-    nowcaster = NowcastPlanner(spec, carry)
+    nowcaster = NowcastPlanner(spec, carry, cadence)
 
     def decide(view: SlotView, charge_kwh: float) -> Action:
         return Action(int(np.argmax(nowcaster.q_values(view, charge_kwh, estimate))))

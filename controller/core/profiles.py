@@ -7,19 +7,21 @@ hourly bundle `models/da-hourly`) adds a plan hint on them (observation.py says 
 feature is). `da5` decides every 5-minute slot on `da5-v1` (slot_observation.py), with a plan
 hint from `nowcast_mpc`; `da5-fit` (the bundled default model) is `da5` with the hint on the
 nowcast rule fitted to the decision on the train days; `da5-lossy` is `da5` for the lossy
-battery. `lossy` is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that
-exercises the general code paths, and `da-lossy` is the `da` agent for it; their DP is still
-exact (the reachable set stays finite, see optimum.py). A bundle records its profile; the
-daemon serves it only with the same observation spec and battery.
+battery; `da15-fit` is `da5-fit` deciding every 15 minutes (a rate-limited vendor API). `lossy`
+is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
+general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
+reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
+only with the same observation spec and battery.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Literal
+from typing import Any
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
+from controller.core.cadence import FIFTEEN_MINUTES, FIVE_MINUTES, HOURLY, Cadence
 from controller.core.observation import (
     DAY_AHEAD_NO_HINT_OBSERVATION,
     DAY_AHEAD_OBSERVATION,
@@ -31,10 +33,9 @@ from controller.core.observation import (
 from controller.core.slot_observation import (
     DA5_FIT_OBSERVATION,
     DA5_OBSERVATION,
+    DA15_FIT_OBSERVATION,
     SlotObservationSpec,
 )
-
-Cadence = Literal["hour", "5min"]
 
 LOSSY_BATTERY = BatterySpec(
     round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35
@@ -81,13 +82,18 @@ class Profile:
     training: DqnSettings = field(default_factory=DqnSettings)
     """The trainer's settings for this agent (the paper protocol's unless a profile says else)."""
     slot_observation: SlotObservationSpec | None = None
-    """Set for agents that decide every 5-minute slot; `observation` is then the hourly part
+    """Set for agents that decide inside the hour; `observation` is then the hourly part
     they share with the hourly profiles (its plan-hint kind picks the network)."""
+    cadence: Cadence = HOURLY
+    """How long each decided step lasts (core/cadence.py): the hour, or a step of the hour's
+    prints for agents with a `slot_observation`."""
 
-    @property
-    def cadence(self) -> Cadence:
-        """What the agent was trained to decide: each hour, or each 5-minute slot."""
-        return "hour" if self.slot_observation is None else "5min"
+    def __post_init__(self) -> None:
+        if (self.slot_observation is not None) != self.cadence.decides_inside_the_hour:
+            raise ValueError(
+                f"profile {self.name}: a step shorter than the hour needs a slot observation, "
+                "and only such a step has one"
+            )
 
     def observation_dict(self) -> dict[str, object]:
         """The observation spec a bundle of this profile records (and the loader checks)."""
@@ -114,6 +120,7 @@ PROFILES: dict[str, Profile] = {
         DAY_AHEAD_OBSERVATION,
         DqnSettings(gamma=0.995),
         slot_observation=DA5_OBSERVATION,
+        cadence=FIVE_MINUTES,
     ),
     "da5-fit": Profile(
         "da5-fit",
@@ -121,6 +128,7 @@ PROFILES: dict[str, Profile] = {
         DAY_AHEAD_OBSERVATION,
         DqnSettings(gamma=0.995),
         slot_observation=DA5_FIT_OBSERVATION,
+        cadence=FIVE_MINUTES,
     ),
     "da5-lossy": Profile(
         "da5-lossy",
@@ -128,6 +136,15 @@ PROFILES: dict[str, Profile] = {
         DAY_AHEAD_OBSERVATION,
         DqnSettings(gamma=0.995),
         slot_observation=DA5_OBSERVATION,
+        cadence=FIVE_MINUTES,
+    ),
+    "da15-fit": Profile(
+        "da15-fit",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995),
+        slot_observation=DA15_FIT_OBSERVATION,
+        cadence=FIFTEEN_MINUTES,
     ),
 }
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.core.actions import Action
+from controller.core.cadence import FIVE_MINUTES, PRINT_S, Cadence
 from controller.core.decision import (
     Decision,
     PolicyFn,
@@ -28,7 +29,7 @@ from controller.core.guardrails import (
 )
 from controller.core.intra_hour import SlotView
 from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
-from controller.core.slots import SLOT_S, SlotTiming
+from controller.core.slots import SlotTiming
 from controller.core.timestamps import format_iso_utc
 
 
@@ -45,9 +46,10 @@ def decide_slot(
     model_id: str,
     limits: GuardrailLimits,
     timing: SlotTiming,
+    cadence: Cadence = FIVE_MINUTES,
 ) -> Decision:
     """Guardrails first; the policy sees only a complete window, fresh prints, a known charge."""
-    slot_start = view.market.hour_start_utc(view.hour) + view.slot * SLOT_S
+    slot_start = view.market.hour_start_utc(view.hour) + view.slot * PRINT_S
     history = view.hourly_history(N_HOURLY)
     window = [float(p) if np.isfinite(p) else None for p in history]
 
@@ -63,7 +65,7 @@ def decide_slot(
             q,
             now_utc,
             detail,
-            slot_s=SLOT_S,
+            slot_s=cadence.step_s,
         )
 
     verdict = check_inputs(

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
+from controller.core.cadence import FIVE_MINUTES, PRINTS_PER_HOUR, Cadence
 from controller.core.intra_hour import SlotView
 from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
 from controller.core.observation import (
@@ -37,7 +38,6 @@ from controller.core.observation import (
     plan_hint_rows,
     time_features,
 )
-from controller.core.slots import SLOTS_PER_HOUR
 
 N_HOURLY = 48
 HISTORY_HOURS = N_HOURLY + 2
@@ -67,8 +67,8 @@ class SlotObservationSpec:
         names += ["charge_fraction", *TIME_FEATURES, "slot_fraction"]
         names += [f"day_ahead_scaled_hour_{k}" for k in range(DAY_AHEAD_HOURS)]
         names += [f"day_ahead_known_hour_{k}" for k in range(DAY_AHEAD_HOURS)]
-        names += [f"print_scaled_slot_{k}" for k in range(SLOTS_PER_HOUR)]
-        names += [f"print_known_slot_{k}" for k in range(SLOTS_PER_HOUR)]
+        names += [f"print_scaled_slot_{k}" for k in range(PRINTS_PER_HOUR)]
+        names += [f"print_known_slot_{k}" for k in range(PRINTS_PER_HOUR)]
         names += [f"recent_print_scaled_{k}" for k in range(RECENT_PRINTS, 0, -1)]
         names += ["nowcast_minus_day_ahead_scaled"]
         names += [f"plan_hint_nowcast_{action.name.lower()}" for action in Action]
@@ -90,16 +90,27 @@ decision on ComEd's prints of Jun 1–20 2024 (the train days): the last print w
 the hour's day-ahead price, and the hour's deviation from its day-ahead price carries into the
 next six hours with these least-squares slopes (rounded to 3 decimals; a test refits them).
 The bundled default model's profile, `da5-fit`."""
+DA15_FIT_OBSERVATION = SlotObservationSpec(
+    version="da15-fit-v1",
+    hint_estimate=DA5_FIT_OBSERVATION.hint_estimate,
+    hint_carry=DA5_FIT_OBSERVATION.hint_carry,
+)
+"""`da5-fit-v1`'s features at the 15-minute cadence: the same rows, the plan hint planned in
+15-minute steps (so a new version: the hint's numbers differ)."""
 
 
 class SlotObservationBuilder:
     """Builds `da5-v1` rows for one battery, on whatever market each view is of (the hint plans
-    on the view's prices; the daemon keeps one builder, the trainer one per run)."""
+    on the view's prices, in steps of the cadence; the daemon keeps one builder, the trainer
+    one per run)."""
 
-    def __init__(self, spec: SlotObservationSpec, battery: BatterySpec) -> None:
+    def __init__(
+        self, spec: SlotObservationSpec, battery: BatterySpec, cadence: Cadence = FIVE_MINUTES
+    ) -> None:
         self.spec = spec
         self.battery = battery
-        self.nowcast = NowcastPlanner(battery, spec.hint_carry)
+        self.cadence = cadence
+        self.nowcast = NowcastPlanner(battery, spec.hint_carry, cadence)
         self.levels_kwh = self.nowcast.planner.levels_kwh
 
     def build_levels(
@@ -127,7 +138,7 @@ class SlotObservationBuilder:
                 scaled(history),
                 [0.0],  # charge, per row below
                 time_features(view.market.hour_start_utc(view.hour)),
-                [view.slot / SLOTS_PER_HOUR],
+                [view.slot / PRINTS_PER_HOUR],  # the fraction of the hour before the step
                 scaled(day_ahead),
                 np.isfinite(day_ahead),
                 scaled(current),
@@ -154,5 +165,5 @@ def _recent_prints(view: SlotView) -> NDArray[np.float64]:
     """The `RECENT_PRINTS` newest known print positions, oldest first (NaN = missing)."""
     rows = [view.known_prints(h) for h in (view.hour - 2, view.hour - 1, view.hour)]
     flat = np.concatenate(rows)
-    newest = 2 * SLOTS_PER_HOUR + view.slot - view.latency_prints  # exclusive
+    newest = 2 * PRINTS_PER_HOUR + view.slot - view.latency_prints  # exclusive
     return np.asarray(flat[newest - RECENT_PRINTS : newest])

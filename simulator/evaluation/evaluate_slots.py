@@ -1,9 +1,10 @@
-"""`rtp-battery evaluate` for 5-minute profiles: slot-by-slot rollouts on 5-minute files.
+"""`rtp-battery evaluate` for profiles that decide inside the hour: step-by-step rollouts on
+5-minute files, at the profile's cadence (5 or 15 minutes, core/cadence.py).
 
-Per file: hourly perfect foresight on the slot battery (the bound), the hourly day-ahead planner
-held for each hour, `nowcast_mpc` with both named estimates, and each 5-minute model — all
-through `intra_hour.slot_rollout` with the default timing model (core/slots.py), the numbers
-the live daemon's `5min` cadence is built to reproduce. Reuses `evaluate.Evaluation` so the
+Per file: hourly perfect foresight on the step battery (the bound), the hourly day-ahead planner
+held for each hour, `nowcast_mpc` with both named estimates, and each model — all through
+`intra_hour.slot_rollout` with the default timing model (core/slots.py), the numbers the live
+daemon's loop at that cadence is built to reproduce. Reuses `evaluate.Evaluation` so the
 table, JSON and Markdown look like the hourly report.
 """
 
@@ -57,7 +58,8 @@ def _evaluate_market(
     first = HISTORY_HOURS
     if market.hours <= first:
         raise ValueError(f"{path}: {market.hours} hours; a 5-minute evaluation needs more than 48")
-    optimum_usd = slot_perfect_foresight(market, spec, first).value_usd
+    cadence = profile.cadence
+    optimum_usd = slot_perfect_foresight(market, spec, first, cadence=cadence).value_usd
     entry = SeriesReport(
         market.name,
         str(path),
@@ -69,15 +71,15 @@ def _evaluate_market(
     )
     policies = {"day_ahead_mpc (hourly)": hourly_day_ahead_mpc(spec, market)}
     for estimate in ESTIMATES:
-        policies[f"nowcast_mpc {estimate}"] = nowcast_mpc(spec, estimate)
+        policies[f"nowcast_mpc {estimate}"] = nowcast_mpc(spec, estimate, cadence=cadence)
     for name, decide in policies.items():
-        usd = slot_rollout(market, spec, decide, first).profit_usd
+        usd = slot_rollout(market, spec, decide, first, cadence=cadence).profit_usd
         entry.entries.append(Entry(name, "baseline", usd, _pct(usd, optimum_usd)))
     assert profile.slot_observation is not None
-    builder = SlotObservationBuilder(profile.slot_observation, spec)
+    builder = SlotObservationBuilder(profile.slot_observation, spec, cadence)
     for model in models:
         decide = slot_policy_decide(builder, model.policy.forward)
-        rollout = slot_rollout(market, spec, decide, first)
+        rollout = slot_rollout(market, spec, decide, first, cadence=cadence)
         report.slot_rollouts[(market.name, model.name)] = rollout
         usd = rollout.profit_usd
         trained_here = model.training_sha256 == entry.sha256

@@ -33,8 +33,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
 from controller.core.profiles import get_profile
-from controller.core.slots import SLOT_S
-from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.core.timestamps import format_iso_utc
 from controller.model.bundle import read_manifest
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.system_clock import (
@@ -282,7 +281,7 @@ def run_attack_row(name: str, work: Path, model_dir: Path) -> AttackResult:
         config.write_text(
             config.read_text() + "[schedule]\nfirst_attempt_minute = 0\ndecide_by_minute = 0\n"
         )
-    step_s = SLOT_S if get_profile(read_manifest(model_dir).profile).cadence == "5min" else HOUR_S
+    step_s = get_profile(read_manifest(model_dir).profile).cadence.step_s
     battery_args = ["simulator", "battery", "--config", str(config)]
     battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]
     battery = spawn(battery_args, work / "battery.log")

@@ -78,7 +78,7 @@ class SlotAgentRun:
         """The observation builder of this run's profile on its market."""
         profile = self.profile_spec
         assert profile.slot_observation is not None
-        return SlotObservationBuilder(profile.slot_observation, profile.battery)
+        return SlotObservationBuilder(profile.slot_observation, profile.battery, profile.cadence)
 
     def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable:
         """The slot table of hours [first, last)."""
@@ -135,7 +135,7 @@ def _write_bundle(
         hyperparameters=settings.as_dict()
         | {
             "trainer": "simulator.training.fast_dqn",
-            "cadence": "5min",
+            "cadence": profile.cadence.name,
             "publication_delay_s": run.timing.publication_delay_s,
             "decision_delay_s": run.timing.decision_delay_s,
         },

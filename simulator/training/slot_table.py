@@ -22,12 +22,12 @@ from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, 
 from controller.core.observation_table import greedy_walk
 from controller.core.optimum import Planner
 from controller.core.slot_observation import SlotObservationBuilder
-from controller.core.slots import DEFAULT_TIMING, SLOTS_PER_HOUR, SlotTiming
+from controller.core.slots import DEFAULT_TIMING, SlotTiming
 
 
 @dataclass(frozen=True)
 class SlotTable:
-    """rows[i, s]: the observation of slot i (from `first_hour`'s first slot) at level s."""
+    """rows[i, s]: the observation of step i (from `first_hour`'s first step) at level s."""
 
     market: IntraHourMarket
     first_hour: int
@@ -55,19 +55,20 @@ def build_slot_table(
     progress: bool = False,
 ) -> SlotTable:
     """The table of hours [first_hour, last_hour) of `market`."""
-    planner = builder.nowcast.planner
-    n_slots = (last_hour - first_hour) * SLOTS_PER_HOUR
+    planner, cadence = builder.nowcast.planner, builder.cadence
+    per_hour = cadence.steps_per_hour
+    n_slots = (last_hour - first_hour) * per_hour
     n_levels = len(planner.levels_kwh)
     rows = np.empty((n_slots, n_levels, builder.spec.length), dtype=np.float32)
     rewards = np.empty((n_slots, n_levels, len(Action)))
-    prices = slot_prices(market.billed_cents_per_kwh[first_hour - 1 : last_hour])
+    prices = slot_prices(market.billed_cents_per_kwh[first_hour - 1 : last_hour], cadence)
     hours = tqdm(range(first_hour, last_hour), disable=not progress, desc="slot table", unit="h")
     for hour in hours:
-        for slot in range(SLOTS_PER_HOUR):
-            i = (hour - first_hour) * SLOTS_PER_HOUR + slot
-            rows[i] = builder.build_levels(SlotView(market, hour, slot, timing.latency_prints))
+        for step, position in enumerate(cadence.print_positions()):
+            i = (hour - first_hour) * per_hour + step
+            rows[i] = builder.build_levels(SlotView(market, hour, position, timing.latency_prints))
             rewards[i] = planner.step_rewards(
-                float(prices[i + SLOTS_PER_HOUR - 1]), float(prices[i + SLOTS_PER_HOUR])
+                float(prices[i + per_hour - 1]), float(prices[i + per_hour])
             )
     return SlotTable(market, first_hour, last_hour, planner, rows, rewards)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from controller.app.control_loop import command_for
+from controller.app.publisher import command_for
 from controller.core.actions import Action
 from controller.core.decision import Decision
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.app.control_loop import TickResult
+from controller.app.publisher import TickResult
 from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window
 from controller.core.observation import ObservationBuilder
 from controller.core.prints import PricePoint

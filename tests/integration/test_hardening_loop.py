@@ -48,7 +48,7 @@ def test_a_spoofed_battery_state_is_rejected_and_the_hour_idles_stale(
 ) -> None:
     _raw_state(stack, **fields)
     wait_until(lambda: _rejected(stack) == 1, 5, "the rejection to be counted")
-    assert stack.parts.bus is not None and stack.parts.bus.latest_state() is None
+    assert stack.parts.link is not None and stack.parts.link.latest_state() is None
     assert stack.loop.tick(stack.clock.now).decision is None  # pending until HH:14
     stack.clock.now += timedelta(minutes=12)
     result = stack.loop.tick(stack.clock.now)
@@ -58,9 +58,9 @@ def test_a_spoofed_battery_state_is_rejected_and_the_hour_idles_stale(
 def test_a_gateway_reporting_a_slightly_different_capacity_is_accepted(stack: Stack) -> None:
     stack.publish_state(5.0)  # a known-good state first
     _raw_state(stack, charge_kwh=13.2, capacity_kwh=13.2, max_energy_per_hour_kwh=4.9)
-    bus = stack.parts.bus
-    assert bus is not None
-    wait_until(lambda: (s := bus.latest_state()) is not None and s.charge_kwh == 13.2, 5, "state")
+    link = stack.parts.link
+    assert link is not None
+    wait_until(lambda: (s := link.latest_state()) is not None and s.charge_kwh == 13.2, 5, "state")
     result = stack.loop.tick(stack.clock.now)
     assert result.decision is not None and result.decision.reason == "policy"
     assert result.decision.charge_kwh == 13.2 and _rejected(stack) == 0
@@ -100,9 +100,9 @@ def test_an_older_battery_state_never_replaces_a_fresher_one(stack: Stack) -> No
     older = stack.clock.now - timedelta(minutes=5)
     _raw_state(stack, charge_kwh=1.0, as_of_utc=older.isoformat().replace("+00:00", "Z"))
     wait_until(lambda: _rejected(stack) == 1, 5, "the older state refused")
-    bus = stack.parts.bus
-    assert bus is not None
-    state = bus.latest_state()
+    link = stack.parts.link
+    assert link is not None
+    state = link.latest_state()
     assert state is not None and state.charge_kwh == 9.0
 
 
@@ -111,10 +111,10 @@ def test_a_failed_command_publish_is_logged_once_until_one_succeeds(
 ) -> None:
     """Failed publishes were counted but never logged (issue 20, item 12)."""
     stack.publish_state(5.0)
-    bus = stack.parts.bus
-    assert bus is not None
-    bus.client.disconnect()  # the broker link goes away: every publish now fails
-    wait_until(lambda: not bus.connected.is_set(), 5, "disconnected")
+    session = stack.parts.session
+    assert session is not None
+    session.client.disconnect()  # the broker link goes away: every publish now fails
+    wait_until(lambda: not session.connected.is_set(), 5, "disconnected")
     for minutes in (0, 2, 2):
         stack.clock.now += timedelta(minutes=minutes)
         assert not stack.loop.tick(stack.clock.now).published
@@ -214,7 +214,9 @@ def test_decide_once_refuses_an_impossible_charge_as_a_usage_error(
 def test_an_absurd_print_already_in_the_price_store_gives_policy_error(stack: Stack) -> None:
     stack.publish_state(5.0)
     now_utc = stack.clock.now.timestamp()
-    stack.loop.refresh_prices(int(now_utc) // 3600 * 3600, now_utc)  # the store has the prints
+    stack.loop.refresher.refresh_prices(
+        int(now_utc) // 3600 * 3600, now_utc
+    )  # the store has the prints
     hour_ago_ms = int(now_utc - 62 * 60) // 300 * 300_000
     with stack.parts.store._db.transaction() as conn:  # what a corrupted store holds
         conn.execute(

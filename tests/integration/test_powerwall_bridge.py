@@ -23,7 +23,7 @@ import pytest
 
 from controller.adapters.powerwall.bridge import BridgeError
 from controller.adapters.powerwall.gateway import open_gateway
-from controller.app.control_loop import command_for
+from controller.app.publisher import command_for
 from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.core.timestamps import HOUR_S, floor_hour

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from controller.core.cadence import FIVE_MINUTES
 from controller.core.hindsight import hindsight_cents
 from controller.core.profiles import get_profile
 from simulator.shared_data import REPO_ROOT
@@ -44,7 +45,7 @@ def test_report_prints_each_day_next_to_perfect_foresight_and_draws_it(tmp_path:
     assert float(profit) == pytest.approx(sum(r or 0 for r in rewards) / 100, abs=0.005)
     billed = market.billed_cents_per_kwh
     spec = get_profile("da5-fit").battery
-    expected = hindsight_cents(spec, billed[47], billed[48:72], 0.0, slots=True) / 100
+    expected = hindsight_cents(spec, billed[47], billed[48:72], 0.0, FIVE_MINUTES) / 100
     assert float(best) == pytest.approx(expected, abs=0.005)
     assert float(pct) == pytest.approx(100 * float(profit) / float(best), abs=0.1)
     partial = next(line for line in out.splitlines() if line.startswith("2024-06-04"))

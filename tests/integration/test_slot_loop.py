@@ -1,4 +1,4 @@
-"""`SlotLoop.tick(now)` — the 5-minute cadence on real SQLite stores, real HTTP (the ComEd
+"""`ControlLoop.tick(now)` at the 5-minute cadence on real SQLite stores, real HTTP (the ComEd
 stand-in revealing each print a publication delay after its interval), a real da5 bundle.
 Slot by slot, it decides what the offline rollout decides.
 
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.core.cadence import FIVE_MINUTES
 from controller.core.intra_hour import slot_rollout
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING, SLOT_S
@@ -114,7 +115,7 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
     market = spiky_market(hours=80, seed=7)
     # Jun 3 (hours 48–71), then until hour 71 has settled
     loop = run_default_model(tmp_path, market, 48, 25 * 12 + 3)
-    registry = loop.hourly.metrics.registry  # type: ignore[attr-defined]
+    registry = loop.metrics.registry  # type: ignore[attr-defined]
     day_start = market.hour_start_utc(48)
     assert registry.get_sample_value("rtp_battery_day_start_timestamp_seconds") == day_start
     pnl = registry.get_sample_value("rtp_battery_day_pnl_cents")
@@ -124,6 +125,6 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
     assert pnl == pytest.approx(sum(booked), abs=1e-9)  # type: ignore[arg-type]
     billed = market.billed_cents_per_kwh
     profile = get_profile("da5-fit")
-    expected = hindsight_cents(profile.battery, billed[47], billed[48:72], 0.0, slots=True)
+    expected = hindsight_cents(profile.battery, billed[47], billed[48:72], 0.0, FIVE_MINUTES)
     assert best == pytest.approx(expected, abs=1e-6)
     assert best >= pnl - 1e-9
