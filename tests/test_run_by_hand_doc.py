@@ -1,6 +1,7 @@
 """docs/RUN_BY_HAND.md stays true to the program: its config passes `controller check-config`
-(a real process), and every `rtp-battery …` command it names exists, with every option it
-gives, in that command's `--help`."""
+(a real process), it names the commands a user runs, and every option it mentions, in prose
+too, belongs to one of them. Its commands themselves are run or parsed with every other page's
+by tests/test_docs_commands.py."""
 
 from __future__ import annotations
 
@@ -51,17 +52,6 @@ def test_the_page_names_the_commands_a_user_runs() -> None:
         "controller decide-once",
         "controller run",
     } <= names
-
-
-def test_every_command_and_option_it_names_is_in_the_help(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    for words, options in _commands():
-        group, command = words[0], words[1]
-        assert re.search(rf"\b{command}\b", _help(capsys, group)), words
-        text = _help(capsys, group, command)
-        for option in options:
-            assert option in text, (words, option)
 
 
 def test_its_config_passes_check_config(tmp_path: Path) -> None:
