@@ -25,16 +25,18 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import ControllerBus
+from controller.adapters.mqtt.battery_link import MqttBatteryLink
+from controller.adapters.mqtt.session import MqttSession
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.app.owner_override import OwnerOverride
 from controller.app.owner_view import OwnerView
 from controller.app.ports import MarketPrices
+from controller.app.replay_clock import sim_ack
 from controller.app.scheduler import SimClockTicker, SystemTicker
 from controller.app.slot_loop import SlotLoop
-from controller.app.status import controller_status
+from controller.app.status import controller_status, publish_status
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
@@ -42,7 +44,7 @@ from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import ModelBundleError, RtpBatteryError, TickAborted
 from controller.model.loader import Sb3DqnPolicy
-from controller.registry import BATTERY_LINKS, PRICE_SOURCES, LinkHooks
+from controller.registry import PRICE_SOURCES, LinkHooks, mqtt_session
 from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
 from controller.stores.day_ahead import DayAheadStore
@@ -136,7 +138,8 @@ class Parts:
 
     loop: ControlLoop
     metrics: ControllerMetrics
-    bus: ControllerBus | None
+    session: MqttSession | None
+    link: MqttBatteryLink | None
     store: PriceStore
     ledger: Ledger
     prices: MarketPrices
@@ -169,14 +172,13 @@ class Parts:
         """The retained `…/controller/status` (controller/app/status.py) as of `now`: the prices
         in the store, the current step's command in the ledger (the owner's while a forced
         mode holds), the battery's last state."""
-        assert self.bus is not None
+        assert self.session is not None and self.link is not None
         step = self.step_start_utc(now)
         # a storage-error idle the ledger could not record yet (what the battery runs), else
         # the owner's if forced, else the policy's
         decision = self.loop.unrecorded(step) or self.ledger.effective(step)
-        self.bus.publish_status(
-            controller_status(self.loop, decision, self.bus.latest_state(), now.timestamp())
-        )
+        state = self.link.latest_state()
+        publish_status(self.session, controller_status(self.loop, decision, state, now.timestamp()))
 
     def close(self) -> None:
         """Close the databases."""
@@ -230,7 +232,7 @@ def build(
     if with_bus:  # the install's unguessable client id (stores/client_id.py)
         base = f"rtp-battery-controller-{settings.site_id}"
         hooks.client_id = install_client_id(base, settings.state_dir)
-    bus = BATTERY_LINKS[settings.battery_link](settings, hooks) if with_bus else None
+    session, link = mqtt_session(settings, hooks) if with_bus else (None, None)
     metrics.mqtt_state(False)
     g = settings.guardrails
     prices = PRICE_SOURCES[settings.price_source](settings, DroppedPrints(metrics).report)
@@ -245,8 +247,8 @@ def build(
         prices=prices,
         store=store,
         ledger=ledger,
-        sink=bus,
-        battery_state=bus or NoBatteryState(),
+        sink=link,
+        battery_state=link or NoBatteryState(),
         metrics=metrics,
         limits=GuardrailLimits(
             g.max_price_age_s, g.max_battery_state_age_s, g.max_battery_state_future_s
@@ -258,9 +260,8 @@ def build(
     slot_loop = None
     if profile.cadence == "5min":
         slot_loop = SlotLoop(loop, settings.slot_timing(), settings.schedule.slot_decide_by_s)
-    return Parts(
-        loop, metrics, bus, store, ledger, prices, day_ahead.store if day_ahead else None, slot_loop
-    )
+    ahead_store = day_ahead.store if day_ahead else None
+    return Parts(loop, metrics, session, link, store, ledger, prices, ahead_store, slot_loop)
 
 
 def _ledger_and_owner(
@@ -344,13 +345,13 @@ def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
     return True
 
 
-def _await_bus(bus: ControllerBus, settings: ControllerSettings, stop: threading.Event) -> None:
+def _await_bus(link: MqttBatteryLink, settings: ControllerSettings, stop: threading.Event) -> None:
     """Before the first tick: the broker connection and the retained battery state (bounded)."""
     wait_s = settings.schedule.startup_wait_s
-    if bus.wait_ready(wait_s, stop):
+    if link.wait_ready(wait_s, stop):
         log.info("MQTT connected and battery state received; first tick")
     elif not stop.is_set():
-        what = "battery state" if bus.connected.is_set() else "MQTT connection"
+        what = "battery state" if link.session.connected.is_set() else "MQTT connection"
         log.warning(
             "no %s after %.0f s; ticking anyway (a guardrail idle before the decide-by minute "
             "stays pending, so the hour is retried)",
@@ -377,8 +378,7 @@ def _job(
     simulated = sim is not None
     budget_s = None if simulated else settings.comed.tick_deadline_s
     tick_lock = threading.Lock()  # the cron's tick and an owner's extra tick never overlap
-    loop, bus = parts.loop, parts.bus
-    assert bus is not None
+    loop = parts.loop
 
     def job(now: datetime) -> bool:
         """One tick; True when it published a command (the replay needs no `sim/ack` then)."""
@@ -396,7 +396,7 @@ def _job(
                 return False
             published = loop.publish_owner(now.timestamp()) or published
             owner_view.refresh(now.timestamp())
-            if bus.discovery is not None:
+            if settings.homeassistant.discovery:  # what the discovery entities read
                 try:
                     parts.publish_status(now)
                 except Exception:  # the owner's view must never break the decision loop
@@ -416,27 +416,27 @@ def _run_locked(
         clock=(lambda: sim.latest_utc) if sim else time.time,
         on_sim_clock=sim.offer if sim else None,
     )
-    assert parts.bus is not None
-    bus, loop = parts.bus, parts.loop
+    assert parts.session is not None and parts.link is not None
+    session, loop = parts.session, parts.loop
     if sim is None:
         loop.wall_clock = time.time  # decisions are stamped when taken (control_loop.py)
     assert loop.owner is not None
-    owner_view = OwnerView(loop.owner, parts.metrics, bus)
+    owner_view = OwnerView(loop.owner, parts.metrics, session)
     job = _job(parts, settings, sim, owner_view)
     ticker: SimClockTicker | SystemTicker
     if sim is not None:
-        sim.bind(job, parts.metrics.scheduler_errors.inc, bus.publish_sim_ack)
+        sim.bind(job, parts.metrics.scheduler_errors.inc, sim_ack(session))
         ticker = sim
     else:
         ticker = SystemTicker(job, settings.schedule, parts.metrics, loop.profile.cadence)
     owner_view.bind(ticker, (lambda: sim.latest_utc) if sim else time.time)
     notifier = SystemdNotifier()
     _serve_metrics(parts, settings)
-    bus.start()
-    _await_bus(bus, settings, stop)
+    session.start()
+    _await_bus(parts.link, settings, stop)
     if stop.is_set():  # a stop during start-up decides nothing: no tick from aborted fetches
         log.info("stopped during start-up, before the first tick")
-        bus.stop()
+        session.stop()
         parts.close()
         return 0
     ticker.start()
@@ -477,8 +477,8 @@ def _shut_down(
     notifier.stopping()
     parts.prices.abort()
     ticker.shutdown()
-    assert parts.bus is not None
-    parts.bus.stop()  # `offline` on availability, also when paho's thread is the part that died
+    assert parts.session is not None
+    parts.session.stop()  # `offline`, also when paho's thread is the part that died
     parts.close()
     if not healthy:
         log.error(
@@ -511,8 +511,8 @@ def _serve(
             notifier.ready(f"model {parts.loop.policy.model_id}")
         if time.monotonic() >= next_ping:
             next_ping = time.monotonic() + interval_s
-            assert parts.bus is not None
-            if not (ticker.alive() and parts.bus.loop_alive()):
+            assert parts.session is not None
+            if not (ticker.alive() and parts.session.loop_alive()):
                 dead = "the scheduler" if not ticker.alive() else "the MQTT network thread"
                 log.error("%s is not alive; stopping (no watchdog ping)", dead)
                 return False

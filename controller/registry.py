@@ -7,18 +7,14 @@ concrete class. Today: ComEd for prices, MQTT for the battery (docs/ARCHITECTURE
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.adapters.comed.client import ComedClient
-from controller.adapters.homeassistant.discovery import (
-    BIRTH_TOPIC,
-    ModeTopics,
-    config_topic,
-    discovery_config,
-)
-from controller.adapters.mqtt.bus import ControllerBus, Discovery
+from controller.adapters.homeassistant.discovery import Announcement, ModeTopics, announcement
+from controller.adapters.mqtt.battery_link import MqttBatteryLink
+from controller.adapters.mqtt.session import MqttSession
+from controller.app import replay_clock
 from controller.app.ports import MarketPrices
 from controller.core.prints import PricePoint
 from controller.settings import ControllerSettings
@@ -62,32 +58,62 @@ class LinkHooks:
     """Announce the controller to Home Assistant (`[homeassistant] discovery`)."""
 
 
-def mqtt(settings: ControllerSettings, hooks: LinkHooks) -> ControllerBus:
-    """The MQTT battery link (commands out, battery state in)."""
+def mqtt_session(
+    settings: ControllerSettings, hooks: LinkHooks
+) -> tuple[MqttSession, MqttBatteryLink]:
+    """The controller's MQTT session and the battery link on it (its state topic subscribed
+    first), then Home Assistant's discovery and the replay's clock when the hooks ask; the
+    owner's mode binds later (controller/app/owner_view.py)."""
     client_id = (
         settings.mqtt.client_id or hooks.client_id or f"rtp-battery-controller-{settings.site_id}"
     )
     topics = Topics(settings.topic_prefix)
-    return ControllerBus(
+    session = MqttSession(
         settings.mqtt,
         topics,
         client_id + hooks.client_suffix,
-        on_state_rejected=hooks.on_state_rejected,
-        on_message_dropped=hooks.on_message_dropped,
-        on_connection=hooks.on_connection,
         announce=hooks.announce,
-        on_sim_clock=hooks.on_sim_clock,
+        on_connection=hooks.on_connection,
+        on_message_dropped=hooks.on_message_dropped,
+    )
+    link = BATTERY_LINKS[settings.battery_link](settings, session, hooks)
+    if hooks.discovery:
+        announce_discovery(session, home_assistant_discovery(settings.site_id, topics))
+    if hooks.on_sim_clock is not None:
+        replay_clock.listen(session, hooks.on_sim_clock)
+    return session, link
+
+
+def mqtt(settings: ControllerSettings, session: MqttSession, hooks: LinkHooks) -> MqttBatteryLink:
+    """The MQTT battery link on the session (commands out, battery state in)."""
+    return MqttBatteryLink(
+        session,
+        on_state_rejected=hooks.on_state_rejected,
         state_check=hooks.state_check,
         on_state=hooks.on_state,
-        discovery=home_assistant_discovery(settings.site_id, topics) if hooks.discovery else None,
     )
 
 
-def home_assistant_discovery(site_id: str, topics: Topics) -> Discovery:
+def home_assistant_discovery(site_id: str, topics: Topics) -> Announcement:
     """The controller as one Home Assistant device (adapters/homeassistant/discovery.py)."""
     mode = ModeTopics(topics.mode, topics.mode_set)
-    config = discovery_config(site_id, topics.status, topics.controller_availability, mode)
-    return Discovery(config_topic(site_id), json.dumps(config), BIRTH_TOPIC)
+    return announcement(site_id, topics.status, topics.controller_availability, mode)
+
+
+def announce_discovery(session: MqttSession, discovery: Announcement) -> None:
+    """Home Assistant's config on every connect, and again when HA's birth topic says
+    `online` (retained, QoS 1)."""
+
+    def publish() -> None:
+        for topic, payload in discovery.publishes():
+            session.publish(topic, payload)
+
+    def on_birth(payload: bytes, retained: bool) -> None:
+        if discovery.asks_again(payload):  # HA (re)started: it asks for the config again
+            publish()
+
+    session.subscribe(discovery.birth_topic, on_birth, role="birth")
+    session.on_connect("discovery", publish)
 
 
 PRICE_SOURCES: dict[
@@ -95,6 +121,8 @@ PRICE_SOURCES: dict[
 ] = {
     "comed": comed,
 }
-BATTERY_LINKS: dict[str, Callable[[ControllerSettings, LinkHooks], ControllerBus]] = {
+BATTERY_LINKS: dict[
+    str, Callable[[ControllerSettings, MqttSession, LinkHooks], MqttBatteryLink]
+] = {
     "mqtt": mqtt,
 }

@@ -56,10 +56,10 @@ class Stack:
             }
         )
         self.subscriber.publish(f"{self.prefix}/battery/state", state.to_json())
-        bus = self.parts.bus
-        assert bus is not None
+        link = self.parts.link
+        assert link is not None
         wait_until(
-            lambda: (s := bus.latest_state()) is not None and s.as_of_utc == state.as_of_utc,
+            lambda: (s := link.latest_state()) is not None and s.as_of_utc == state.as_of_utc,
             5,
             "battery state delivery",
         )
@@ -70,8 +70,8 @@ class Stack:
 
     def close(self) -> None:
         self.server.stop()
-        assert self.parts.bus is not None
-        self.parts.bus.stop()
+        assert self.parts.session is not None
+        self.parts.session.stop()
         self.parts.close()
 
     def metric(self, name: str, **labels: str) -> float | None:
@@ -106,7 +106,7 @@ def make_stack(
         policy={"model_dir": str(bundle)},
     )
     parts = build(settings, clock=clock.epoch)
-    assert parts.bus is not None
-    parts.bus.start()
-    assert parts.bus.connected.wait(5)
+    assert parts.session is not None
+    parts.session.start()
+    assert parts.session.connected.wait(5)
     return Stack(parts.loop, parts, server, clock, subscriber, settings.topic_prefix)

@@ -11,7 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from controller.adapters.mqtt.bus import ControllerBus
+from controller.adapters.mqtt.session import MqttSession
 from controller.app.owner_override import OwnerOverride
 from controller.app.ports import Metrics
 from controller.app.scheduler import SimClockTicker, SystemTicker
@@ -28,10 +28,10 @@ class OwnerView:
     problem, counted, and changes nothing; a retained request is refused too, because the
     broker would replay it on every reconnect as a new change."""
 
-    def __init__(self, owner: OwnerOverride, metrics: Metrics, bus: ControllerBus) -> None:
+    def __init__(self, owner: OwnerOverride, metrics: Metrics, session: MqttSession) -> None:
         self.owner = owner
         self.metrics = metrics
-        self.bus = bus
+        self.session = session
         self._shown: str | None = None
         self._lock = threading.Lock()
         self._logged: set[str] = set()
@@ -39,10 +39,11 @@ class OwnerView:
         self._clock: Callable[[], float] = time.time
 
     def bind(self, ticker: SimClockTicker | SystemTicker, clock: Callable[[], float]) -> None:
-        """Start listening (before the bus connects); schedule a loaded mode's expiry."""
+        """Start listening (before the session connects): requests in, the retained mode
+        out on every connect; schedule a loaded mode's expiry."""
         self._ticker, self._clock = ticker, clock
-        self.bus.mode_state = lambda: self.owner.state(self._clock()).to_json()
-        self.bus.on_mode_request = self.request
+        self.session.subscribe(self.session.topics.mode_set, self.request, role="mode_set")
+        self.session.on_connect("mode", lambda: self._publish(self._clock()))
         expiry = self.owner.next_expiry_utc(clock())
         if expiry is not None:
             ticker.run_at(expiry)
@@ -62,7 +63,7 @@ class OwnerView:
                 raise PayloadError(
                     "mode request rejected: retained (publish mode changes without retain; "
                     "clear this one with mosquitto_pub -r -n -t "
-                    f"{self.bus.topics.mode_set})"
+                    f"{self.session.topics.mode_set})"
                 )
             mode = self.owner.change(parse_mode_request(payload), now_utc)
         except (PayloadError, StateFileError) as error:
@@ -89,5 +90,12 @@ class OwnerView:
             shown = f"{mode.revision}:{mode.in_force(now_utc)}"
             # the payload is built only on a change, not at every tick; one paho's queue
             # refused is not shown, so the next tick tries again
-            if shown != self._shown and self.bus.publish_mode(self.owner.state(now_utc).to_json()):
+            if shown != self._shown and self._publish(now_utc):
                 self._shown = shown
+
+    def _publish(self, now_utc: float) -> bool:
+        """The mode in force on `…/controller/mode`, retained, QoS 1; False when paho refused
+        it (queue full), so the caller does not take it as shown. While disconnected paho
+        queues it, and every connect republishes the mode anyway."""
+        payload = self.owner.state(now_utc).to_json()
+        return self.session.publish(self.session.topics.mode, payload, queued=True)

@@ -6,11 +6,13 @@ values from it. Every value says what it is: the last *complete* hour's billed m
 current hour's running mean of the prints so far are separate fields with their own hours,
 and a value that is not known is `null` (Home Assistant shows it as unknown), never the last
 good one shown as fresh. Prices are USD/kWh and profits USD (mark to market, the ledger's
-rewards) over the Chicago day and month, ComEd's billing calendar.
+rewards) over the Chicago day and month, ComEd's billing calendar. `publish_status` puts it on
+the MQTT session, retained.
 """
 
 from __future__ import annotations
 
+import json
 from statistics import fmean
 from typing import TYPE_CHECKING, Any
 
@@ -18,6 +20,7 @@ from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 
 if TYPE_CHECKING:
+    from controller.adapters.mqtt.session import MqttSession
     from controller.app.control_loop import ControlLoop
     from controller.core.decision import Decision
     from controller.wire.messages import BatteryState
@@ -84,3 +87,9 @@ def controller_status(
         "day_start_utc": format_iso_utc(day_start),
         "month_start_utc": format_iso_utc(month_start),
     }
+
+
+def publish_status(session: MqttSession, status: dict[str, Any]) -> None:
+    """The status on `…/controller/status`, retained, QoS 1 (what the discovery entities read;
+    the next tick publishes afresh, so a publish paho refused is not retried)."""
+    session.publish(session.topics.status, json.dumps(status))

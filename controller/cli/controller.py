@@ -199,12 +199,12 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
     if parts.slot_loop is not None:
         parts.slot_loop.decide_by_s = 0  # decide-once decides the slot now, as it does an hour
     try:
-        if parts.bus is not None:
-            parts.bus.start()
+        if parts.session is not None and parts.link is not None:
+            parts.session.start()
             if args.charge_kwh is None:
-                parts.bus.wait_ready(args.wait_state_s)
+                parts.link.wait_ready(args.wait_state_s)
             else:
-                parts.bus.connected.wait(args.wait_state_s)
+                parts.session.connected.wait(args.wait_state_s)
         result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         record: dict[str, object]
         if result.decision is None:  # not expected with a decide-by of 0; never a crash
@@ -220,8 +220,8 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         record |= {"published": result.published, "new": result.new}
         print(json.dumps(display_record(record, parts.slot_loop is not None), indent=2))
     finally:
-        if parts.bus is not None:
-            parts.bus.stop()
+        if parts.session is not None:
+            parts.session.stop()
         parts.close()
     return 0
 

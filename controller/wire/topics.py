@@ -1,6 +1,6 @@
 """The MQTT wire beside the message formats (messages.py): topic names under one prefix, and
-the one paho client factory every MQTT party uses — the controller's bus, the Powerwall bridge,
-the simulated battery and the replay (docs/ARCHITECTURE.md lists the topics)."""
+the one paho client factory every MQTT party uses — the controller's session, the Powerwall
+bridge, the simulated battery and the replay (docs/ARCHITECTURE.md lists the topics)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,10 @@
 """Does the shipped mosquitto ACL keep forged commands away from the battery?
 
 `run_acl_check` starts a real mosquitto on 127.0.0.1 with `deploy/mosquitto.acl` and a password
-file holding one account per role, connects the real controller adapter (`ControllerBus`) as
-`controller` and the real simulated battery (`RealtimeBattery` + `BatteryDevice`) as
-`battery`, and then lets every other account try what the ACL is meant to stop:
+file holding one account per role, connects the real controller adapters (`MqttSession` and the
+`MqttBatteryLink` on it) as `controller` and the real simulated battery (`RealtimeBattery` +
+`BatteryDevice`) as `battery`, and then lets every other account try what the ACL is meant to
+stop:
 
 - `dashboard`, `home-assistant`, `other` (an account with no ACL lines) and a second client
   logged in as `battery` each publish a valid, retained command for the current hour with a
@@ -33,7 +34,8 @@ from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import ControllerBus
+from controller.adapters.mqtt.battery_link import MqttBatteryLink
+from controller.adapters.mqtt.session import MqttSession
 from controller.core.battery import BatterySpec
 from controller.wire.messages import BatteryCommand, BatteryState
 from controller.wire.mqtt_settings import MqttSettings
@@ -230,9 +232,10 @@ class _Probe:
             f"acl-battery-{self.run_id}",
             clock=lambda: wall_s,
         )
-        self.bus = ControllerBus(
+        session = MqttSession(
             self.settings("controller"), self.topics, f"acl-controller-{self.run_id}"
         )
+        self.link = MqttBatteryLink(session)
         self.clients: list[AccountClient] = []
 
     def settings(self, account: str) -> MqttSettings:
@@ -262,26 +265,26 @@ class _Probe:
 
     def run(self, acl: str) -> AclCheckResult:
         """Legitimate traffic, then the forgeries, then barriers; collect what was seen."""
-        topics, bus, battery = self.topics, self.bus, self.battery
+        topics, link, session, battery = self.topics, self.link, self.link.session, self.battery
         mode_requests: list[bytes] = []
-        bus.on_mode_request = lambda payload, retained: mode_requests.append(payload)
+        session.subscribe(topics.mode_set, lambda p, r: mode_requests.append(p), role="mode_set")
         battery.connect()
-        bus.start()
+        session.start()
         dashboard = self.login("dashboard", "dashboard", "rtp-battery/#")
         forgers = {a: self.login(a, f"forger-{a}", None) for a in FORGERS}
-        self.wait(bus.connected.is_set)
+        self.wait(session.connected.is_set)
 
         def dashboard_saw_state(decision_id: str) -> bool:
             return decision_id in [applied_id_of(p) for p in dashboard.payloads(topics.state)]
 
         def controller_read(decision_id: str) -> bool:
-            state = bus.latest_state()
+            state = link.latest_state()
             return state is not None and state.applied_decision_id == decision_id
 
         # 1. the controller commands; the battery applies it and reports
         first = self.command("charge", f"controller-1-{self.run_id}")
-        bus.publish_command(first)
-        bus.publish_decision({"decision_id": first.decision_id, "action": first.action})
+        link.publish_command(first)
+        link.publish_decision({"decision_id": first.decision_id, "action": first.action})
         self.wait(lambda: self.applied(first.decision_id))
         battery.publish_state()
         self.wait(lambda: dashboard_saw_state(first.decision_id))
@@ -297,7 +300,7 @@ class _Probe:
 
         # 4. barriers after every forgery: a second command from the controller, a fresh state
         second = self.command("idle", f"controller-2-{self.run_id}")
-        bus.publish_command(second)
+        link.publish_command(second)
         self.wait(lambda: self.applied(second.decision_id))
         battery.publish_state()
         self.wait(lambda: dashboard_saw_state(second.decision_id))
@@ -313,7 +316,7 @@ class _Probe:
         owner_request = b"idle"
         forgers["home-assistant"].publish(topics.mode_set, owner_request, self.timeout_s)
         self.wait(lambda: owner_request in mode_requests)
-        bus.publish_mode(b'{"mode": "idle"}')  # the controller may show the mode
+        session.publish(topics.mode, b'{"mode": "idle"}', queued=True)  # it may show the mode
         self.wait(lambda: dashboard.payloads(topics.mode))
 
         prefix = f"{topics.prefix}/"
@@ -344,7 +347,7 @@ class _Probe:
             payload = self.command("discharge", forged_ids[account]).to_json()
             forger.publish(self.topics.command, payload, self.timeout_s)
         forged_state = _forged_state(self.wall_s, f"forged-state-{self.run_id}")
-        info = self.bus.client.publish(
+        info = self.link.session.client.publish(
             self.topics.state, forged_state.to_json(), qos=1, retain=True
         )
         with contextlib.suppress(RuntimeError, ValueError):
@@ -354,7 +357,7 @@ class _Probe:
     def close(self) -> None:
         for client in self.clients:
             client.close()
-        for paho in (self.bus.client, self.battery.client):
+        for paho in (self.link.session.client, self.battery.client):
             paho.disconnect()
             paho.loop_stop()
 

@@ -7,7 +7,8 @@ import json
 import random
 from pathlib import Path
 
-from controller.adapters.mqtt.bus import ControllerBus
+from controller.adapters.mqtt.battery_link import MqttBatteryLink
+from controller.adapters.mqtt.session import MqttSession
 from controller.core.battery import PAPER_BATTERY
 from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import Topics
@@ -41,14 +42,12 @@ def test_random_payloads_never_crash_controller_or_battery(
     topics = Topics("rtp-battery/fuzz")
     settings = MqttSettings(host=mosquitto.host, port=mosquitto.port)
     rejected = {"state": 0}
-    bus = ControllerBus(
-        settings,
-        topics,
-        "fuzz-controller",
-        on_state_rejected=lambda: rejected.__setitem__("state", rejected["state"] + 1),
+    session = MqttSession(settings, topics, "fuzz-controller")
+    link = MqttBatteryLink(
+        session, on_state_rejected=lambda: rejected.__setitem__("state", rejected["state"] + 1)
     )
-    bus.start()
-    assert bus.connected.wait(5)
+    session.start()
+    assert session.connected.wait(5)
     device = BatteryDevice(PAPER_BATTERY, tmp_path / "battery")
     sim = RealtimeBattery(device, settings, topics, "fuzz-battery")
     sim.connect()
@@ -76,7 +75,7 @@ def test_random_payloads_never_crash_controller_or_battery(
         10,
         "every payload handled",
     )
-    assert bus.latest_state() is None and bus.loop_alive()
+    assert link.latest_state() is None and session.loop_alive()
     assert (
         sim.metrics.registry.get_sample_value(
             "rtp_battery_sim_commands_total", {"result": "applied"}
@@ -84,6 +83,6 @@ def test_random_payloads_never_crash_controller_or_battery(
         == 0
     )
     assert device.state.charge_kwh == 0 and device.state.applied_ids == []
-    bus.stop()
+    session.stop()
     sim.client.disconnect()
     sim.client.loop_stop()

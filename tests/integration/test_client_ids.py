@@ -124,7 +124,7 @@ def test_a_dead_mqtt_thread_stops_the_daemon_non_zero_and_leaves_it_offline(
     import threading
 
     from controller import daemon
-    from controller.adapters.mqtt.bus import ControllerBus
+    from controller.adapters.mqtt.session import MqttSession
     from controller.settings import load_settings
 
     config = _config(tmp_path, mosquitto, comed, smoke_bundle, free_port())
@@ -139,10 +139,10 @@ def test_a_dead_mqtt_thread_stops_the_daemon_non_zero_and_leaves_it_offline(
         wait_until(lambda: subscriber.last(AVAILABILITY) == b"online", 30, "controller online")
         wait_until((tmp_path / "state" / "ledger.sqlite3").exists, 30, "ticking")
 
-        def die(self: ControllerBus, message: object) -> None:
+        def die(self: MqttSession, message: object) -> None:
             raise _KilledThread
 
-        monkeypatch.setattr(ControllerBus, "_dispatch", die)
+        monkeypatch.setattr(MqttSession, "_dispatch", die)
         subscriber.publish("rtp-battery/ids/battery/state", b"{}", retain=False)
         runner.join(30)
         assert exit_codes == [daemon.EXIT_PART_DIED]

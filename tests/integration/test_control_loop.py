@@ -322,7 +322,7 @@ def test_bad_state_payloads_are_rejected_counted_and_keep_the_last_good_one(stac
     wait_until(
         lambda: stack.metric("rtp_battery_battery_state_rejected_total") == 3, 5, "three rejections"
     )
-    assert stack.parts.bus.latest_state().charge_kwh == 8.5  # type: ignore[union-attr]
+    assert stack.parts.link.latest_state().charge_kwh == 8.5  # type: ignore[union-attr]
 
 
 def test_metrics_endpoint_serves_the_named_series(stack: Stack) -> None:

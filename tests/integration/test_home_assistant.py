@@ -13,13 +13,13 @@ import jinja2
 import pytest
 
 from controller.adapters.homeassistant.discovery import BIRTH_TOPIC, ENTITIES, config_topic
-from controller.adapters.mqtt.bus import ControllerBus
+from controller.adapters.mqtt.session import MqttSession
 from controller.app.owner_override import OwnerOverride
 from controller.app.status import controller_status
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING
 from controller.model.loader import Sb3DqnPolicy
-from controller.registry import home_assistant_discovery
+from controller.registry import announce_discovery, home_assistant_discovery
 from controller.stores.owner_mode import OwnerModeFile
 from controller.wire.messages import parse_mode_request
 from controller.wire.mqtt_settings import MqttSettings
@@ -85,13 +85,11 @@ def test_each_component_sets_its_qos_and_no_two_entities_get_the_same_id() -> No
 def test_the_config_is_retained_and_published_again_when_home_assistant_comes_online(
     tmp_path: Path, mosquitto: Broker, subscriber: Subscriber
 ) -> None:
-    bus = ControllerBus(
-        MqttSettings(host=mosquitto.host, port=mosquitto.port),
-        TOPICS,
-        "controller-ha-test",
-        discovery=home_assistant_discovery("home", TOPICS),
+    session = MqttSession(
+        MqttSettings(host=mosquitto.host, port=mosquitto.port), TOPICS, "controller-ha-test"
     )
-    bus.start()
+    announce_discovery(session, home_assistant_discovery("home", TOPICS))
+    session.start()
     topic = config_topic("home")
     try:
         wait_until(lambda: subscriber.count(topic) == 1, 5, "the config on connect")
@@ -101,8 +99,8 @@ def test_the_config_is_retained_and_published_again_when_home_assistant_comes_on
         subscriber.publish(BIRTH_TOPIC, "online", retain=False)
         wait_until(lambda: subscriber.count(topic) == 2, 5, "the config after HA's birth")
     finally:
-        bus.client.disconnect()
-        bus.client.loop_stop()
+        session.client.disconnect()
+        session.client.loop_stop()
     config = tmp_path / "controller.toml"
     config.write_text(
         f'site_id = "home"\nstate_dir = "{tmp_path / "state"}"\n'

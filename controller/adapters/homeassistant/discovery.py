@@ -7,6 +7,8 @@ status topic (`…/controller/status`, `controller/app/status.py`) through a `va
 message per tick updates all of them. An empty retained payload on the config topic removes the
 device (`rtp-battery controller discovery --remove`); Home Assistant's birth message
 (`homeassistant/status` = `online`) makes the daemon publish the config again, as HA asks.
+This package knows no MQTT client: `Announcement` says what to publish on every connect and when
+to publish it again, and the registry puts it on the controller's session.
 
 Prices are in **USD/kWh**, the unit HA's Energy dashboard needs for a price entity (HA's own
 ComEd sensor reports cents, which breaks its cost sums), and they are named for what they are:
@@ -25,6 +27,7 @@ named the second `…_battery_charge_2`.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +37,7 @@ from controller.core.owner_mode import MODE_NAMES
 DISCOVERY_PREFIX = "homeassistant"
 BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
 QOS = 1
-"""Per component (see above): the status and mode are retained QoS 1 publishes (bus.py), and a
+"""Per component (see above): the status and mode are retained QoS 1 publishes, and a
 mode request must reach the controller once the broker took it."""
 EXPIRE_AFTER_S = 7200
 """An entity whose status has not come for two hours shows as unavailable: the daemon publishes
@@ -228,3 +231,29 @@ def discovery_config(
         "avty": [{"t": availability_topic}],
         "cmps": components,
     }
+
+
+@dataclass(frozen=True)
+class Announcement:
+    """The controller's device config for Home Assistant: published retained (QoS 1) on every
+    connect, and again whenever HA's birth topic says `online` (HA restarted and asks)."""
+
+    topic: str
+    payload: str
+    birth_topic: str = BIRTH_TOPIC
+
+    def publishes(self) -> list[tuple[str, str]]:
+        """What to publish, retained, as (topic, payload) pairs."""
+        return [(self.topic, self.payload)]
+
+    def asks_again(self, birth_payload: bytes) -> bool:
+        """Whether a message on the birth topic asks for the config again."""
+        return birth_payload == b"online"
+
+
+def announcement(
+    site_id: str, status_topic: str, availability_topic: str, mode: ModeTopics
+) -> Announcement:
+    """The device's announcement (its config topic and discovery payload)."""
+    config = discovery_config(site_id, status_topic, availability_topic, mode)
+    return Announcement(config_topic(site_id), json.dumps(config))

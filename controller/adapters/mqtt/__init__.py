@@ -1,1 +1,2 @@
-"""MQTT (paho): the battery link — commands out, battery state in."""
+"""MQTT (paho): the controller's session (session.py) and the battery link on it — commands
+out, battery state in (battery_link.py)."""

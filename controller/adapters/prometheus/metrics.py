@@ -186,7 +186,7 @@ class ControllerMetrics:
             self.owner_mode_changes.inc()
 
     def owner_mode_refused(self, kind: str) -> None:
-        """A mode request refused: `payload` (invalid) or `retained` (see bus.py)."""
+        """A mode request refused: `payload` (invalid) or `retained` (see app/owner_view.py)."""
         self.owner_mode_rejected.labels(kind).inc()
 
     def _process_metrics(self, r: CollectorRegistry) -> None:
@@ -313,7 +313,7 @@ class ControllerMetrics:
             self.day_ahead_hours.set(hours)
 
     def message_dropped(self, topic: str, error: str) -> None:
-        """Count one MQTT message dropped at the callback boundary (bus.py)."""
+        """Count one MQTT message dropped at the callback boundary (mqtt/session.py)."""
         self.messages_dropped.labels(topic, error).inc()
 
     def storage_failed(self, store: str) -> None:
