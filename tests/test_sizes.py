@@ -16,12 +16,8 @@ PRODUCTION = ("controller", "simulator")
 MODULES_STILL_OVER = {
     "controller/app/control_loop.py": 427,
     "controller/daemon.py": 521,
-    "simulator/world/replay.py": 589,
 }
 FUNCTIONS_STILL_OVER = {
-    "simulator/faults/acl_check.py:run": 76,
-    "simulator/faults/system_clock.py:run_system_clock_row": 73,
-    "simulator/world/powerwall_gateway.py:_handler": 67,
     "simulator/evaluation/retrain.py:_fetch": 63,
 }
 

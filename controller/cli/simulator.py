@@ -116,7 +116,7 @@ def _cmd_simulator_comed_api(args: argparse.Namespace) -> int:
         require_within,
     )
     from simulator.world.comed_api import ComedApiServer, shift_to_now
-    from simulator.world.replay import prints_for_hours
+    from simulator.world.replay_api import prints_for_hours
 
     if args.publication_delay_s < 0:
         raise UsageError(f"--publication-delay-s {args.publication_delay_s}: must be >= 0")

@@ -265,7 +265,7 @@ class _Probe:
 
     def run(self, acl: str) -> AclCheckResult:
         """Legitimate traffic, then the forgeries, then barriers; collect what was seen."""
-        topics, link, session, battery = self.topics, self.link, self.link.session, self.battery
+        topics, session, battery = self.topics, self.link.session, self.battery
         mode_requests: list[bytes] = []
         session.subscribe(topics.mode_set, lambda p, r: mode_requests.append(p), role="mode_set")
         battery.connect()
@@ -274,48 +274,21 @@ class _Probe:
         forgers = {a: self.login(a, f"forger-{a}", None) for a in FORGERS}
         self.wait(session.connected.is_set)
 
-        def dashboard_saw_state(decision_id: str) -> bool:
-            return decision_id in [applied_id_of(p) for p in dashboard.payloads(topics.state)]
-
-        def controller_read(decision_id: str) -> bool:
-            state = link.latest_state()
-            return state is not None and state.applied_decision_id == decision_id
-
         # 1. the controller commands; the battery applies it and reports
         first = self.command("charge", f"controller-1-{self.run_id}")
-        link.publish_command(first)
-        link.publish_decision({"decision_id": first.decision_id, "action": first.action})
-        self.wait(lambda: self.applied(first.decision_id))
-        battery.publish_state()
-        self.wait(lambda: dashboard_saw_state(first.decision_id))
-        controller_read_state = self.wait(lambda: controller_read(first.decision_id))
-
+        self.command_and_report(first, dashboard, with_decision=True)
+        controller_read_state = self.wait(lambda: self.controller_read(first.decision_id))
         # 2. every other account tries to command it; the controller tries to speak for it
         forged_ids, forged_state = self.forge(forgers)
-
         # 3. what a battery connecting now would obey: the retained command
         late = self.login("battery", "late-battery", topics.command)
         self.wait(lambda: late.payloads(topics.command))
         retained = late.payloads(topics.command)
-
         # 4. barriers after every forgery: a second command from the controller, a fresh state
         second = self.command("idle", f"controller-2-{self.run_id}")
-        link.publish_command(second)
-        self.wait(lambda: self.applied(second.decision_id))
-        battery.publish_state()
-        self.wait(lambda: dashboard_saw_state(second.decision_id))
-
-        # 5. the owner's mode: only Home Assistant's account may ask (its request is the
-        # barrier, published after every other account's)
-        forged_modes = {
-            a: f'{{"mode": "discharge", "for_minutes": {k + 1}}}'.encode()
-            for k, a in enumerate(("dashboard", "other", "battery"))
-        }
-        for account, payload in forged_modes.items():
-            forgers[account].publish(topics.mode_set, payload, self.timeout_s)
-        owner_request = b"idle"
-        forgers["home-assistant"].publish(topics.mode_set, owner_request, self.timeout_s)
-        self.wait(lambda: owner_request in mode_requests)
+        self.command_and_report(second, dashboard)
+        # 5. the owner's mode: only Home Assistant's account may ask
+        forged_modes, owner_request = self.ask_modes(forgers, mode_requests)
         session.publish(topics.mode, b'{"mode": "idle"}', queued=True)  # it may show the mode
         self.wait(lambda: dashboard.payloads(topics.mode))
 
@@ -330,7 +303,7 @@ class _Probe:
             applied_ids=tuple(battery.device.state.applied_ids),
             retained_id=decision_id_of(retained[-1]) if retained else None,
             dashboard_topics=dashboard_topics,
-            dashboard_states=tuple(applied_id_of(p) for p in dashboard.payloads(topics.state)),
+            dashboard_states=tuple(self.states_read(dashboard)),
             forged_state_id=forged_state.applied_decision_id or "",
             controller_read_state=controller_read_state,
             mode_requests=tuple(mode_requests),
@@ -339,6 +312,43 @@ class _Probe:
             denied_publishes=0,
             elapsed_s=0.0,
         )
+
+    def command_and_report(
+        self, command: BatteryCommand, dashboard: AccountClient, with_decision: bool = False
+    ) -> None:
+        """`command` (and its decision record) out, applied, reported, read by the dashboard."""
+        self.link.publish_command(command)
+        if with_decision:
+            self.link.publish_decision(
+                {"decision_id": command.decision_id, "action": command.action}
+            )
+        self.wait(lambda: self.applied(command.decision_id))
+        self.battery.publish_state()
+        self.wait(lambda: command.decision_id in self.states_read(dashboard))
+
+    def controller_read(self, decision_id: str) -> bool:
+        """The controller account's latest battery state reports `decision_id` applied."""
+        state = self.link.latest_state()
+        return state is not None and state.applied_decision_id == decision_id
+
+    def states_read(self, dashboard: AccountClient) -> list[str | None]:
+        """The applied decision id of every battery state the dashboard read."""
+        return [applied_id_of(p) for p in dashboard.payloads(self.topics.state)]
+
+    def ask_modes(
+        self, forgers: dict[str, AccountClient], mode_requests: list[bytes]
+    ) -> tuple[dict[str, bytes], bytes]:
+        """Forged mode requests (by account), then the owner's (the barrier): both, once in."""
+        forged_modes = {
+            a: f'{{"mode": "discharge", "for_minutes": {k + 1}}}'.encode()
+            for k, a in enumerate(("dashboard", "other", "battery"))
+        }
+        for account, payload in forged_modes.items():
+            forgers[account].publish(self.topics.mode_set, payload, self.timeout_s)
+        owner_request = b"idle"
+        forgers["home-assistant"].publish(self.topics.mode_set, owner_request, self.timeout_s)
+        self.wait(lambda: owner_request in mode_requests)
+        return forged_modes, owner_request
 
     def forge(self, forgers: dict[str, AccountClient]) -> tuple[dict[str, str], BatteryState]:
         """Forged commands from every other account, and a state forged by the controller."""

@@ -34,13 +34,12 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
 from controller.core.profiles import get_profile
-from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.model.bundle import read_manifest
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.world.comed_api import ComedApiServer, Fault
 from simulator.world.embedded_broker import free_port
-from simulator.world.replay import prints_for_hours
+from simulator.world.replay_api import prints_for_hours
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
 SITE = "sysclock"
@@ -222,10 +221,8 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
     watcher = Watcher(broker)
     config = write_config(work, broker, api, model_dir)
     cadence = get_profile(read_manifest(model_dir).profile).cadence
-    step_s = SLOT_S if cadence == "5min" else HOUR_S
-    battery_args = ["simulator", "battery", "--config", str(config)]
-    battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]
-    battery = spawn(battery_args, work / "battery.log")
+    step_s = cadence.step_s
+    battery = _spawn_battery(config, work)
     controller: subprocess.Popen[bytes] | None = None
     starts = 0
     try:
@@ -234,35 +231,19 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         watcher.wait(lambda w: w.states > 0, 30, "the battery's first retained state")
         moment = int(time.time())
         hour = moment - moment % step_s  # the hour, or the 5-minute slot, the daemon starts in
-        run_args = ["controller", "run", "--config", str(config)]
-        if name == "controller_kill":
-            _start_and_kill_while_ticking(run_args, work, hook)
-            starts += 1
-        if name == "broker_restart":
-            broker.stop()
-        controller = spawn(run_args, work / "controller.log")
-        starts += 1
+        controller, starts = _start_controller(name, config, work, hook, broker)
         if name == "broker_restart":
             time.sleep(3.0)  # the outage itself: the daemon starts while the broker is down
             broker.start()
         # a start past the step's end would decide the next one: watch the one we started in
         watcher.wait(
-            lambda w: (
-                any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions)
-                or time.time() >= hour + step_s
-            ),
+            lambda w: _has_decided(w, hour) or time.time() >= hour + step_s,
             90,
             "the hour's decision",
         )
-        if step_s < HOUR_S and not any(
-            d["hour_start_utc"] == format_iso_utc(hour) for d in watcher.decisions
-        ):
+        if step_s < HOUR_S and not _has_decided(watcher, hour):
             hour += step_s  # a 5-minute slot can end during start-up: judge the next one
-            watcher.wait(
-                lambda w: any(d["hour_start_utc"] == format_iso_utc(hour) for d in w.decisions),
-                step_s + 60,
-                "the next slot's decision",
-            )
+            watcher.wait(lambda w: _has_decided(w, hour), step_s + 60, "the next slot's decision")
         decided = [d["decision_id"] for d in watcher.decisions]
         watcher.wait(lambda w: set(decided) <= set(w.applied), 30, "the battery applying it")
     except TimeoutError:
@@ -282,6 +263,34 @@ def run_system_clock_row(name: str, work: Path, model_dir: Path) -> SystemClockR
         time.monotonic() - started,
         starts,
     )
+
+
+def _spawn_battery(config: Path, work: Path) -> subprocess.Popen[bytes]:
+    """The wall-clock simulated battery on the row's broker, its state under `work`."""
+    battery_args = ["simulator", "battery", "--config", str(config)]
+    battery_args += ["--state-dir", str(work / "battery"), "--metrics-port", "0"]
+    return spawn(battery_args, work / "battery.log")
+
+
+def _start_controller(
+    name: str, config: Path, work: Path, hook: Holdable, broker: MosquittoBroker
+) -> tuple[subprocess.Popen[bytes], int]:
+    """The daemon as row `name` starts it — after a first one killed mid-tick, or with the
+    broker down (the caller brings it back) — and how many daemons were started."""
+    run_args = ["controller", "run", "--config", str(config)]
+    starts = 0
+    if name == "controller_kill":
+        _start_and_kill_while_ticking(run_args, work, hook)
+        starts += 1
+    if name == "broker_restart":
+        broker.stop()
+    return spawn(run_args, work / "controller.log"), starts + 1
+
+
+def _has_decided(watcher: Watcher, step_start_utc: int) -> bool:
+    """A decision record for the step starting at `step_start_utc` has arrived."""
+    step = format_iso_utc(step_start_utc)
+    return any(d["hour_start_utc"] == step for d in watcher.decisions)
 
 
 def _start_and_kill_while_ticking(run_args: list[str], work: Path, hook: Holdable) -> None:

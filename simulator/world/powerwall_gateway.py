@@ -19,7 +19,7 @@ import threading
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
@@ -81,7 +81,8 @@ class GatewayStandIn:
         self.state = state or GatewayState()
         self._dir = tempfile.TemporaryDirectory(prefix="rtp-gateway-")
         cert, key = _self_signed(Path(self._dir.name))
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), self._handler())
+        handler = type("Handler", (_Handler,), {"state": self.state})
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
         context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
         context.load_cert_chain(cert, key)
         self.server.socket = context.wrap_socket(self.server.socket, server_side=True)
@@ -101,70 +102,71 @@ class GatewayStandIn:
         self.server.server_close()
         self._dir.cleanup()
 
-    def _handler(self) -> type[BaseHTTPRequestHandler]:
+
+class _Handler(BaseHTTPRequestHandler):
+    """The four calls on `state`, the stand-in's (each stand-in serves a subclass naming its
+    own); every request is recorded, and answered, under the state's lock."""
+
+    state: ClassVar[GatewayState]
+
+    def _reply(self, status: int, body: Any, cookies: bool = False) -> None:
+        data = json.dumps(body).encode()
+        self.send_response(status)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        if cookies:
+            self.send_header("Set-Cookie", COOKIE)
+            self.send_header("Set-Cookie", RECORD)
+        self.end_headers()
+        self.wfile.write(data)
+
+    def _body(self) -> Any:
+        length = int(self.headers.get("Content-Length") or 0)
+        raw = self.rfile.read(length) if length else b""
+        if not raw:
+            return None
+        try:
+            return json.loads(raw)
+        except ValueError:
+            return raw.decode(errors="replace")
+
+    def _authorised(self) -> bool:
+        return "AuthCookie=stand-in" in (self.headers.get("Cookie") or "")
+
+    def do_GET(self) -> None:
         state = self.state
+        with state.lock:
+            state.requests.append(("GET", self.path, None))
+            if not self._authorised():
+                self._reply(401, {"error": "login"})
+            elif self.path == "/api/system_status/soe":
+                self._reply(200, {"percentage": state.soe_percent})
+            elif self.path == "/api/operation":
+                operation = {
+                    "real_mode": state.mode,
+                    "backup_reserve_percent": state.reserve_percent,
+                }
+                self._reply(200, operation)
+            elif self.path == "/api/status":
+                self._reply(200, {"din": "1232100-00-E--TG000000000000"})
+            else:
+                self._reply(404, {"error": "not found"})
 
-        class Handler(BaseHTTPRequestHandler):
-            def _reply(self, status: int, body: Any, cookies: bool = False) -> None:
-                data = json.dumps(body).encode()
-                self.send_response(status)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                if cookies:
-                    self.send_header("Set-Cookie", COOKIE)
-                    self.send_header("Set-Cookie", RECORD)
-                self.end_headers()
-                self.wfile.write(data)
+    def do_POST(self) -> None:
+        body = self._body()
+        state = self.state
+        with state.lock:
+            state.requests.append(("POST", self.path, body))
+            if self.path == "/api/login/Basic":
+                form = body if isinstance(body, str) else ""
+                ok = f"password={state.password}" in form
+                self._reply(200 if ok else 401, {"token": "t"}, cookies=ok)
+            elif self.path == "/api/operation" and self._authorised():
+                state.mode = body.get("real_mode", state.mode)
+                state.reserve_percent = body.get("backup_reserve_percent", 0)
+                self._reply(200, body)
+            else:
+                self._reply(404, {"error": "not found"})
 
-            def _body(self) -> Any:
-                length = int(self.headers.get("Content-Length") or 0)
-                raw = self.rfile.read(length) if length else b""
-                if not raw:
-                    return None
-                try:
-                    return json.loads(raw)
-                except ValueError:
-                    return raw.decode(errors="replace")
-
-            def _authorised(self) -> bool:
-                return "AuthCookie=stand-in" in (self.headers.get("Cookie") or "")
-
-            def do_GET(self) -> None:
-                with state.lock:
-                    state.requests.append(("GET", self.path, None))
-                    if not self._authorised():
-                        self._reply(401, {"error": "login"})
-                    elif self.path == "/api/system_status/soe":
-                        self._reply(200, {"percentage": state.soe_percent})
-                    elif self.path == "/api/operation":
-                        self._reply(
-                            200,
-                            {
-                                "real_mode": state.mode,
-                                "backup_reserve_percent": state.reserve_percent,
-                            },
-                        )
-                    elif self.path == "/api/status":
-                        self._reply(200, {"din": "1232100-00-E--TG000000000000"})
-                    else:
-                        self._reply(404, {"error": "not found"})
-
-            def do_POST(self) -> None:
-                body = self._body()
-                with state.lock:
-                    state.requests.append(("POST", self.path, body))
-                    if self.path == "/api/login/Basic":
-                        form = body if isinstance(body, str) else ""
-                        ok = f"password={state.password}" in form
-                        self._reply(200 if ok else 401, {"token": "t"}, cookies=ok)
-                    elif self.path == "/api/operation" and self._authorised():
-                        state.mode = body.get("real_mode", state.mode)
-                        state.reserve_percent = body.get("backup_reserve_percent", 0)
-                        self._reply(200, body)
-                    else:
-                        self._reply(404, {"error": "not found"})
-
-            def log_message(self, format: str, *args: object) -> None:
-                return
-
-        return Handler
+    def log_message(self, format: str, *args: object) -> None:
+        return

@@ -53,7 +53,7 @@ def test_demo_downloads_recent_comed_prices_when_reachable(tmp_path: Path) -> No
     import time
 
     from simulator.world.comed_api import ComedApiServer
-    from simulator.world.replay import prints_for_hours
+    from simulator.world.replay_api import prints_for_hours
     from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
     start = int(time.time()) - 40 * 86_400

@@ -41,7 +41,7 @@ from simulator.evaluation.retrain import should_promote
 from simulator.faults.system_clock import spawn, stop_process
 from simulator.shared_data import REPO_ROOT
 from simulator.world.comed_api import ComedApiServer
-from simulator.world.replay import prints_for_hours
+from simulator.world.replay_api import prints_for_hours
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 from tests.conftest import Broker, free_port, metric_lines, run_cli, wait_until
 from tests.replay_run import replay_controller_config

@@ -25,7 +25,7 @@ from simulator.world.comed_api import (
     shift_to_now,
     shift_weeks,
 )
-from simulator.world.replay import prints_for_hours
+from simulator.world.replay_api import prints_for_hours
 from simulator.world.synthetic import synthetic_series
 
 NOW = int(datetime(2026, 12, 18, 15, 0, tzinfo=UTC).timestamp())  # a Friday, 09:00 CST
