@@ -24,10 +24,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controller.adapters.mqtt.battery_link import MqttBatteryLink
 from controller.adapters.mqtt.session import MqttSession
-from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.app.owner_override import OwnerOverride
@@ -43,8 +43,13 @@ from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import ModelBundleError, RtpBatteryError, TickAborted
-from controller.model.loader import Sb3DqnPolicy
-from controller.registry import PRICE_SOURCES, LinkHooks, mqtt_session
+from controller.registry import (
+    PRICE_SOURCES,
+    LinkHooks,
+    controller_metrics,
+    load_policy,
+    mqtt_session,
+)
 from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
 from controller.stores.day_ahead import DayAheadStore
@@ -53,6 +58,9 @@ from controller.stores.ledger import Ledger
 from controller.stores.owner_mode import OwnerModeFile
 from controller.stores.prices import PriceStore
 from controller.wire.messages import BatteryState, SimClock
+
+if TYPE_CHECKING:  # built by the registry; named here for the annotations
+    from controller.adapters.prometheus.metrics import ControllerMetrics
 
 log = logging.getLogger(__name__)
 EXIT_PART_DIED = 3
@@ -215,11 +223,10 @@ def build(
 ) -> Parts:
     """Load the model (refusing a bad bundle) and build the loop and its adapters."""
     trained = served_profile(settings)
-    policy = Sb3DqnPolicy.load(settings.policy.checked_model_dir(), trained)
+    loaded = load_policy(settings.policy.checked_model_dir(), trained)
     profile = with_reserve(trained, settings.battery.reserve_percent)  # what the loop runs
-    metrics = ControllerMetrics(clock, day_ahead=profile.observation.needs_day_ahead)
-    assert policy.manifest is not None
-    metrics.model_loaded(policy.model_id, profile.name, policy.manifest.observation.version)
+    metrics = controller_metrics(clock, day_ahead=profile.observation.needs_day_ahead)
+    metrics.model_loaded(loaded.model_id, profile.name, loaded.observation_version)
     # the ledger first: a corrupt one refuses the start before any cache is opened
     ledger, owner = _ledger_and_owner(settings, profile, ledger_path, one_off=one_off)
     metrics.owner_mode_set(owner.mode, changed=False)
@@ -243,7 +250,7 @@ def build(
     loop = ControlLoop(
         site_id=settings.site_id,
         profile=profile,
-        policy=policy,
+        policy=loaded.policy,
         prices=prices,
         store=store,
         ledger=ledger,
@@ -330,18 +337,15 @@ def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
     try:
         resolved = bundle.resolve(strict=True)  # a retrain may have switched a symlink
         # checked against the trained profile (the loop's may carry the owner's reserve)
-        policy = Sb3DqnPolicy.load(resolved, get_profile(parts.loop.profile.name))
+        loaded = load_policy(resolved, get_profile(parts.loop.profile.name))
     except (RtpBatteryError, OSError) as error:
         parts.metrics.model_reloaded(False)
         log.error("reload refused, keeping model %s: %s", parts.loop.policy.model_id, error)
         return False
-    old = parts.loop.replace_policy(policy)
-    assert policy.manifest is not None
-    parts.metrics.model_loaded(
-        policy.model_id, parts.loop.profile.name, policy.manifest.observation.version
-    )
+    old = parts.loop.replace_policy(loaded.policy)
+    parts.metrics.model_loaded(loaded.model_id, parts.loop.profile.name, loaded.observation_version)
     parts.metrics.model_reloaded(True)
-    log.info("reloaded model bundle %s: %s (was %s)", resolved, policy.model_id, old)
+    log.info("reloaded model bundle %s: %s (was %s)", resolved, loaded.model_id, old)
     return True
 
 

@@ -9,14 +9,20 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+from controller.adapters.comed.archive import ComedArchive
 from controller.adapters.comed.client import ComedClient
 from controller.adapters.homeassistant.discovery import Announcement, ModeTopics, announcement
 from controller.adapters.mqtt.battery_link import MqttBatteryLink
 from controller.adapters.mqtt.session import MqttSession
+from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.app import replay_clock
-from controller.app.ports import MarketPrices
-from controller.core.prints import PricePoint
+from controller.app.ports import MarketPrices, Policy, PriceArchive
+from controller.core.prints import IntervalStamp, PricePoint
+from controller.core.profiles import Profile
+from controller.errors import ModelBundleError
+from controller.model.loader import Sb3DqnPolicy
 from controller.settings import ControllerSettings
 from controller.wire.messages import BatteryState, SimClock
 from controller.wire.topics import Topics
@@ -126,3 +132,49 @@ BATTERY_LINKS: dict[
 ] = {
     "mqtt": mqtt,
 }
+
+
+def comed_archive(
+    base_url: str, interval_stamp: IntervalStamp, read_timeout_s: float, day_ahead_url: str | None
+) -> PriceArchive:
+    """ComEd's history as files (adapters/comed/archive.py)."""
+    return ComedArchive(base_url, interval_stamp, read_timeout_s, day_ahead_url)
+
+
+PRICE_ARCHIVES: dict[str, Callable[[str, IntervalStamp, float, str | None], PriceArchive]] = {
+    "comed": comed_archive,
+}
+"""By `price_source`: a source's history for `prices fetch` (its own options) and `retrain`
+(`price_archive`, the settings')."""
+
+
+def price_archive(settings: ControllerSettings) -> PriceArchive:
+    """The configured price source's history, downloaded as its settings say (`retrain`)."""
+    c = settings.comed
+    return PRICE_ARCHIVES[settings.price_source](
+        c.base_url, c.interval_stamp, c.read_timeout_s, c.resolved_day_ahead_url()
+    )
+
+
+@dataclass(frozen=True)
+class LoadedPolicy:
+    """A verified bundle's policy on the `Policy` port, with what the metrics show of it."""
+
+    policy: Policy
+    model_id: str
+    observation_version: str
+
+
+def load_policy(bundle_dir: Path, profile: Profile) -> LoadedPolicy:
+    """Verify and load a bundle for `profile` (controller/model/loader.py); a bad bundle is a
+    ModelBundleError, and the daemon keeps what it had."""
+    policy = Sb3DqnPolicy.load(bundle_dir, profile)
+    if policy.manifest is None:  # load always reads one; a hand-made policy has none
+        raise ModelBundleError(f"{bundle_dir}: loaded without a manifest")
+    return LoadedPolicy(policy, policy.model_id, policy.manifest.observation.version)
+
+
+def controller_metrics(clock: Callable[[], float], *, day_ahead: bool) -> ControllerMetrics:
+    """The controller's exporter: the `Metrics` port the loop reports to, and what the daemon
+    adds around it (the model, the link, the scheduler, /metrics itself)."""
+    return ControllerMetrics(clock, day_ahead=day_ahead)

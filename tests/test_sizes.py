@@ -17,9 +17,7 @@ MODULES_STILL_OVER = {
     "controller/app/control_loop.py": 427,
     "controller/daemon.py": 521,
 }
-FUNCTIONS_STILL_OVER = {
-    "simulator/evaluation/retrain.py:_fetch": 63,
-}
+FUNCTIONS_STILL_OVER = {}
 
 
 def _modules() -> list[Path]:

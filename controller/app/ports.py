@@ -7,6 +7,7 @@ or, for faults a real part cannot produce on demand, small fakes.
 from __future__ import annotations
 
 from datetime import date
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -130,3 +131,64 @@ class Metrics(Protocol):
 
     def owner_mode_refused(self, kind: str) -> None:
         """A mode request refused: `payload` (invalid) or `retained`."""
+
+
+class ArchivedPrints(Protocol):
+    """What a price archive wrote: the hourly file, and the 5-minute one when it had prints."""
+
+    @property
+    def hourly_path(self) -> Path:
+        """The hourly means' CSV."""
+        ...
+
+    @property
+    def hours(self) -> int:
+        """Hours in it."""
+        ...
+
+    @property
+    def five_minute_path(self) -> Path | None:
+        """The 5-minute prints' CSV (None: the source had no prints for those days)."""
+        ...
+
+    @property
+    def prints(self) -> int:
+        """Prints written."""
+        ...
+
+    @property
+    def missing_prints(self) -> int:
+        """5-minute intervals written without a price."""
+        ...
+
+
+class PriceArchive(Protocol):
+    """A price source's history as files, for `prices fetch` and `retrain` (ComEd's is
+    adapters/comed/archive.ComedArchive; controller/registry.py picks it). Days are local
+    (America/Chicago) and inclusive; `now_utc` None means the clock."""
+
+    def prints_to_csv(
+        self,
+        start_day: str,
+        end_day: str,
+        out_dir: Path,
+        *,
+        cache_dir: Path | None = None,
+        progress: bool = True,
+        now_utc: float | None = None,
+    ) -> ArchivedPrints:
+        """The 5-minute prints and their hourly means."""
+        ...
+
+    def day_ahead_to_csv(
+        self,
+        start_day: str,
+        end_day: str,
+        out_dir: Path,
+        *,
+        cache_dir: Path | None = None,
+        progress: bool = True,
+        now_utc: float | None = None,
+    ) -> Path:
+        """The published day-ahead hourly prices of those days."""
+        ...

@@ -104,28 +104,17 @@ def _cmd_prices_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_prices_fetch(args: argparse.Namespace) -> int:
-    from controller.adapters.comed.archive import (
-        FetchOptions,
-        fetch_day_ahead_to_csv,
-        fetch_files,
-    )
     from controller.price_files import load_price_file
+    from controller.registry import PRICE_ARCHIVES
 
-    options = FetchOptions(
-        start_day=args.start,
-        end_day=args.end,
-        out_dir=args.out,
-        base_url=args.base_url,
-        cache_dir=args.cache_dir,
-        interval_stamp=args.interval_stamp,
-        read_timeout_s=args.timeout,
-        progress=not args.no_progress,
-    )
+    archive = PRICE_ARCHIVES["comed"](args.base_url, args.interval_stamp, args.timeout, None)
+    days = (args.start, args.end, args.out)
+    progress = not args.no_progress
     if args.day_ahead:
-        path = fetch_day_ahead_to_csv(options)
+        path = archive.day_ahead_to_csv(*days, cache_dir=args.cache_dir, progress=progress)
         print(f"wrote {path} ({len(load_price_file(path))} day-ahead hours)")
         return 0
-    result = fetch_files(options)
+    result = archive.prints_to_csv(*days, cache_dir=args.cache_dir, progress=progress)
     if result.five_minute_path is None:
         print("ComEd had no 5-minute prints for those days: no 5-minute file written")
     else:

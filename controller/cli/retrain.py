@@ -47,6 +47,7 @@ def add_retrain(sub: Subparsers) -> None:
 
 def _cmd_retrain(args: argparse.Namespace) -> int:
     from controller.core.timestamps import parse_iso_utc
+    from controller.registry import price_archive
     from simulator.evaluation.retrain import retrain, rollback
 
     settings = settings_from(args)
@@ -54,6 +55,7 @@ def _cmd_retrain(args: argparse.Namespace) -> int:
     if args.rollback:
         summary = rollback(settings, now_utc)
     else:
-        summary = retrain(settings, now_utc, progress=not args.no_progress)
+        archive = price_archive(settings)
+        summary = retrain(settings, now_utc, archive, progress=not args.no_progress)
     print(summary.to_json())
     return 1 if summary.reload.startswith("failed") else 0  # the bundle switched; say if not live

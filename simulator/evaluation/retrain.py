@@ -42,12 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.adapters.comed.archive import (
-    FetchOptions,
-    fetch_day_ahead_to_csv,
-    fetch_to_csv,
-    hourly_series,
-)
+from controller.adapters.comed.archive import hourly_series
+from controller.app.ports import PriceArchive
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.errors import PriceGapError
 from controller.core.prices import HourlyPriceSeries
@@ -115,35 +111,31 @@ class _Files:
 
 
 def _fetch(
-    settings: ControllerSettings, profile: Profile, now_utc: float, progress: bool
+    settings: ControllerSettings,
+    profile: Profile,
+    now_utc: float,
+    archive: PriceArchive,
+    progress: bool,
 ) -> _Files:
     """Steps 1–2: fetch into the state dir's cache and write the cut files."""
     r = settings.retrain
     work = settings.state_dir / "retrain" / "prices"
     yesterday = datetime.fromtimestamp(now_utc, CHICAGO).date() - timedelta(days=1)
     first = yesterday - timedelta(days=r.history_days - 1)
-    options = FetchOptions(
-        start_day=first.isoformat(),
-        end_day=yesterday.isoformat(),
-        out_dir=work,
-        base_url=settings.comed.base_url,
-        cache_dir=work / "cache",
-        interval_stamp=settings.comed.interval_stamp,
-        read_timeout_s=settings.comed.read_timeout_s,
-        progress=progress,
-        now_utc=now_utc,
-        day_ahead_url=settings.comed.resolved_day_ahead_url(),
-    )
-    hourly_path = fetch_to_csv(options)
-    five_minute_path = hourly_path.with_name(hourly_path.name.replace("hourly", "5min"))
-    if not five_minute_path.is_file():
+    days, cache = (first.isoformat(), yesterday.isoformat(), work), work / "cache"
+    five_minute_path = archive.prints_to_csv(
+        *days, cache_dir=cache, progress=progress, now_utc=now_utc
+    ).five_minute_path
+    if five_minute_path is None:
         raise PriceFeedEmpty(
             f"ComEd returned no prints for {first} … {yesterday}: nothing to train on"
         )
     day_ahead = None
     if profile.observation.needs_day_ahead or profile.cadence == "5min":
         try:
-            day_ahead = fetch_day_ahead_to_csv(options)
+            day_ahead = archive.day_ahead_to_csv(
+                *days, cache_dir=cache, progress=progress, now_utc=now_utc
+            )
         except PriceFeedEmpty as error:
             raise PriceFeedEmpty(
                 f"{error}; ComEd has no day-ahead prices that far back: shorten "
@@ -285,17 +277,24 @@ def reload_daemon(settings: ControllerSettings) -> str:
     return "ok"
 
 
-def retrain(settings: ControllerSettings, now_utc: float, progress: bool = True) -> RetrainSummary:
-    """Steps 1–5 (see the module docstring), holding the bundle slot's lock throughout: a
-    second retrain (or a rollback) meanwhile fails at once with `BundleSlotBusyError`."""
+def retrain(
+    settings: ControllerSettings, now_utc: float, archive: PriceArchive, progress: bool = True
+) -> RetrainSummary:
+    """Steps 1–5 (see the module docstring) on the prices of `archive` (the registry's, for
+    the configured source), holding the bundle slot's lock throughout: a second retrain (or a
+    rollback) meanwhile fails at once with `BundleSlotBusyError`."""
     slot = BundleSlot(settings.policy.model_dir)
     slot.check()
     with slot.lock():
-        return _retrain_locked(settings, slot, now_utc, progress)
+        return _retrain_locked(settings, slot, now_utc, archive, progress)
 
 
 def _retrain_locked(
-    settings: ControllerSettings, slot: BundleSlot, now_utc: float, progress: bool
+    settings: ControllerSettings,
+    slot: BundleSlot,
+    now_utc: float,
+    archive: PriceArchive,
+    progress: bool,
 ) -> RetrainSummary:
     running = slot.current()
     profile = get_profile(read_manifest(running).profile)
@@ -310,7 +309,7 @@ def _retrain_locked(
     for leftover in slot.remove_leftovers():
         summary.notes.append(f"removed {leftover}, left by a retrain that did not finish")
     log.info("retrain: running bundle %s (profile %s)", running, profile.name)
-    files = _fetch(settings, profile, now_utc, progress)
+    files = _fetch(settings, profile, now_utc, archive, progress)
     summary.periods = files.periods
     summary.filled_hours = files.filled_hours
     candidate = slot.new_candidate_dir(f"{profile.name}-{stamp}")

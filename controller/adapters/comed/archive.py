@@ -134,6 +134,68 @@ class FetchResult:
     missing_prints: int
 
 
+@dataclass(frozen=True)
+class ComedArchive:
+    """ComEd's history as files, the registry's `PriceArchive` (controller/app/ports.py) that
+    `prices fetch` and `retrain` both use: where to download from is fixed here, which days
+    and where to write them is each call's."""
+
+    base_url: str = COMED_API_URL
+    interval_stamp: IntervalStamp = "end"
+    read_timeout_s: float = 30.0
+    day_ahead_url: str | None = None
+    """Default: beside `base_url`."""
+
+    def prints_to_csv(
+        self,
+        start_day: str,
+        end_day: str,
+        out_dir: Path,
+        *,
+        cache_dir: Path | None = None,
+        progress: bool = True,
+        now_utc: float | None = None,
+    ) -> FetchResult:
+        """Local days start..end (inclusive) as the 5-minute and hourly CSVs (`fetch_files`)."""
+        return fetch_files(self._options(start_day, end_day, out_dir, cache_dir, progress, now_utc))
+
+    def day_ahead_to_csv(
+        self,
+        start_day: str,
+        end_day: str,
+        out_dir: Path,
+        *,
+        cache_dir: Path | None = None,
+        progress: bool = True,
+        now_utc: float | None = None,
+    ) -> Path:
+        """Those days' day-ahead prices as an hourly CSV (`fetch_day_ahead_to_csv`)."""
+        options = self._options(start_day, end_day, out_dir, cache_dir, progress, now_utc)
+        return fetch_day_ahead_to_csv(options)
+
+    def _options(
+        self,
+        start_day: str,
+        end_day: str,
+        out_dir: Path,
+        cache_dir: Path | None,
+        progress: bool,
+        now_utc: float | None,
+    ) -> FetchOptions:
+        return FetchOptions(
+            start_day=start_day,
+            end_day=end_day,
+            out_dir=out_dir,
+            base_url=self.base_url,
+            cache_dir=cache_dir,
+            interval_stamp=self.interval_stamp,
+            read_timeout_s=self.read_timeout_s,
+            progress=progress,
+            now_utc=time.time() if now_utc is None else now_utc,
+            day_ahead_url=self.day_ahead_url,
+        )
+
+
 def fetch_to_csv(options: FetchOptions) -> Path:
     """Fetch local days start..end (inclusive) and write the CSVs; returns the hourly one's
     path (`fetch_files` says what else it wrote)."""
