@@ -35,12 +35,11 @@ from controller.app.owner_view import OwnerView
 from controller.app.ports import MarketPrices
 from controller.app.replay_clock import sim_ack
 from controller.app.scheduler import SimClockTicker, SystemTicker
-from controller.app.slot_loop import SlotLoop
 from controller.app.status import controller_status, publish_status
+from controller.core.cadence import Cadence
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
-from controller.core.slots import SLOT_S
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import ModelBundleError, RtpBatteryError, TickAborted
 from controller.registry import (
@@ -152,36 +151,20 @@ class Parts:
     ledger: Ledger
     prices: MarketPrices
     day_ahead_store: DayAheadStore | None = None
-    slot_loop: SlotLoop | None = None
-    """Set for the `5min` cadence: it decides each slot on `loop`'s adapters."""
 
     def tick(
         self, now: datetime, budget_s: float | None, charge_kwh_override: float | None = None
     ) -> TickResult:
         """One tick with the price source's requests sharing `budget_s` (None: no deadline)."""
         self.prices.begin_tick(budget_s)
-        if self.slot_loop is not None:
-            return self.slot_loop.tick(now, charge_kwh_override=charge_kwh_override)
         return self.loop.tick(now, charge_kwh_override=charge_kwh_override)
-
-    def step_start_utc(self, now: datetime) -> int:
-        """Start of the step (the hour, or the 5-minute slot) containing `now`."""
-        moment = int(now.timestamp())
-        return moment - moment % (SLOT_S if self.slot_loop is not None else HOUR_S)
-
-    def needs_tick(self, now: datetime) -> bool:
-        """False once the current hour (or slot) is decided and published."""
-        if self.slot_loop is None:
-            return self.loop.needs_tick(now)
-        step = self.step_start_utc(now)
-        return not self.ledger.is_published(step) or self.loop.owner_pending(now)
 
     def publish_status(self, now: datetime) -> None:
         """The retained `…/controller/status` (controller/app/status.py) as of `now`: the prices
         in the store, the current step's command in the ledger (the owner's while a forced
         mode holds), the battery's last state."""
         assert self.session is not None and self.link is not None
-        step = self.step_start_utc(now)
+        step = self.loop.step_start_utc(now)
         # a storage-error idle the ledger could not record yet (what the battery runs), else
         # the owner's if forced, else the policy's
         decision = self.loop.unrecorded(step) or self.ledger.effective(step)
@@ -201,11 +184,11 @@ def served_profile(settings: ControllerSettings) -> Profile:
     says otherwise is refused with what to do instead (an owner who wrote "hour" and was handed
     a 5-minute bundle should hear so, not get a daemon that ticks twelve times as often)."""
     profile = get_profile(settings.policy.resolved_profile())
-    if settings.schedule.cadence not in (None, profile.cadence):
+    if settings.schedule.cadence not in (None, profile.cadence.name):
+        every = "hour" if profile.cadence.step_s == HOUR_S else f"{profile.cadence.name} step"
         raise ModelBundleError(
             f"{settings.policy.model_dir}: profile {profile.name} was trained to decide "
-            f"{'every 5-minute slot' if profile.cadence == '5min' else 'every hour'}, but "
-            f"schedule.cadence is {settings.schedule.cadence!r}; set "
+            f"every {every}, but schedule.cadence is {settings.schedule.cadence!r}; set "
             f'[schedule] cadence = "{profile.cadence}" or serve a bundle of that cadence'
         )
     return profile
@@ -260,15 +243,22 @@ def build(
         limits=GuardrailLimits(
             g.max_price_age_s, g.max_battery_state_age_s, g.max_battery_state_future_s
         ),
-        decide_by_s=settings.schedule.decide_by_minute * 60 if decide_by_s is None else decide_by_s,
+        decide_by_s=_decide_by_s(settings, profile.cadence) if decide_by_s is None else decide_by_s,
         day_ahead=day_ahead,
         owner=owner,
+        timing=settings.slot_timing(),
     )
-    slot_loop = None
-    if profile.cadence == "5min":
-        slot_loop = SlotLoop(loop, settings.slot_timing(), settings.schedule.slot_decide_by_s)
     ahead_store = day_ahead.store if day_ahead else None
-    return Parts(loop, metrics, session, link, store, ledger, prices, ahead_store, slot_loop)
+    return Parts(loop, metrics, session, link, store, ledger, prices, ahead_store)
+
+
+def _decide_by_s(settings: ControllerSettings, cadence: Cadence) -> float:
+    """How long into a step a missing input keeps it pending: `schedule.decide_by_minute`
+    for an hour, `schedule.slot_decide_by_s` for a step inside it."""
+    schedule = settings.schedule
+    if cadence.decides_inside_the_hour:
+        return schedule.slot_decide_by_s
+    return schedule.decide_by_minute * 60
 
 
 def _ledger_and_owner(
@@ -279,7 +269,7 @@ def _ledger_and_owner(
     if not one_off:  # decide-once's dry run works on a scratch copy: nothing was lost there
         _warn_if_ledger_lost(path, settings.state_dir)
     ledger = Ledger(path, durable=settings.clock == "system")
-    step_s = SLOT_S if profile.cadence == "5min" else HOUR_S
+    step_s = profile.cadence.step_s
     owner = OwnerOverride(settings.site_id, ledger, OwnerModeFile(settings.state_dir), step_s)
     return ledger, owner
 
@@ -393,7 +383,7 @@ def _job(
                 loop.day_ahead_until_utc = sim.day_ahead_until_utc
             published = False
             try:
-                if simulated or parts.needs_tick(now):  # a replayed hour is re-ticked
+                if simulated or parts.loop.needs_tick(now):  # a replayed hour is re-ticked
                     published = parts.tick(now, budget_s).published
             except TickAborted as error:  # stopping: the tick decides nothing
                 log.info("tick for %s abandoned: %s", now.isoformat(), error)

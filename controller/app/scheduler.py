@@ -25,7 +25,7 @@ from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 
 from controller.app.settings import ScheduleSettings
-from controller.core.profiles import Cadence
+from controller.core.cadence import HOURLY, Cadence
 from controller.wire.messages import SimClock
 
 if TYPE_CHECKING:
@@ -53,13 +53,14 @@ def attempt_minutes(schedule: ScheduleSettings) -> list[int]:
     return minutes
 
 
-def hourly_trigger(schedule: ScheduleSettings, cadence: Cadence = "hour") -> CronTrigger:
+def hourly_trigger(schedule: ScheduleSettings, cadence: Cadence = HOURLY) -> CronTrigger:
     """UTC cron trigger for the attempts (hourly cadence), or every minute at the decision
-    delay's second (5min cadence: each slot's first attempt, then a retry a minute later…).
+    delay's second (a step inside the hour: each step's first attempt, then a retry a minute
+    later…; a decided step's minutes only republish).
 
     `cadence` is the served profile's (`schedule.cadence` only asserts it, see
     `daemon.served_profile`)."""
-    if cadence == "5min":
+    if cadence.decides_inside_the_hour:
         return CronTrigger(minute="*", second=schedule.decision_delay_s, timezone=UTC)
     return CronTrigger(minute=",".join(map(str, attempt_minutes(schedule))), second=0, timezone=UTC)
 
@@ -86,7 +87,7 @@ def build_scheduler(
     on_error: Callable[[], None],
     on_misfire: Callable[[], None],
     run_now: bool = True,
-    cadence: Cadence = "hour",
+    cadence: Cadence = HOURLY,
 ) -> BackgroundScheduler:
     """A started-later BackgroundScheduler with the hourly job (and one run at start-up)."""
     scheduler = BackgroundScheduler(timezone=UTC)

@@ -178,7 +178,7 @@ def _dry_run(args: argparse.Namespace, settings: ControllerSettings, now: dateti
 def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: datetime) -> int:
     import json
 
-    from controller.app.control_loop import decision_record
+    from controller.app.publisher import decision_record
     from controller.core.profiles import get_profile
     from controller.daemon import build
 
@@ -196,8 +196,6 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         ledger_path=Path(":memory:") if args.dry_run else None,
         one_off=True,
     )
-    if parts.slot_loop is not None:
-        parts.slot_loop.decide_by_s = 0  # decide-once decides the slot now, as it does an hour
     try:
         if parts.session is not None and parts.link is not None:
             parts.session.start()
@@ -208,17 +206,18 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
         result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
         record: dict[str, object]
         if result.decision is None:  # not expected with a decide-by of 0; never a crash
-            step = format_iso_utc(parts.step_start_utc(now))
+            step = format_iso_utc(parts.loop.step_start_utc(now))
             record = {"hour_start_utc": step, "pending": True, "detail": result.pending_detail}
         else:
             sent = parts.ledger.effective(result.decision.hour_start_utc)  # the owner's, if forced
             record = decision_record(sent or result.decision)
             if args.dry_run:
                 record |= _daemon_would_wait(
-                    settings, parts.slot_loop is not None, sent or result.decision
+                    settings, parts.loop.cadence.decides_inside_the_hour, sent or result.decision
                 )
         record |= {"published": result.published, "new": result.new}
-        print(json.dumps(display_record(record, parts.slot_loop is not None), indent=2))
+        slots = parts.loop.cadence.decides_inside_the_hour
+        print(json.dumps(display_record(record, slots), indent=2))
     finally:
         if parts.session is not None:
             parts.session.stop()

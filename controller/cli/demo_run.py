@@ -152,7 +152,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
         api_port = free_port()
         settings = _demo_settings(options, work, (host, port), api_port)
         profile = get_profile(settings.policy.resolved_profile())
-        slots = profile.cadence == "5min"
+        slots = profile.cadence.decides_inside_the_hour
         prices = resolve_prices(options, work, slots)
         paths = _save_prices(prices, work)
         # the replay's ledger keeps rows it finds (a restarted replay resumes); a demo's is its

@@ -71,7 +71,11 @@ log = logging.getLogger(__name__)
 def _history_hours(profile: Profile) -> int:
     """Hours before the evaluation days that only fill the first observation: what the
     evaluation skips, so scoring starts exactly at the first evaluation day."""
-    return SLOT_HISTORY_HOURS if profile.cadence == "5min" else profile.observation.n_prices
+    return (
+        SLOT_HISTORY_HOURS
+        if profile.cadence.decides_inside_the_hour
+        else profile.observation.n_prices
+    )
 
 
 @dataclass
@@ -131,7 +135,7 @@ def _fetch(
             f"ComEd returned no prints for {first} … {yesterday}: nothing to train on"
         )
     day_ahead = None
-    if profile.observation.needs_day_ahead or profile.cadence == "5min":
+    if profile.observation.needs_day_ahead or profile.cadence.decides_inside_the_hour:
         try:
             day_ahead = archive.day_ahead_to_csv(
                 *days, cache_dir=cache, progress=progress, now_utc=now_utc
@@ -160,7 +164,7 @@ def _fetch(
     _refuse_gaps(series, r.fill_gap_hours)
     if filled:
         log.warning("retrain: %d hour(s) without any ComEd print interpolated", len(filled))
-    if profile.cadence == "5min":
+    if profile.cadence.decides_inside_the_hour:
         train, evaluation = work / "train_5min.csv", work / "evaluation_5min.csv"
         save_print_file(train, prints.hours_between(train_start, evaluation_start))
         save_print_file(evaluation, prints.hours_between(history, end))
@@ -217,7 +221,7 @@ def _train(
         "eval_every": max(1, min(10_000, r.steps // 10)),
         "learning_rate": profile.training.learning_rate,
     }
-    if profile.cadence == "5min":
+    if profile.cadence.decides_inside_the_hour:
         slot_run = slot_run_from_files(
             profile.name, files.train, files.day_ahead, validation, **options
         )
@@ -237,7 +241,7 @@ def _score(
         model.name = bundle.name  # two bundles may share a manifest name
     day_ahead = None if files.day_ahead is None else [files.day_ahead]
     report: Evaluation
-    if profile.cadence == "5min":
+    if profile.cadence.decides_inside_the_hour:
         assert day_ahead is not None
         report = evaluate_slots([files.evaluation], models, operated, day_ahead)
     else:

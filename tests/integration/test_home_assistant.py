@@ -155,8 +155,8 @@ def test_each_entity_reads_a_value_from_a_real_ticks_status(tmp_path: Path) -> N
             now = datetime.fromtimestamp(clock["t"], UTC)
             source.state = battery_state(6.75, now)
             result = loop.tick(now)
-        status = controller_status(loop.hourly, result.decision, source.state, clock["t"])
-        owner = OwnerOverride("home", loop.hourly.ledger, OwnerModeFile(tmp_path), 300)
+        status = controller_status(loop, result.decision, source.state, clock["t"])
+        owner = OwnerOverride("home", loop.ledger, OwnerModeFile(tmp_path), 300)
         owner.change(parse_mode_request(b"idle"), clock["t"])
         mode_state = json.loads(owner.state(clock["t"]).to_json())
     finally:
