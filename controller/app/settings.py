@@ -4,10 +4,9 @@ reads them, settings.py assembles them (docs/ARCHITECTURE.md)."""
 
 from __future__ import annotations
 
-from typing import Literal
+from pydantic import Field, field_validator, model_validator
 
-from pydantic import Field, model_validator
-
+from controller.core.cadence import parse_cadence
 from controller.setting_fields import Section
 
 __all__ = [
@@ -94,26 +93,35 @@ class ScheduleSettings(Section):
         description="at start, wait this long for the broker and the retained battery state "
         "before the first tick (systemd's start timeout is 90 s)",
     )
-    cadence: Literal["hour", "5min"] | None = Field(
+    cadence: str | None = Field(
         None,
-        description="decide each hour, or each 5-minute slot (default: what the bundle's "
-        "profile was trained for; set, it must be that, or the daemon refuses to start)",
+        description="decide each hour, or each step inside it: hour, 5min, 15min … (default: "
+        "what the bundle's profile was trained for; set, it must be that, or the daemon "
+        "refuses to start)",
     )
     decision_delay_s: int = Field(
         30,
         ge=0,
         lt=60,
-        description="5min cadence: decide this long after each slot starts (the cron fires at "
-        "this second of every minute, so under 60; until then the battery holds the previous "
-        "slot's command, which the simulated battery does for up to 60 s past its validity)",
+        description="a cadence inside the hour: decide this long after each step starts (the "
+        "cron fires at this second of every minute, so under 60; until then the battery holds "
+        "the previous step's command, which the simulated battery does for up to 60 s past its "
+        "validity)",
     )
     slot_decide_by_s: int = Field(
         150,
         ge=0,
         lt=300,
-        description="5min cadence: a slot still missing inputs this long after it starts "
-        "idles with the guardrail",
+        description="a cadence inside the hour: a step still missing inputs this long after it "
+        "starts idles with the guardrail",
     )
+
+    @field_validator("cadence")
+    @classmethod
+    def _known_cadence(cls, name: str | None) -> str | None:
+        if name is not None:
+            parse_cadence(name)  # a ValueError names what is valid
+        return name
 
     @model_validator(mode="after")
     def _ordered(self) -> ScheduleSettings:

@@ -41,7 +41,8 @@ from tqdm import tqdm
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
-from controller.core.slots import SLOT_S, SlotBattery
+from controller.core.cadence import PRINT_S
+from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.wire.messages import BatteryCommand
 from controller.wire.topics import Topics
@@ -80,7 +81,8 @@ class Replay:
             decided_offset=lambda: self.current_index - config.first_index,
         )
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
-        self.slot_battery = SlotBattery(config.profile.battery)
+        self.slot_battery = SlotBattery(config.profile.battery, config.profile.cadence)
+        """The step battery of the controller's cadence (core/slots.py)."""
         self._unsaved: HourRecord | None = None
         """The step applied in memory whose ledger row and battery state are not saved yet."""
         self.ledger = LedgerFile(config.ledger_path)
@@ -159,26 +161,28 @@ class Replay:
         self._unsaved = record
         return record
 
-    def _slot(self, index: int, slot: int) -> HourRecord:
-        """Simulate one 5-minute slot of hour `index`: as `_hour`, on the slot battery.
+    def _slot(self, index: int, position: int) -> HourRecord:
+        """Simulate the step at print position `position` of hour `index` (core/cadence.py: a
+        5-minute slot's index, 0/3/6/9 for 15 minutes): as `_hour`, on the step battery.
 
-        Each slot is billed at its hour's mean; its reward marks the stored energy at that mean
-        (the slot that opens the hour, at the previous hour's), so the rewards of an hour's
-        twelve slots sum to the hour's change of asset value, as the offline rollout books it.
+        Each step is billed at its hour's mean; its reward marks the stored energy at that mean
+        (the step that opens the hour, at the previous hour's), so the rewards of an hour's
+        steps sum to the hour's change of asset value, as the offline rollout books it.
         """
         c = self.config
+        step_s = c.profile.cadence.step_s
         prices = c.series.prices_cents_per_kwh
-        slot_start_utc = c.series.hour_start_utc(index) + slot * SLOT_S
+        slot_start_utc = c.series.hour_start_utc(index) + position * PRINT_S
         self.current_index = index
         command = self._attempts(slot_start_utc, slot=True)
         before = self.device.state.charge_kwh
         action = Action.IDLE if command is None else Action.from_wire_name(command.action)
         result = self.slot_battery.step(before, action)
         price = float(prices[index])
-        mark = float(prices[index - 1]) if slot == 0 else price
+        mark = float(prices[index - 1]) if position == 0 else price
         reward = step_reward_cents(c.profile.battery, before, result, price, mark)
-        record = step_record(slot_start_utc, price, command, before, result, reward, SLOT_S)
-        self.device.apply_slot(command, slot_start_utc + SLOT_S, self.slot_battery, save=False)
+        record = step_record(slot_start_utc, price, command, before, result, reward, step_s)
+        self.device.apply_slot(command, slot_start_utc + step_s, self.slot_battery, save=False)
         self._unsaved = record
         return record
 
@@ -198,7 +202,7 @@ class Replay:
         summary."""
         started = time.monotonic()
         c = self.config
-        step_s = SLOT_S if c.slot_mode else HOUR_S
+        step_s = c.profile.cadence.step_s
         first_step = c.series.hour_start_utc(c.first_index)
         end_utc = c.series.hour_start_utc(c.last_index - 1) + HOUR_S
         resume_utc = first_step
@@ -219,7 +223,7 @@ class Replay:
         ):
             index = (step_start - c.series.start_utc) // HOUR_S
             if c.slot_mode:
-                self._slot(index, (step_start % HOUR_S) // SLOT_S)
+                self._slot(index, c.profile.cadence.print_position(step_start))
             else:
                 self._hour(index)
         self._save_step()

@@ -87,8 +87,8 @@ class ReplayConfig:
 
     @property
     def slot_mode(self) -> bool:
-        """True when the controller's profile decides 5-minute slots: the replay then steps
-        slots in lockstep, not hours."""
+        """True when the controller's profile decides inside the hour (5 or 15 minutes): the
+        replay then steps its steps in lockstep, not hours."""
         return self.profile.cadence.decides_inside_the_hour
 
     def step_attempts_s(self) -> tuple[int, ...]:
@@ -112,7 +112,7 @@ def replay_config(
         profile=with_reserve(
             get_profile(settings.policy.resolved_profile()), settings.battery.reserve_percent
         ),
-        timing=SlotTiming(settings.comed.publication_delay_s, settings.schedule.decision_delay_s),
+        timing=settings.slot_timing(),
         slot_decide_by_s=settings.schedule.slot_decide_by_s,
         mqtt=settings.mqtt,
         topic_prefix=settings.topic_prefix,

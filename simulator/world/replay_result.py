@@ -116,8 +116,8 @@ def summarize(
 
 
 def _optimum_usd(config: ReplayConfig, slot_battery: SlotBattery) -> float:
-    """Perfect foresight over the replayed hours: hourly steps, or — at 5-minute cadence —
-    the slot battery's (the exact bound of any intra-hour controller)."""
+    """Perfect foresight over the replayed hours: hourly steps, or — at a cadence inside the
+    hour — the step battery's (the exact bound of any controller at that cadence)."""
     c = config
     window = c.series.slice_utc(
         c.series.hour_start_utc(c.first_index - 1), c.series.hour_start_utc(c.last_index)
@@ -126,4 +126,5 @@ def _optimum_usd(config: ReplayConfig, slot_battery: SlotBattery) -> float:
         return perfect_foresight(window, c.profile.battery, first_index=1).value_usd
     planner = slot_battery.planner()
     billed = window.prices_cents_per_kwh
-    return planner.solve(float(billed[0]), slot_prices(billed[1:])).value_usd
+    steps = slot_prices(billed[1:], slot_battery.cadence)
+    return planner.solve(float(billed[0]), steps).value_usd
