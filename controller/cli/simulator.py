@@ -154,13 +154,11 @@ def _add_replay(ssub: Subparsers) -> None:
     rep = ssub.add_parser(
         "replay",
         help="replay a price series in lockstep with the controller",
-        description="Serve a ComEd-compatible API on 127.0.0.1 that reveals "
-        "prices up to the simulated now, advance the simulated clock one step "
-        "(an hour, or a 5-minute slot for a 5-minute profile) at a time on "
-        "…/sim/clock, apply each step's command to the simulated battery, then "
-        "write the step-by-step ledger (CSV) and a summary "
-        "(JSON: profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, "
-        "ledger).",
+        description="Serve a ComEd-compatible API on 127.0.0.1 that reveals prices up to the "
+        "simulated now, advance the simulated clock one step of the profile's cadence (an hour, "
+        "a 5- or 15-minute step) at a time on …/sim/clock, apply each step's command to the "
+        "simulated battery, then write the step-by-step ledger (CSV) and a summary (JSON: "
+        "profit_usd, optimum_usd, pct_of_optimum, hours, missed_hours, ledger).",
     )
     _common(rep)
     rep.add_argument(

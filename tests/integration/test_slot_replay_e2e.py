@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from controller.core.cadence import FIVE_MINUTES
 from controller.core.profiles import get_profile
 from controller.core.slots import SLOT_S
 from controller.core.timestamps import parse_iso_utc
@@ -44,7 +45,7 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     all_prints = load_print_file(imported.five_minute_path)
     bundle = DEFAULT_MODEL
     profile = get_profile(read_manifest(bundle).profile)
-    assert profile.cadence == "5min"  # the default decides slots: this test is its proof
+    assert profile.cadence == FIVE_MINUTES  # the default decides slots: this test is its proof
 
     replay_start = FIRST_DAY_UTC - HISTORY_HOURS * 3600
     prints = all_prints.hours_between(
