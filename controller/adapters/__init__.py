@@ -1,2 +1,3 @@
-"""Adapters: one sub-package per outside system (comed/, mqtt/, prometheus/, systemd/, policy/),
-and the registry that picks them by setting. See docs/ARCHITECTURE.md."""
+"""Adapters: one sub-package per outside system (comed/, mqtt/, homeassistant/, powerwall/,
+prometheus/, systemd/), each with its own settings model; controller/registry.py picks them by
+setting. See docs/ARCHITECTURE.md."""

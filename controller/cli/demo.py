@@ -70,7 +70,8 @@ def _day(text: str) -> date:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from controller.cli.demo_run import DEFAULT_MODEL, DemoOptions, missed_steps, run_demo
+    from controller.cli.demo_prices import DEFAULT_MODEL, DemoOptions
+    from controller.cli.demo_run import missed_steps, run_demo
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.days < 1:

@@ -17,19 +17,39 @@ import os
 from dataclasses import dataclass, replace
 from datetime import date, datetime, timedelta
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from controller.adapters.comed.archive import FetchOptions, fetch_day_ahead_to_csv, fetch_to_csv
+from controller.adapters.comed.settings import COMED_API_URL
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedError, ReplayRangeError
 from controller.price_files import is_print_file, load_price_file, load_print_file
+from simulator.shared_data import REPO_ROOT
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_prints, synthetic_series
 
-if TYPE_CHECKING:
-    from controller.cli.demo_run import DemoOptions
+DEFAULT_MODEL = REPO_ROOT / "models" / "default"
+
+
+@dataclass
+class DemoOptions:
+    """Arguments of `rtp-battery demo`."""
+
+    prices: str = "comed:last-30d"
+    days: int = 30
+    broker: str | None = None
+    summary: Path = Path("rtp-battery-demo/summary.json")
+    plot: Path = Path("rtp-battery-demo/replay.png")
+    model_dir: Path = DEFAULT_MODEL
+    comed_base_url: str = COMED_API_URL
+    seed: int = 0
+    progress: bool = True
+    day_ahead: str | None = None
+    start: date | None = None
+    """First Chicago day to decide (a FILE's or the synthetic series'); None: the first both
+    the prices and the day-ahead prices cover."""
+
 
 HISTORY_HOURS = 48
 

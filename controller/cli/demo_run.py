@@ -24,41 +24,23 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
-from datetime import date
 from pathlib import Path
 from urllib.parse import urlparse
 
-from controller.adapters.comed.settings import COMED_API_URL
-from controller.cli.demo_prices import HISTORY_HOURS, DemoPrices, resolve_prices
+from controller.cli.demo_prices import (
+    HISTORY_HOURS,
+    DemoOptions,
+    DemoPrices,
+    resolve_prices,
+)
 from controller.core.baselines import baseline_rollouts
 from controller.core.profiles import Profile, get_profile
 from controller.daemon import run as run_controller
 from controller.price_files import save_price_file, save_print_file
 from controller.settings import ControllerSettings, load_settings
-from simulator.shared_data import REPO_ROOT
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
 
 log = logging.getLogger(__name__)
-DEFAULT_MODEL = REPO_ROOT / "models" / "default"
-
-
-@dataclass
-class DemoOptions:
-    """Arguments of `rtp-battery demo`."""
-
-    prices: str = "comed:last-30d"
-    days: int = 30
-    broker: str | None = None
-    summary: Path = Path("rtp-battery-demo/summary.json")
-    plot: Path = Path("rtp-battery-demo/replay.png")
-    model_dir: Path = DEFAULT_MODEL
-    comed_base_url: str = COMED_API_URL
-    seed: int = 0
-    progress: bool = True
-    day_ahead: str | None = None
-    start: date | None = None
-    """First Chicago day to decide (a FILE's or the synthetic series'); None: the first both
-    the prices and the day-ahead prices cover."""
 
 
 def _broker_address(options: DemoOptions) -> tuple[str, int, object | None]:
