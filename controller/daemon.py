@@ -185,7 +185,8 @@ def served_profile(settings: ControllerSettings) -> Profile:
     a 5-minute bundle should hear so, not get a daemon that ticks twelve times as often)."""
     profile = get_profile(settings.policy.resolved_profile())
     if settings.schedule.cadence not in (None, profile.cadence.name):
-        every = "hour" if profile.cadence.step_s == HOUR_S else f"{profile.cadence.name} step"
+        step_s = profile.cadence.step_s
+        every = "hour" if step_s == HOUR_S else f"{step_s // 60}-minute slot"
         raise ModelBundleError(
             f"{settings.policy.model_dir}: profile {profile.name} was trained to decide "
             f"every {every}, but schedule.cadence is {settings.schedule.cadence!r}; set "
