@@ -14,7 +14,6 @@ MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
 PRODUCTION = ("controller", "simulator")
 MODULES_STILL_OVER = {
-    "controller/daemon.py": 521,
 }
 FUNCTIONS_STILL_OVER = {}
 

@@ -1,7 +1,7 @@
 """Ports: the small interfaces the control loop needs from the outside world.
 
-Only the wiring code (`daemon.py`, the CLI) builds concrete adapters; tests pass real adapters
-or, for faults a real part cannot produce on demand, small fakes.
+Only the wiring code (the registry, `daemon/`, the CLI) builds concrete adapters; tests pass
+real adapters or, for faults a real part cannot produce on demand, small fakes.
 """
 
 from __future__ import annotations
