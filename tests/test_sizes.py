@@ -1,7 +1,7 @@
-"""Module and function sizes (issue 21, part 5): no production module over 400 lines and no
-function over 60. The modules and functions still over are listed with the size they have
-now, as ceilings: each may shrink but never grow, nothing new may join them, and an entry
-that has come under the limit must leave the list (so it only ever gets shorter)."""
+"""Module and function sizes: no production module over 400 lines and no function over 60
+(`make check` runs this). The lists below are for exceptions, with the size each has as its
+ceiling: an entry may shrink but never grow, and one that has come under the limit must
+leave the list. Both are empty: every module and function is within the limits."""
 
 from __future__ import annotations
 
@@ -13,9 +13,8 @@ from simulator.shared_data import REPO_ROOT
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
 PRODUCTION = ("controller", "simulator")
-MODULES_STILL_OVER = {
-}
-FUNCTIONS_STILL_OVER = {}
+MODULES_STILL_OVER: dict[str, int] = {}
+FUNCTIONS_STILL_OVER: dict[str, int] = {}
 
 
 def _modules() -> list[Path]:
