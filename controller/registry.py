@@ -24,6 +24,7 @@ from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
 from controller.model.loader import Sb3DqnPolicy
 from controller.settings import ControllerSettings
+from controller.stores.prices import PriceStore
 from controller.wire.messages import BatteryState, SimClock
 from controller.wire.topics import Topics
 
@@ -154,6 +155,23 @@ def price_archive(settings: ControllerSettings) -> PriceArchive:
     return PRICE_ARCHIVES[settings.price_source](
         c.base_url, c.interval_stamp, c.read_timeout_s, c.resolved_day_ahead_url()
     )
+
+
+def _comed_prints(settings: ControllerSettings) -> tuple[IntervalStamp, int]:
+    return settings.comed.interval_stamp, settings.comed.min_prints_per_hour
+
+
+PRINT_RULES: dict[str, Callable[[ControllerSettings], tuple[IntervalStamp, int]]] = {
+    "comed": _comed_prints,
+}
+"""By `price_source`: which end of its interval a source stamps a print with, and how many of
+an hour's prints make the hour just ended complete (the price store's two rules)."""
+
+
+def price_store(settings: ControllerSettings, path: Path | None = None) -> PriceStore:
+    """The price cache under the state dir, on the configured source's print rules."""
+    stamp, min_prints = PRINT_RULES[settings.price_source](settings)
+    return PriceStore(path or settings.state_dir / "prices.sqlite3", stamp, min_prints)
 
 
 @dataclass(frozen=True)

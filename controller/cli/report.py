@@ -37,8 +37,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from controller.app.report import build_report, format_report
     from controller.core.profiles import get_profile
     from controller.core.timestamps import CHICAGO
+    from controller.registry import price_store
     from controller.stores.ledger import Ledger
-    from controller.stores.prices import PriceStore
 
     settings = settings_from(args)
     ledger_path = settings.state_dir / "ledger.sqlite3"
@@ -52,11 +52,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         raise ValueError(f"--until {until} is before --since {args.since}")
     profile = get_profile(settings.policy.resolved_profile())
     ledger = Ledger(ledger_path)
-    store = PriceStore(
-        settings.state_dir / "prices.sqlite3",
-        settings.comed.interval_stamp,
-        settings.comed.min_prints_per_hour,
-    )
+    store = price_store(settings)
     try:
         report = build_report(ledger, store, profile, args.since, until)
     finally:

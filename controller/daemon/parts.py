@@ -31,6 +31,7 @@ from controller.registry import (
     controller_metrics,
     load_policy,
     mqtt_session,
+    price_store,
 )
 from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
@@ -193,11 +194,7 @@ def build(
     # the ledger first: a corrupt one refuses the start before any cache is opened
     ledger, owner = _ledger_and_owner(settings, profile, ledger_path, one_off=one_off)
     metrics.owner_mode_set(owner.mode, changed=False)
-    store = PriceStore(
-        settings.state_dir / "prices.sqlite3",
-        settings.comed.interval_stamp,
-        settings.comed.min_prints_per_hour,
-    )
+    store = price_store(settings)
     hooks = _link_hooks(settings, profile, metrics, clock, on_sim_clock, one_off=one_off)
     if with_bus:  # the install's unguessable client id (stores/client_id.py)
         base = f"rtp-battery-controller-{settings.site_id}"
