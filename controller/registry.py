@@ -18,7 +18,7 @@ from controller.adapters.mqtt.battery_link import MqttBatteryLink
 from controller.adapters.mqtt.session import MqttSession
 from controller.adapters.prometheus.metrics import ControllerMetrics
 from controller.app import replay_clock
-from controller.app.ports import MarketPrices, Policy, PriceArchive
+from controller.app.ports import BatteryLink, MarketPrices, Policy, PriceArchive
 from controller.core.prints import IntervalStamp, PricePoint
 from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
@@ -65,9 +65,7 @@ class LinkHooks:
     """Announce the controller to Home Assistant (`[homeassistant] discovery`)."""
 
 
-def mqtt_session(
-    settings: ControllerSettings, hooks: LinkHooks
-) -> tuple[MqttSession, MqttBatteryLink]:
+def mqtt_session(settings: ControllerSettings, hooks: LinkHooks) -> tuple[MqttSession, BatteryLink]:
     """The controller's MQTT session and the battery link on it (its state topic subscribed
     first), then Home Assistant's discovery and the replay's clock when the hooks ask; the
     owner's mode binds later (controller/app/owner_view.py)."""
@@ -128,9 +126,7 @@ PRICE_SOURCES: dict[
 ] = {
     "comed": comed,
 }
-BATTERY_LINKS: dict[
-    str, Callable[[ControllerSettings, MqttSession, LinkHooks], MqttBatteryLink]
-] = {
+BATTERY_LINKS: dict[str, Callable[[ControllerSettings, MqttSession, LinkHooks], BatteryLink]] = {
     "mqtt": mqtt,
 }
 

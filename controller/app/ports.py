@@ -6,6 +6,7 @@ real adapters or, for faults a real part cannot produce on demand, small fakes.
 
 from __future__ import annotations
 
+import threading
 from datetime import date
 from pathlib import Path
 from typing import Protocol
@@ -74,6 +75,19 @@ class BatteryStateSource(Protocol):
 
     def latest_state(self) -> BatteryState | None:
         """None until a valid state has been received."""
+        ...
+
+
+class BatteryLink(CommandSink, BatteryStateSource, Protocol):
+    """The battery as the daemon drives it: commands out, its state in, and the start-up wait
+    for a first state (the registry's `BATTERY_LINKS` build one by `battery_link`)."""
+
+    def wait_ready(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """True once the link is up and a first battery state has arrived (bounded)."""
+        ...
+
+    def connected(self) -> bool:
+        """Whether the link to the battery is up now (for the start-up log)."""
         ...
 
 

@@ -13,11 +13,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controller.adapters.mqtt.battery_link import MqttBatteryLink
 from controller.adapters.mqtt.session import MqttSession
 from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.app.owner_override import OwnerOverride
-from controller.app.ports import MarketPrices
+from controller.app.ports import BatteryLink, MarketPrices
 from controller.app.status import controller_status, publish_status
 from controller.core.cadence import Cadence
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
@@ -126,7 +125,7 @@ class Parts:
     loop: ControlLoop
     metrics: ControllerMetrics
     session: MqttSession | None
-    link: MqttBatteryLink | None
+    link: BatteryLink | None
     store: PriceStore
     ledger: Ledger
     prices: MarketPrices

@@ -21,9 +21,9 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
-from controller.adapters.mqtt.battery_link import MqttBatteryLink
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.app.owner_view import OwnerView
+from controller.app.ports import BatteryLink
 from controller.app.replay_clock import sim_ack
 from controller.app.scheduler import SimClockTicker, SystemTicker
 from controller.core.profiles import get_profile
@@ -63,13 +63,13 @@ def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
     return True
 
 
-def _await_bus(link: MqttBatteryLink, settings: ControllerSettings, stop: threading.Event) -> None:
+def _await_bus(link: BatteryLink, settings: ControllerSettings, stop: threading.Event) -> None:
     """Before the first tick: the broker connection and the retained battery state (bounded)."""
     wait_s = settings.schedule.startup_wait_s
     if link.wait_ready(wait_s, stop):
         log.info("MQTT connected and battery state received; first tick")
     elif not stop.is_set():
-        what = "battery state" if link.session.connected.is_set() else "MQTT connection"
+        what = "battery state" if link.connected() else "MQTT connection"
         log.warning(
             "no %s after %.0f s; ticking anyway (a guardrail idle before the decide-by minute "
             "stays pending, so the hour is retried)",

@@ -79,6 +79,10 @@ class MqttBatteryLink:
                     return False
         return True
 
+    def connected(self) -> bool:
+        """Whether the MQTT session is connected now."""
+        return self.session.connected.is_set()
+
     def latest_state(self) -> BatteryState | None:
         """The last valid battery state (None before the first)."""
         with self._lock:
