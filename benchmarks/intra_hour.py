@@ -37,13 +37,11 @@ import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controller.adapters.comed.feed import parse_raw_export
 from controller.core.baselines import mpc
 from controller.core.battery import BatterySpec
 from controller.core.forecasts import median7_forecast
@@ -54,13 +52,12 @@ from controller.core.intra_hour import (
     slot_rollout,
 )
 from controller.core.nowcast import held_hourly, hourly_day_ahead_mpc, nowcast_mpc
-from controller.core.print_series import PrintSeries
 from controller.core.profiles import PROFILES, DqnSettings, get_profile
 from controller.core.slot_observation import DA5_OBSERVATION, SlotObservationBuilder
 from controller.core.slots import SlotTiming
 from controller.model.bundle import read_manifest
-from controller.price_files import load_price_file
-from simulator.shared_data import REPO_ROOT, shared_data_dir
+from simulator.evaluation.print_market import load_market, periods
+from simulator.shared_data import REPO_ROOT
 from simulator.training.agents import load_q_network
 from simulator.training.fast_dqn import greedy_actions
 from simulator.training.nowcast_fit import fit_nowcast
@@ -72,37 +69,6 @@ RESULTS = REPO_ROOT / "benchmarks" / "results"
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 LATENCY = {0: SlotTiming(publication_delay_s=0), 1: SlotTiming()}
 HOUR_S = 3600
-
-
-def _utc(day: str) -> int:
-    """Chicago midnight of a day in June/July 2024 (CDT, UTC-5)."""
-    return int(datetime.fromisoformat(f"{day}T05:00:00").replace(tzinfo=UTC).timestamp())
-
-
-def load_market() -> IntraHourMarket:
-    """Jun–Jul 2024 prints with day-ahead prices, from 48 hours before Jun 1 (Chicago)."""
-    comed = shared_data_dir() / "comed"
-    parsed = parse_raw_export((comed / "raw" / "comed_5minute_2024_may_jul.txt").read_text())
-    prints = PrintSeries.from_points(parsed.points, name="comed_5min_2024")
-    day_ahead = load_price_file(comed / "pjm_comed_dayahead_hourly_2024_jun_jul.csv")
-    start = _utc("2024-06-01") - 48 * HOUR_S
-    return IntraHourMarket.from_prints(
-        prints.hours_between(start, _utc("2024-08-01")), day_ahead, "comed_5min_2024"
-    )
-
-
-def periods(market: IntraHourMarket) -> dict[str, tuple[int, int]]:
-    """Hour ranges of the splits."""
-
-    def hour(day: str) -> int:
-        return (_utc(day) - market.start_utc) // HOUR_S
-
-    return {
-        "train Jun 1–20": (hour("2024-06-01"), hour("2024-06-21")),
-        "validation Jun 21–30": (hour("2024-06-21"), hour("2024-07-01")),
-        "test Jul 1–15": (hour("2024-07-01"), hour("2024-07-16")),
-        "test Jul 16–31": (hour("2024-07-16"), hour("2024-08-01")),
-    }
 
 
 def baseline_policies(
