@@ -1,7 +1,8 @@
-"""The hourly decision, as a value: what was decided, on what inputs, and why.
+"""A step's decision, as a value: what was decided, on what inputs, and why.
 
-`decide` is pure: given the price window, the battery state and a policy callable, it returns
-the Decision; the control loop does the I/O around it. The decision id is derived from site and
+`decide_step` is pure and the one path of every cadence: guardrails, the step's own inputs,
+then the policy; `decide` gives it the hourly window (slot_decision.py gives it the hour's
+prints). The control loop does the I/O around it. The decision id is derived from site and
 hour, so the same hour can never carry two different ids — a battery that has applied it will
 refuse any second command for that hour.
 """
@@ -56,8 +57,8 @@ class Decision:
     decided_at_utc: float
     detail: str = ""
     slot_s: int = HOUR_S
-    """How long the decision holds: an hour, or a 5-minute slot (then `hour_start_utc` is the
-    slot's start; the ledger keys both by that start)."""
+    """How long the decision holds: the step of its cadence (an hour, 5 or 15 minutes; then
+    `hour_start_utc` is the step's start; the ledger keys every step by that start)."""
 
     @property
     def valid_until_utc(self) -> int:
@@ -85,6 +86,66 @@ def storage_error_decision(decision: Decision, problem: str) -> Decision:
     )
 
 
+Problem = tuple[str, str]
+"""(reason, detail) of an input that idles the step (core/guardrails.py's reasons)."""
+
+
+def decide_step(
+    *,
+    site_id: str,
+    step_start_utc: int,
+    step_s: int,
+    now_utc: float,
+    window_cents_per_kwh: Sequence[float | None],
+    newest_print_utc: float | None,
+    charge_kwh: float | None,
+    battery_as_of_utc: float | None,
+    limits: GuardrailLimits,
+    input_problem: Callable[[], Problem | None],
+    build_row: Callable[[float], NDArray[np.float32]],
+    policy: PolicyFn,
+    model_id: str,
+) -> Decision:
+    """Every cadence's decision: the guardrails on the hourly window, the battery state and
+    the clock; then what the step's own inputs lack (`input_problem`: a day-ahead price, fresh
+    prints…); only then the policy, on the row `build_row(charge_kwh)` — each failure an idle
+    with its reason. `decide` (the hourly window) and `slot_decision.decide_slot` (the hour's
+    prints) say what their inputs are; the rest is this one path."""
+    verdict = check_inputs(
+        window_cents_per_kwh,
+        newest_print_utc,
+        None if charge_kwh is None else battery_as_of_utc,
+        now_utc,
+        limits,
+    )
+
+    def result(action: Action, reason: str, q: tuple[float, ...] | None, detail: str) -> Decision:
+        return Decision(
+            step_start_utc,
+            decision_id(site_id, step_start_utc),
+            action,
+            reason,
+            model_id,
+            charge_kwh,
+            tuple(window_cents_per_kwh),
+            q,
+            now_utc,
+            detail,
+            slot_s=step_s,
+        )
+
+    if verdict.reason is not None:
+        return result(Action.IDLE, verdict.reason, None, verdict.detail)
+    assert charge_kwh is not None
+    lacking = input_problem()
+    if lacking is not None:
+        return result(Action.IDLE, lacking[0], None, lacking[1])
+    answer, problem = ask_policy(lambda: build_row(charge_kwh), policy)
+    if answer is None:
+        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
+    return result(answer.action, REASON_POLICY, answer.q_values, "")
+
+
 def decide(
     *,
     site_id: str,
@@ -100,63 +161,39 @@ def decide(
     limits: GuardrailLimits,
     day_ahead_cents_per_kwh: NDArray[np.float64] | None = None,
 ) -> Decision:
-    """Guardrails first; the policy only sees a complete, fresh window and a known charge.
+    """The hourly cadence's decision (`decide_step` on the 48-hour window).
 
     A policy that observes day-ahead prices also needs the decided hour's day-ahead price
     (published the afternoon before); without it the decision is idle, `stale_day_ahead`.
     """
-    verdict = check_inputs(
-        window_cents_per_kwh,
-        newest_print_utc,
-        None if charge_kwh is None else battery_as_of_utc,
-        now_utc,
-        limits,
-    )
+    prices = np.array([np.nan if p is None else p for p in window_cents_per_kwh])
 
-    def result(action: Action, reason: str, q: tuple[float, ...] | None, detail: str) -> Decision:
-        return Decision(
-            hour_start_utc,
-            decision_id(site_id, hour_start_utc),
-            action,
-            reason,
-            model_id,
-            charge_kwh,
-            tuple(window_cents_per_kwh),
-            q,
-            now_utc,
-            detail,
-        )
+    def lacking() -> Problem | None:
+        if observation.lacks_decided_hour(day_ahead_cents_per_kwh):
+            detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
+            return REASON_STALE_DAY_AHEAD, detail
+        if float(np.abs(prices).max(initial=0.0)) > PRINT_LIMIT_CENTS_PER_KWH:  # a corrupt store
+            return REASON_POLICY_ERROR, (
+                f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
+            )
+        return None
 
-    if verdict.reason is not None:
-        return result(Action.IDLE, verdict.reason, None, verdict.detail)
-    assert charge_kwh is not None
-    if observation.lacks_decided_hour(day_ahead_cents_per_kwh):
-        detail = "no day-ahead price for the decided hour; the day-ahead feed has not answered"
-        return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, detail)
-    prices = np.array(window_cents_per_kwh, dtype=np.float64)
-    q, problem = _ask_policy(
-        prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh, observation, policy
-    )
-    if q is None:
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
-    return result(q.action, REASON_POLICY, q.q_values, "")
-
-
-def _ask_policy(
-    prices: NDArray[np.float64],
-    charge_kwh: float,
-    hour_start_utc: int,
-    day_ahead_cents_per_kwh: NDArray[np.float64] | None,
-    observation: ObservationBuilder,
-    policy: PolicyFn,
-) -> tuple[PolicyDecision | None, str]:
-    """The policy's answer on sane numbers, or (None, why not): absurd prices or observation,
-    a model that raises, or Q-values that are not finite."""
-    if float(np.abs(prices).max(initial=0.0)) > PRINT_LIMIT_CENTS_PER_KWH:  # a corrupt store
-        return None, f"absurd hourly price {float(np.abs(prices).max()):.3g} ¢/kWh in the window"
-    return ask_policy(
-        lambda: observation.build(prices, charge_kwh, hour_start_utc, day_ahead_cents_per_kwh),
-        policy,
+    return decide_step(
+        site_id=site_id,
+        step_start_utc=hour_start_utc,
+        step_s=HOUR_S,
+        now_utc=now_utc,
+        window_cents_per_kwh=window_cents_per_kwh,
+        newest_print_utc=newest_print_utc,
+        charge_kwh=charge_kwh,
+        battery_as_of_utc=battery_as_of_utc,
+        limits=limits,
+        input_problem=lacking,
+        build_row=lambda charge: observation.build(
+            prices, charge, hour_start_utc, day_ahead_cents_per_kwh
+        ),
+        policy=policy,
+        model_id=model_id,
     )
 
 
@@ -164,8 +201,8 @@ def ask_policy(
     build: Callable[[], NDArray[np.float32]], policy: PolicyFn
 ) -> tuple[PolicyDecision | None, str]:
     """Build the observation and ask the policy; (None, why not) when the observation or the
-    Q-values are absurd or either step raises (a broken model must not stop the loop). The
-    hourly and the 5-minute decisions both ask through here."""
+    Q-values are absurd or either step raises (a broken model must not stop the loop). Every
+    cadence asks through here (`decide_step`)."""
     try:
         obs = build()
         problem = _absurd(obs, "observation")

@@ -1,32 +1,19 @@
-"""One 5-minute slot's decision: the hourly guardrails per slot, then the `da5-v1` policy.
+"""A step inside the hour's decision: `decision.decide_step` on the hour's prints.
 
-The core half of the daemon's `5min` cadence (`controller/app/slot_loop.py` is the other). Mirrors
-`decision.decide`: the same guardrail reasons and policy checks, with the slot's own
-`decision_id` (its start) and `slot_s` = 300, so the command is valid until the slot ends. A
-slot's prints are stale when the two newest prints the timing model says are known are both
-missing (`SlotView.prints_stale`, which the offline rollout applies too).
+The core half of the loop's `HourPrints` inputs (controller/app/steps.py). The same guardrail
+reasons and policy checks as every cadence, with the step's own `decision_id` (its start) and
+`slot_s` (the cadence's step), so the command is valid until the step ends. A step's prints
+are stale when the two newest prints the timing model says are known are both missing
+(`SlotView.prints_stale`, which the offline rollout applies too).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from controller.core.actions import Action
 from controller.core.cadence import FIVE_MINUTES, PRINT_S, Cadence
-from controller.core.decision import (
-    Decision,
-    PolicyFn,
-    ask_policy,
-    decision_id,
-)
-from controller.core.guardrails import (
-    REASON_POLICY,
-    REASON_POLICY_ERROR,
-    REASON_STALE_DAY_AHEAD,
-    REASON_STALE_PRICES,
-    GuardrailLimits,
-    check_inputs,
-)
+from controller.core.decision import Decision, PolicyFn, Problem, decide_step
+from controller.core.guardrails import REASON_STALE_DAY_AHEAD, REASON_STALE_PRICES, GuardrailLimits
 from controller.core.intra_hour import SlotView
 from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
 from controller.core.slots import SlotTiming
@@ -53,41 +40,30 @@ def decide_slot(
     history = view.hourly_history(N_HOURLY)
     window = [float(p) if np.isfinite(p) else None for p in history]
 
-    def result(action: Action, reason: str, q: tuple[float, ...] | None, detail: str) -> Decision:
-        return Decision(
-            slot_start,
-            decision_id(site_id, slot_start),
-            action,
-            reason,
-            model_id,
-            charge_kwh,
-            tuple(window),
-            q,
-            now_utc,
-            detail,
-            slot_s=cadence.step_s,
-        )
+    def lacking() -> Problem | None:
+        if view.prints_stale():
+            due = format_iso_utc(timing.known_through_end_utc(slot_start))
+            detail = (
+                f"neither the print of the interval ending {due} nor the one before has arrived"
+            )
+            return REASON_STALE_PRICES, detail
+        day_ahead = view.market.day_ahead_at(view.hour, 1)
+        if day_ahead is None or not np.isfinite(day_ahead[0]):
+            return REASON_STALE_DAY_AHEAD, "no day-ahead price for the hour"
+        return None
 
-    verdict = check_inputs(
-        window, newest_print_utc, None if charge_kwh is None else battery_as_of_utc, now_utc, limits
+    return decide_step(
+        site_id=site_id,
+        step_start_utc=slot_start,
+        step_s=cadence.step_s,
+        now_utc=now_utc,
+        window_cents_per_kwh=window,
+        newest_print_utc=newest_print_utc,
+        charge_kwh=charge_kwh,
+        battery_as_of_utc=battery_as_of_utc,
+        limits=limits,
+        input_problem=lacking,
+        build_row=lambda charge: builder.build_levels(view, np.array([charge]))[0],
+        policy=policy,
+        model_id=model_id,
     )
-    if verdict.reason is not None:
-        return result(Action.IDLE, verdict.reason, None, verdict.detail)
-    if view.prints_stale():
-        due = format_iso_utc(timing.known_through_end_utc(slot_start))
-        return result(
-            Action.IDLE,
-            REASON_STALE_PRICES,
-            None,
-            f"neither the print of the interval ending {due} nor the one before has arrived",
-        )
-    assert charge_kwh is not None
-    day_ahead = view.market.day_ahead_at(view.hour, 1)
-    if day_ahead is None or not np.isfinite(day_ahead[0]):
-        return result(Action.IDLE, REASON_STALE_DAY_AHEAD, None, "no day-ahead price for the hour")
-    answer, problem = ask_policy(
-        lambda: builder.build_levels(view, np.array([charge_kwh]))[0], policy
-    )
-    if answer is None:
-        return result(Action.IDLE, REASON_POLICY_ERROR, None, problem)
-    return result(answer.action, REASON_POLICY, answer.q_values, "")
