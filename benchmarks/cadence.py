@@ -16,7 +16,8 @@ Every figure is % of **5-minute** hourly perfect foresight (and $), so the rows 
 
     python benchmarks/cadence.py
 
-Prints the table and writes benchmarks/results/cadence.md.
+Prints the table and writes benchmarks/results/cadence.md, and cadence_day.png: the spikiest
+test day, the fitted nowcast every 5 and every 15 minutes next to the hourly planner.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ import argparse
 
 from controller.core.battery import PAPER_BATTERY
 from controller.core.cadence import FIVE_MINUTES, Cadence
-from controller.core.intra_hour import slot_perfect_foresight, slot_rollout
+from controller.core.intra_hour import IntraHourMarket, slot_perfect_foresight, slot_rollout
 from controller.core.nowcast import hourly_day_ahead_mpc, nowcast_mpc
 from controller.core.slot_observation import DA5_FIT_OBSERVATION
+from simulator.evaluation.intra_hour_plot import day_plot, spikiest_day
 from simulator.evaluation.print_market import load_market, periods
 from simulator.shared_data import REPO_ROOT
 
@@ -78,6 +80,25 @@ def main() -> None:
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "cadence.md").write_text(text)
+    _plot_day(market, split["test Jul 1–15"], weight, carry)
+
+
+def _plot_day(
+    market: IntraHourMarket, hours: tuple[int, int], weight: float, carry: tuple[float, ...]
+) -> None:
+    """The spikiest test day at 5 and 15 minutes, beside the hourly planner held for the hour."""
+    spec = PAPER_BATTERY
+    rollouts = {
+        "day_ahead_mpc (hourly, held)": slot_rollout(
+            market, spec, hourly_day_ahead_mpc(spec, market), *hours
+        )
+    }
+    for cadence in (FIVE_MINUTES, Cadence(900)):
+        rule = nowcast_mpc(spec, weight, carry, cadence)
+        rollouts[f"nowcast_fit, {cadence}"] = slot_rollout(
+            market, spec, rule, *hours, cadence=cadence
+        )
+    print(day_plot(market, rollouts, spikiest_day(market, *hours), RESULTS / "cadence_day.png"))
 
 
 if __name__ == "__main__":
