@@ -56,7 +56,7 @@ SHELL_FENCES = {"bash", "console", "shell", "shell-session", "zsh", "terminal"}
 EXEMPT: list[tuple[str, str]] = [
     (r"^sudo ", "changes the machine as root (packages, /etc, units, accounts)"),
     (r"^(systemctl|journalctl) ", "needs systemd as PID 1 and an installed unit"),
-    (r"^systemd-analyze security ", "tests/adapters/test_deploy_units.py runs it where installed"),
+    (r"^systemd-analyze security ", "tests/deploy/test_deploy_units.py runs it where installed"),
     (r"^mosquitto -c ", "a long-running broker; the tests start the same (tests/conftest.py)"),
     (r"^mosquitto_(sub|pub) ", "talks to a running broker and controller"),
     (r"^curl -s 127\.0\.0\.1:", "scrapes a running daemon's /metrics"),

@@ -39,7 +39,7 @@ def test_example_config_documents_every_key_and_is_valid() -> None:
 
     from controller.settings import ControllerSettings
 
-    example = Path(__file__).resolve().parents[2] / "deploy" / "controller.toml.example"
+    example = Path(__file__).resolve().parents[1] / "deploy" / "controller.toml.example"
     text = example.read_text()
     sections = re.split(r"^\[(\w+)\]$", text, flags=re.MULTILINE)
     by_section = {"": sections[0], **dict(zip(sections[1::2], sections[2::2], strict=True))}
