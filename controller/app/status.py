@@ -13,15 +13,19 @@ the MQTT session, retained.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from statistics import fmean
 from typing import TYPE_CHECKING, Any
 
+from controller.app.owner_override import OwnerOverride
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
+from controller.stores.day_ahead import DayAheadStore
+from controller.stores.ledger import Ledger
+from controller.stores.prices import PriceStore
 
 if TYPE_CHECKING:
     from controller.adapters.mqtt.session import MqttSession
-    from controller.app.control_loop import ControlLoop
     from controller.core.decision import Decision
     from controller.wire.messages import BatteryState
 
@@ -38,26 +42,39 @@ def _local_bounds_utc(now_utc: float) -> tuple[int, int]:
     return local_day_bounds_utc(day)[0], local_day_bounds_utc(day.replace(day=1))[0]
 
 
+@dataclass(frozen=True)
+class StatusSources:
+    """What the status reads: the stores, the owner's mode and two numbers of the served
+    profile. The daemon builds it beside the loop, so the status never reads the loop."""
+
+    prices: PriceStore
+    day_ahead: DayAheadStore | None
+    ledger: Ledger
+    owner: OwnerOverride | None
+    capacity_kwh: float
+    max_battery_state_age_s: float
+
+
 def controller_status(
-    loop: ControlLoop,
+    sources: StatusSources,
     decision: Decision | None,
     state: BatteryState | None,
     now_utc: float,
 ) -> dict[str, Any]:
     """The status after a tick: prices from the store, the step's decision, the battery."""
     hour_start = floor_hour(int(now_utc))
-    (last_hour,) = loop.store.hourly_window(hour_start, 1)  # ≥ min_prints: may still gain one
-    so_far = loop.store.prints_between(hour_start, hour_start + HOUR_S)
+    (last_hour,) = sources.prices.hourly_window(hour_start, 1)  # ≥ min_prints: may gain one
+    so_far = sources.prices.prints_between(hour_start, hour_start + HOUR_S)
     day_ahead = None
-    if loop.day_ahead is not None:
-        window = loop.day_ahead.store.window(hour_start, 1)
+    if sources.day_ahead is not None:
+        window = sources.day_ahead.window(hour_start, 1)
         day_ahead = float(window[0]) if window.size and window[0] == window[0] else None
     day_start, month_start = _local_bounds_utc(now_utc)
     until = int(now_utc) + 1  # the steps that have started
-    capacity = loop.profile.battery.capacity_kwh
+    capacity = sources.capacity_kwh
     fresh = (
         state is not None
-        and now_utc - state.as_of_utc.timestamp() <= loop.limits.max_battery_state_age_s
+        and now_utc - state.as_of_utc.timestamp() <= sources.max_battery_state_age_s
     )
     charge = state.charge_kwh if state is not None and fresh else None  # an old state: unknown
     return {
@@ -76,14 +93,14 @@ def controller_status(
         "reason": decision.reason if decision else None,
         "decision_id": decision.decision_id if decision else None,
         "valid_until_utc": format_iso_utc(decision.valid_until_utc) if decision else None,
-        "owner_mode": None if loop.owner is None else loop.owner.mode.describe(now_utc),
+        "owner_mode": None if sources.owner is None else sources.owner.mode.describe(now_utc),
         "charge_kwh": None if charge is None else round(charge, 4),
         "charge_percent": None if charge is None else round(100 * charge / capacity, 1),
         "battery_as_of_utc": (
             format_iso_utc(int(state.as_of_utc.timestamp())) if state is not None else None
         ),
-        "profit_today_usd": _usd(loop.ledger.reward_cents_between(day_start, until)),
-        "profit_month_usd": _usd(loop.ledger.reward_cents_between(month_start, until)),
+        "profit_today_usd": _usd(sources.ledger.reward_cents_between(day_start, until)),
+        "profit_month_usd": _usd(sources.ledger.reward_cents_between(month_start, until)),
         "day_start_utc": format_iso_utc(day_start),
         "month_start_utc": format_iso_utc(month_start),
     }

@@ -17,7 +17,7 @@ from controller.adapters.mqtt.session import MqttSession
 from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.app.owner_override import OwnerOverride
 from controller.app.ports import BatteryLink, MarketPrices
-from controller.app.status import controller_status, publish_status
+from controller.app.status import StatusSources, controller_status, publish_status
 from controller.core.cadence import Cadence
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
@@ -148,7 +148,19 @@ class Parts:
         # the owner's if forced, else the policy's
         decision = self.loop.unrecorded(step) or self.ledger.effective(step)
         state = self.link.latest_state()
-        publish_status(self.session, controller_status(self.loop, decision, state, now.timestamp()))
+        status = controller_status(self.status_sources(), decision, state, now.timestamp())
+        publish_status(self.session, status)
+
+    def status_sources(self) -> StatusSources:
+        """What the status reads, from the parts (not through the loop)."""
+        return StatusSources(
+            self.store,
+            self.day_ahead_store,
+            self.ledger,
+            self.loop.owner,
+            self.loop.profile.battery.capacity_kwh,
+            self.loop.limits.max_battery_state_age_s,
+        )
 
     def close(self) -> None:
         """Close the databases."""

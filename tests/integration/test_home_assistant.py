@@ -15,7 +15,7 @@ import pytest
 from controller.adapters.homeassistant.discovery import BIRTH_TOPIC, ENTITIES, config_topic
 from controller.adapters.mqtt.session import MqttSession
 from controller.app.owner_override import OwnerOverride
-from controller.app.status import controller_status
+from controller.app.status import StatusSources, controller_status
 from controller.core.profiles import get_profile
 from controller.core.slots import DEFAULT_TIMING
 from controller.model.loader import Sb3DqnPolicy
@@ -155,7 +155,15 @@ def test_each_entity_reads_a_value_from_a_real_ticks_status(tmp_path: Path) -> N
             now = datetime.fromtimestamp(clock["t"], UTC)
             source.state = battery_state(6.75, now)
             result = loop.tick(now)
-        status = controller_status(loop, result.decision, source.state, clock["t"])
+        sources = StatusSources(
+            loop.store,
+            None if loop.day_ahead is None else loop.day_ahead.store,
+            loop.ledger,
+            loop.owner,
+            loop.profile.battery.capacity_kwh,
+            loop.limits.max_battery_state_age_s,
+        )
+        status = controller_status(sources, result.decision, source.state, clock["t"])
         owner = OwnerOverride("home", loop.ledger, OwnerModeFile(tmp_path), 300)
         owner.change(parse_mode_request(b"idle"), clock["t"])
         mode_state = json.loads(owner.state(clock["t"]).to_json())
