@@ -19,6 +19,11 @@ from controller.core.errors import (
 )
 
 __all__ = [
+    "CorruptDatabaseError",
+    "InstanceLockedError",
+    "LedgerError",
+    "ModelBundleError",
+    "PortBindError",
     "PriceFeedEmpty",
     "PriceFeedError",
     "PriceFeedMalformed",
@@ -26,7 +31,12 @@ __all__ = [
     "PriceFileError",
     "PriceGapError",
     "PriceSeriesTooShortError",
+    "ReplayRangeError",
     "RtpBatteryError",
+    "StateDirError",
+    "StateFileError",
+    "StorageWriteError",
+    "TickAborted",
 ]
 
 

@@ -33,6 +33,8 @@ from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
 from controller.wire.topics import Topics, make_client
 
+__all__ = ["BridgeService", "serve_bridge_metrics"]
+
 log = logging.getLogger(__name__)
 
 

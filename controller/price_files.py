@@ -25,6 +25,18 @@ from controller.core.prints import PricePoint
 from controller.core.timestamps import format_iso_utc
 from controller.errors import PriceFileError
 
+__all__ = [
+    "atomic_write_text",
+    "is_print_file",
+    "load_day_ahead_file",
+    "load_price_file",
+    "load_print_file",
+    "price_file_sha256",
+    "require_within",
+    "save_price_file",
+    "save_print_file",
+]
+
 RAW_EXPORT = re.compile(r'\s*(\d{10,14}\s*:\s*-?[\d.]|\[\s*\{\s*"millisUTC")')
 """The start of a saved ComEd 5-minute answer: `millisUTC:price` items (format=text, the raw
 export `prices import --comed-raw` reads) or its JSON form."""

@@ -28,6 +28,19 @@ from controller.stores.prices import PriceStore
 from controller.wire.messages import BatteryState, SimClock
 from controller.wire.topics import Topics
 
+__all__ = [
+    "PRICE_ARCHIVES",
+    "PRICE_SOURCES",
+    "LinkHooks",
+    "announce_discovery",
+    "controller_metrics",
+    "home_assistant_discovery",
+    "load_policy",
+    "mqtt_session",
+    "price_archive",
+    "price_store",
+]
+
 
 def comed(
     settings: ControllerSettings,

@@ -10,6 +10,8 @@ from pathlib import Path
 
 from controller.price_files import load_price_file
 
+__all__ = ["REPO_ROOT", "full_year_series_paths", "shared_data_dir"]
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 FULL_YEAR_HOURS = 8760
 

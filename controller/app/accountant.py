@@ -24,6 +24,8 @@ from controller.core.timestamps import HOUR_S, floor_hour
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
 
+__all__ = ["Accountant"]
+
 
 class Accountant:
     """Rewards, P&L and hindsight for one ledger (see the module docstring); `owned`: an

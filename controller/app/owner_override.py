@@ -25,6 +25,8 @@ from controller.stores.ledger import Ledger
 from controller.stores.owner_mode import OwnerModeFile
 from controller.wire.messages import ModeRequest, ModeState
 
+__all__ = ["OwnerOverride"]
+
 log = logging.getLogger(__name__)
 
 

@@ -18,6 +18,8 @@ from controller.app.scheduler import SimClockTicker, SystemTicker
 from controller.errors import StateFileError
 from controller.wire.messages import PayloadError, parse_mode_request
 
+__all__ = ["OwnerView"]
+
 log = logging.getLogger(__name__)
 
 

@@ -20,6 +20,18 @@ from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
 from controller.wire.messages import BatteryCommand, BatteryState
 
+__all__ = [
+    "BatteryLink",
+    "BatteryStateSource",
+    "CommandSink",
+    "DayAheadSource",
+    "MarketPrices",
+    "Metrics",
+    "Policy",
+    "PriceArchive",
+    "PriceSource",
+]
+
 
 class PriceSource(Protocol):
     """The utility's 5-minute prints (¢/kWh, oldest first): what is published by now.

@@ -36,6 +36,8 @@ from controller.errors import PriceFeedEmpty, PriceFeedError
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.prices import PriceStore
 
+__all__ = ["DayAheadFeed", "PriceRefresher"]
+
 log = logging.getLogger(__name__)
 LIVE_FEED_COVERS_S = 23 * HOUR_S
 INCREMENTAL_WITHIN_S = 2 * HOUR_S

@@ -26,6 +26,8 @@ from controller.core.timestamps import HOUR_S
 from controller.stores.ledger import Ledger, PeriodSummary
 from controller.stores.prices import PriceStore
 
+__all__ = ["LedgerReport", "build_report", "day_hindsight_cents", "format_report"]
+
 
 @dataclass(frozen=True)
 class DayRow:

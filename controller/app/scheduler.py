@@ -31,6 +31,15 @@ from controller.wire.messages import SimClock
 if TYPE_CHECKING:
     from controller.adapters.prometheus.metrics import ControllerMetrics
 
+__all__ = [
+    "SimClockTicker",
+    "SystemTicker",
+    "attempt_minutes",
+    "build_scheduler",
+    "event_listener",
+    "hourly_trigger",
+]
+
 log = logging.getLogger(__name__)
 JOB_ID = "hourly-decision"
 EXTRA_TICK_JOIN_S = 60.0

@@ -29,6 +29,8 @@ if TYPE_CHECKING:
     from controller.core.decision import Decision
     from controller.wire.messages import BatteryState
 
+__all__ = ["StatusSources", "controller_status", "publish_status"]
+
 STATUS_SCHEMA = 1
 
 

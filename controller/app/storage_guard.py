@@ -19,6 +19,8 @@ from typing import TypeVar
 from controller.app.ports import Metrics
 from controller.errors import StorageWriteError
 
+__all__ = ["StorageGuard"]
+
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 

@@ -19,6 +19,16 @@ if TYPE_CHECKING:
     Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
     """What `add_subparsers` returns: each command group adds its parser to it."""
 
+__all__ = [
+    "Subparsers",
+    "UsageError",
+    "finite_float",
+    "port_number",
+    "quiet_scheduler",
+    "settings_from",
+    "time_scale",
+]
+
 
 class UsageError(ValueError):
     """A command-line value that parses but cannot be used (argparse's own errors exit 2 too)."""

@@ -13,6 +13,8 @@ from controller.cli.arguments import settings_from
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_bridge"]
+
 
 def add_bridge(sub: Subparsers) -> None:
     """The `bridge` command group's parser."""

@@ -22,6 +22,8 @@ if TYPE_CHECKING:
     from controller.core.decision import Decision
     from controller.settings import ControllerSettings
 
+__all__ = ["add_controller"]
+
 
 def add_controller(sub: Subparsers) -> None:
     """The `controller` command group's parser."""

@@ -13,6 +13,8 @@ from controller.adapters.comed.settings import COMED_API_URL
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_demo"]
+
 
 def add_demo(sub: Subparsers) -> None:
     """The `demo` command group's parser."""

@@ -29,6 +29,16 @@ from controller.price_files import is_print_file, load_price_file, load_print_fi
 from simulator.shared_data import REPO_ROOT
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_prints, synthetic_series
 
+__all__ = [
+    "DEFAULT_MODEL",
+    "HISTORY_HOURS",
+    "Coverage",
+    "DemoOptions",
+    "DemoPrices",
+    "replay_start_utc",
+    "resolve_prices",
+]
+
 DEFAULT_MODEL = REPO_ROOT / "models" / "default"
 
 

@@ -40,6 +40,8 @@ from controller.price_files import save_price_file, save_print_file
 from controller.settings import ControllerSettings, load_settings
 from simulator.world.replay import Replay, ReplayResult, replay_config, wait_for_controller
 
+__all__ = ["missed_steps", "run_demo"]
+
 log = logging.getLogger(__name__)
 
 

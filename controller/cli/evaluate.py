@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_evaluate"]
+
 
 def add_evaluate(sub: Subparsers) -> None:
     """The `evaluate` command group's parser."""

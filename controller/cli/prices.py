@@ -11,6 +11,8 @@ from controller.adapters.comed.settings import COMED_API_URL
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_prices"]
+
 
 def add_prices(sub: Subparsers) -> None:
     """The `prices` command group's parser."""

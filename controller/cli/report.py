@@ -12,6 +12,8 @@ from controller.cli.arguments import settings_from
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_report"]
+
 
 def add_report(sub: Subparsers) -> None:
     """The `report` command's parser."""

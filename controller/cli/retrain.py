@@ -13,6 +13,8 @@ from controller.cli.arguments import settings_from
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_retrain"]
+
 
 def add_retrain(sub: Subparsers) -> None:
     """The `retrain` command's parser."""

@@ -18,6 +18,8 @@ if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
     from controller.settings import ControllerSettings
 
+__all__ = ["add_simulator"]
+
 
 def add_simulator(sub: Subparsers) -> None:
     """The `simulator` command group's parser."""

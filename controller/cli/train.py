@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
 
+__all__ = ["add_train"]
+
 
 def add_train(sub: Subparsers) -> None:
     """The `train` command group's parser."""

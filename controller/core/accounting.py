@@ -20,6 +20,8 @@ from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
 from controller.core.prices import HourlyPriceSeries
 
+__all__ = ["DecideFn", "RolloutResult", "rollout", "step_cash_cents", "step_reward_cents"]
+
 # decide(known_prices_up_to_h_minus_1, charge_kwh) -> action for hour h
 DecideFn = Callable[[NDArray[np.float64], float], Action | int]
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+__all__ = ["ACTION_NAMES", "ACTION_TABLE", "Action"]
+
 
 class Action(IntEnum):
     """What the battery does for one hour (the paper's action space, in its order)."""

@@ -32,6 +32,8 @@ from controller.core.forecasts import (
 from controller.core.optimum import Planner
 from controller.core.prices import HourlyPriceSeries
 
+__all__ = ["all_baselines", "baseline_rollouts", "day_ahead_mpc", "mpc"]
+
 HORIZON_HOURS = 24
 THRESHOLD_LOW_CENTS_PER_KWH = 2.0
 THRESHOLD_HIGH_CENTS_PER_KWH = 3.5

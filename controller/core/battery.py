@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 from controller.core.actions import Action
 
+__all__ = ["PAPER_BATTERY", "BatterySpec", "StepResult", "step"]
+
 
 @dataclass(frozen=True)
 class BatterySpec:

@@ -17,6 +17,14 @@ from numpy.typing import NDArray
 from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import CHICAGO, HOUR_S
 
+__all__ = [
+    "WINDOW_HOURS",
+    "chicago_day",
+    "day_ahead_window",
+    "local_day_bounds_utc",
+    "published_until_utc",
+]
+
 PUBLISHED_FROM_LOCAL_HOUR = 17
 """From this Chicago hour on, tomorrow's day-ahead prices count as published."""
 WINDOW_HOURS = 48

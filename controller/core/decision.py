@@ -29,6 +29,17 @@ from controller.core.observation import ObservationBuilder
 from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH
 from controller.core.timestamps import HOUR_S, format_iso_utc
 
+__all__ = [
+    "Decision",
+    "PolicyDecision",
+    "PolicyFn",
+    "Problem",
+    "decide",
+    "decide_step",
+    "decision_id",
+    "storage_error_decision",
+]
+
 
 @dataclass(frozen=True)
 class PolicyDecision:

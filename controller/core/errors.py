@@ -7,6 +7,17 @@ docs/ARCHITECTURE.md). Messages always say what to do next.
 
 from __future__ import annotations
 
+__all__ = [
+    "PriceFeedEmpty",
+    "PriceFeedError",
+    "PriceFeedMalformed",
+    "PriceFeedUnavailable",
+    "PriceFileError",
+    "PriceGapError",
+    "PriceSeriesTooShortError",
+    "RtpBatteryError",
+]
+
 
 class RtpBatteryError(Exception):
     """Base class of every error this project raises on purpose."""

@@ -7,6 +7,8 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["Forecaster", "known_day_ahead_run", "median7_forecast", "persistence_forecast"]
+
 Forecaster = Callable[[NDArray[np.float64], int], NDArray[np.float64]]
 """forecaster(known prices up to hour h-1, horizon) -> prices of hours h … h+horizon-1."""
 

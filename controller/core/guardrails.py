@@ -13,6 +13,19 @@ from dataclasses import dataclass
 
 from controller.core.battery import BatterySpec
 
+__all__ = [
+    "GUARDRAIL_REASONS",
+    "REASONS",
+    "REASON_POLICY",
+    "REASON_POLICY_ERROR",
+    "REASON_STALE_DAY_AHEAD",
+    "REASON_STALE_PRICES",
+    "REASON_STORAGE_ERROR",
+    "GuardrailLimits",
+    "battery_state_problem",
+    "check_inputs",
+]
+
 REASON_POLICY = "policy"
 REASON_STALE_PRICES = "stale_prices"
 REASON_STALE_BATTERY_STATE = "stale_battery_state"

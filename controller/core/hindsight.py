@@ -17,6 +17,8 @@ from controller.core.cadence import Cadence
 from controller.core.intra_hour import slot_prices
 from controller.core.slots import SlotBattery
 
+__all__ = ["hindsight_cents"]
+
 
 def hindsight_cents(
     spec: BatterySpec,

@@ -34,6 +34,16 @@ from controller.core.print_series import PrintSeries
 from controller.core.slots import DEFAULT_TIMING, SlotBattery, SlotTiming
 from controller.core.timestamps import HOUR_S
 
+__all__ = [
+    "IntraHourMarket",
+    "SlotDecideFn",
+    "SlotRolloutResult",
+    "SlotView",
+    "slot_perfect_foresight",
+    "slot_prices",
+    "slot_rollout",
+]
+
 
 @dataclass(frozen=True)
 class IntraHourMarket:

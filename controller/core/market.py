@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from controller.core.day_ahead import day_ahead_window
 from controller.core.prices import HourlyPriceSeries
 
+__all__ = ["Market", "Period"]
+
 
 @dataclass(frozen=True)
 class Market:

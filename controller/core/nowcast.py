@@ -29,6 +29,16 @@ from controller.core.forecasts import known_day_ahead_run
 from controller.core.intra_hour import IntraHourMarket, SlotDecideFn, SlotView, slot_prices
 from controller.core.slots import SlotBattery
 
+__all__ = [
+    "ESTIMATES",
+    "Estimate",
+    "NowcastPlanner",
+    "held_hourly",
+    "hourly_day_ahead_mpc",
+    "nowcast_hour_mean",
+    "nowcast_mpc",
+]
+
 Estimate = Literal["last", "last_day_ahead"]
 ESTIMATES: tuple[Estimate, ...] = ("last", "last_day_ahead")
 ESTIMATE_WEIGHTS: dict[str, float] = {"last": 1.0, "last_day_ahead": 0.5}

@@ -35,6 +35,23 @@ from controller.core.optimum import Planner
 from controller.core.prices import PRICE_LIMIT_CENTS_PER_KWH
 from controller.core.timestamps import CHICAGO
 
+__all__ = [
+    "DAY_AHEAD_NO_HINT_OBSERVATION",
+    "DAY_AHEAD_OBSERVATION",
+    "HIST_OBSERVATION",
+    "MIN_SCALE_CENTS_PER_KWH",
+    "PAPER_OBSERVATION",
+    "SCALED_LIMIT",
+    "TIME_FEATURES",
+    "TOD_OBSERVATION",
+    "ObservationBuilder",
+    "ObservationError",
+    "ObservationSpec",
+    "build_observation",
+    "plan_hint_rows",
+    "time_features",
+]
+
 SCALED_LIMIT = 20.0
 """Scaled features are clipped to ±this, so one 370 ¢ print cannot dominate the input."""
 MIN_SCALE_CENTS_PER_KWH = 0.25

@@ -22,6 +22,8 @@ from controller.core.market import Period
 from controller.core.observation import ObservationBuilder
 from controller.core.optimum import Planner
 
+__all__ = ["ObservationTable", "build_table", "greedy_walk", "table_decide_fn"]
+
 
 @dataclass(frozen=True)
 class ObservationTable:

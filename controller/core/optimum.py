@@ -24,6 +24,8 @@ from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
 from controller.core.prices import HourlyPriceSeries
 
+__all__ = ["OptimumResult", "Planner", "StateSpaceTooLarge", "perfect_foresight"]
+
 _KEY_DIGITS = 9
 _Rewards = Callable[[int], NDArray[np.float64]]
 """Step t's `step_rewards` (see `Planner._rewards_along`)."""

@@ -21,6 +21,18 @@ from controller.core.actions import Action
 from controller.core.decision import Decision
 from controller.core.timestamps import format_iso_utc
 
+__all__ = [
+    "MAX_OVERRIDE_S",
+    "MODE_NAMES",
+    "OWNER_MODEL_ID",
+    "REASON_OWNER_OVERRIDE",
+    "ModeName",
+    "OwnerMode",
+    "decision_key",
+    "owner_decision",
+    "owner_decision_id",
+]
+
 ModeName = Literal["auto", "idle", "charge", "discharge"]
 MODE_NAMES: tuple[ModeName, ...] = ("auto", "idle", "charge", "discharge")
 REASON_OWNER_OVERRIDE = "owner_override"

@@ -29,6 +29,21 @@ from numpy.typing import NDArray
 from controller.core.errors import PriceFileError, PriceGapError, PriceSeriesTooShortError
 from controller.core.timestamps import HOUR_S, format_iso_utc, parse_iso_utc
 
+__all__ = [
+    "BYTE_ORDER_MARK",
+    "ECHO_LIMIT_CHARS",
+    "FETCH_PRICE_DECIMALS",
+    "PRICE_LIMIT_CENTS_PER_KWH",
+    "HourlyPrice",
+    "HourlyPriceSeries",
+    "clipped",
+    "format_price_cents",
+    "format_price_csv",
+    "parse_price_csv",
+    "parse_price_field",
+    "parse_stamp_field",
+]
+
 CSV_HEADER = ("hour_start_utc", "price_cents_per_kwh")
 CSV_HEADER_WITH_COUNTS = (*CSV_HEADER, "n_intervals")
 PRICE_LIMIT_CENTS_PER_KWH = 10_000.0  # far beyond ComEd's 370 ¢ cap: anything above is corrupt

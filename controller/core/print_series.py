@@ -39,6 +39,8 @@ from controller.core.prints import (
 )
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S, format_iso_utc
 
+__all__ = ["PrintSeries", "fill_empty_hours", "format_print_csv", "is_print_csv", "parse_print_csv"]
+
 PRINT_CSV_HEADER = ("interval_end_utc", "price_cents_per_kwh")
 
 

@@ -20,6 +20,18 @@ from controller.core.errors import PriceFeedMalformed
 from controller.core.prices import HourlyPrice
 from controller.core.timestamps import FIVE_MINUTES_S, floor_hour
 
+__all__ = [
+    "PRINTS_PER_HOUR",
+    "PRINT_LIMIT_CENTS_PER_KWH",
+    "IntervalStamp",
+    "PricePoint",
+    "hour_of_print",
+    "hourly_means",
+    "merge_points",
+    "plausible",
+    "split_future",
+]
+
 IntervalStamp = Literal["end", "start"]
 PRINT_LIMIT_CENTS_PER_KWH = 1000.0  # program cap is 370 ¢; beyond 1000 is corruption
 PRINTS_PER_HOUR = 12

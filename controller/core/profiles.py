@@ -37,6 +37,8 @@ from controller.core.slot_observation import (
     SlotObservationSpec,
 )
 
+__all__ = ["LOSSY_BATTERY", "PROFILES", "DqnSettings", "Profile", "get_profile", "with_reserve"]
+
 LOSSY_BATTERY = BatterySpec(
     round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35
 )

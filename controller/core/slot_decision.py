@@ -19,6 +19,8 @@ from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
 from controller.core.slots import SlotTiming
 from controller.core.timestamps import format_iso_utc
 
+__all__ = ["decide_slot"]
+
 
 def decide_slot(
     *,

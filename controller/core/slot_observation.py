@@ -39,6 +39,16 @@ from controller.core.observation import (
     time_features,
 )
 
+__all__ = [
+    "DA5_FIT_OBSERVATION",
+    "DA5_OBSERVATION",
+    "DA15_FIT_OBSERVATION",
+    "HISTORY_HOURS",
+    "N_HOURLY",
+    "SlotObservationBuilder",
+    "SlotObservationSpec",
+]
+
 N_HOURLY = 48
 HISTORY_HOURS = N_HOURLY + 2
 """Hours a live or replayed market keeps before the decided one: the 48-hour window, plus two

@@ -32,6 +32,8 @@ from controller.core.battery import BatterySpec, StepResult
 from controller.core.cadence import FIVE_MINUTES, PRINT_S, PRINTS_PER_HOUR, Cadence
 from controller.core.optimum import Planner
 
+__all__ = ["DEFAULT_TIMING", "SLOT_S", "SlotBattery", "SlotTiming"]
+
 SLOTS_PER_HOUR = PRINTS_PER_HOUR
 """Steps of the `5min` cadence in an hour (= prints): the default of every slot function."""
 SLOT_S = PRINT_S

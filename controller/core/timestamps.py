@@ -9,6 +9,8 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from zoneinfo import ZoneInfo
 
+__all__ = ["CHICAGO", "FIVE_MINUTES_S", "HOUR_S", "floor_hour", "format_iso_utc", "parse_iso_utc"]
+
 CHICAGO = ZoneInfo("America/Chicago")
 """ComEd's wall clock: the one Chicago zone every layer uses (DST days are 23 or 25 h)."""
 

@@ -43,6 +43,8 @@ from controller.wire.messages import BatteryState, SimClock
 if TYPE_CHECKING:  # built by the registry; named here for the annotations
     from controller.adapters.prometheus.metrics import ControllerMetrics
 
+__all__ = ["Parts", "build", "served_profile"]
+
 log = logging.getLogger(__name__)
 
 

@@ -38,6 +38,8 @@ from controller.stores.instance_lock import acquire_instance_lock
 if TYPE_CHECKING:  # built by the registry; named here for the annotations
     pass
 
+__all__ = ["EXIT_PART_DIED", "reload_policy", "run"]
+
 log = logging.getLogger(__name__)
 
 EXIT_PART_DIED = 3

@@ -27,6 +27,20 @@ from controller.core.actions import ACTION_TABLE
 from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
 
+__all__ = [
+    "CURVE_FILE",
+    "MANIFEST_FILE",
+    "POLICY_FILE",
+    "Manifest",
+    "NetworkManifest",
+    "check_compatible",
+    "network_for",
+    "read_manifest",
+    "sha256_file",
+    "verify_policy_file",
+    "write_manifest",
+]
+
 MANIFEST_SCHEMA = 1
 POLICY_FILE = "policy.zip"
 MANIFEST_FILE = "manifest.json"

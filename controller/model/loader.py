@@ -38,6 +38,8 @@ from controller.model.bundle import (
     verify_policy_file,
 )
 
+__all__ = ["Sb3DqnPolicy"]
+
 WEIGHTS_MEMBER = "policy.pth"
 """SB3's policy state dict inside policy.zip (tensors only)."""
 ONLINE_PREFIX = "q_net."

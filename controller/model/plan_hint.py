@@ -20,6 +20,8 @@ from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
+__all__ = ["PlanHintDQNPolicy", "PlanHintQNetwork"]
+
 HINT_SIZE = 3
 """The last three observation values are the hint, in action order (idle, charge, discharge)."""
 HINT_WEIGHT = 10.0

@@ -34,6 +34,8 @@ from controller.errors import RtpBatteryError
 from controller.stores.instance_lock import DirectoryHeldError, DirectoryLock, try_lock_directory
 from controller.stores.state_dir import fsync_path
 
+__all__ = ["BundleSlot", "BundleSlotError"]
+
 log = logging.getLogger(__name__)
 
 CANDIDATE_PREFIX = ".candidate-"

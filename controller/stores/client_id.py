@@ -25,6 +25,8 @@ from pathlib import Path
 
 from controller.stores.state_dir import fsync_path
 
+__all__ = ["SUFFIX_FILE_NAME", "install_client_id"]
+
 log = logging.getLogger(__name__)
 
 SUFFIX_FILE_NAME = "mqtt_client_suffix"

@@ -20,6 +20,8 @@ from controller.core.timestamps import HOUR_S
 from controller.stores.prices import StoreResult
 from controller.stores.sqlite import open_cache
 
+__all__ = ["SCHEMA", "DayAheadStore"]
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS day_ahead (
     hour_start_utc INTEGER PRIMARY KEY,

@@ -21,6 +21,8 @@ from urllib.parse import quote
 
 from controller.stores.owner_mode import FILE_NAME as OWNER_MODE_FILE_NAME
 
+__all__ = ["copy_for_dry_run"]
+
 log = logging.getLogger(__name__)
 
 CACHE_FILE_NAMES = ("prices.sqlite3", "day_ahead.sqlite3")

@@ -38,6 +38,14 @@ from types import TracebackType
 from controller.errors import InstanceLockedError, StateDirError
 from controller.stores.state_dir import check_state_dir
 
+__all__ = [
+    "PID_FILE_NAME",
+    "DirectoryHeldError",
+    "DirectoryLock",
+    "acquire_instance_lock",
+    "try_lock_directory",
+]
+
 log = logging.getLogger(__name__)
 
 PID_FILE_NAME = "controller.pid"

@@ -28,6 +28,8 @@ from controller.core.owner_mode import OWNER_MODEL_ID, REASON_OWNER_OVERRIDE
 from controller.errors import CorruptDatabaseError, LedgerError
 from controller.stores.sqlite import Database, Migration
 
+__all__ = ["HOURLY_SCHEMA", "Ledger", "PeriodSummary"]
+
 HOURLY_SCHEMA = """
 CREATE TABLE IF NOT EXISTS decisions (
     hour_start_utc INTEGER PRIMARY KEY,

@@ -19,6 +19,8 @@ from controller.core.owner_mode import ModeName, OwnerMode
 from controller.errors import StateFileError
 from controller.stores.state_dir import fsync_path
 
+__all__ = ["FILE_NAME", "OwnerModeFile"]
+
 FILE_NAME = "owner_mode.json"
 
 

@@ -17,6 +17,8 @@ from controller.core.prints import PRINTS_PER_HOUR, IntervalStamp, PricePoint, h
 from controller.core.timestamps import FIVE_MINUTES_S, HOUR_S
 from controller.stores.sqlite import open_cache
 
+__all__ = ["SCHEMA", "PriceStore", "StoreResult"]
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS prints (
     millis_utc INTEGER PRIMARY KEY,

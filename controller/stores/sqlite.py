@@ -40,6 +40,8 @@ from pathlib import Path
 from controller.errors import CorruptDatabaseError, StateFileError, StorageWriteError
 from controller.stores.state_dir import fsync_path
 
+__all__ = ["Database", "Migration", "open_cache"]
+
 log = logging.getLogger(__name__)
 
 MEMORY = ":memory:"

@@ -14,6 +14,8 @@ from pathlib import Path
 
 from controller.errors import StateDirError
 
+__all__ = ["check_state_dir", "fsync_path"]
+
 # Kernel filesystems: files there are not storage, whatever the mode bits say.
 VIRTUAL_ROOTS = (Path("/proc"), Path("/sys"))
 _PROBE_PREFIX = ".rtp-battery-write-probe-"

@@ -16,6 +16,20 @@ from controller.core.actions import ACTION_NAMES
 from controller.core.owner_mode import MAX_OVERRIDE_S, ModeName
 from controller.errors import RtpBatteryError
 
+__all__ = [
+    "BatteryCommand",
+    "BatteryState",
+    "ModeRequest",
+    "ModeState",
+    "PayloadError",
+    "SimClock",
+    "iso_utc",
+    "parse_command",
+    "parse_mode_request",
+    "parse_sim_clock",
+    "parse_state",
+]
+
 MAX_PAYLOAD_BYTES = 64 * 1024
 
 ActionName = Literal["idle", "charge", "discharge"]

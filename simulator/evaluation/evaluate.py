@@ -27,6 +27,18 @@ from controller.price_files import load_price_file, price_file_sha256
 from simulator.evaluation.markets import day_ahead_for
 from simulator.training.policy_rollout import evaluate_policy
 
+__all__ = [
+    "Entry",
+    "Evaluation",
+    "LoadedModel",
+    "SeriesReport",
+    "evaluate",
+    "format_markdown",
+    "format_table",
+    "load_models",
+    "write_json",
+]
+
 MIN_EVALUATED_HOURS = 1
 """Decided hours a series must have after its observation history (a score needs one hour)."""
 

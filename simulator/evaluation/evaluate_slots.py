@@ -22,6 +22,8 @@ from controller.price_files import load_day_ahead_file, load_print_file, price_f
 from simulator.evaluation.evaluate import Entry, Evaluation, LoadedModel, SeriesReport, _pct
 from simulator.training.slot_table import slot_policy_decide
 
+__all__ = ["HISTORY_HOURS", "evaluate_slots"]
+
 HISTORY_HOURS = 48
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import matplotlib
 
+__all__ = ["day_plot", "spikiest_day"]
+
 matplotlib.use("Agg")
 import matplotlib.dates as mdates
 import matplotlib.pyplot as plt

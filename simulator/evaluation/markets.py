@@ -18,6 +18,8 @@ from controller.errors import PriceSeriesTooShortError
 from controller.price_files import load_day_ahead_file, load_price_file
 from simulator.shared_data import shared_data_dir
 
+__all__ = ["available", "day_ahead_for", "load_market", "period"]
+
 
 @dataclass(frozen=True)
 class MarketFiles:

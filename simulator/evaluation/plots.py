@@ -13,6 +13,8 @@ import matplotlib
 
 from controller.core.timestamps import CHICAGO
 
+__all__ = ["ACTION_COLOURS", "replay_plot", "write_all"]
+
 matplotlib.use("Agg")
 import matplotlib.dates as mdates
 import matplotlib.pyplot as plt

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import matplotlib
 
+__all__ = ["report_plot"]
+
 matplotlib.use("Agg")
 import matplotlib.dates as mdates
 import matplotlib.pyplot as plt

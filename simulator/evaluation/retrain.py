@@ -65,6 +65,8 @@ from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.training.agents import run_from_files, train_agent
 from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 
+__all__ = ["retrain", "rollback", "should_promote"]
+
 log = logging.getLogger(__name__)
 
 

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from controller.core.market import Period
 from simulator.evaluation import markets
 
+__all__ = ["GROUPS", "Group", "group_periods"]
+
 SPLIT_TRAIN_END = "2016-09-01T05:00"
 SPLIT_VALIDATION_END = "2016-11-01T05:00"
 

@@ -22,6 +22,15 @@ from controller.wire.mqtt_settings import MqttSettings
 from controller.wire.topics import make_client
 from simulator.world.realtime_battery import RealtimeBattery
 
+__all__ = [
+    "AccountClient",
+    "RecordingBattery",
+    "applied_id_of",
+    "command_now",
+    "decision_id_of",
+    "write_password_file",
+]
+
 ACCOUNTS = ("controller", "battery", "dashboard", "home-assistant", "other")
 
 

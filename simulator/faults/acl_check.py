@@ -56,10 +56,11 @@ from simulator.faults.mosquitto_process import (
 from simulator.shared_data import REPO_ROOT
 from simulator.world.battery_device import BatteryDevice
 
+__all__ = ["FORGERS", "SHIPPED_ACL", "AclCheckResult", "check_broker", "run_acl_check"]
+
 SHIPPED_ACL = REPO_ROOT / "deploy" / "mosquitto.acl"
 SITE_ID = "acl-check"
-# every account the shipped ACL names that a deployment creates, plus one it does not name
-# accounts that try to command the battery; "battery" publishes from a second client
+# accounts that try to command the battery: those the ACL names, one it does not, a 2nd battery
 FORGERS = ("dashboard", "home-assistant", "other", "battery")
 
 

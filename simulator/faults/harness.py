@@ -43,6 +43,8 @@ from simulator.faults.schedule import API_FAULTS, DAY_AHEAD_FAULTS, FaultSchedul
 from simulator.world.embedded_broker import free_port
 from simulator.world.replay_ledger import HourRecord, LedgerFile
 
+__all__ = ["ScenarioResult", "run_scenario"]
+
 log = logging.getLogger(__name__)
 SITE = "faults"
 PREFIX = f"rtp-battery/{SITE}"

@@ -47,6 +47,15 @@ from simulator.faults.system_clock import (
 )
 from simulator.world.comed_api import ComedApiServer, Fault
 
+__all__ = [
+    "ATTACK_HEADER",
+    "ATTACK_ROWS",
+    "BURST",
+    "TICK_DEADLINE_S",
+    "AttackResult",
+    "run_attack_row",
+]
+
 ATTACKS = ("hostile_payload", "dribbling_feed", "mode_burst")
 BURST = 200
 TICK_DEADLINE_S = 4.0

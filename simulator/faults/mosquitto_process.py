@@ -17,6 +17,8 @@ from pathlib import Path
 
 from simulator.world.embedded_broker import free_port
 
+__all__ = ["MosquittoBroker", "denied_publishes", "require_traversable"]
+
 
 @dataclass
 class MosquittoBroker:

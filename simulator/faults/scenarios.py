@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from simulator.faults.schedule import API_FAULTS, FaultSchedule, FaultSpec
 
+__all__ = ["FAULT_HOUR", "SCENARIOS", "Scenario"]
+
 FAULT_HOUR = 10  # decided-hour offset where each scenario's fault starts
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 from controller.core.timestamps import HOUR_S
 from simulator.world.comed_api import Fault
 
+__all__ = ["API_FAULTS", "DAY_AHEAD_FAULTS", "FaultSchedule", "FaultSpec"]
+
 API_FAULTS = ("http_500", "timeout", "html", "empty", "truncated", "missing_intervals", "frozen")
 PROCESS_FAULTS = ("broker_restart", "controller_kill", "battery_kill", "controller_pause")
 DAY_AHEAD_FAULTS = ("day_ahead_down",)

@@ -42,6 +42,19 @@ from simulator.world.embedded_broker import free_port
 from simulator.world.replay_api import prints_for_hours
 from simulator.world.synthetic import synthetic_day_ahead, synthetic_series
 
+__all__ = [
+    "HEADER",
+    "PREFIX",
+    "ROWS",
+    "Holdable",
+    "Watcher",
+    "run_system_clock_row",
+    "spawn",
+    "stand_in",
+    "stop_process",
+    "write_config",
+]
+
 SITE = "sysclock"
 PREFIX = f"rtp-battery/{SITE}"
 ROWS = ("start", "controller_kill", "broker_restart")

@@ -40,6 +40,20 @@ from simulator.training.fast_dqn import (
 from simulator.training.numpy_mlp import NumpyMlp
 from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
+__all__ = [
+    "AgentRun",
+    "TableFit",
+    "fit_and_save",
+    "greedy_reward_cents",
+    "load_q_network",
+    "new_model",
+    "optimum_cents",
+    "run_from_files",
+    "settings_for",
+    "train_agent",
+    "train_vanilla_sb3",
+]
+
 PAPER_STEPS = 200_000
 PAPER_EVAL_EVERY = 10_000
 

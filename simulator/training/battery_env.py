@@ -40,6 +40,8 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import PROFILES, Profile
 from controller.errors import PriceSeriesTooShortError
 
+__all__ = ["BatteryEnv"]
+
 MIN_EPISODE_HOURS = 2
 """Steps an episode needs (as before): a one-hour episode ends on its first step."""
 

@@ -34,6 +34,8 @@ from controller.core.optimum import Planner
 from controller.core.profiles import DqnSettings
 from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
 
+__all__ = ["BatchedQ", "EvalPoint", "TrainingTable", "greedy_actions", "train_dqn"]
+
 
 @dataclass
 class EvalPoint:

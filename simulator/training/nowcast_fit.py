@@ -20,6 +20,8 @@ from controller.core.battery import BatterySpec
 from controller.core.intra_hour import IntraHourMarket, slot_rollout
 from controller.core.nowcast import nowcast_mpc
 
+__all__ = ["carry_slopes", "fit_nowcast"]
+
 CARRY_LEADS = 6
 WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 CARRY_SCALES = (0.0, 0.5, 1.0, 1.5)

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["Adam", "NumpyMlp", "clip_grad_norm"]
+
 F32 = np.float32
 HINT_SIZE = 3
 

@@ -19,6 +19,8 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.profiles import Profile
 from controller.model.loader import Sb3DqnPolicy
 
+__all__ = ["evaluate_policy", "policy_decide_fn"]
+
 
 def policy_decide_fn(
     policy: Sb3DqnPolicy, profile: Profile, market: Market | HourlyPriceSeries

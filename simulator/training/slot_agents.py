@@ -29,6 +29,8 @@ from simulator.training.agents import TableFit, fit_and_save, new_model
 from simulator.training.fast_dqn import EvalPoint
 from simulator.training.slot_table import SlotTable, build_slot_table
 
+__all__ = ["SlotAgentRun", "slot_run_from_files", "train_slot_agent"]
+
 SLOT_STEPS = 300_000
 SLOT_EVAL_EVERY = 10_000
 

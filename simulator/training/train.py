@@ -34,6 +34,8 @@ from controller.price_files import atomic_write_text, load_price_file, price_fil
 from simulator.training.battery_env import BatteryEnv
 from simulator.training.policy_rollout import evaluate_policy
 
+__all__ = ["MIN_TRAINING_HOURS", "TrainConfig", "make_callback", "train", "warn_if_under_a_week"]
+
 log = logging.getLogger(__name__)
 
 MIN_TRAINING_HOURS = 24

@@ -25,6 +25,8 @@ from controller.core.slots import SlotBattery
 from controller.price_files import atomic_write_text
 from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
+__all__ = ["RESULTS", "BatteryDevice", "is_slot_command"]
+
 log = logging.getLogger(__name__)
 STATE_FILE = "battery_state.json"
 MAX_REMEMBERED_IDS = 48  # commands for other hours (slots) are refused anyway

@@ -40,6 +40,20 @@ from controller.core.slot_observation import HISTORY_HOURS
 from controller.core.timestamps import CHICAGO, HOUR_S, format_iso_utc
 from controller.errors import PortBindError, PriceSeriesTooShortError
 
+__all__ = [
+    "MAX_PORT",
+    "UNKNOWN_TYPE_BANNER",
+    "WEEK_S",
+    "ComedApiServer",
+    "Fault",
+    "FaultHook",
+    "ShiftedSeries",
+    "load_text_recording",
+    "port_number",
+    "shift_to_now",
+    "shift_weeks",
+]
+
 UNKNOWN_TYPE_BANNER = "Servlet Feed 2.95-SGalertsSync"
 DAY_MS = 24 * 3600 * 1000
 PUBLISHED_AT_LOCAL = dt_time(16, 30)

@@ -18,6 +18,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+__all__ = ["FREE_PORT_TRIES", "EmbeddedBroker", "ephemeral_range", "free_port", "port_band"]
+
 EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
 LINUX_DEFAULT_EPHEMERAL = (32768, 60999)
 """The kernel's default when the file cannot be read (not Linux, no /proc)."""

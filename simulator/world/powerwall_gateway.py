@@ -26,6 +26,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
+__all__ = ["GatewayStandIn", "GatewayState"]
+
 COOKIE = "AuthCookie=stand-in; Path=/"
 RECORD = "UserRecord=stand-in; Path=/"
 

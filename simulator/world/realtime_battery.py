@@ -42,6 +42,14 @@ from controller.wire.topics import Topics, make_client
 from simulator.world.battery_device import RESULTS, BatteryDevice, is_slot_command
 from simulator.world.comed_api import MAX_PORT
 
+__all__ = [
+    "MAX_TIME_SCALE",
+    "SLOT_HOLD_S",
+    "RealtimeBattery",
+    "check_time_scale",
+    "time_scale_argument",
+]
+
 log = logging.getLogger(__name__)
 SLOT_HOLD_S = 60
 """How long a slot's command holds past its slot: the next slot's decision is due 30 s in

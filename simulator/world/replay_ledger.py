@@ -14,6 +14,8 @@ from pathlib import Path
 from controller.core.timestamps import format_iso_utc, parse_iso_utc
 from controller.price_files import atomic_write_text
 
+__all__ = ["HourRecord", "LedgerFile"]
+
 
 @dataclass
 class HourRecord:

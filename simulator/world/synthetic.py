@@ -34,6 +34,8 @@ from controller.core.print_series import PrintSeries
 from controller.core.prints import PRINTS_PER_HOUR
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, floor_hour
 
+__all__ = ["synthetic_day_ahead", "synthetic_prints", "synthetic_series"]
+
 
 @dataclass(frozen=True)
 class SyntheticParams:

@@ -7,8 +7,9 @@ from hypothesis import strategies as st
 
 from controller.core import battery
 from controller.core.accounting import rollout, step_reward_cents
-from controller.core.baselines import all_baselines, median7_forecast, persistence_forecast
+from controller.core.baselines import all_baselines
 from controller.core.battery import PAPER_BATTERY
+from controller.core.forecasts import median7_forecast, persistence_forecast
 from controller.core.optimum import Planner, StateSpaceTooLarge, perfect_foresight
 from controller.core.profiles import PROFILES
 from tests.conftest import random_series

@@ -44,6 +44,15 @@ from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_i
 from controller.errors import PriceFeedEmpty, PriceFeedMalformed, PriceFileError
 from controller.price_files import atomic_write_text, save_price_file, save_print_file
 
+__all__ = [
+    "ComedArchive",
+    "FetchOptions",
+    "fetch_day_ahead_to_csv",
+    "fetch_to_csv",
+    "hourly_series",
+    "import_raw_export",
+]
+
 CACHE_SCHEMA = 1
 
 

@@ -44,6 +44,8 @@ from controller.errors import (
     TickAborted,
 )
 
+__all__ = ["MAX_HANGING_REQUESTS", "ComedClient"]
+
 DEFAULT_BASE_URL = COMED_API_URL
 USER_AGENT = (
     f"rtp-battery/{controller.__version__} (home battery controller; "

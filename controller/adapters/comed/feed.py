@@ -27,6 +27,8 @@ from controller.core.prices import HourlyPrice
 from controller.core.prints import PRINT_LIMIT_CENTS_PER_KWH, PricePoint, merge_points, plausible
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S
 
+__all__ = ["FeedParse", "parse_day_ahead_body", "parse_feed", "parse_feed_body", "parse_raw_export"]
+
 
 def _parse_millis(value: object, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, str | int):

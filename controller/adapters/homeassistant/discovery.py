@@ -34,6 +34,8 @@ from typing import Any
 from controller import __version__
 from controller.core.owner_mode import MODE_NAMES
 
+__all__ = ["BIRTH_TOPIC", "ENTITIES", "Announcement", "ModeTopics", "announcement", "config_topic"]
+
 DISCOVERY_PREFIX = "homeassistant"
 BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
 QOS = 1

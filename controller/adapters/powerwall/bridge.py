@@ -38,6 +38,16 @@ from typing import Any, Literal, Protocol
 from controller.errors import RtpBatteryError
 from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
+__all__ = [
+    "CHARGE_TOLERANCE_PERCENT",
+    "HOLD_S",
+    "BridgeError",
+    "Gateway",
+    "OwnerSetting",
+    "PowerwallBridge",
+    "Strategy",
+]
+
 log = logging.getLogger(__name__)
 Strategy = Literal["mode", "dispatch"]
 HOLD_S = 60

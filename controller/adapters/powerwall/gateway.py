@@ -17,6 +17,8 @@ from typing import Any
 from controller.adapters.powerwall.bridge import BridgeError, Gateway
 from controller.adapters.powerwall.settings import PowerwallSettings
 
+__all__ = ["open_gateway"]
+
 log = logging.getLogger(__name__)
 
 

@@ -16,6 +16,8 @@ from prometheus_client import CollectorRegistry, Counter, Gauge
 
 from controller.adapters.prometheus.metrics import PREFIX, serve_registry
 
+__all__ = ["COMMAND_OUTCOMES", "GATEWAY_FAILURES", "BridgeMetrics"]
+
 COMMAND_OUTCOMES = ("applied", "rejected", "duplicate", "failed")
 """What became of a command: `applied`, `rejected` (bad payload, expired, not started yet),
 `duplicate` (its decision_id was applied already), `failed` (the gateway refused it or the

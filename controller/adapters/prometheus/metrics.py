@@ -22,6 +22,8 @@ from controller.core.guardrails import REASONS
 from controller.core.owner_mode import MODE_NAMES, REASON_OWNER_OVERRIDE, OwnerMode
 from controller.errors import PortBindError
 
+__all__ = ["PREFIX", "ControllerMetrics", "serve_registry"]
+
 PREFIX = "rtp_battery"
 
 

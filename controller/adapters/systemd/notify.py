@@ -11,6 +11,8 @@ import logging
 import os
 import socket
 
+__all__ = ["SystemdNotifier", "watchdog_interval_s"]
+
 log = logging.getLogger(__name__)
 
 
