@@ -4,11 +4,17 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import signal
+import sqlite3
 from pathlib import Path
 from typing import Any
 
+import pytest
+
+from controller.core.intra_hour import SlotRolloutResult
+from controller.core.timestamps import parse_iso_utc
 from tests.conftest import Broker, controller_config, free_port, run_cli
 
 
@@ -81,3 +87,39 @@ def replay_through_controller(
     summary: dict[str, Any] = json.loads((tmp_path / "summary.json").read_text())
     assert summary == {**json.loads(out), "wall_s": summary["wall_s"]}
     return summary
+
+
+def assert_live_is_offline(
+    tmp_path: Path,
+    summary: dict[str, Any],
+    offline: SlotRolloutResult,
+    optimum_usd: float,
+    step_s: int,
+) -> tuple[list[str], dict[int, float]]:
+    """The replayed steps are the offline rollout's, step by step: every step decided by the
+    policy, the same actions and charges, the profit to the cent, the same optimum; the
+    controller's own ledger holds the same actions at `step_s`, and each reward it booked is
+    the replay's. Returns the live actions and the booked rewards by step start."""
+    with open(summary["ledger"], newline="") as handle:
+        ledger = list(csv.DictReader(handle))
+    assert {row["reason"] for row in ledger} == {"policy"}
+    assert {row["slot_s"] for row in ledger} == {str(step_s)}
+    live_actions = [row["action"] for row in ledger]
+    assert live_actions == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()]
+    charges = [float(row["charge_before_kwh"]) for row in ledger]
+    assert charges == pytest.approx(list(offline.charge_before_kwh.ravel()), abs=1e-12)
+    assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
+    assert summary["optimum_usd"] == pytest.approx(optimum_usd, abs=1e-9)
+    with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
+        rows = db.execute(
+            "SELECT slot_start_utc, action, slot_s, reward_cents FROM decisions "
+            "ORDER BY slot_start_utc"
+        ).fetchall()
+    assert [action for _, action, _, _ in rows] == live_actions
+    assert {slot_s for _, _, slot_s, _ in rows} == {step_s}
+    assert [start % step_s for start, _, _, _ in rows] == [0] * len(rows)
+    replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
+    booked = {start: reward for start, _, _, reward in rows if reward is not None}
+    for start, reward in booked.items():
+        assert reward == pytest.approx(replayed[start], abs=1e-9)
+    return live_actions, booked

@@ -13,11 +13,7 @@ steps whose booked rewards are the replay's.
 
 from __future__ import annotations
 
-import csv
-import sqlite3
 from pathlib import Path
-
-import pytest
 
 from controller.core.cadence import FIFTEEN_MINUTES
 from controller.core.profiles import get_profile
@@ -28,7 +24,7 @@ from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 from tests.conftest import Broker
-from tests.replay_run import replay_through_controller
+from tests.replay_run import assert_live_is_offline, replay_through_controller
 
 HISTORY_HOURS = 48
 TRAIN_FIRST_DAY_UTC = parse_iso_utc("2024-06-25T05:00:00Z")  # Chicago midnight
@@ -76,33 +72,12 @@ def test_a_15_minute_model_live_matches_offline_step_by_step(
 
     steps = 24 * FIFTEEN_MINUTES.steps_per_hour
     assert (summary["slots"], summary["missed_slots"]) == (steps, 0)
-    with open(summary["ledger"], newline="") as handle:
-        ledger = list(csv.DictReader(handle))
-    assert {row["reason"] for row in ledger} == {"policy"}
-    assert {row["slot_s"] for row in ledger} == {"900"}
-
     report = evaluate_slots([path], ev.load_models([bundle], profile), profile, [comed_da_2024_csv])
     (entry,) = report.series
     offline = report.slot_rollouts[(entry.name, read_manifest(bundle).name)]
     assert offline.actions.shape == (24, 4)
-    live_actions = [row["action"] for row in ledger]
-    assert live_actions == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()]
+    live_actions, booked = assert_live_is_offline(
+        tmp_path, summary, offline, entry.optimum_usd, FIFTEEN_MINUTES.step_s
+    )
     assert len(set(live_actions)) > 1  # the policy moves the battery, not only idles it
-    charges = [float(row["charge_before_kwh"]) for row in ledger]
-    assert charges == pytest.approx(list(offline.charge_before_kwh.ravel()), abs=1e-12)
-    assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
-    assert summary["optimum_usd"] == pytest.approx(entry.optimum_usd, abs=1e-9)
-
-    with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
-        rows = db.execute(
-            "SELECT slot_start_utc, action, slot_s, reward_cents FROM decisions "
-            "ORDER BY slot_start_utc"
-        ).fetchall()
-    assert [action for _, action, _, _ in rows] == live_actions
-    assert {slot_s for _, _, slot_s, _ in rows} == {FIFTEEN_MINUTES.step_s}
-    assert [start % 900 for start, _, _, _ in rows] == [0] * steps
-    replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
-    booked = {start: reward for start, _, _, reward in rows if reward is not None}
     assert len(booked) == steps - 2 * FIFTEEN_MINUTES.steps_per_hour  # the last two hours wait
-    for start, reward in booked.items():
-        assert reward == pytest.approx(replayed[start], abs=1e-9)

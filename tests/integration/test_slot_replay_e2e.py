@@ -13,10 +13,7 @@ matches to the cent; the controller's own ledger books the same slot rewards.
 from __future__ import annotations
 
 import csv
-import sqlite3
 from pathlib import Path
-
-import pytest
 
 from controller.core.cadence import FIVE_MINUTES
 from controller.core.profiles import get_profile
@@ -28,7 +25,7 @@ from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import Broker
-from tests.replay_run import replay_through_controller
+from tests.replay_run import assert_live_is_offline, replay_through_controller
 
 HISTORY_HOURS = 48
 REPLAY_DAYS = 2
@@ -59,37 +56,17 @@ def test_5_minute_model_live_matches_offline_slot_by_slot(
     slots = REPLAY_DAYS * 24 * 12
     assert (summary["slots"], summary["missed_slots"]) == (slots, 0)
     assert (summary["hours"], summary["missed_hours"]) == (REPLAY_DAYS * 24, 0)
-    with open(summary["ledger"], newline="") as handle:
-        ledger = list(csv.DictReader(handle))
-    assert {row["reason"] for row in ledger} == {"policy"}
-    assert {row["slot_s"] for row in ledger} == {str(SLOT_S)}
-
     report = evaluate_slots([path], ev.load_models([bundle], profile), profile, [comed_da_2024_csv])
     (entry,) = report.series
     assert entry.hours == REPLAY_DAYS * 24
     offline = report.slot_rollouts[(entry.name, read_manifest(bundle).name)]
-    live_actions = [row["action"] for row in ledger]
-    assert live_actions == [("idle", "charge", "discharge")[a] for a in offline.actions.ravel()]
+    live_actions, booked = assert_live_is_offline(
+        tmp_path, summary, offline, entry.optimum_usd, SLOT_S
+    )
     assert len(set(live_actions)) == 3  # two days exercise every action
-    charges = [float(row["charge_before_kwh"]) for row in ledger]
-    assert charges == pytest.approx(list(offline.charge_before_kwh.ravel()), abs=1e-12)
-    assert round(summary["profit_usd"], 2) == round(offline.profit_usd, 2)
-    assert summary["optimum_usd"] == pytest.approx(entry.optimum_usd, abs=1e-9)
-
-    with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
-        rows = db.execute(
-            "SELECT slot_start_utc, action, slot_s, reward_cents FROM decisions "
-            "ORDER BY slot_start_utc"
-        ).fetchall()
-    assert [action for _, action, _, _ in rows] == live_actions
-    assert {slot_s for _, _, slot_s, _ in rows} == {SLOT_S}
     # the controller books a slot once its hour has settled (an hour after its last print was
     # due): every hour's but the last two
-    booked = {start: reward for start, _, _, reward in rows if reward is not None}
     assert len(booked) == slots - 24
-    replayed = {parse_iso_utc(r["hour_start_utc"]): float(r["reward_cents"]) for r in ledger}
-    for start, reward in booked.items():
-        assert reward == pytest.approx(replayed[start], abs=1e-9)
 
 
 def test_a_comed_outage_at_5_minutes_idles_its_slots_and_recovers(
