@@ -31,8 +31,8 @@ def add_controller(sub: Subparsers) -> None:
         "controller",
         help="the live controller daemon",
         description="The controller: ComEd prices → observation → DQN policy → MQTT "
-        "command, every hour or every 5-minute slot as the served bundle's profile says (the "
-        "bundled default decides every 5 minutes). Settings come from --config FILE (TOML, or "
+        "command, one step at a time at the served bundle's cadence (an hour, 5 or 15 minutes; "
+        "the bundled default decides every 5 minutes). Settings come from --config FILE (TOML, or "
         "$RTP_BATTERY_CONFIG) and RTP_BATTERY_* environment variables; see "
         "deploy/controller.toml.example for every key.",
     )
@@ -41,10 +41,10 @@ def add_controller(sub: Subparsers) -> None:
     check = csub.add_parser("check-config", help="validate and print the effective config")
     once = csub.add_parser(
         "decide-once",
-        help="decide the current (or --now) step, hour or 5-minute slot, and print why",
-        description="Decide one step (the hour, or the 5-minute slot for a 5-minute "
-        "bundle such as the bundled default) and print the decision as JSON (step, "
-        "action, reason, model, prices used). Publishes the command unless "
+        help="decide the current (or --now) step of the bundle's cadence, and print why",
+        description="Decide one step (the hour, or the 5- or 15-minute step of a bundle that "
+        "decides inside the hour, such as the bundled default) and print the decision as JSON "
+        "(step, action, reason, model, prices used). Publishes the command unless "
         "--dry-run; a dry run needs no broker and writes no ledger row.",
     )
     discovery = csub.add_parser(

@@ -21,8 +21,9 @@ def add_train(sub: Subparsers) -> None:
         "paper protocol on stock SB3: SB3 defaults, lr 1e-4, the series on a loop, greedy "
         "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
         "runs the same algorithm ~9x faster (simulator/training/fast_dqn.py) and is the only "
-        "trainer for the other profiles (hist, da, da-nohint, da-lossy; da5 and da5-lossy "
-        "decide every 5-minute slot and need a 5-minute --prices file; see "
+        "trainer for the other profiles (hist, da, da-nohint, da-lossy; da5, da5-fit and "
+        "da5-lossy decide every 5-minute slot, da15-fit every 15 minutes, and need a 5-minute "
+        "--prices file; see "
         "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
         "hours from then on (to --validate-until) and training uses the hours before. "
         "Writes a model bundle OUT/{policy.zip,manifest.json}.",
@@ -118,8 +119,8 @@ def _train_fast(args: argparse.Namespace) -> int:
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation
     print(
-        f"wrote {args.out}: profile {args.profile}{' (5-minute slots)' if slots else ''}, best "
-        "validation "
+        f"wrote {args.out}: profile {args.profile} (every {get_profile(args.profile).cadence}), "
+        "best validation "
         f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
         f"(trained in {ev['train_wall_s']:.0f} s)"
     )
