@@ -29,9 +29,11 @@ from controller.wire.messages import BatteryState, SimClock
 from controller.wire.topics import Topics
 
 __all__ = [
+    "LinkHooks",
     "PRICE_ARCHIVES",
     "PRICE_SOURCES",
-    "LinkHooks",
+    "PRINT_RULES",
+    "PrintRules",
     "announce_discovery",
     "controller_metrics",
     "home_assistant_discovery",
@@ -39,6 +41,7 @@ __all__ = [
     "mqtt_session",
     "price_archive",
     "price_store",
+    "print_rules",
 ]
 
 
@@ -166,21 +169,36 @@ def price_archive(settings: ControllerSettings) -> PriceArchive:
     )
 
 
-def _comed_prints(settings: ControllerSettings) -> tuple[IntervalStamp, int]:
-    return settings.comed.interval_stamp, settings.comed.min_prints_per_hour
+@dataclass(frozen=True)
+class PrintRules:
+    """What the daemon needs to know of a price source besides its port: which end of its
+    interval it stamps a print with and how many of an hour's prints make the hour just ended
+    complete (the price store's two rules), and how long one tick's requests may take."""
+
+    interval_stamp: IntervalStamp
+    min_prints_per_hour: int
+    tick_deadline_s: float
 
 
-PRINT_RULES: dict[str, Callable[[ControllerSettings], tuple[IntervalStamp, int]]] = {
-    "comed": _comed_prints,
-}
-"""By `price_source`: which end of its interval a source stamps a print with, and how many of
-an hour's prints make the hour just ended complete (the price store's two rules)."""
+def _comed_rules(settings: ControllerSettings) -> PrintRules:
+    c = settings.comed
+    return PrintRules(c.interval_stamp, c.min_prints_per_hour, c.tick_deadline_s)
+
+
+PRINT_RULES: dict[str, Callable[[ControllerSettings], PrintRules]] = {"comed": _comed_rules}
+"""By `price_source`: the source's `PrintRules`, from its own settings section."""
+
+
+def print_rules(settings: ControllerSettings) -> PrintRules:
+    """The configured price source's `PrintRules`."""
+    return PRINT_RULES[settings.price_source](settings)
 
 
 def price_store(settings: ControllerSettings, path: Path | None = None) -> PriceStore:
     """The price cache under the state dir, on the configured source's print rules."""
-    stamp, min_prints = PRINT_RULES[settings.price_source](settings)
-    return PriceStore(path or settings.state_dir / "prices.sqlite3", stamp, min_prints)
+    rules = print_rules(settings)
+    path = path or settings.state_dir / "prices.sqlite3"
+    return PriceStore(path, rules.interval_stamp, rules.min_prints_per_hour)
 
 
 @dataclass(frozen=True)

@@ -108,8 +108,9 @@ class ControlLoop:
         """How this cadence gathers a step's inputs (steps.py)."""
         self.wall_clock: Callable[[], float] | None = None
         """Set by the daemon on the system clock: a decision is stamped when it is taken, not
-        when its tick began (the fetches before it may take up to `comed.tick_deadline_s`).
-        None (replay, tests): the tick's `now` is the decision's time."""
+        when its tick began (the fetches before it may take up to the source's tick deadline,
+        `comed.tick_deadline_s`). None (replay, tests): the tick's `now` is the decision's
+        time."""
 
     def decision_time(self, now_utc: float) -> float:
         """When a decision being taken now is stamped (see `wall_clock`)."""

@@ -183,6 +183,7 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
     from controller.app.publisher import decision_record
     from controller.core.profiles import get_profile
     from controller.daemon import build
+    from controller.registry import print_rules
 
     profile = get_profile(settings.policy.resolved_profile())
     capacity_kwh = profile.battery.capacity_kwh
@@ -205,7 +206,7 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
                 parts.link.wait_ready(args.wait_state_s)
             else:
                 parts.session.connected.wait(args.wait_state_s)
-        result = parts.tick(now, settings.comed.tick_deadline_s, args.charge_kwh)
+        result = parts.tick(now, print_rules(settings).tick_deadline_s, args.charge_kwh)
         record: dict[str, object]
         if result.decision is None:  # not expected with a decide-by of 0; never a crash
             step = format_iso_utc(parts.loop.step_start_utc(now))

@@ -19,7 +19,6 @@ import threading
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING
 
 from controller.adapters.systemd.notify import SystemdNotifier, watchdog_interval_s
 from controller.app.owner_view import OwnerView
@@ -29,14 +28,9 @@ from controller.app.scheduler import SimClockTicker, SystemTicker
 from controller.core.profiles import get_profile
 from controller.daemon.parts import Parts, build
 from controller.errors import RtpBatteryError, TickAborted
-from controller.registry import (
-    load_policy,
-)
+from controller.registry import load_policy, print_rules
 from controller.settings import ControllerSettings
 from controller.stores.instance_lock import acquire_instance_lock
-
-if TYPE_CHECKING:  # built by the registry; named here for the annotations
-    pass
 
 __all__ = ["EXIT_PART_DIED", "reload_policy", "run"]
 
@@ -96,7 +90,7 @@ def _job(
 ) -> Callable[[datetime], bool]:
     """The tick the ticker runs: the policy's step, the owner's command, the owner's view."""
     simulated = sim is not None
-    budget_s = None if simulated else settings.comed.tick_deadline_s
+    budget_s = None if simulated else print_rules(settings).tick_deadline_s
     tick_lock = threading.Lock()  # the cron's tick and an owner's extra tick never overlap
     loop = parts.loop
 
