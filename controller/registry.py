@@ -29,10 +29,10 @@ from controller.wire.messages import BatteryState, SimClock
 from controller.wire.topics import Topics
 
 __all__ = [
-    "LinkHooks",
     "PRICE_ARCHIVES",
     "PRICE_SOURCES",
     "PRINT_RULES",
+    "LinkHooks",
     "PrintRules",
     "announce_discovery",
     "controller_metrics",
