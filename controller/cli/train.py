@@ -118,9 +118,10 @@ def _train_fast(args: argparse.Namespace) -> int:
         run = run_from_files(*files, **options)
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation
+    step_s = get_profile(args.profile).cadence.step_s
+    steps = f" ({step_s // 60}-minute slots)" if slots else ""
     print(
-        f"wrote {args.out}: profile {args.profile} (every {get_profile(args.profile).cadence}), "
-        "best validation "
+        f"wrote {args.out}: profile {args.profile}{steps}, best validation "
         f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "
         f"(trained in {ev['train_wall_s']:.0f} s)"
     )
