@@ -1,0 +1,91 @@
+"""The deviation model (core/deviation_model.py): fitted by counting on training hours only,
+plain arrays in and out, a sampler whose prints look like what it was fitted on, and — on
+ComEd's real prints — a one-step likelihood on unseen days better than the marginal's."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.core.deviation_model import (
+    BIN_EDGES_CENTS,
+    DeviationModel,
+    deviations,
+    fit_deviation_model,
+    hour_bucket,
+)
+from controller.core.intra_hour import IntraHourMarket
+from tests.intra_hour_market import START_UTC, spiky_market
+
+
+def test_the_buckets_are_chicago_hours_of_day() -> None:
+    midnight = START_UTC  # 2024-06-01T05:00Z = Chicago midnight (CDT)
+    buckets = [hour_bucket(midnight + h * 3600) for h in range(24)]
+    assert buckets == [0] * 7 + [1] * 5 + [2] * 8 + [1] * 2 + [0] * 2
+
+
+def test_a_fit_is_a_chain_of_probabilities_on_an_increasing_grid() -> None:
+    model = fit_deviation_model(spiky_market(), 48, 96)
+    assert np.allclose(model.transitions.sum(axis=2), 1.0) and (model.transitions > 0).all()
+    assert (np.diff(model.state_grid) > 0).all()
+    edges = np.concatenate([[-np.inf], BIN_EDGES_CENTS, [np.inf]])
+    for b, value in enumerate(model.bin_values_cents):
+        assert edges[b] <= value <= edges[b + 1]  # each bin's mean lies in its bin
+
+
+def test_only_the_training_hours_are_read() -> None:
+    market = spiky_market()
+    later = market.prints_cents_per_kwh.copy()
+    later[80:] += 40.0  # a different future
+    changed = replace(market, prints_cents_per_kwh=later)
+    a, b = fit_deviation_model(market, 48, 80), fit_deviation_model(changed, 48, 80)
+    assert np.array_equal(a.transitions, b.transitions)
+    assert np.array_equal(a.state_grid, b.state_grid)
+
+
+def test_the_arrays_round_trip_and_bad_ones_are_refused() -> None:
+    model = fit_deviation_model(spiky_market(), 48, 96)
+    again = DeviationModel.from_arrays(model.as_arrays())
+    assert (again.smoothing, again.transform) == (model.smoothing, model.transform)
+    for name, values in model.as_arrays().items():
+        assert np.array_equal(again.as_arrays()[name], values), name
+    broken = model.as_arrays() | {"transitions": model.transitions * 2}
+    with pytest.raises(ValueError, match="not probabilities"):
+        DeviationModel.from_arrays(broken)
+    with pytest.raises(ValueError, match="smoothing"):
+        DeviationModel.from_arrays(model.as_arrays() | {"smoothing": np.array([1.5])})
+
+
+def test_sampled_prints_have_the_fitted_deviations() -> None:
+    market = spiky_market(hours=240)
+    model = fit_deviation_model(market, 0, 240)
+    assert market.day_ahead is not None
+    day_ahead = np.full(24 * 60, 3.0)
+    prints = model.sample_prints(day_ahead, START_UTC, np.random.default_rng(0))
+    assert prints.shape == (24 * 60, 12)
+    drawn = np.searchsorted(BIN_EDGES_CENTS, (prints - 3.0).ravel(), side="right")
+    seen = deviations(market)
+    fitted = np.searchsorted(BIN_EDGES_CENTS, seen[np.isfinite(seen)], side="right")
+    frequencies = [np.bincount(b, minlength=19) / b.size for b in (drawn, fitted)]
+    assert np.abs(frequencies[0] - frequencies[1]).max() < 0.05
+
+
+def test_on_real_prints_the_chain_forecasts_unseen_days_better_than_the_marginal(
+    comed_raw_2024: Path, comed_da_2024_csv: Path
+) -> None:
+    from simulator.evaluation.print_market import load_market, periods
+
+    market: IntraHourMarket = load_market()
+    split = periods(market)
+    june = (split["train Jun 1–20"][0], split["validation Jun 21–30"][1])
+    model = fit_deviation_model(market, *june, smoothing=0.5)
+    marginal = replace(
+        model,
+        transitions=np.broadcast_to(model.transitions.mean(axis=(0, 1)), model.transitions.shape),
+    )
+    for period in ("test Jul 1–15", "test Jul 16–31"):
+        chain = model.log_likelihood(market, *split[period])
+        assert chain > marginal.log_likelihood(market, *split[period]) + 0.1, period
