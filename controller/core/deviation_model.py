@@ -40,11 +40,14 @@ __all__ = [
     "GRID_POINTS",
     "MARGINAL_PRIOR",
     "POOLED_PRIOR",
+    "SMOOTHINGS",
+    "TRANSFORMS",
     "DeviationModel",
     "Transform",
     "deviations",
     "fit_deviation_model",
     "hour_bucket",
+    "select_deviation_model",
 ]
 
 BIN_EDGES_CENTS = np.array(
@@ -170,6 +173,43 @@ class DeviationModel:
                 state = self.state_after(state, float(value))
         return total / n if n else float("nan")
 
+    def grid_transitions(self) -> NDArray[np.float64]:
+        """T[bucket, g, g']: where the state moves from grid point g after one print of the
+        bucket's hour (the next bin drawn, the new state interpolated onto the grid)."""
+        moves = np.zeros((N_BUCKETS, GRID_POINTS, GRID_POINTS))
+        steps = self.f(self.bin_values_cents)
+        for g, point in enumerate(self.state_grid):
+            for b, step in enumerate(steps):
+                i, w = self.grid_weights(
+                    float(self.smoothing * point + (1 - self.smoothing) * step)
+                )
+                moves[:, g, i] += w * self.transitions[:, g, b]
+                moves[:, g, i + 1] += (1 - w) * self.transitions[:, g, b]
+        return moves
+
+    def horizon_log_likelihood(
+        self, market: IntraHourMarket, first_hour: int, last_hour: int, horizon: int = 24
+    ) -> float:
+        """Mean log-probability of each of the next `horizon` prints' bins, forecast from the
+        state at every print of hours [first_hour, last_hour) (the state runs from the
+        market's start): how well the chain forecasts the coming two hours, which is what a
+        planner needs — the one-step likelihood alone prefers a chain with no memory."""
+        x = deviations(market)[:last_hour].ravel()
+        buckets = np.repeat([hour_bucket(market.hour_start_utc(h)) for h in range(last_hour)], 12)
+        moves, total, n, state = self.grid_transitions(), 0.0, 0, 0.0
+        for t in range(x.size):
+            if t >= first_hour * PRINTS_PER_HOUR and t + horizon < x.size:
+                i, w = self.grid_weights(state)
+                belief = np.zeros(GRID_POINTS)
+                belief[i], belief[i + 1] = w, 1 - w
+                for k in range(t, t + horizon):
+                    if np.isfinite(x[k]):
+                        p = float(belief @ self.transitions[buckets[k], :, _bin_of(float(x[k]))])
+                        total, n = total + float(np.log(max(p, 1e-300))), n + 1
+                    belief = belief @ moves[buckets[k]]
+            state = self.state_after(state, float(x[t]))
+        return total / n if n else float("nan")
+
     def as_arrays(self) -> dict[str, NDArray[np.float64]]:
         """Plain arrays (npz-ready, no pickle): the whole model."""
         return {
@@ -278,3 +318,26 @@ def _shrunk(counts: NDArray[np.float64]) -> NDArray[np.float64]:
     pooled = (pooled + POOLED_PRIOR * marginal) / (pooled.sum(axis=1, keepdims=True) + POOLED_PRIOR)
     rows = counts.sum(axis=2, keepdims=True)
     return np.asarray((counts + BUCKET_PRIOR * pooled[None]) / (rows + BUCKET_PRIOR))
+
+
+SMOOTHINGS = (0.0, 0.5, 0.7, 0.8, 0.9, 0.95)
+TRANSFORMS: tuple[Transform, ...] = ("asinh", "identity")
+
+
+def select_deviation_model(
+    market: IntraHourMarket, first_hour: int, last_hour: int
+) -> tuple[DeviationModel, dict[tuple[float, Transform], float]]:
+    """The model chosen on the training hours alone: each (λ, transform) is fitted on their
+    first two thirds and scored by `horizon_log_likelihood` on the last third; the best is
+    refitted on all of them. Returns it and every candidate's score."""
+    split = first_hour + 2 * (last_hour - first_hour) // 3
+    scores = {
+        (smoothing, transform): fit_deviation_model(
+            market, first_hour, split, smoothing, transform
+        ).horizon_log_likelihood(market, split, last_hour)
+        for smoothing in SMOOTHINGS
+        for transform in TRANSFORMS
+    }
+    smoothing, transform = max(scores, key=lambda key: scores[key])
+    chosen = fit_deviation_model(market, first_hour, last_hour, smoothing, transform)
+    return chosen, scores

@@ -89,3 +89,20 @@ def test_on_real_prints_the_chain_forecasts_unseen_days_better_than_the_marginal
     for period in ("test Jul 1–15", "test Jul 16–31"):
         chain = model.log_likelihood(market, *split[period])
         assert chain > marginal.log_likelihood(market, *split[period]) + 0.1, period
+
+
+def test_the_grid_moves_are_probabilities() -> None:
+    model = fit_deviation_model(spiky_market(), 48, 96)
+    moves = model.grid_transitions()
+    assert moves.shape == (3, 16, 16) and np.allclose(moves.sum(axis=2), 1.0)
+
+
+def test_the_model_is_chosen_on_training_hours_by_its_forecast_of_the_next_two_hours() -> None:
+    from controller.core.deviation_model import SMOOTHINGS, TRANSFORMS, select_deviation_model
+
+    market = spiky_market(hours=144)
+    chosen, scores = select_deviation_model(market, 48, 144)
+    assert set(scores) == {(s, t) for s in SMOOTHINGS for t in TRANSFORMS}
+    best = max(scores, key=lambda key: scores[key])
+    assert (chosen.smoothing, chosen.transform) == best
+    assert all(np.isfinite(v) for v in scores.values())
