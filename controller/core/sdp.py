@@ -1,0 +1,266 @@
+"""`sdp_mpc`: the exact stochastic DP on the deviation model (core/deviation_model.py), per slot.
+
+Why: `nowcast_mpc` plans on one price per future hour, so it never holds charge back for a
+spike that *may* come. This plans on the chain of prints around the day-ahead prices, so the
+value of waiting for a possible spike is in its numbers.
+
+The DP's state at a slot's decision is (charge level, e = the chain's state after the newest
+published print, σ = the sum of the current hour's published deviations). Every move in hour h
+is paid at that hour's billed mean, so a move's expected cash is −energy × E[p_h | e, σ] with
+E[p_h] = DA_h + (σ + E[the hour's unseen deviations | e]) / 12 — no hour-start price is needed
+in the state. Between two slots one print becomes known (the one the timing model's latency
+releases): it moves e, and adds to σ when it belongs to the next slot's hour. Backward
+induction runs over every slot of the published day-ahead run (the horizon `nowcast_mpc`
+uses), with the stored energy at its end valued at the last day-ahead price; e and σ live on
+grids and are interpolated. One solve covers every later slot of the same run, so it is
+cached until the run changes (a day's new prices); a decision is one look-up.
+
+The 5-minute cadence only. A solve's cost grows with the battery's slot levels (66 for the
+paper battery, 835 for the lossy one), so the lossy battery is not benchmarked yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.core.actions import Action
+from controller.core.battery import BatterySpec
+from controller.core.cadence import PRINTS_PER_HOUR
+from controller.core.day_ahead import WINDOW_HOURS
+from controller.core.deviation_model import DeviationModel, hour_bucket
+from controller.core.forecasts import known_day_ahead_run
+from controller.core.intra_hour import SlotDecideFn, SlotView
+from controller.core.slots import SlotBattery
+from controller.core.timestamps import HOUR_S
+
+__all__ = ["SIGMA_GRID_CENTS", "SdpPlanner", "sdp_mpc"]
+
+SIGMA_GRID_CENTS = np.array(
+    [-300, -120, -50, -20, -8, -3, -1, 0, 1, 3, 8, 20, 50, 120, 300, 700, 1200], dtype=np.float64
+)
+"""Grid of σ, the sum of an hour's published deviations (¢/kWh): 0 exact, fine near it."""
+_ZERO = int(np.flatnonzero(SIGMA_GRID_CENTS == 0)[0])
+
+
+def _interp(
+    grid: NDArray[np.float64], values: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(i, w) per value: w of grid point i and 1 − w of i + 1 (clipped to the grid)."""
+    clipped = np.clip(values, grid[0], grid[-1])
+    i = np.clip(np.searchsorted(grid, clipped, side="right") - 1, 0, grid.size - 2)
+    span = grid[i + 1] - grid[i]
+    return i, (grid[i + 1] - clipped) / span
+
+
+@dataclass(frozen=True)
+class _Solve:
+    start_slot_utc: int
+    prices_cents: tuple[float, ...]
+    """The day-ahead run the solve planned on, from `start_slot_utc`'s hour."""
+    values: list[NDArray[np.float64]]
+    """V before the decision of each slot from the start on: shape (levels, grid, σ grid)."""
+
+
+class SdpPlanner:
+    """The stochastic DP of one battery on one deviation model (see the module docstring)."""
+
+    def __init__(self, spec: BatterySpec, model: DeviationModel, latency_prints: int) -> None:
+        self.spec = spec
+        self.model = model
+        self.latency = latency_prints
+        self.planner = SlotBattery(spec).planner()
+        levels = self.planner.levels_kwh
+        after = levels[self.planner.next_state]
+        self.grid_kwh = after - levels[:, None] - self.planner.loss_kwh
+        """Energy each (level, action) draws from the grid in a slot (negative: sold)."""
+        steps = model.f(model.bin_values_cents)
+        moved = model.smoothing * model.state_grid[:, None] + (1 - model.smoothing) * steps[None]
+        self._e_next = _interp(model.state_grid, moved)  # per (grid point, bin)
+        sums = SIGMA_GRID_CENTS[:, None] + model.bin_values_cents[None]
+        self._sigma_next = _interp(SIGMA_GRID_CENTS, sums)  # per (σ point, bin)
+        self._moves = model.grid_transitions()
+        self._unseen: dict[tuple[int, int, int], NDArray[np.float64]] = {}
+        self._cache: _Solve | None = None
+        self.solves = 0
+        """How many backward inductions ran (one per day-ahead run; a benchmark counts them)."""
+
+    # -- the timing of prints ----------------------------------------------------------------
+    def _newest_known(self, position: int) -> int:
+        """Index of the newest published print at the decision of the slot at `position`,
+        counted from the hour's first print (negative: one of the hour before)."""
+        return position - self.latency - 1
+
+    def _revealed_bucket(self, hour_start_utc: int, position: int) -> int:
+        """The bucket of the newest published print at that decision (its billing hour's)."""
+        behind = self._newest_known(position) < 0
+        return hour_bucket(hour_start_utc - HOUR_S if behind else hour_start_utc)
+
+    def _unseen_means(self, hour_start_utc: int, position: int) -> NDArray[np.float64]:
+        """E[the sum of the hour's deviations not yet published | e at each grid point]."""
+        key = (hour_bucket(hour_start_utc - HOUR_S), hour_bucket(hour_start_utc), position)
+        if key not in self._unseen:
+            before, this, _ = key
+            belief = np.eye(self.model.state_grid.size)
+            total = np.zeros(self.model.state_grid.size)
+            for k in range(self._newest_known(position) + 1, PRINTS_PER_HOUR):
+                bucket = this if k >= 0 else before
+                if k >= 0:  # a print of this hour: part of its billed mean
+                    total += belief @ (self.model.transitions[bucket] @ self.model.bin_values_cents)
+                belief = belief @ self._moves[bucket]
+            self._unseen[key] = total
+        return self._unseen[key]
+
+    # -- the backward induction --------------------------------------------------------------
+    def _expected_next(
+        self, next_values: NDArray[np.float64], bucket: int, into_sigma: bool
+    ) -> NDArray[np.float64]:
+        """E[V of the next slot | this slot's (level', e, σ)] over the print that becomes known
+        in between (it adds to σ when it belongs to the next slot's hour; else σ restarts)."""
+        (ie, we), (js, ws) = self._e_next, self._sigma_next
+        probs = self.model.transitions[bucket]
+        expected = np.zeros_like(next_values)
+        for b in range(probs.shape[1]):
+            i, w = ie[:, b], we[:, b]
+            along_e = (
+                w[None, :, None] * next_values[:, i, :]
+                + (1 - w)[None, :, None] * next_values[:, i + 1, :]
+            )
+            if into_sigma:
+                j, v = js[:, b], ws[:, b]
+                moved = (
+                    v[None, None, :] * along_e[:, :, j]
+                    + (1 - v)[None, None, :] * along_e[:, :, j + 1]
+                )
+            else:
+                moved = np.repeat(along_e[:, :, _ZERO : _ZERO + 1], SIGMA_GRID_CENTS.size, axis=2)
+            expected += probs[None, :, b, None] * moved
+        return expected
+
+    def _q(
+        self,
+        hour_start_utc: int,
+        position: int,
+        day_ahead_cents: float,
+        next_values: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """Q[level, action, e grid, σ grid] of the slot at `position` of the hour."""
+        price = (
+            day_ahead_cents
+            + (SIGMA_GRID_CENTS[None, :] + self._unseen_means(hour_start_utc, position)[:, None])
+            / PRINTS_PER_HOUR
+        )  # E[p_h | e, σ], (grid, σ grid)
+        cash = -self.grid_kwh[:, :, None, None] * price[None, None]
+        cycle = self.planner.cycle_cents[:, :, None, None]
+        return np.asarray(cash - cycle + next_values[self.planner.next_state])
+
+    def solve(self, start_slot_utc: int, prices_cents: NDArray[np.float64]) -> _Solve:
+        """V before every slot from `start_slot_utc` to the end of the run's last hour."""
+        hour0 = start_slot_utc - start_slot_utc % HOUR_S
+        first = (start_slot_utc - hour0) // 300
+        n_slots = len(prices_cents) * PRINTS_PER_HOUR - first
+        shape = (len(self.planner.levels_kwh), self.model.state_grid.size, SIGMA_GRID_CENTS.size)
+        value = np.broadcast_to(
+            self.planner.levels_kwh[:, None, None] * float(prices_cents[-1]), shape
+        ).copy()
+        values: list[NDArray[np.float64]] = [value] * (n_slots + 1)
+        for t in range(n_slots - 1, -1, -1):
+            slot = first + t
+            hour, position = slot // PRINTS_PER_HOUR, slot % PRINTS_PER_HOUR
+            hour_start = hour0 + hour * HOUR_S
+            expected = value
+            if t + 1 < n_slots:  # the print published before the next slot's decision
+                nxt_hour, nxt_position = divmod(slot + 1, PRINTS_PER_HOUR)
+                nxt_start = hour0 + nxt_hour * HOUR_S
+                into = self._newest_known(nxt_position) >= 0
+                bucket = self._revealed_bucket(nxt_start, nxt_position)
+                expected = self._expected_next(value, bucket, into)
+            q = self._q(hour_start, position, float(prices_cents[hour]), expected)
+            value = q.max(axis=1)
+            values[t] = value
+        return _Solve(start_slot_utc, tuple(float(p) for p in prices_cents), values)
+
+    # -- a decision --------------------------------------------------------------------------
+    def _solve_for(self, slot_utc: int, run: NDArray[np.float64]) -> tuple[_Solve, int]:
+        """The cached solve when it planned on this run (same prices from this hour on, same
+        end), else a new one from this slot; and the slot's offset in it."""
+        hour = slot_utc - slot_utc % HOUR_S
+        cached = self._cache
+        if cached is not None and cached.start_slot_utc <= slot_utc:
+            start_hour = cached.start_slot_utc - cached.start_slot_utc % HOUR_S
+            skip = (hour - start_hour) // HOUR_S
+            if cached.prices_cents[skip:] == tuple(float(p) for p in run):
+                return cached, (slot_utc - cached.start_slot_utc) // 300
+        self._cache = self.solve(slot_utc, run)
+        self.solves += 1
+        return self._cache, 0
+
+    def q_values(self, view: SlotView, charge_kwh: float) -> NDArray[np.float64]:
+        """Expected value of each action for this slot from `charge_kwh` (nearest level)."""
+        hour_start = view.market.hour_start_utc(view.hour)
+        window = view.market.day_ahead_at(view.hour, WINDOW_HOURS)
+        run = known_day_ahead_run(window) if window is not None else np.empty(0)
+        if run.size == 0:
+            raise ValueError("sdp_mpc needs the day-ahead price of the decided hour")
+        slot_utc = hour_start + view.slot * 300
+        solve, offset = self._solve_for(slot_utc, run)
+        state, sigma = self._information(view)
+        level = int(np.argmin(np.abs(self.planner.levels_kwh - charge_kwh)))
+        return self._q_at(solve, offset, hour_start, view.slot, float(run[0]), level, state, sigma)
+
+    def _q_at(
+        self,
+        solve: _Solve,
+        offset: int,
+        hour_start: int,
+        position: int,
+        day_ahead: float,
+        level: int,
+        state: float,
+        sigma: float,
+    ) -> NDArray[np.float64]:
+        """Q of each action at one (level, e, σ): the slot's table, interpolated."""
+        grid_q = self._q(
+            hour_start, position, day_ahead, self._expected_at(solve, offset, hour_start, position)
+        )
+        i, w = self.model.grid_weights(state)
+        (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
+        rows = grid_q[level]  # (actions, grid, σ grid)
+        along_e = w * rows[:, i, :] + (1 - w) * rows[:, i + 1, :]
+        return np.asarray(v * along_e[:, j] + (1 - v) * along_e[:, j + 1])
+
+    def _expected_at(
+        self, solve: _Solve, offset: int, hour_start: int, position: int
+    ) -> NDArray[np.float64]:
+        nxt = solve.values[offset + 1]
+        if offset + 1 >= len(solve.values) - 1:
+            return nxt
+        nxt_hour, nxt_position = divmod(position + 1, PRINTS_PER_HOUR)
+        nxt_start = hour_start + nxt_hour * HOUR_S
+        into = self._newest_known(nxt_position) >= 0
+        return self._expected_next(nxt, self._revealed_bucket(nxt_start, nxt_position), into)
+
+    def _information(self, view: SlotView) -> tuple[float, float]:
+        """(e after the newest published print, σ of the decided hour) from the view: the
+        chain run over the published prints of the two hours before and this one."""
+        state, sigma = 0.0, 0.0
+        for hour in (view.hour - 2, view.hour - 1, view.hour):
+            day_ahead = view.market.day_ahead_at(hour, 1)
+            price = float(day_ahead[0]) if day_ahead is not None else float("nan")
+            for x in view.known_prints(hour) - price:
+                state = self.model.state_after(state, float(x))
+                if hour == view.hour and np.isfinite(x):
+                    sigma += float(x)
+        return state, sigma
+
+
+def sdp_mpc(spec: BatterySpec, model: DeviationModel, latency_prints: int = 1) -> SlotDecideFn:
+    """Re-decide every 5-minute slot on the stochastic DP (one solve per day-ahead run)."""
+    planner = SdpPlanner(spec, model, latency_prints)
+
+    def decide(view: SlotView, charge_kwh: float) -> Action:
+        return Action(int(np.argmax(planner.q_values(view, charge_kwh))))
+
+    return decide

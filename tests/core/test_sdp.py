@@ -1,0 +1,83 @@
+"""`sdp_mpc` (core/sdp.py): with no deviation to fear it is the day-ahead slot plan, it solves
+once per day-ahead run, and it decides only on what the timing model has published."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.core.actions import Action
+from controller.core.battery import PAPER_BATTERY
+from controller.core.deviation_model import BIN_EDGES_CENTS, DeviationModel, fit_deviation_model
+from controller.core.intra_hour import IntraHourMarket, SlotView, slot_rollout
+from controller.core.nowcast import nowcast_mpc
+from controller.core.prices import HourlyPriceSeries
+from controller.core.sdp import SdpPlanner, sdp_mpc
+from tests.intra_hour_market import START_UTC, spiky_market
+
+N_BINS = BIN_EDGES_CENTS.size + 1
+ZERO_BIN = int(np.searchsorted(BIN_EDGES_CENTS, 0.0, side="right"))
+
+
+def _calm_model() -> DeviationModel:
+    """A chain that always draws the bin valued 0: prints are the day-ahead prices."""
+    values = np.linspace(-20, 60, N_BINS)
+    values[ZERO_BIN] = 0.0
+    transitions = np.zeros((3, 16, N_BINS))
+    transitions[:, :, ZERO_BIN] = 1.0
+    return DeviationModel(0.5, "asinh", np.linspace(-1, 1, 16), values, transitions)
+
+
+def _day_ahead_market(hours: int = 120) -> IntraHourMarket:
+    day_ahead = 3 + 2 * np.sin(np.arange(hours + 48) * 2 * np.pi / 24) + (np.arange(hours + 48) % 7)
+    prints = np.repeat(day_ahead[:hours, None], 12, axis=1)
+    series = HourlyPriceSeries(START_UTC, day_ahead)
+    return IntraHourMarket(START_UTC, prints, day_ahead[:hours].copy(), series)
+
+
+def test_without_deviations_it_earns_what_the_day_ahead_slot_plan_earns() -> None:
+    market = _day_ahead_market()
+    sdp = slot_rollout(market, PAPER_BATTERY, sdp_mpc(PAPER_BATTERY, _calm_model()), 48, 96)
+    plan = slot_rollout(market, PAPER_BATTERY, nowcast_mpc(PAPER_BATTERY, 0.0), 48, 96)
+    assert sdp.profit_usd == pytest.approx(plan.profit_usd, abs=1e-9)
+    assert sdp.profit_usd > 0
+
+
+def test_one_solve_serves_every_slot_of_a_day_ahead_run() -> None:
+    market = spiky_market()
+    planner = SdpPlanner(PAPER_BATTERY, fit_deviation_model(market, 0, 48), 1)
+    for slot in range(24):  # two hours of slots: the published run does not change
+        view = (
+            SlotView(market, 60, slot % 12, 1) if slot < 12 else SlotView(market, 61, slot - 12, 1)
+        )
+        planner.q_values(view, 5.0)
+    assert planner.solves <= 2  # at most once more, where tomorrow's prices get published
+
+
+def test_a_print_not_yet_published_does_not_move_the_decision() -> None:
+    market = spiky_market()
+    model = fit_deviation_model(market, 0, 48)
+    view = SlotView(market, 70, 5, 1)  # prints of positions 0..3 of hour 70 are published
+    unpublished = market.prints_cents_per_kwh.copy()
+    unpublished[70, 4:] += 50.0  # a spike the decision cannot know of yet
+    other = SlotView(replace(market, prints_cents_per_kwh=unpublished), 70, 5, 1)
+    a = SdpPlanner(PAPER_BATTERY, model, 1).q_values(view, 5.0)
+    b = SdpPlanner(PAPER_BATTERY, model, 1).q_values(other, 5.0)
+    assert np.array_equal(a, b)
+    published = market.prints_cents_per_kwh.copy()
+    published[70, 3] += 50.0  # the newest published print spikes: the values move
+    moved = SlotView(replace(market, prints_cents_per_kwh=published), 70, 5, 1)
+    assert not np.array_equal(a, SdpPlanner(PAPER_BATTERY, model, 1).q_values(moved, 5.0))
+
+
+def test_ties_go_to_idle() -> None:
+    market = _day_ahead_market()
+    flat = replace(
+        market,
+        prints_cents_per_kwh=np.full_like(market.prints_cents_per_kwh, 3.0),
+        day_ahead=HourlyPriceSeries(START_UTC, np.full(168, 3.0)),
+    )
+    decide = sdp_mpc(PAPER_BATTERY, _calm_model())
+    assert decide(SlotView(flat, 60, 3, 1), 5.0) is Action.IDLE
