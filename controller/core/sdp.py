@@ -221,20 +221,23 @@ class SdpPlanner:
         state: float,
         sigma: float,
     ) -> NDArray[np.float64]:
-        """Q of each action at one (level, e, σ): the slot's table, interpolated."""
-        grid_q = self._q(
-            hour_start, position, day_ahead, self._expected_at(solve, offset, hour_start, position)
-        )
+        """Q of each action at one (level, e, σ): the slot's row of the table, interpolated —
+        the same numbers `solve` computes for the whole table, for the one level only."""
+        nexts = self.planner.next_state[level]
+        expected = self._expected_at(solve, offset, hour_start, position, nexts)  # (A, G, S)
+        unseen = self._unseen_means(hour_start, position)
+        price = day_ahead + (SIGMA_GRID_CENTS[None, :] + unseen[:, None]) / PRINTS_PER_HOUR
+        cash = -self.grid_kwh[level][:, None, None] * price[None]
+        rows = cash - self.planner.cycle_cents[level][:, None, None] + expected
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
-        rows = grid_q[level]  # (actions, grid, σ grid)
         along_e = w * rows[:, i, :] + (1 - w) * rows[:, i + 1, :]
         return np.asarray(v * along_e[:, j] + (1 - v) * along_e[:, j + 1])
 
     def _expected_at(
-        self, solve: _Solve, offset: int, hour_start: int, position: int
+        self, solve: _Solve, offset: int, hour_start: int, position: int, levels: NDArray[np.int64]
     ) -> NDArray[np.float64]:
-        nxt = solve.values[offset + 1]
+        nxt = solve.values[offset + 1][levels]
         if offset + 1 >= len(solve.values) - 1:
             return nxt
         nxt_hour, nxt_position = divmod(position + 1, PRINTS_PER_HOUR)
