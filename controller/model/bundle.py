@@ -31,6 +31,7 @@ __all__ = [
     "CURVE_FILE",
     "MANIFEST_FILE",
     "POLICY_FILE",
+    "DeviationModelManifest",
     "Manifest",
     "NetworkManifest",
     "check_compatible",
@@ -60,6 +61,19 @@ NetworkKind = Literal["mlp_q", "plan_hint_q"]
 """The allow-list: SB3's plain MLP Q-network, or the plan-hint network
 (adapters/policy/plan_hint.py)."""
 DEFAULT_NET_ARCH = (64, 64)
+
+
+class DeviationModelManifest(BaseModel):
+    """The bundle's deviation model (controller/model/deviation.py): its plain-array file, the
+    file's sha256 and what it was fitted on."""
+
+    model_config = ConfigDict(extra="forbid")
+    file: Literal["deviation_model.npz"] = "deviation_model.npz"
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    smoothing: float = Field(ge=0.0, lt=1.0)
+    transform: Literal["asinh", "identity"]
+    fitted_start_utc: str
+    fitted_end_utc: str
 
 
 class NetworkManifest(BaseModel):
@@ -108,6 +122,8 @@ class Manifest(BaseModel):
     created_utc: str
     policy_sha256: str
     network: NetworkManifest | None = None
+    deviation_model: DeviationModelManifest | None = None
+    """Set for bundles that plan on a deviation model (`sdp_mpc`); older bundles have none."""
 
     def resolved_network(self, profile: Profile) -> NetworkManifest:
         """The recorded network, or (bundles from before it was recorded) the profile's."""
@@ -124,8 +140,8 @@ class Manifest(BaseModel):
 
     def dump(self) -> str:
         """JSON text with the wire name `schema` (no `network` key when it is not set)."""
-        skip = {"network"} if self.network is None else None
-        return json.dumps(self.model_dump(by_alias=True, exclude=skip), indent=2) + "\n"
+        skip = {key for key in ("network", "deviation_model") if getattr(self, key) is None}
+        return json.dumps(self.model_dump(by_alias=True, exclude=skip or None), indent=2) + "\n"
 
 
 def sha256_file(path: Path) -> str:

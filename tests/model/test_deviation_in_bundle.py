@@ -1,0 +1,70 @@
+"""A bundle's deviation model (controller/model/deviation.py): written as plain arrays, read
+back equal, and refused — with a typed error naming the file — when tampered with, pickled,
+or out of line with its manifest entry. Bundles without one still load their manifest."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.core.deviation_model import fit_deviation_model
+from controller.errors import ModelBundleError
+from controller.model.bundle import Manifest, read_manifest
+from controller.model.deviation import DEVIATION_FILE, load_deviation_model, save_deviation_model
+from simulator.shared_data import REPO_ROOT
+from tests.intra_hour_market import START_UTC, spiky_market
+
+
+def _bundle(tmp_path: Path) -> tuple[Path, Manifest]:
+    model = fit_deviation_model(spiky_market(), 48, 96)
+    entry = save_deviation_model(tmp_path, model, START_UTC, START_UTC + 48 * 3600)
+    default = read_manifest(REPO_ROOT / "models" / "default")
+    manifest = default.model_copy(update={"deviation_model": entry})
+    (tmp_path / "manifest.json").write_text(manifest.dump())
+    return tmp_path, read_manifest(tmp_path)
+
+
+def test_the_model_round_trips_through_the_bundle(tmp_path: Path) -> None:
+    bundle, manifest = _bundle(tmp_path)
+    assert manifest.deviation_model is not None
+    assert json.loads((bundle / "manifest.json").read_text())["deviation_model"]["smoothing"] == 0.8
+    model = load_deviation_model(bundle, manifest)
+    again = fit_deviation_model(spiky_market(), 48, 96)
+    assert np.array_equal(model.transitions, again.transitions)
+
+
+def test_old_bundles_have_no_model_and_say_so() -> None:
+    manifest = read_manifest(REPO_ROOT / "models" / "default")
+    assert manifest.deviation_model is None
+    assert "deviation_model" not in json.loads(manifest.dump())
+    with pytest.raises(ModelBundleError, match="has no deviation model"):
+        load_deviation_model(REPO_ROOT / "models" / "default", manifest)
+
+
+def test_a_changed_file_is_refused(tmp_path: Path) -> None:
+    bundle, manifest = _bundle(tmp_path)
+    path = bundle / DEVIATION_FILE
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte
+    path.write_bytes(bytes(data))
+    with pytest.raises(ModelBundleError, match="sha256"):
+        load_deviation_model(bundle, manifest)
+
+
+def test_a_pickled_array_is_refused_even_with_a_matching_hash(tmp_path: Path) -> None:
+    bundle, manifest = _bundle(tmp_path)
+    buffer = io.BytesIO()
+    np.savez(buffer, transitions=np.array([object()], dtype=object))
+    (bundle / DEVIATION_FILE).write_bytes(buffer.getvalue())
+    from controller.model.bundle import sha256_file
+
+    assert manifest.deviation_model is not None
+    entry = manifest.deviation_model.model_copy(
+        update={"sha256": sha256_file(bundle / DEVIATION_FILE)}
+    )
+    with pytest.raises(ModelBundleError, match="is not a deviation model"):
+        load_deviation_model(bundle, manifest.model_copy(update={"deviation_model": entry}))
