@@ -10,7 +10,9 @@ the last third of its fitting days, `select_deviation_model`):
 - "fit Jun 1–30": scored on Jul 1–15, Jul 16–31 and all of July.
 
 Rows: % of hourly perfect foresight on the slot battery ($), paper battery, default timing
-(one print of latency). Also the cost of one solve and of one slot's decision on this machine.
+(one print of latency). The rolling row refits the model before every scored day on all days
+before it (its smoothing and transform as chosen on the first fit): the cheap refit a monthly
+retrain can afford every day. Also the cost of one solve and of one slot's decision on this machine.
 
     python benchmarks/sdp.py
 
@@ -25,8 +27,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY
-from controller.core.deviation_model import DeviationModel, select_deviation_model
+from controller.core.deviation_model import (
+    DeviationModel,
+    fit_deviation_model,
+    select_deviation_model,
+)
 from controller.core.intra_hour import (
     IntraHourMarket,
     SlotDecideFn,
@@ -45,7 +52,7 @@ SPEC = PAPER_BATTERY
 
 
 def _policies(
-    market: IntraHourMarket, model: DeviationModel
+    market: IntraHourMarket, model: DeviationModel, first_fit_hour: int
 ) -> dict[str, Callable[[], SlotDecideFn]]:
     fit = DA5_FIT_OBSERVATION
     return {
@@ -55,7 +62,31 @@ def _policies(
             SPEC, fit.hint_estimate, fit.hint_carry
         ),
         f"sdp_mpc (λ {model.smoothing}, {model.transform})": lambda: sdp_mpc(SPEC, model),
+        "sdp_mpc, refitted every day on all days before it": lambda: rolling_sdp_mpc(
+            market, model, first_fit_hour
+        ),
     }
+
+
+def rolling_sdp_mpc(
+    market: IntraHourMarket, model: DeviationModel, first_fit_hour: int
+) -> SlotDecideFn:
+    """`sdp_mpc` refitted before every Chicago day on all days before it (from
+    `first_fit_hour`), with the smoothing and transform chosen once on the first fit."""
+    planners: dict[int, SdpPlanner] = {}
+
+    def decide(view: SlotView, charge_kwh: float) -> Action:
+        day = view.hour // 24  # the market starts on a Chicago midnight; Jun–Jul days are 24 h
+        day_start_hour = day * 24
+        if day not in planners:
+            planners.clear()
+            refit = fit_deviation_model(
+                market, first_fit_hour, day_start_hour, model.smoothing, model.transform
+            )
+            planners[day] = SdpPlanner(SPEC, refit, view.latency_prints)
+        return Action(int(np.argmax(planners[day].q_values(view, charge_kwh))))
+
+    return decide
 
 
 def _table(
@@ -78,7 +109,7 @@ def _table(
     lines.append(
         "| hourly perfect foresight $ | " + " | ".join(f"{bound[n]:.2f}" for n in scored) + " |"
     )
-    for name, make in _policies(market, model).items():
+    for name, make in _policies(market, model, fit_hours[0]).items():
         cells = []
         for period, hours in scored.items():
             usd = slot_rollout(market, SPEC, make(), *hours).profit_usd
