@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
-from controller.core.cadence import PRINTS_PER_HOUR
+from controller.core.cadence import PRINT_S, PRINTS_PER_HOUR
 from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.deviation_model import DeviationModel, hour_bucket
 from controller.core.forecasts import known_day_ahead_run
@@ -93,10 +93,14 @@ class SdpPlanner:
         counted from the hour's first print (negative: one of the hour before)."""
         return position - self.latency - 1
 
-    def _revealed_bucket(self, hour_start_utc: int, position: int) -> int:
-        """The bucket of the newest published print at that decision (its billing hour's)."""
-        behind = self._newest_known(position) < 0
-        return hour_bucket(hour_start_utc - HOUR_S if behind else hour_start_utc)
+    def _published_next(self, hour_start_utc: int, position: int) -> tuple[int, bool]:
+        """The print published between the slot at `position` of the hour and the next slot:
+        its bucket (its billing hour's) and whether it adds to the next slot's σ (it belongs
+        to the next slot's hour; else σ restarts there)."""
+        nxt_hour, nxt_position = divmod(position + 1, PRINTS_PER_HOUR)
+        nxt_start = hour_start_utc + nxt_hour * HOUR_S
+        into = self._newest_known(nxt_position) >= 0
+        return hour_bucket(nxt_start if into else nxt_start - HOUR_S), into
 
     def _unseen_means(self, hour_start_utc: int, position: int) -> NDArray[np.float64]:
         """E[the sum of the hour's deviations not yet published | e at each grid point]."""
@@ -115,10 +119,11 @@ class SdpPlanner:
 
     # -- the backward induction --------------------------------------------------------------
     def _expected_next(
-        self, next_values: NDArray[np.float64], bucket: int, into_sigma: bool
+        self, next_values: NDArray[np.float64], hour_start_utc: int, position: int
     ) -> NDArray[np.float64]:
         """E[V of the next slot | this slot's (level', e, σ)] over the print that becomes known
-        in between (it adds to σ when it belongs to the next slot's hour; else σ restarts)."""
+        in between (`_published_next`)."""
+        bucket, into_sigma = self._published_next(hour_start_utc, position)
         (ie, we), (js, ws) = self._e_next, self._sigma_next
         probs = self.model.transitions[bucket]
         expected = np.zeros_like(next_values)
@@ -139,27 +144,24 @@ class SdpPlanner:
             expected += probs[None, :, b, None] * moved
         return expected
 
-    def _q(
-        self,
-        hour_start_utc: int,
-        position: int,
-        day_ahead_cents: float,
-        next_values: NDArray[np.float64],
+    def _rewards(
+        self, hour_start_utc: int, position: int, day_ahead_cents: float, levels: slice | int
     ) -> NDArray[np.float64]:
-        """Q[level, action, e grid, σ grid] of the slot at `position` of the hour."""
+        """Expected cash of every action from the given levels in the slot at `position` of
+        the hour, per (e grid, σ grid): each move paid at E[p_h | e, σ]; the whole table for
+        the solve, one level's row for a decision (the same numbers)."""
         price = (
             day_ahead_cents
             + (SIGMA_GRID_CENTS[None, :] + self._unseen_means(hour_start_utc, position)[:, None])
             / PRINTS_PER_HOUR
         )  # E[p_h | e, σ], (grid, σ grid)
-        cash = -self.grid_kwh[:, :, None, None] * price[None, None]
-        cycle = self.planner.cycle_cents[:, :, None, None]
-        return np.asarray(cash - cycle + next_values[self.planner.next_state])
+        cash = -self.grid_kwh[levels][..., None, None] * price
+        return np.asarray(cash - self.planner.cycle_cents[levels][..., None, None])
 
     def solve(self, start_slot_utc: int, prices_cents: NDArray[np.float64]) -> _Solve:
         """V before every slot from `start_slot_utc` to the end of the run's last hour."""
         hour0 = start_slot_utc - start_slot_utc % HOUR_S
-        first = (start_slot_utc - hour0) // 300
+        first = (start_slot_utc - hour0) // PRINT_S
         n_slots = len(prices_cents) * PRINTS_PER_HOUR - first
         shape = (len(self.planner.levels_kwh), self.model.state_grid.size, SIGMA_GRID_CENTS.size)
         value = np.broadcast_to(
@@ -172,13 +174,9 @@ class SdpPlanner:
             hour_start = hour0 + hour * HOUR_S
             expected = value
             if t + 1 < n_slots:  # the print published before the next slot's decision
-                nxt_hour, nxt_position = divmod(slot + 1, PRINTS_PER_HOUR)
-                nxt_start = hour0 + nxt_hour * HOUR_S
-                into = self._newest_known(nxt_position) >= 0
-                bucket = self._revealed_bucket(nxt_start, nxt_position)
-                expected = self._expected_next(value, bucket, into)
-            q = self._q(hour_start, position, float(prices_cents[hour]), expected)
-            value = q.max(axis=1)
+                expected = self._expected_next(value, hour_start, position)
+            rewards = self._rewards(hour_start, position, float(prices_cents[hour]), slice(None))
+            value = (rewards + expected[self.planner.next_state]).max(axis=1)
             values[t] = value
         return _Solve(start_slot_utc, tuple(float(p) for p in prices_cents), values)
 
@@ -192,7 +190,7 @@ class SdpPlanner:
             start_hour = cached.start_slot_utc - cached.start_slot_utc % HOUR_S
             skip = (hour - start_hour) // HOUR_S
             if cached.prices_cents[skip:] == tuple(float(p) for p in run):
-                return cached, (slot_utc - cached.start_slot_utc) // 300
+                return cached, (slot_utc - cached.start_slot_utc) // PRINT_S
         self._cache = self.solve(slot_utc, run)
         self.solves += 1
         return self._cache, 0
@@ -204,7 +202,7 @@ class SdpPlanner:
         run = known_day_ahead_run(window) if window is not None else np.empty(0)
         if run.size == 0:
             raise ValueError("sdp_mpc needs the day-ahead price of the decided hour")
-        slot_utc = hour_start + view.slot * 300
+        slot_utc = hour_start + view.slot * PRINT_S
         solve, offset = self._solve_for(slot_utc, run)
         state, sigma = self._information(view)
         level = int(np.argmin(np.abs(self.planner.levels_kwh - charge_kwh)))
@@ -223,27 +221,14 @@ class SdpPlanner:
     ) -> NDArray[np.float64]:
         """Q of each action at one (level, e, σ): the slot's row of the table, interpolated —
         the same numbers `solve` computes for the whole table, for the one level only."""
-        nexts = self.planner.next_state[level]
-        expected = self._expected_at(solve, offset, hour_start, position, nexts)  # (A, G, S)
-        unseen = self._unseen_means(hour_start, position)
-        price = day_ahead + (SIGMA_GRID_CENTS[None, :] + unseen[:, None]) / PRINTS_PER_HOUR
-        cash = -self.grid_kwh[level][:, None, None] * price[None]
-        rows = cash - self.planner.cycle_cents[level][:, None, None] + expected
+        nxt = solve.values[offset + 1][self.planner.next_state[level]]  # (A, G, S)
+        if offset + 1 < len(solve.values) - 1:  # not the run's last slot
+            nxt = self._expected_next(nxt, hour_start, position)
+        rows = self._rewards(hour_start, position, day_ahead, level) + nxt
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
         along_e = w * rows[:, i, :] + (1 - w) * rows[:, i + 1, :]
         return np.asarray(v * along_e[:, j] + (1 - v) * along_e[:, j + 1])
-
-    def _expected_at(
-        self, solve: _Solve, offset: int, hour_start: int, position: int, levels: NDArray[np.int64]
-    ) -> NDArray[np.float64]:
-        nxt = solve.values[offset + 1][levels]
-        if offset + 1 >= len(solve.values) - 1:
-            return nxt
-        nxt_hour, nxt_position = divmod(position + 1, PRINTS_PER_HOUR)
-        nxt_start = hour_start + nxt_hour * HOUR_S
-        into = self._newest_known(nxt_position) >= 0
-        return self._expected_next(nxt, self._revealed_bucket(nxt_start, nxt_position), into)
 
     def _information(self, view: SlotView) -> tuple[float, float]:
         """(e after the newest published print, σ of the decided hour) from the view: the
