@@ -162,16 +162,15 @@ class DeviationModel:
     def log_likelihood(self, market: IntraHourMarket, first_hour: int, last_hour: int) -> float:
         """Mean one-step log-probability of the bins of hours [first_hour, last_hour) (the
         state runs from the market's start, so it is warm at `first_hour`)."""
-        x = deviations(market)
-        total, n, state = 0.0, 0, 0.0
-        for h in range(last_hour):
-            bucket = hour_bucket(market.hour_start_utc(h))
-            for value in x[h]:
-                if h >= first_hour and np.isfinite(value):
-                    p = self.next_bin_probs(state, bucket)[_bin_of(float(value))]
-                    total, n = total + float(np.log(max(p, 1e-300))), n + 1
-                state = self.state_after(state, float(value))
-        return total / n if n else float("nan")
+        x = deviations(market)[:last_hour]
+        states, buckets = self.states_before(x), _hour_buckets(market, 0, last_hour)
+        logs = [
+            _log(self.next_bin_probs(float(states[h, k]), buckets[h])[_bin_of(float(x[h, k]))])
+            for h in range(first_hour, last_hour)
+            for k in range(PRINTS_PER_HOUR)
+            if np.isfinite(x[h, k])
+        ]
+        return sum(logs) / len(logs) if logs else float("nan")
 
     def grid_transitions(self) -> NDArray[np.float64]:
         """T[bucket, g, g']: where the state moves from grid point g after one print of the
@@ -194,21 +193,31 @@ class DeviationModel:
         state at every print of hours [first_hour, last_hour) (the state runs from the
         market's start): how well the chain forecasts the coming two hours, which is what a
         planner needs — the one-step likelihood alone prefers a chain with no memory."""
-        x = deviations(market)[:last_hour].ravel()
-        buckets = np.repeat([hour_bucket(market.hour_start_utc(h)) for h in range(last_hour)], 12)
-        moves, total, n, state = self.grid_transitions(), 0.0, 0, 0.0
-        for t in range(x.size):
-            if t >= first_hour * PRINTS_PER_HOUR and t + horizon < x.size:
-                i, w = self.grid_weights(state)
-                belief = np.zeros(GRID_POINTS)
-                belief[i], belief[i + 1] = w, 1 - w
-                for k in range(t, t + horizon):
-                    if np.isfinite(x[k]):
-                        p = float(belief @ self.transitions[buckets[k], :, _bin_of(float(x[k]))])
-                        total, n = total + float(np.log(max(p, 1e-300))), n + 1
-                    belief = belief @ moves[buckets[k]]
-            state = self.state_after(state, float(x[t]))
-        return total / n if n else float("nan")
+        hours = deviations(market)[:last_hour]
+        states, x = self.states_before(hours).ravel(), hours.ravel()
+        buckets = np.repeat(_hour_buckets(market, 0, last_hour), PRINTS_PER_HOUR)
+        moves, logs = self.grid_transitions(), []
+        for t in range(first_hour * PRINTS_PER_HOUR, x.size - horizon):
+            i, w = self.grid_weights(float(states[t]))
+            belief = np.zeros(GRID_POINTS)
+            belief[i], belief[i + 1] = w, 1 - w
+            for k in range(t, t + horizon):
+                if np.isfinite(x[k]):
+                    column = self.transitions[buckets[k], :, _bin_of(float(x[k]))]
+                    logs.append(_log(float(belief @ column)))
+                belief = belief @ moves[buckets[k]]
+        return sum(logs) / len(logs) if logs else float("nan")
+
+    def states_before(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The state *before* each print of the deviations `x` (hours, 12): the chain run from
+        0 over the prints before it (a missing print keeps the state)."""
+        before = np.empty_like(x)
+        state = 0.0
+        for h in range(x.shape[0]):
+            for k in range(x.shape[1]):
+                before[h, k] = state
+                state = self.state_after(state, float(x[h, k]))
+        return before
 
     def as_arrays(self) -> dict[str, NDArray[np.float64]]:
         """Plain arrays (npz-ready, no pickle): the whole model."""
@@ -257,14 +266,14 @@ def fit_deviation_model(
     if not 0.0 <= smoothing < 1.0:
         raise ValueError(f"smoothing must be in [0, 1), got {smoothing}")
     x = deviations(market)[first_hour:last_hour]
-    buckets = [hour_bucket(market.hour_start_utc(h)) for h in range(first_hour, last_hour)]
+    buckets = _hour_buckets(market, first_hour, last_hour)
     seen = x[np.isfinite(x)]
     if seen.size < 10 * N_BINS:
         raise ValueError(f"{seen.size} prints are too few to fit a deviation model")
     bins = np.searchsorted(BIN_EDGES_CENTS, seen, side="right")
     values = _bin_values(seen, bins)
     probe = DeviationModel(smoothing, transform, np.zeros(GRID_POINTS), values, _uniform())
-    states = _states(probe, x)
+    states = probe.states_before(x)
     grid = np.quantile(states[np.isfinite(states)], np.linspace(0, 1, GRID_POINTS))
     grid = np.maximum.accumulate(grid + np.arange(GRID_POINTS) * 1e-9)  # strictly increasing
     counted = DeviationModel(smoothing, transform, grid, values, _uniform())
@@ -284,15 +293,12 @@ def _bin_values(seen: NDArray[np.float64], bins: NDArray[np.int64]) -> NDArray[n
     )
 
 
-def _states(model: DeviationModel, x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The state *before* each print (after the ones before it), shape like `x`."""
-    before = np.empty_like(x)
-    state = 0.0
-    for h in range(x.shape[0]):
-        for k in range(x.shape[1]):
-            before[h, k] = state
-            state = model.state_after(state, float(x[h, k]))
-    return before
+def _log(probability: float) -> float:
+    return float(np.log(max(float(probability), 1e-300)))
+
+
+def _hour_buckets(market: IntraHourMarket, first_hour: int, last_hour: int) -> list[int]:
+    return [hour_bucket(market.hour_start_utc(h)) for h in range(first_hour, last_hour)]
 
 
 def _soft_counts(
