@@ -29,13 +29,11 @@ from dataclasses import dataclass, replace
 from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
-from controller.core.cadence import FIVE_MINUTES, PRINT_S, PRINTS_PER_HOUR, Cadence
+from controller.core.cadence import FIVE_MINUTES, PRINT_S, Cadence
 from controller.core.optimum import Planner
 
 __all__ = ["DEFAULT_TIMING", "SLOT_S", "SlotBattery", "SlotTiming"]
 
-SLOTS_PER_HOUR = PRINTS_PER_HOUR
-"""Steps of the `5min` cadence in an hour (= prints): the default of every slot function."""
 SLOT_S = PRINT_S
 """The `5min` cadence's step (= one print's interval)."""
 UNITS_PER_KWH = 12
