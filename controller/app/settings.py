@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pydantic import Field, field_validator, model_validator
 
-from controller.core.cadence import parse_cadence
+from controller.core.cadence import Cadence, parse_cadence
 from controller.setting_fields import Section
 
 __all__ = [
@@ -115,6 +115,13 @@ class ScheduleSettings(Section):
         description="a cadence inside the hour: a step still missing inputs this long after it "
         "starts idles with the guardrail",
     )
+
+    def decide_by_s(self, cadence: Cadence) -> int:
+        """How long into a step a missing input keeps it pending (then the guardrail idles):
+        `decide_by_minute` for an hour, `slot_decide_by_s` for a step inside it."""
+        if cadence.decides_inside_the_hour:
+            return self.slot_decide_by_s
+        return self.decide_by_minute * 60
 
     @field_validator("cadence")
     @classmethod

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from datetime import datetime
 
     from controller.cli.arguments import Subparsers
+    from controller.core.cadence import Cadence
     from controller.core.decision import Decision
     from controller.settings import ControllerSettings
 
@@ -215,9 +216,7 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
             sent = parts.ledger.effective(result.decision.hour_start_utc)  # the owner's, if forced
             record = decision_record(sent or result.decision)
             if args.dry_run:
-                record |= _daemon_would_wait(
-                    settings, parts.loop.cadence.decides_inside_the_hour, sent or result.decision
-                )
+                record |= _daemon_would_wait(settings, parts.loop.cadence, sent or result.decision)
         record |= {"published": result.published, "new": result.new}
         slots = parts.loop.cadence.decides_inside_the_hour
         print(json.dumps(display_record(record, slots), indent=2))
@@ -229,15 +228,13 @@ def _decide_once(args: argparse.Namespace, settings: ControllerSettings, now: da
 
 
 def _daemon_would_wait(
-    settings: ControllerSettings, slot: bool, decision: Decision
+    settings: ControllerSettings, cadence: Cadence, decision: Decision
 ) -> dict[str, object]:
     """What a dry run adds to a guardrail idle the daemon would not take yet: it would be
     pending, retried until the step's decide-by, and only then the step's idle."""
     from controller.core.guardrails import GUARDRAIL_REASONS
 
-    s = settings.schedule
-    decide_by_s = s.slot_decide_by_s if slot else s.decide_by_minute * 60
-    decide_by_utc = decision.hour_start_utc + decide_by_s
+    decide_by_utc = decision.hour_start_utc + settings.schedule.decide_by_s(cadence)
     if decision.reason not in GUARDRAIL_REASONS or decision.decided_at_utc >= decide_by_utc:
         return {}
     return {"pending": True, "retry_until_utc": format_iso_utc(decide_by_utc)}

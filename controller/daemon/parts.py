@@ -18,7 +18,6 @@ from controller.app.control_loop import ControlLoop, DayAheadFeed, TickResult
 from controller.app.owner_override import OwnerOverride
 from controller.app.ports import BatteryLink, MarketPrices
 from controller.app.status import StatusSources, controller_status, publish_status
-from controller.core.cadence import Cadence
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
@@ -233,22 +232,15 @@ def build(
         limits=GuardrailLimits(
             g.max_price_age_s, g.max_battery_state_age_s, g.max_battery_state_future_s
         ),
-        decide_by_s=_decide_by_s(settings, profile.cadence) if decide_by_s is None else decide_by_s,
+        decide_by_s=settings.schedule.decide_by_s(profile.cadence)
+        if decide_by_s is None
+        else decide_by_s,
         day_ahead=day_ahead,
         owner=owner,
         timing=settings.slot_timing(),
     )
     ahead_store = day_ahead.store if day_ahead else None
     return Parts(loop, metrics, session, link, store, ledger, prices, ahead_store)
-
-
-def _decide_by_s(settings: ControllerSettings, cadence: Cadence) -> float:
-    """How long into a step a missing input keeps it pending: `schedule.decide_by_minute`
-    for an hour, `schedule.slot_decide_by_s` for a step inside it."""
-    schedule = settings.schedule
-    if cadence.decides_inside_the_hour:
-        return schedule.slot_decide_by_s
-    return schedule.decide_by_minute * 60
 
 
 def _ledger_and_owner(
