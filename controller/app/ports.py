@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.decision import PolicyDecision
+from controller.core.deviation_model import DeviationModel
 from controller.core.owner_mode import OwnerMode
 from controller.core.prices import HourlyPrice
 from controller.core.prints import PricePoint
@@ -107,6 +108,8 @@ class Policy(Protocol):
     """A trained policy: greedy action with Q-values."""
 
     model_id: str
+    deviation_model: DeviationModel | None
+    """The bundle's deviation model, which a `da5-sdp` observation's hint plans on."""
 
     def decide(self, observation: NDArray[np.float32]) -> PolicyDecision:
         """Action for one observation."""

@@ -26,6 +26,7 @@ from controller.app.ports import Policy
 from controller.app.price_refresh import PriceRefresher
 from controller.app.slot_inputs import live_market
 from controller.core.decision import Decision, decide
+from controller.core.deviation_model import DeviationModel
 from controller.core.guardrails import GuardrailLimits
 from controller.core.intra_hour import SlotView
 from controller.core.observation import ObservationBuilder
@@ -130,12 +131,23 @@ class HourPrints:
         self.accountant = accountant
         self.store = store
         self.timing = timing
-        self.builder = SlotObservationBuilder(spec, profile.battery, profile.cadence)
-        """One builder for the daemon's life: its step DP is built once, and its plan of the
-        later hours is reused by the hour's steps (core/nowcast.py)."""
+        self.profile = profile
+        self._builder: tuple[DeviationModel | None, SlotObservationBuilder] | None = None
         self._day_ahead_ready_hour: int | None = None
         """The hour whose published day-ahead window is complete in the store: its other
         steps need no day-ahead refresh (the window is cut at the hour's start)."""
+
+    def builder(self, policy: Policy) -> SlotObservationBuilder:
+        """One builder per served model: its step DP is built once, and its plan of the later
+        hours (core/nowcast.py) or its stochastic DP's solve (core/sdp.py) serves the hour's
+        steps; a reload whose bundle has another deviation model gets a new one."""
+        model = policy.deviation_model
+        if self._builder is None or self._builder[0] is not model:
+            spec = self.profile.slot_observation
+            assert spec is not None  # checked in __init__
+            built = SlotObservationBuilder(spec, self.profile.battery, self.cadence, model)
+            self._builder = (model, built)
+        return self._builder[1]
 
     def _settled_until_utc(self, now_utc: float) -> float:
         """Hours ending by this instant have settled: their rewards can be booked.
@@ -178,7 +190,7 @@ class HourPrints:
                 newest_print_utc=self.store.newest_print_utc(),
                 charge_kwh=inputs.charge_kwh,
                 battery_as_of_utc=inputs.battery_as_of_utc,
-                builder=self.builder,
+                builder=self.builder(inputs.policy),
                 policy=inputs.policy.decide,
                 model_id=inputs.policy.model_id,
                 limits=inputs.limits,

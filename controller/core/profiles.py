@@ -7,7 +7,10 @@ hourly bundle `models/da-hourly`) adds a plan hint on them (observation.py says 
 feature is). `da5` decides every 5-minute slot on `da5-v1` (slot_observation.py), with a plan
 hint from `nowcast_mpc`; `da5-fit` (the bundled default model) is `da5` with the hint on the
 nowcast rule fitted to the decision on the train days; `da5-lossy` is `da5` for the lossy
-battery; `da15-fit` is `da5-fit` deciding every 15 minutes (a rate-limited vendor API). `lossy`
+battery; `da15-fit` is `da5-fit` deciding every 15 minutes (a rate-limited vendor API).
+`da5-sdp` takes its hint from `sdp_mpc` on the bundle's deviation model, and `da5-model` has
+no hint: a network trained on prints the deviation model simulates (both with 12-step
+returns: a slot's worth shows within the hour it is billed in). `lossy`
 is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
 general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
 reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
@@ -32,7 +35,9 @@ from controller.core.observation import (
 )
 from controller.core.slot_observation import (
     DA5_FIT_OBSERVATION,
+    DA5_MODEL_OBSERVATION,
     DA5_OBSERVATION,
+    DA5_SDP_OBSERVATION,
     DA15_FIT_OBSERVATION,
     SlotObservationSpec,
 )
@@ -130,6 +135,22 @@ PROFILES: dict[str, Profile] = {
         DAY_AHEAD_OBSERVATION,
         DqnSettings(gamma=0.995),
         slot_observation=DA5_FIT_OBSERVATION,
+        cadence=FIVE_MINUTES,
+    ),
+    "da5-sdp": Profile(
+        "da5-sdp",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995, n_step=12),
+        slot_observation=DA5_SDP_OBSERVATION,
+        cadence=FIVE_MINUTES,
+    ),
+    "da5-model": Profile(
+        "da5-model",
+        PAPER_BATTERY,
+        DAY_AHEAD_NO_HINT_OBSERVATION,
+        DqnSettings(gamma=0.995, n_step=12),
+        slot_observation=DA5_MODEL_OBSERVATION,
         cadence=FIVE_MINUTES,
     ),
     "da5-lossy": Profile(

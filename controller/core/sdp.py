@@ -43,6 +43,8 @@ SIGMA_GRID_CENTS = np.array(
 )
 """Grid of σ, the sum of an hour's published deviations (¢/kWh): 0 exact, fine near it."""
 _ZERO = int(np.flatnonzero(SIGMA_GRID_CENTS == 0)[0])
+_Levels = int | slice | NDArray[np.int64]
+"""Which levels' rows: one (a decision), all (the solve, a training table), or some."""
 
 
 def _interp(
@@ -145,7 +147,7 @@ class SdpPlanner:
         return expected
 
     def _rewards(
-        self, hour_start_utc: int, position: int, day_ahead_cents: float, levels: slice | int
+        self, hour_start_utc: int, position: int, day_ahead_cents: float, levels: _Levels
     ) -> NDArray[np.float64]:
         """Expected cash of every action from the given levels in the slot at `position` of
         the hour, per (e grid, σ grid): each move paid at E[p_h | e, σ]; the whole table for
@@ -197,16 +199,33 @@ class SdpPlanner:
 
     def q_values(self, view: SlotView, charge_kwh: float) -> NDArray[np.float64]:
         """Expected value of each action for this slot from `charge_kwh` (nearest level)."""
+        level = int(np.argmin(np.abs(self.planner.levels_kwh - charge_kwh)))
+        return self._q(view, level)
+
+    def q_table(
+        self, view: SlotView, levels: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
+        """Q of each action at the given slot levels (default: every level of the planner),
+        shape (levels, actions): the plan hint of a `da5-sdp` observation
+        (core/slot_observation.py). Row s equals `q_values(view, levels_kwh[s])`."""
+        return self._q(view, slice(None) if levels is None else np.asarray(levels))
+
+    def _q(self, view: SlotView, levels: _Levels) -> NDArray[np.float64]:
+        """The slot's Q rows at the given level(s), on the cached solve of the view's run."""
         hour_start = view.market.hour_start_utc(view.hour)
         window = view.market.day_ahead_at(view.hour, WINDOW_HOURS)
         run = known_day_ahead_run(window) if window is not None else np.empty(0)
         if run.size == 0:
             raise ValueError("sdp_mpc needs the day-ahead price of the decided hour")
+        if view.latency_prints != self.latency:
+            raise ValueError(
+                f"this planner models {self.latency} print(s) of latency, the view "
+                f"{view.latency_prints}"
+            )
         slot_utc = hour_start + view.slot * PRINT_S
         solve, offset = self._solve_for(slot_utc, run)
         state, sigma = self._information(view)
-        level = int(np.argmin(np.abs(self.planner.levels_kwh - charge_kwh)))
-        return self._q_at(solve, offset, hour_start, view.slot, float(run[0]), level, state, sigma)
+        return self._q_at(solve, offset, hour_start, view.slot, float(run[0]), levels, state, sigma)
 
     def _q_at(
         self,
@@ -215,20 +234,22 @@ class SdpPlanner:
         hour_start: int,
         position: int,
         day_ahead: float,
-        level: int,
+        levels: _Levels,
         state: float,
         sigma: float,
     ) -> NDArray[np.float64]:
-        """Q of each action at one (level, e, σ): the slot's row of the table, interpolated —
-        the same numbers `solve` computes for the whole table, for the one level only."""
-        nxt = solve.values[offset + 1][self.planner.next_state[level]]  # (A, G, S)
+        """Q of each action at (level(s), e, σ): the slot's rows of the table, interpolated —
+        the same numbers `solve` computes for the whole table, for these levels only."""
+        nxt = solve.values[offset + 1][self.planner.next_state[levels]]  # (..., A, G, S)
+        lead = nxt.shape[:-2]
         if offset + 1 < len(solve.values) - 1:  # not the run's last slot
-            nxt = self._expected_next(nxt, hour_start, position)
-        rows = self._rewards(hour_start, position, day_ahead, level) + nxt
+            flat = nxt.reshape(-1, *nxt.shape[-2:])
+            nxt = self._expected_next(flat, hour_start, position).reshape(*lead, *nxt.shape[-2:])
+        rows = self._rewards(hour_start, position, day_ahead, levels) + nxt
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
-        along_e = w * rows[:, i, :] + (1 - w) * rows[:, i + 1, :]
-        return np.asarray(v * along_e[:, j] + (1 - v) * along_e[:, j + 1])
+        along_e = w * rows[..., i, :] + (1 - w) * rows[..., i + 1, :]
+        return np.asarray(v * along_e[..., j] + (1 - v) * along_e[..., j + 1])
 
     def _information(self, view: SlotView) -> tuple[float, float]:
         """(e after the newest published print, σ of the decided hour) from the view: the

@@ -13,6 +13,9 @@ what happens inside the hour. All prices are scaled like da-v1's: relative to th
 - the plan hint: `nowcast_mpc`'s value of each action relative to the best one, in units of
   the scale × one hour at full power, clipped to [-20, 0] — so a network that ignores every
   other feature acts exactly as `nowcast_mpc` (the `plan_hint_q` network starts there).
+  `da5-sdp-v1` takes the hint from `sdp_mpc` (core/sdp.py) on the bundle's deviation model
+  instead; `da5-model-v1` has no hint at all (a network that must learn the decision itself,
+  trained on prints the deviation model simulates).
 
 The view (`SlotView`) decides what is known, so the same row is built offline from a market
 and live from the prints the daemon has received.
@@ -21,6 +24,7 @@ and live from the prints the daemon has received.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +32,7 @@ from numpy.typing import NDArray
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec
 from controller.core.cadence import FIVE_MINUTES, PRINTS_PER_HOUR, Cadence
+from controller.core.deviation_model import DeviationModel
 from controller.core.intra_hour import SlotView
 from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
 from controller.core.observation import (
@@ -38,10 +43,13 @@ from controller.core.observation import (
     plan_hint_rows,
     time_features,
 )
+from controller.core.sdp import SdpPlanner
 
 __all__ = [
     "DA5_FIT_OBSERVATION",
+    "DA5_MODEL_OBSERVATION",
     "DA5_OBSERVATION",
+    "DA5_SDP_OBSERVATION",
     "DA15_FIT_OBSERVATION",
     "HISTORY_HOURS",
     "N_HOURLY",
@@ -55,6 +63,7 @@ HISTORY_HOURS = N_HOURLY + 2
 whose prints the recent prints may reach into (their means are never read: NaN)."""
 DAY_AHEAD_HOURS = 32
 RECENT_PRINTS = 12
+HintPlanner = Literal["nowcast", "sdp", "none"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +74,14 @@ class SlotObservationSpec:
     hint_estimate: Estimate | float = "last_day_ahead"
     hint_carry: tuple[float, ...] = ()
     """The plan hint's nowcast rule (core/nowcast.py); a new rule needs a new version."""
+    hint_planner: HintPlanner = "nowcast"
+    """Who plans the hint: `nowcast_mpc`, `sdp_mpc` on the bundle's deviation model, or no
+    hint (the row ends with the nowcast feature)."""
+
+    @property
+    def needs_deviation_model(self) -> bool:
+        """The builder cannot build a row without the bundle's deviation model."""
+        return self.hint_planner == "sdp"
 
     @property
     def length(self) -> int:
@@ -81,7 +98,8 @@ class SlotObservationSpec:
         names += [f"print_known_slot_{k}" for k in range(PRINTS_PER_HOUR)]
         names += [f"recent_print_scaled_{k}" for k in range(RECENT_PRINTS, 0, -1)]
         names += ["nowcast_minus_day_ahead_scaled"]
-        names += [f"plan_hint_nowcast_{action.name.lower()}" for action in Action]
+        if self.hint_planner != "none":
+            names += [f"plan_hint_{self.hint_planner}_{a.name.lower()}" for a in Action]
         return names
 
     def as_dict(self) -> dict[str, object]:
@@ -107,6 +125,16 @@ DA15_FIT_OBSERVATION = SlotObservationSpec(
 )
 """`da5-fit-v1`'s features at the 15-minute cadence: the same rows, the plan hint planned in
 15-minute steps (so a new version: the hint's numbers differ)."""
+DA5_SDP_OBSERVATION = SlotObservationSpec(
+    version="da5-sdp-v1", hint_estimate=DA5_FIT_OBSERVATION.hint_estimate, hint_planner="sdp"
+)
+"""`da5-v1`'s rows with the hint planned by `sdp_mpc` on the bundle's deviation model (the
+nowcast feature on `nowcast_fit`'s last-print weight). Profile `da5-sdp`."""
+DA5_MODEL_OBSERVATION = SlotObservationSpec(
+    version="da5-model-v1", hint_estimate=DA5_FIT_OBSERVATION.hint_estimate, hint_planner="none"
+)
+"""`da5-sdp-v1` without the hint: what a network trained on the deviation model's simulated
+prints sees. Profile `da5-model`."""
 
 
 class SlotObservationBuilder:
@@ -115,13 +143,24 @@ class SlotObservationBuilder:
     one per run)."""
 
     def __init__(
-        self, spec: SlotObservationSpec, battery: BatterySpec, cadence: Cadence = FIVE_MINUTES
+        self,
+        spec: SlotObservationSpec,
+        battery: BatterySpec,
+        cadence: Cadence = FIVE_MINUTES,
+        deviation_model: DeviationModel | None = None,
     ) -> None:
         self.spec = spec
         self.battery = battery
         self.cadence = cadence
         self.nowcast = NowcastPlanner(battery, spec.hint_carry, cadence)
         self.levels_kwh = self.nowcast.planner.levels_kwh
+        self.deviation_model = deviation_model
+        """The model an `sdp` hint plans on (the bundle's); unused by the other hints."""
+        if spec.needs_deviation_model and deviation_model is None:
+            raise ValueError(f"{spec.version} plans its hint on a deviation model; none given")
+        if spec.needs_deviation_model and cadence != FIVE_MINUTES:
+            raise ValueError(f"{spec.version}: sdp_mpc plans 5-minute slots only")
+        self._sdp: dict[int, SdpPlanner] = {}
 
     def build_levels(
         self, view: SlotView, charges_kwh: NDArray[np.float64] | None = None
@@ -160,15 +199,30 @@ class SlotObservationBuilder:
         rows = np.empty((len(levels), self.spec.length), dtype=np.float32)
         rows[:, : shared.size] = shared
         rows[:, N_HOURLY] = levels / self.battery.capacity_kwh
-        rows[:, shared.size :] = self._hint(view, levels, scale)
+        if self.spec.hint_planner != "none":
+            rows[:, shared.size :] = self._hint(view, levels, scale)
         return rows
 
     def _hint(
         self, view: SlotView, levels: NDArray[np.float64], scale: float
     ) -> NDArray[np.float64]:
-        q = self.nowcast.q_table(view, self.spec.hint_estimate)
         unit = scale * self.battery.max_energy_per_hour_kwh
+        if self.spec.hint_planner == "sdp":  # only the rows asked for: a decision asks one
+            grid = self.levels_kwh
+            nearest = np.unique(np.abs(grid[None, :] - levels[:, None]).argmin(axis=1))
+            q = self._sdp_planner(view.latency_prints).q_table(view, nearest)
+            return plan_hint_rows(q, grid[nearest], levels, unit)
+        q = self.nowcast.q_table(view, self.spec.hint_estimate)
         return plan_hint_rows(q, self.nowcast.planner.levels_kwh, levels, unit)
+
+    def _sdp_planner(self, latency_prints: int) -> SdpPlanner:
+        """One planner per latency (its cached solve serves every slot of a day-ahead run)."""
+        if latency_prints not in self._sdp:
+            assert self.deviation_model is not None  # checked in __init__
+            self._sdp[latency_prints] = SdpPlanner(
+                self.battery, self.deviation_model, latency_prints
+            )
+        return self._sdp[latency_prints]
 
 
 def _recent_prints(view: SlotView) -> NDArray[np.float64]:

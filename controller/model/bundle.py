@@ -241,6 +241,7 @@ def write_manifest(
     steps: int,
     evaluation: dict[str, Any],
     net_arch: Sequence[int],
+    deviation_model: DeviationModelManifest | None = None,
 ) -> Manifest:
     """The one writer of `manifest.json`, beside an already written `policy.zip`.
 
@@ -269,6 +270,7 @@ def write_manifest(
             "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "policy_sha256": sha256_file(out / POLICY_FILE),
             "network": network_for(profile, net_arch).model_dump(),
+            "deviation_model": None if deviation_model is None else deviation_model.model_dump(),
         }
     )
     atomic_write_text(out / MANIFEST_FILE, manifest.dump())

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.decision import PolicyDecision
+from controller.core.deviation_model import DeviationModel
 from controller.core.profiles import Profile
 from controller.errors import ModelBundleError
 from controller.model.bundle import (
@@ -37,6 +38,7 @@ from controller.model.bundle import (
     read_manifest,
     verify_policy_file,
 )
+from controller.model.deviation import load_deviation_model
 
 __all__ = ["Sb3DqnPolicy"]
 
@@ -128,10 +130,29 @@ def build_q_network(spec: NetworkManifest, obs_length: int, weights: dict[str, A
     return network
 
 
+def _deviation_model(
+    bundle_dir: Path, manifest: Manifest, profile: Profile
+) -> DeviationModel | None:
+    """The bundle's model when it has one; a profile whose hint plans on one requires it."""
+    needed = profile.slot_observation is not None and profile.slot_observation.needs_deviation_model
+    if manifest.deviation_model is None and not needed:
+        return None
+    try:
+        return load_deviation_model(bundle_dir, manifest)
+    except ModelBundleError as error:
+        raise ModelBundleError(f"{bundle_dir}: {error}") from None
+
+
 class Sb3DqnPolicy:
     """A loaded Q-network; `model_id` is `<name>@<sha256 prefix>` for ledgers and metrics."""
 
-    def __init__(self, q_network: Any, model_id: str, manifest: Manifest | None = None) -> None:
+    def __init__(
+        self,
+        q_network: Any,
+        model_id: str,
+        manifest: Manifest | None = None,
+        deviation_model: DeviationModel | None = None,
+    ) -> None:
         import torch
 
         torch.set_num_threads(1)
@@ -139,6 +160,8 @@ class Sb3DqnPolicy:
         self._q_net = q_network
         self.model_id = model_id
         self.manifest = manifest
+        self.deviation_model = deviation_model
+        """The bundle's deviation model (a `da5-sdp` hint plans on it); None without one."""
 
     @classmethod
     def load(cls, bundle_dir: Path, profile: Profile) -> Sb3DqnPolicy:
@@ -156,7 +179,8 @@ class Sb3DqnPolicy:
             network = build_q_network(spec, profile.observation_length, weights)
         except ModelBundleError as error:
             raise ModelBundleError(f"{bundle_dir}: {error}") from None
-        return cls(network, f"{manifest.name}@{manifest.policy_sha256[:12]}", manifest)
+        model_id = f"{manifest.name}@{manifest.policy_sha256[:12]}"
+        return cls(network, model_id, manifest, _deviation_model(bundle_dir, manifest, profile))
 
     @classmethod
     def from_policy_zip(cls, path: Path, profile: Profile, net_arch: list[int]) -> Sb3DqnPolicy:

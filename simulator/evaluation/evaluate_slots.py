@@ -78,8 +78,9 @@ def _evaluate_market(
         usd = slot_rollout(market, spec, decide, first, cadence=cadence).profit_usd
         entry.entries.append(Entry(name, "baseline", usd, _pct(usd, optimum_usd)))
     assert profile.slot_observation is not None
-    builder = SlotObservationBuilder(profile.slot_observation, spec, cadence)
-    for model in models:
+    for model in models:  # each bundle's own deviation model, when its hint plans on one
+        deviation = model.policy.deviation_model
+        builder = SlotObservationBuilder(profile.slot_observation, spec, cadence, deviation)
         decide = slot_policy_decide(builder, model.policy.forward)
         rollout = slot_rollout(market, spec, decide, first, cadence=cadence)
         report.slot_rollouts[(market.name, model.name)] = rollout

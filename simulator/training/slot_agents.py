@@ -9,6 +9,7 @@ bundle (`policy.zip` + `manifest.json`) that the daemon's loader reads.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,15 +19,18 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.core.deviation_model import DeviationModel, select_deviation_model
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import format_iso_utc
 from controller.model.bundle import CURVE_FILE, Manifest, write_manifest
+from controller.model.deviation import save_deviation_model
 from controller.price_files import atomic_write_text
 from simulator.training.agents import TableFit, fit_and_save, new_model
 from simulator.training.fast_dqn import EvalPoint
+from simulator.training.model_prints import simulated_market
 from simulator.training.slot_table import SlotTable, build_slot_table
 
 __all__ = ["SlotAgentRun", "slot_run_from_files", "train_slot_agent"]
@@ -62,11 +66,32 @@ class SlotAgentRun:
     settings: DqnSettings | None = None
     timing: SlotTiming = field(default=DEFAULT_TIMING)
     training_sha256: str = ""
+    deviation_model: DeviationModel | None = None
+    """The model a `da5-sdp` hint plans on and simulated prints are drawn from; None: fitted
+    on the training hours when the run needs one (`select_deviation_model`)."""
+    simulated_days: int = 0
+    """Train on this many days the deviation model simulates (model_prints.py) instead of
+    the real training hours; the checkpoint is still chosen on the real validation hours."""
 
     def __post_init__(self) -> None:
         (a, b), (c, d) = self.train_hours, self.validation_hours
         if not (a < b and c < d and (b <= c or d <= a)):
             raise ValueError("train and validation hours must be non-empty and not overlap")
+        if self.simulated_days < 0:
+            raise ValueError("simulated_days must be ≥ 0")
+
+    @property
+    def needs_deviation_model(self) -> bool:
+        """The hint plans on a model, or the training prints are drawn from one."""
+        spec = self.profile_spec.slot_observation
+        return self.simulated_days > 0 or (spec is not None and spec.needs_deviation_model)
+
+    @functools.cached_property
+    def fitted_model(self) -> DeviationModel | None:
+        """The run's deviation model (given, or fitted on the training hours only)."""
+        if self.deviation_model is not None or not self.needs_deviation_model:
+            return self.deviation_model
+        return select_deviation_model(self.market, *self.train_hours)[0]
 
     @property
     def profile_spec(self) -> Profile:
@@ -80,11 +105,23 @@ class SlotAgentRun:
         """The observation builder of this run's profile on its market."""
         profile = self.profile_spec
         assert profile.slot_observation is not None
-        return SlotObservationBuilder(profile.slot_observation, profile.battery, profile.cadence)
+        return SlotObservationBuilder(
+            profile.slot_observation, profile.battery, profile.cadence, self.fitted_model
+        )
 
     def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable:
         """The slot table of hours [first, last)."""
         return build_slot_table(self.builder(), self.market, *hours, self.timing, progress)
+
+    def training_table(self, progress: bool = False) -> SlotTable:
+        """The table the network learns on: the real training hours, or the simulated days."""
+        if self.simulated_days == 0:
+            return self.table(self.train_hours, progress)
+        assert self.fitted_model is not None  # needs_deviation_model
+        market = simulated_market(
+            self.market, self.fitted_model, self.train_hours, self.simulated_days, self.seed
+        )
+        return build_slot_table(self.builder(), market, 48, market.hours, self.timing, progress)
 
 
 def train_slot_agent(
@@ -103,7 +140,7 @@ def train_slot_agent(
     profile = run.profile_spec
     settings = run.settings or profile.training
     train_table, validation_table = tables or (
-        run.table(run.train_hours, progress),
+        run.training_table(progress),
         run.table(run.validation_hours, progress),
     )
     model = new_model(profile, SlotSpaces(profile.observation_length), settings, run.seed)  # type: ignore[arg-type]
@@ -123,6 +160,10 @@ def _write_bundle(
 ) -> Manifest:
     best = max(curve, key=lambda p: p.reward_cents)
     first, last = run.train_hours
+    deviation = None
+    if run.fitted_model is not None:  # beside the policy, fitted on the training hours
+        fitted = (run.market.hour_start_utc(first), run.market.hour_start_utc(last))
+        deviation = save_deviation_model(out, run.fitted_model, *fitted)
     manifest = write_manifest(
         out,
         name=name,
@@ -140,6 +181,7 @@ def _write_bundle(
             "cadence": profile.cadence.name,
             "publication_delay_s": run.timing.publication_delay_s,
             "decision_delay_s": run.timing.decision_delay_s,
+            "simulated_days": run.simulated_days,
         },
         seed=run.seed,
         steps=run.steps,
@@ -153,6 +195,7 @@ def _write_bundle(
             "train_wall_s": time.monotonic() - started,
         },
         net_arch=settings.net_arch,
+        deviation_model=deviation,
     )
     rows = ["step,validation_usd,elapsed_s"] + [
         f"{p.step},{p.reward_cents / 100:.6f},{p.elapsed_s:.2f}" for p in curve

@@ -81,3 +81,24 @@ def test_ties_go_to_idle() -> None:
     )
     decide = sdp_mpc(PAPER_BATTERY, _calm_model())
     assert decide(SlotView(flat, 60, 3, 1), 5.0) is Action.IDLE
+
+
+def test_the_q_table_is_every_level_s_q_values() -> None:
+    """The `da5-sdp` plan hint reads the table; the decision reads one row: the same numbers."""
+    market = spiky_market()
+    planner = SdpPlanner(PAPER_BATTERY, fit_deviation_model(market, 0, 48), 1)
+    view = SlotView(market, 60, 5, 1)
+    table = planner.q_table(view)
+    levels = planner.planner.levels_kwh
+    assert table.shape == (len(levels), 3)
+    for s in (0, 7, len(levels) // 2, len(levels) - 1):
+        np.testing.assert_array_equal(table[s], planner.q_values(view, float(levels[s])))
+    some = np.array([3, 40])
+    np.testing.assert_array_equal(planner.q_table(view, some), table[some])
+    assert len({tuple(row) for row in np.round(table, 6)}) > 1  # the levels differ
+
+
+def test_a_view_with_another_latency_is_refused() -> None:
+    planner = SdpPlanner(PAPER_BATTERY, fit_deviation_model(spiky_market(), 0, 48), 1)
+    with pytest.raises(ValueError, match="latency"):
+        planner.q_table(SlotView(spiky_market(), 60, 5, 2))

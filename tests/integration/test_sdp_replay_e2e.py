@@ -1,0 +1,83 @@
+"""An `sdp_mpc`-hinted bundle (`da5-sdp`) live == offline, slot by slot, on real prints.
+
+The bundle carries its deviation model (`deviation_model.npz`, fitted on its training day
+only); the daemon loads it with the network and plans each slot's hint on it with the
+stochastic DP (core/sdp.py), the offline evaluation on the same file. A real bundle is trained
+here on one June day of ComEd's real prints and chosen on the next (a short run: the test
+proves the plumbing, not the policy); then one July day it never saw is replayed in 5-minute
+lockstep through the real controller process and the real replay process — mosquitto, HTTP
+on 127.0.0.1, the ComEd stand-in revealing each print a publication delay after its interval
+ends. The battery applies exactly the offline rollout's actions, with its charges and its
+profit to the cent, and the ledger books the replay's rewards.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from controller.core.cadence import FIVE_MINUTES
+from controller.core.profiles import get_profile
+from controller.core.timestamps import parse_iso_utc
+from controller.model.bundle import read_manifest
+from controller.price_files import load_print_file, save_print_file
+from simulator.evaluation import evaluate as ev
+from simulator.evaluation.evaluate_slots import evaluate_slots
+from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
+from tests.conftest import Broker
+from tests.replay_run import assert_live_is_offline, replay_through_controller
+
+HISTORY_HOURS = 48
+TRAIN_FIRST_DAY_UTC = parse_iso_utc("2024-06-25T05:00:00Z")  # Chicago midnight
+TEST_DAY_UTC = parse_iso_utc("2024-07-01T05:00:00Z")
+
+
+def _cut(prints_path: Path, first_day_utc: int, days: int, out: Path) -> Path:
+    prints = load_print_file(prints_path)
+    start = first_day_utc - HISTORY_HOURS * 3600
+    save_print_file(out, prints.hours_between(start, start + (HISTORY_HOURS + 24 * days) * 3600))
+    return out
+
+
+def _train_bundle(tmp_path: Path, prints_path: Path, day_ahead: Path) -> Path:
+    """A real `da5-sdp` bundle: one day to train on (and fit the model), the next to choose."""
+    train_path = _cut(prints_path, TRAIN_FIRST_DAY_UTC, 2, tmp_path / "train.csv")
+    run = slot_run_from_files(
+        "da5-sdp",
+        train_path,
+        day_ahead,
+        ("2024-06-26T05:00:00Z", None),
+        seed=0,
+        steps=400,
+        eval_every=200,
+        learning_rate=1e-4,
+    )
+    bundle = tmp_path / "sdp"
+    train_slot_agent(run, bundle, name="sdp-test")
+    return bundle
+
+
+def test_an_sdp_hinted_bundle_live_matches_offline_slot_by_slot(
+    tmp_path: Path, mosquitto: Broker, comed_raw_2024: Path, comed_da_2024_csv: Path
+) -> None:
+    from controller.adapters.comed.archive import import_raw_export
+
+    imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
+    bundle = _train_bundle(tmp_path, imported.five_minute_path, comed_da_2024_csv)
+    manifest = read_manifest(bundle)
+    assert manifest.deviation_model is not None  # fitted on the training day, in the bundle
+    assert manifest.deviation_model.fitted_end_utc == "2024-06-26T05:00:00Z"
+    profile = get_profile(manifest.profile)
+    path = _cut(imported.five_minute_path, TEST_DAY_UTC, 1, tmp_path / "prints.csv")
+
+    summary = replay_through_controller(tmp_path, mosquitto, bundle, path, comed_da_2024_csv)
+
+    slots = 24 * FIVE_MINUTES.steps_per_hour
+    assert (summary["slots"], summary["missed_slots"]) == (slots, 0)
+    report = evaluate_slots([path], ev.load_models([bundle], profile), profile, [comed_da_2024_csv])
+    (entry,) = report.series
+    offline = report.slot_rollouts[(entry.name, manifest.name)]
+    live_actions, booked = assert_live_is_offline(
+        tmp_path, summary, offline, entry.optimum_usd, FIVE_MINUTES.step_s
+    )
+    assert len(set(live_actions)) > 1  # the policy moves the battery, not only idles it
+    assert len(booked) == slots - 2 * FIVE_MINUTES.steps_per_hour  # the last two hours wait
