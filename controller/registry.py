@@ -39,6 +39,7 @@ __all__ = [
     "home_assistant_discovery",
     "load_policy",
     "mqtt_session",
+    "plan_hint",
     "price_archive",
     "price_store",
     "print_rules",
@@ -208,6 +209,8 @@ class LoadedPolicy:
     policy: Policy
     model_id: str
     observation_version: str
+    plan_hint: str
+    """Who plans the observation's hint: "nowcast_mpc", "sdp_mpc", "day_ahead", … or "none"."""
 
 
 def load_policy(bundle_dir: Path, profile: Profile) -> LoadedPolicy:
@@ -216,7 +219,17 @@ def load_policy(bundle_dir: Path, profile: Profile) -> LoadedPolicy:
     policy = Sb3DqnPolicy.load(bundle_dir, profile)
     if policy.manifest is None:  # load always reads one; a hand-made policy has none
         raise ModelBundleError(f"{bundle_dir}: loaded without a manifest")
-    return LoadedPolicy(policy, policy.model_id, policy.manifest.observation.version)
+    return LoadedPolicy(
+        policy, policy.model_id, policy.manifest.observation.version, plan_hint(profile)
+    )
+
+
+def plan_hint(profile: Profile) -> str:
+    """The planner behind a profile's plan hint, as the model-info metric names it."""
+    spec = profile.slot_observation
+    if spec is None:
+        return profile.observation.hint
+    return {"nowcast": "nowcast_mpc", "sdp": "sdp_mpc"}.get(spec.hint_planner, "none")
 
 
 def controller_metrics(clock: Callable[[], float], *, day_ahead: bool) -> ControllerMetrics:

@@ -202,7 +202,9 @@ def build(
     loaded = load_policy(settings.policy.checked_model_dir(), trained)
     profile = with_reserve(trained, settings.battery.reserve_percent)  # what the loop runs
     metrics = controller_metrics(clock, day_ahead=profile.observation.needs_day_ahead)
-    metrics.model_loaded(loaded.model_id, profile.name, loaded.observation_version)
+    metrics.model_loaded(
+        loaded.model_id, profile.name, loaded.observation_version, loaded.plan_hint
+    )
     # the ledger first: a corrupt one refuses the start before any cache is opened
     ledger, owner = _ledger_and_owner(settings, profile, ledger_path, one_off=one_off)
     metrics.owner_mode_set(owner.mode, changed=False)

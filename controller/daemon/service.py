@@ -53,7 +53,9 @@ def reload_policy(parts: Parts, settings: ControllerSettings) -> bool:
         log.error("reload refused, keeping model %s: %s", parts.loop.policy.model_id, error)
         return False
     old = parts.loop.replace_policy(loaded.policy)
-    parts.metrics.model_loaded(loaded.model_id, parts.loop.profile.name, loaded.observation_version)
+    parts.metrics.model_loaded(
+        loaded.model_id, parts.loop.profile.name, loaded.observation_version, loaded.plan_hint
+    )
     parts.metrics.model_reloaded(True)
     log.info("reloaded model bundle %s: %s (was %s)", resolved, loaded.model_id, old)
     return True

@@ -144,7 +144,8 @@ def _deviation_model(
 
 
 class Sb3DqnPolicy:
-    """A loaded Q-network; `model_id` is `<name>@<sha256 prefix>` for ledgers and metrics."""
+    """A loaded Q-network; `model_id` is `<name>@<sha256 prefix>` for ledgers and metrics,
+    `+dev<sha256 prefix>` added when the bundle carries a deviation model."""
 
     def __init__(
         self,
@@ -179,8 +180,11 @@ class Sb3DqnPolicy:
             network = build_q_network(spec, profile.observation_length, weights)
         except ModelBundleError as error:
             raise ModelBundleError(f"{bundle_dir}: {error}") from None
+        deviation = _deviation_model(bundle_dir, manifest, profile)
         model_id = f"{manifest.name}@{manifest.policy_sha256[:12]}"
-        return cls(network, model_id, manifest, _deviation_model(bundle_dir, manifest, profile))
+        if manifest.deviation_model is not None:  # the ledger says which model version planned
+            model_id += f"+dev{manifest.deviation_model.sha256[:12]}"
+        return cls(network, model_id, manifest, deviation)
 
     @classmethod
     def from_policy_zip(cls, path: Path, profile: Profile, net_arch: list[int]) -> Sb3DqnPolicy:

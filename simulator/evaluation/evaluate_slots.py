@@ -2,7 +2,8 @@
 5-minute files, at the profile's cadence (5 or 15 minutes, core/cadence.py).
 
 Per file: hourly perfect foresight on the step battery (the bound), the hourly day-ahead planner
-held for each hour, `nowcast_mpc` with both named estimates, and each model — all through
+held for each hour, `nowcast_mpc` with both named estimates, `sdp_mpc` on the deviation model of
+each bundle that carries one, and each model — all through
 `intra_hour.slot_rollout` with the default timing model (core/slots.py), the numbers the live
 daemon's loop at that cadence is built to reproduce. Reuses `evaluate.Evaluation` so the
 table, JSON and Markdown look like the hourly report.
@@ -13,9 +14,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from controller.core.cadence import FIVE_MINUTES
 from controller.core.intra_hour import IntraHourMarket, slot_perfect_foresight, slot_rollout
 from controller.core.nowcast import ESTIMATES, hourly_day_ahead_mpc, nowcast_mpc
 from controller.core.profiles import Profile
+from controller.core.sdp import sdp_mpc
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.timestamps import format_iso_utc
 from controller.price_files import load_day_ahead_file, load_print_file, price_file_sha256
@@ -74,6 +77,10 @@ def _evaluate_market(
     policies = {"day_ahead_mpc (hourly)": hourly_day_ahead_mpc(spec, market)}
     for estimate in ESTIMATES:
         policies[f"nowcast_mpc {estimate}"] = nowcast_mpc(spec, estimate, cadence=cadence)
+    for model in models:  # the planner a bundle's deviation model drives, beside its network
+        deviation = model.policy.deviation_model
+        if deviation is not None and cadence == FIVE_MINUTES:
+            policies[f"sdp_mpc ({model.name}'s model)"] = sdp_mpc(spec, deviation)
     for name, decide in policies.items():
         usd = slot_rollout(market, spec, decide, first, cadence=cadence).profit_usd
         entry.entries.append(Entry(name, "baseline", usd, _pct(usd, optimum_usd)))

@@ -72,6 +72,14 @@ class SlotAgentRun:
     simulated_days: int = 0
     """Train on this many days the deviation model simulates (model_prints.py) instead of
     the real training hours; the checkpoint is still chosen on the real validation hours."""
+    model_hours: tuple[int, int] | None = None
+    """Hours the deviation model is fitted on and simulated days copy their day-ahead prices
+    from (default: the training hours; they may include the validation hours, never a test)."""
+
+    @property
+    def fit_hours(self) -> tuple[int, int]:
+        """`model_hours`, or the training hours."""
+        return self.model_hours or self.train_hours
 
     def __post_init__(self) -> None:
         (a, b), (c, d) = self.train_hours, self.validation_hours
@@ -91,7 +99,7 @@ class SlotAgentRun:
         """The run's deviation model (given, or fitted on the training hours only)."""
         if self.deviation_model is not None or not self.needs_deviation_model:
             return self.deviation_model
-        return select_deviation_model(self.market, *self.train_hours)[0]
+        return select_deviation_model(self.market, *self.fit_hours)[0]
 
     @property
     def profile_spec(self) -> Profile:
@@ -119,7 +127,7 @@ class SlotAgentRun:
             return self.table(self.train_hours, progress)
         assert self.fitted_model is not None  # needs_deviation_model
         market = simulated_market(
-            self.market, self.fitted_model, self.train_hours, self.simulated_days, self.seed
+            self.market, self.fitted_model, self.fit_hours, self.simulated_days, self.seed
         )
         return build_slot_table(self.builder(), market, 48, market.hours, self.timing, progress)
 
@@ -161,8 +169,8 @@ def _write_bundle(
     best = max(curve, key=lambda p: p.reward_cents)
     first, last = run.train_hours
     deviation = None
-    if run.fitted_model is not None:  # beside the policy, fitted on the training hours
-        fitted = (run.market.hour_start_utc(first), run.market.hour_start_utc(last))
+    if run.fitted_model is not None:  # beside the policy, with the hours it was fitted on
+        fitted = tuple(run.market.hour_start_utc(h) for h in run.fit_hours)
         deviation = save_deviation_model(out, run.fitted_model, *fitted)
     manifest = write_manifest(
         out,
@@ -218,7 +226,9 @@ def slot_run_from_files(
     """`rtp-battery train --profile da5`: a 5-minute file, day-ahead prices, a validation start.
 
     Training uses the hours before `--validate-from` (after 48 hours of history); the
-    checkpoint is chosen on the hours from then to `--validate-until` (default: the end).
+    checkpoint is chosen on the hours from then to `--validate-until` (default: the end). A
+    deviation model (`da5-sdp`, `da5-model`) is fitted on every day before `--validate-until`
+    — the training and the validation days, as `retrain` refits it before its evaluation days.
     """
     from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_day_ahead_file, load_print_file, price_file_sha256
@@ -257,4 +267,5 @@ def slot_run_from_files(
         eval_every,
         settings,
         training_sha256=price_file_sha256(prints_path),
+        model_hours=(48, last_validation),
     )

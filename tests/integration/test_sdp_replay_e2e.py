@@ -8,11 +8,13 @@ proves the plumbing, not the policy); then one July day it never saw is replayed
 lockstep through the real controller process and the real replay process — mosquitto, HTTP
 on 127.0.0.1, the ComEd stand-in revealing each print a publication delay after its interval
 ends. The battery applies exactly the offline rollout's actions, with its charges and its
-profit to the cent, and the ledger books the replay's rewards.
+profit to the cent, and the ledger books the replay's rewards under the policy's and the
+deviation model's versions.
 """
 
 from __future__ import annotations
 
+import sqlite3
 from pathlib import Path
 
 from controller.core.cadence import FIVE_MINUTES
@@ -76,8 +78,13 @@ def test_an_sdp_hinted_bundle_live_matches_offline_slot_by_slot(
     report = evaluate_slots([path], ev.load_models([bundle], profile), profile, [comed_da_2024_csv])
     (entry,) = report.series
     offline = report.slot_rollouts[(entry.name, manifest.name)]
+    assert f"sdp_mpc ({manifest.name}'s model)" in {e.name for e in entry.entries}
     live_actions, booked = assert_live_is_offline(
         tmp_path, summary, offline, entry.optimum_usd, FIVE_MINUTES.step_s
     )
     assert len(set(live_actions)) > 1  # the policy moves the battery, not only idles it
     assert len(booked) == slots - 2 * FIVE_MINUTES.steps_per_hour  # the last two hours wait
+    with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
+        model_ids = {row[0] for row in db.execute("SELECT DISTINCT model_id FROM decisions")}
+    version = f"sdp-test@{manifest.policy_sha256[:12]}+dev{manifest.deviation_model.sha256[:12]}"
+    assert model_ids == {version}  # the ledger records the policy and the model that planned

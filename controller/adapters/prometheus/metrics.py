@@ -250,10 +250,18 @@ class ControllerMetrics:
         """Start /metrics on host:port (port 0 = free port); returns (server, port)."""
         return serve_registry(self.registry, "controller /metrics", host, port)
 
-    def model_loaded(self, model_id: str, profile: str, observation_version: str) -> None:
-        """Set the model info labels."""
+    def model_loaded(
+        self, model_id: str, profile: str, observation_version: str, plan_hint: str = "none"
+    ) -> None:
+        """Set the model info labels (`plan_hint`: the planner whose values the network reads;
+        a deviation model's version is in `model_id`)."""
         self.model.info(
-            {"model_id": model_id, "profile": profile, "observation_version": observation_version}
+            {
+                "model_id": model_id,
+                "profile": profile,
+                "observation_version": observation_version,
+                "plan_hint": plan_hint,
+            }
         )
 
     def price_fetch_failed(self, kind: str) -> None:
