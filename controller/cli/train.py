@@ -22,7 +22,8 @@ def add_train(sub: Subparsers) -> None:
         "full-series evaluation every --eval-every steps, best evaluation kept. --trainer fast "
         "runs the same algorithm ~9x faster (simulator/training/fast_dqn.py) and is the only "
         "trainer for the other profiles (hist, da, da-nohint, da-lossy; da5, da5-fit and "
-        "da5-lossy decide every 5-minute slot, da15-fit every 15 minutes, and need a 5-minute "
+        "da5-lossy decide every 5-minute slot — da5-sdp on sdp_mpc's plan hint, da5-model with no "
+        "hint on --simulated-days — da15-fit every 15 minutes, and need a 5-minute "
         "--prices file; see "
         "controller/core/profiles.py). With --validate-from the checkpoint is chosen on the "
         "hours from then on (to --validate-until) and training uses the hours before. "
@@ -55,6 +56,15 @@ def add_train(sub: Subparsers) -> None:
     )
     p.add_argument("--validate-from", help="ISO UTC start of the validation hours (fast trainer)")
     p.add_argument("--validate-until", help="ISO UTC end of the validation hours (default: end)")
+    p.add_argument(
+        "--simulated-days",
+        type=int,
+        default=0,
+        metavar="N",
+        help="5-minute profiles: train on N days of prints the deviation model (fitted on the "
+        "days before --validate-until) simulates on the training days' day-ahead prices, "
+        "instead of the real training days (da5-model trains this way); default 0",
+    )
     p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_train)
@@ -112,9 +122,11 @@ def _train_fast(args: argparse.Namespace) -> int:
     }
     progress = not args.no_progress
     if slots:
-        slot_run = slot_run_from_files(*files, **options)
+        slot_run = slot_run_from_files(*files, **options, simulated_days=args.simulated_days)
         manifest = train_slot_agent(slot_run, args.out, progress=progress, name=args.name)
     else:
+        if args.simulated_days:
+            raise ValueError("--simulated-days is for 5-minute profiles (da5-model, da5-sdp)")
         run = run_from_files(*files, **options)
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation

@@ -222,6 +222,7 @@ def slot_run_from_files(
     steps: int,
     eval_every: int,
     learning_rate: float,
+    simulated_days: int = 0,
 ) -> SlotAgentRun:
     """`rtp-battery train --profile da5`: a 5-minute file, day-ahead prices, a validation start.
 
@@ -268,4 +269,5 @@ def slot_run_from_files(
         settings,
         training_sha256=price_file_sha256(prints_path),
         model_hours=(48, last_validation),
+        simulated_days=simulated_days,
     )
