@@ -215,6 +215,12 @@ class SlotObservationBuilder:
         q = self.nowcast.q_table(view, self.spec.hint_estimate)
         return plan_hint_rows(q, self.nowcast.planner.levels_kwh, levels, unit)
 
+    @property
+    def hint_solves(self) -> int:
+        """Backward inductions the `sdp` hint has run (one per day-ahead run; benchmarks and
+        tests count them)."""
+        return sum(planner.solves for planner in self._sdp.values())
+
     def _sdp_planner(self, latency_prints: int) -> SdpPlanner:
         """One planner per latency (its cached solve serves every slot of a day-ahead run)."""
         if latency_prints not in self._sdp:
