@@ -30,7 +30,7 @@ from controller.core.actions import Action
 from controller.core.battery import BatterySpec
 from controller.core.cadence import PRINT_S, PRINTS_PER_HOUR
 from controller.core.day_ahead import WINDOW_HOURS
-from controller.core.deviation_model import DeviationModel, hour_bucket
+from controller.core.deviation_model import DeviationModel
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.intra_hour import SlotDecideFn, SlotView
 from controller.core.slots import SlotBattery
@@ -62,6 +62,8 @@ class _Solve:
     start_slot_utc: int
     prices_cents: tuple[float, ...]
     """The day-ahead run the solve planned on, from `start_slot_utc`'s hour."""
+    buckets: tuple[int, ...]
+    """The model's bucket of the hour before the run (first) and of each hour of the run."""
     values: list[NDArray[np.float64]]
     """V before the decision of each slot from the start on: shape (levels, grid, σ grid)."""
 
@@ -95,18 +97,22 @@ class SdpPlanner:
         counted from the hour's first print (negative: one of the hour before)."""
         return position - self.latency - 1
 
-    def _published_next(self, hour_start_utc: int, position: int) -> tuple[int, bool]:
-        """The print published between the slot at `position` of the hour and the next slot:
-        its bucket (its billing hour's) and whether it adds to the next slot's σ (it belongs
-        to the next slot's hour; else σ restarts there)."""
+    def _published_next(
+        self, buckets: tuple[int, ...], hour: int, position: int
+    ) -> tuple[int, bool]:
+        """The print published between the slot at `position` of the run's hour `hour` and the
+        next slot: its bucket (its billing hour's, from the run's `buckets`) and whether it
+        adds to the next slot's σ (it belongs to the next slot's hour; else σ restarts
+        there)."""
         nxt_hour, nxt_position = divmod(position + 1, PRINTS_PER_HOUR)
-        nxt_start = hour_start_utc + nxt_hour * HOUR_S
         into = self._newest_known(nxt_position) >= 0
-        return hour_bucket(nxt_start if into else nxt_start - HOUR_S), into
+        return buckets[hour + nxt_hour + (1 if into else 0)], into
 
-    def _unseen_means(self, hour_start_utc: int, position: int) -> NDArray[np.float64]:
+    def _unseen_means(
+        self, buckets: tuple[int, ...], hour: int, position: int
+    ) -> NDArray[np.float64]:
         """E[the sum of the hour's deviations not yet published | e at each grid point]."""
-        key = (hour_bucket(hour_start_utc - HOUR_S), hour_bucket(hour_start_utc), position)
+        key = (buckets[hour], buckets[hour + 1], position)
         if key not in self._unseen:
             before, this, _ = key
             belief = np.eye(self.model.state_grid.size)
@@ -121,11 +127,11 @@ class SdpPlanner:
 
     # -- the backward induction --------------------------------------------------------------
     def _expected_next(
-        self, next_values: NDArray[np.float64], hour_start_utc: int, position: int
+        self, next_values: NDArray[np.float64], buckets: tuple[int, ...], hour: int, position: int
     ) -> NDArray[np.float64]:
         """E[V of the next slot | this slot's (level', e, σ)] over the print that becomes known
         in between (`_published_next`)."""
-        bucket, into_sigma = self._published_next(hour_start_utc, position)
+        bucket, into_sigma = self._published_next(buckets, hour, position)
         (ie, we), (js, ws) = self._e_next, self._sigma_next
         probs = self.model.transitions[bucket]
         expected = np.zeros_like(next_values)
@@ -147,43 +153,56 @@ class SdpPlanner:
         return expected
 
     def _rewards(
-        self, hour_start_utc: int, position: int, day_ahead_cents: float, levels: _Levels
+        self, solve: _Solve, hour: int, position: int, levels: _Levels
     ) -> NDArray[np.float64]:
         """Expected cash of every action from the given levels in the slot at `position` of
-        the hour, per (e grid, σ grid): each move paid at E[p_h | e, σ]; the whole table for
-        the solve, one level's row for a decision (the same numbers)."""
+        the run's hour `hour`, per (e grid, σ grid): each move paid at E[p_h | e, σ]; the whole
+        table for the solve, one level's row for a decision (the same numbers)."""
+        unseen = self._unseen_means(solve.buckets, hour, position)
         price = (
-            day_ahead_cents
-            + (SIGMA_GRID_CENTS[None, :] + self._unseen_means(hour_start_utc, position)[:, None])
-            / PRINTS_PER_HOUR
+            solve.prices_cents[hour]
+            + (SIGMA_GRID_CENTS[None, :] + unseen[:, None]) / PRINTS_PER_HOUR
         )  # E[p_h | e, σ], (grid, σ grid)
         cash = -self.grid_kwh[levels][..., None, None] * price
         return np.asarray(cash - self.planner.cycle_cents[levels][..., None, None])
 
-    def solve(self, start_slot_utc: int, prices_cents: NDArray[np.float64]) -> _Solve:
-        """V before every slot from `start_slot_utc` to the end of the run's last hour."""
+    def solve(
+        self,
+        start_slot_utc: int,
+        prices_cents: NDArray[np.float64],
+        previous_cents: float = float("nan"),
+    ) -> _Solve:
+        """V before every slot from `start_slot_utc` to the end of the run's last hour
+        (`previous_cents`: the day-ahead price of the hour before the run, whose last prints
+        are still being published; the tercile scheme's bucket of it, unknown: the middle)."""
         hour0 = start_slot_utc - start_slot_utc % HOUR_S
         first = (start_slot_utc - hour0) // PRINT_S
         n_slots = len(prices_cents) * PRINTS_PER_HOUR - first
+        buckets = tuple(
+            self.model.bucket(hour0 + h * HOUR_S, float(p))
+            for h, p in enumerate([previous_cents, *prices_cents], start=-1)
+        )
         shape = (len(self.planner.levels_kwh), self.model.state_grid.size, SIGMA_GRID_CENTS.size)
         value = np.broadcast_to(
             self.planner.levels_kwh[:, None, None] * float(prices_cents[-1]), shape
         ).copy()
-        values: list[NDArray[np.float64]] = [value] * (n_slots + 1)
+        solve = _Solve(
+            start_slot_utc, tuple(float(p) for p in prices_cents), buckets, [value] * (n_slots + 1)
+        )
         for t in range(n_slots - 1, -1, -1):
-            slot = first + t
-            hour, position = slot // PRINTS_PER_HOUR, slot % PRINTS_PER_HOUR
-            hour_start = hour0 + hour * HOUR_S
+            hour, position = divmod(first + t, PRINTS_PER_HOUR)
             expected = value
             if t + 1 < n_slots:  # the print published before the next slot's decision
-                expected = self._expected_next(value, hour_start, position)
-            rewards = self._rewards(hour_start, position, float(prices_cents[hour]), slice(None))
+                expected = self._expected_next(value, buckets, hour, position)
+            rewards = self._rewards(solve, hour, position, slice(None))
             value = (rewards + expected[self.planner.next_state]).max(axis=1)
-            values[t] = value
-        return _Solve(start_slot_utc, tuple(float(p) for p in prices_cents), values)
+            solve.values[t] = value
+        return solve
 
     # -- a decision --------------------------------------------------------------------------
-    def _solve_for(self, slot_utc: int, run: NDArray[np.float64]) -> tuple[_Solve, int]:
+    def _solve_for(
+        self, slot_utc: int, run: NDArray[np.float64], previous_cents: float
+    ) -> tuple[_Solve, int]:
         """The cached solve when it planned on this run (same prices from this hour on, same
         end), else a new one from this slot; and the slot's offset in it."""
         hour = slot_utc - slot_utc % HOUR_S
@@ -193,7 +212,7 @@ class SdpPlanner:
             skip = (hour - start_hour) // HOUR_S
             if cached.prices_cents[skip:] == tuple(float(p) for p in run):
                 return cached, (slot_utc - cached.start_slot_utc) // PRINT_S
-        self._cache = self.solve(slot_utc, run)
+        self._cache = self.solve(slot_utc, run, previous_cents)
         self.solves += 1
         return self._cache, 0
 
@@ -223,29 +242,27 @@ class SdpPlanner:
                 f"{view.latency_prints}"
             )
         slot_utc = hour_start + view.slot * PRINT_S
-        solve, offset = self._solve_for(slot_utc, run)
+        previous = view.market.day_ahead_at(view.hour - 1, 1)
+        previous_cents = float(previous[0]) if previous is not None else float("nan")
+        solve, offset = self._solve_for(slot_utc, run, previous_cents)
         state, sigma = self._information(view)
-        return self._q_at(solve, offset, hour_start, view.slot, float(run[0]), levels, state, sigma)
+        return self._q_at(solve, offset, levels, state, sigma)
 
     def _q_at(
-        self,
-        solve: _Solve,
-        offset: int,
-        hour_start: int,
-        position: int,
-        day_ahead: float,
-        levels: _Levels,
-        state: float,
-        sigma: float,
+        self, solve: _Solve, offset: int, levels: _Levels, state: float, sigma: float
     ) -> NDArray[np.float64]:
-        """Q of each action at (level(s), e, σ): the slot's rows of the table, interpolated —
-        the same numbers `solve` computes for the whole table, for these levels only."""
+        """Q of each action at (level(s), e, σ) in the solve's slot `offset`: the slot's rows
+        of the table, interpolated — the same numbers `solve` computes for the whole table,
+        for these levels only."""
+        first = solve.start_slot_utc % HOUR_S // PRINT_S  # the solve's first slot's position
+        hour, position = divmod(first + offset, PRINTS_PER_HOUR)
         nxt = solve.values[offset + 1][self.planner.next_state[levels]]  # (..., A, G, S)
         lead = nxt.shape[:-2]
         if offset + 1 < len(solve.values) - 1:  # not the run's last slot
             flat = nxt.reshape(-1, *nxt.shape[-2:])
-            nxt = self._expected_next(flat, hour_start, position).reshape(*lead, *nxt.shape[-2:])
-        rows = self._rewards(hour_start, position, day_ahead, levels) + nxt
+            nxt = self._expected_next(flat, solve.buckets, hour, position)
+            nxt = nxt.reshape(*lead, *flat.shape[-2:])
+        rows = self._rewards(solve, hour, position, levels) + nxt
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
         along_e = w * rows[..., i, :] + (1 - w) * rows[..., i + 1, :]

@@ -72,6 +72,9 @@ class DeviationModelManifest(BaseModel):
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
     smoothing: float = Field(ge=0.0, lt=1.0)
     transform: Literal["asinh", "identity"]
+    bucket_scheme: Literal["hour_of_day", "day_ahead_tercile"] = "hour_of_day"
+    """Which buckets the chain is counted in (core/deviation_buckets.py); manifests written
+    before the scheme was recorded have none and are hour-of-day models."""
     fitted_start_utc: str
     fitted_end_utc: str
 

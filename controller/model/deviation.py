@@ -1,9 +1,11 @@
 """The deviation model in a bundle: plain arrays in `deviation_model.npz`, never pickle.
 
-The bundle's manifest records the file's sha256 and what the model was fitted on
-(bundle.DeviationModelManifest); `load_deviation_model` checks the hash, opens the file with
-`allow_pickle=False`, and lets `DeviationModel.from_arrays` refuse wrong shapes, non-finite
-numbers and rows that are not probabilities — the safe loader's rules for every bundle file.
+The bundle's manifest records the file's sha256, the model's smoothing, transform and bucket
+scheme, and what it was fitted on (bundle.DeviationModelManifest); `load_deviation_model`
+checks the hash, opens the file with `allow_pickle=False`, and lets
+`DeviationModel.from_arrays` refuse wrong shapes, non-finite numbers and rows that are not
+probabilities — the safe loader's rules for every bundle file. Files saved before the bucket
+scheme was recorded load as hour-of-day models.
 """
 
 from __future__ import annotations
@@ -40,12 +42,15 @@ def save_deviation_model(
         state_grid=arrays["state_grid"],
         bin_values_cents=arrays["bin_values_cents"],
         transitions=arrays["transitions"],
+        buckets_day_ahead_tercile=arrays["buckets_day_ahead_tercile"],
+        tercile_edges_cents=arrays["tercile_edges_cents"],
     )
     path.write_bytes(buffer.getvalue())
     return DeviationModelManifest(
         sha256=sha256_file(path),
         smoothing=model.smoothing,
         transform=model.transform,
+        bucket_scheme=model.scheme,
         fitted_start_utc=format_iso_utc(fitted_start_utc),
         fitted_end_utc=format_iso_utc(fitted_end_utc),
     )
@@ -68,6 +73,7 @@ def load_deviation_model(bundle_dir: Path, manifest: Manifest) -> DeviationModel
             model = DeviationModel.from_arrays({name: arrays[name] for name in arrays.files})
     except (ValueError, KeyError, OSError, zipfile.BadZipFile) as error:
         raise ModelBundleError(f"{path} is not a deviation model: {error}") from None
-    if (model.smoothing, model.transform) != (entry.smoothing, entry.transform):
+    recorded = (entry.smoothing, entry.transform, entry.bucket_scheme)
+    if (model.smoothing, model.transform, model.scheme) != recorded:
         raise ModelBundleError(f"{path} disagrees with its manifest entry")
     return model

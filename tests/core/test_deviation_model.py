@@ -106,3 +106,75 @@ def test_the_model_is_chosen_on_training_hours_by_its_forecast_of_the_next_two_h
     best = max(scores, key=lambda key: scores[key])
     assert (chosen.smoothing, chosen.transform) == best
     assert all(np.isfinite(v) for v in scores.values())
+
+
+def _tercile_market(days: int = 6, seed: int = 0) -> IntraHourMarket:
+    """Day-ahead prices cycling 1, 2, 3 ¢ hour by hour; prints calm around the cheap hours and
+    wild around the dear ones — the day-ahead price, not the hour of day, says how wild."""
+    from controller.core.prices import HourlyPriceSeries
+
+    hours = 24 * days
+    day_ahead = np.tile([1.0, 2.0, 3.0], (hours + 48) // 3 + 1)[: hours + 48]
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0, 1, (hours, 12)) * np.array([0.05, 0.5, 8.0])[np.arange(hours) % 3, None]
+    prints = day_ahead[:hours, None] + noise
+    series = HourlyPriceSeries(START_UTC, day_ahead)
+    return IntraHourMarket(START_UTC, prints, prints.mean(axis=1), series)
+
+
+def test_tercile_buckets_are_the_training_hours_day_ahead_terciles() -> None:
+    market = _tercile_market()
+    model = fit_deviation_model(market, 0, 72, scheme="day_ahead_tercile")
+    assert model.scheme == "day_ahead_tercile"
+    assert model.tercile_edges_cents.tolist() == pytest.approx([5 / 3, 7 / 3])
+    assert model.hour_buckets(market, 0, 6) == [0, 1, 2, 0, 1, 2]
+    assert model.bucket(START_UTC, float("nan")) == 1  # an unknown price: the middle
+    assert model.bucket(START_UTC, 7 / 3) == 2  # an edge belongs to the bucket above
+    assert hour_bucket(START_UTC) == 0 and model.bucket(START_UTC, 3.0) == 2  # not the clock
+    calm, wild = model.transitions[0].mean(axis=0), model.transitions[2].mean(axis=0)
+    middle = int(np.searchsorted(BIN_EDGES_CENTS, 0.0, side="right"))
+    assert calm[middle] > 0.5 > wild[middle]  # each bucket counted its own hours
+
+
+def test_the_scheme_with_the_higher_one_step_likelihood_is_chosen() -> None:
+    from controller.core.deviation_model import choose_deviation_model, select_deviation_model
+
+    by_price = choose_deviation_model(_tercile_market(), 0, 144)
+    assert set(by_price.one_step_scores) == {"hour_of_day", "day_ahead_tercile"}
+    assert by_price.one_step_scores["day_ahead_tercile"] > by_price.one_step_scores["hour_of_day"]
+    assert by_price.model is by_price.per_scheme["day_ahead_tercile"]
+    by_clock = choose_deviation_model(spiky_market(hours=144), 48, 144)  # the clock matters
+    best = max(by_clock.one_step_scores, key=lambda s: by_clock.one_step_scores[s])
+    assert by_clock.model.scheme == best
+    for selection in (by_price, by_clock):  # each scheme's λ by its horizon score
+        for scheme, model in selection.per_scheme.items():
+            scores = {k[1:]: v for k, v in selection.horizon_scores.items() if k[0] == scheme}
+            assert (model.smoothing, model.transform) == max(scores, key=lambda k: scores[k])
+    chosen, scores = select_deviation_model(_tercile_market(), 0, 144)
+    assert chosen.scheme == "day_ahead_tercile" and len(scores) == 12
+
+
+def test_arrays_saved_before_the_scheme_load_as_hour_of_day_and_terciles_round_trip() -> None:
+    model = fit_deviation_model(spiky_market(), 48, 96)
+    old = {
+        k: v
+        for k, v in model.as_arrays().items()
+        if k not in ("buckets_day_ahead_tercile", "tercile_edges_cents")
+    }
+    again = DeviationModel.from_arrays(old)
+    assert again.scheme == "hour_of_day" and np.array_equal(again.transitions, model.transitions)
+    tercile = fit_deviation_model(_tercile_market(), 0, 72, scheme="day_ahead_tercile")
+    back = DeviationModel.from_arrays(tercile.as_arrays())
+    assert back.scheme == "day_ahead_tercile"
+    assert np.array_equal(back.tercile_edges_cents, tercile.tercile_edges_cents)
+    with pytest.raises(ValueError, match="tercile edges"):
+        DeviationModel.from_arrays(tercile.as_arrays() | {"tercile_edges_cents": np.array([3.0])})
+
+
+def test_the_sampler_draws_each_hour_from_its_day_ahead_tercile() -> None:
+    market = _tercile_market()
+    model = fit_deviation_model(market, 0, 144, scheme="day_ahead_tercile")
+    day_ahead = np.tile([1.0, 2.0, 3.0], 24 * 20)
+    prints = model.sample_prints(day_ahead, START_UTC, np.random.default_rng(1))
+    spread = [np.abs(prints[b::3] - day_ahead[b::3, None]).mean() for b in range(3)]
+    assert spread[0] < spread[1] < spread[2]

@@ -102,3 +102,27 @@ def test_a_view_with_another_latency_is_refused() -> None:
     planner = SdpPlanner(PAPER_BATTERY, fit_deviation_model(spiky_market(), 0, 48), 1)
     with pytest.raises(ValueError, match="latency"):
         planner.q_table(SlotView(spiky_market(), 60, 5, 2))
+
+
+def test_it_plans_on_the_model_s_bucket_of_each_hour() -> None:
+    """A tercile model is the hour-of-day model with the same chains when each hour's
+    day-ahead tercile is its hour-of-day group — and differs when the prices say otherwise."""
+    from controller.core.deviation_model import hour_bucket
+
+    market = spiky_market(hours=120)
+    clock = fit_deviation_model(market, 0, 96, smoothing=0.5)
+    terciles = replace(clock, scheme="day_ahead_tercile", tercile_edges_cents=np.array([1.5, 2.5]))
+    as_clock = np.array([1.0 + hour_bucket(START_UTC + h * 3600) for h in range(168)])
+    same = replace(market, day_ahead=HourlyPriceSeries(START_UTC, as_clock))
+    views = [SlotView(same, 100, 0, 1), SlotView(same, 100, 1, 1), SlotView(same, 105, 7, 1)]
+    for view in views:
+        np.testing.assert_array_equal(
+            SdpPlanner(PAPER_BATTERY, terciles, 1).q_table(view),
+            SdpPlanner(PAPER_BATTERY, clock, 1).q_table(view),
+        )
+    shifted = replace(market, day_ahead=HourlyPriceSeries(START_UTC, np.roll(as_clock, 6)))
+    view = SlotView(shifted, 100, 4, 1)
+    assert not np.array_equal(
+        SdpPlanner(PAPER_BATTERY, terciles, 1).q_table(view),
+        SdpPlanner(PAPER_BATTERY, clock, 1).q_table(view),
+    )
