@@ -15,8 +15,18 @@ uses), with the stored energy at its end valued at the last day-ahead price; e a
 grids and are interpolated. One solve covers every later slot of the same run, so it is
 cached until the run changes (a day's new prices); a decision is one look-up.
 
-The 5-minute cadence only. A solve's cost grows with the battery's slot levels (66 for the
-paper battery, 835 for the lossy one), so the lossy battery is not benchmarked yet.
+The buckets of the chain's hours come from the model (core/deviation_buckets.py): the clock's,
+or the day-ahead price's tercile, which the solve reads off the run it plans on.
+
+Why the expectation is a matrix: the print published between two slots moves (e, σ) to a
+point between grid nodes, so E[V'] is a fixed linear map of V' per bucket — Σ_bin P(bin | e)
+× the interpolation weights — built once per planner (`_kernels`) and applied to every level
+at once with one matrix product per slot. That keeps the DP exact at the lossy battery's 835
+slot levels (66 for the paper battery) within a few seconds a solve. Each slot's expectation
+is kept, so a decision adds its rewards and interpolates: no arithmetic over the table.
+
+The 5-minute cadence only. A solve holds one (levels, 16, 17) table per slot of the run:
+about 55 MB for the paper battery over 32 hours, 0.7 GB for the lossy one.
 """
 
 from __future__ import annotations
@@ -45,6 +55,8 @@ SIGMA_GRID_CENTS = np.array(
 _ZERO = int(np.flatnonzero(SIGMA_GRID_CENTS == 0)[0])
 _Levels = int | slice | NDArray[np.int64]
 """Which levels' rows: one (a decision), all (the solve, a training table), or some."""
+_Moves = _Levels | tuple[slice, int]
+"""Which (level, action) moves: a level's actions (`_Levels`), or one action of every level."""
 
 
 def _interp(
@@ -57,6 +69,17 @@ def _interp(
     return i, (grid[i + 1] - clipped) / span
 
 
+def _interp_matrix(grid: NDArray[np.float64], values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """M[p, b, q]: the weight of grid point q in `values[p, b]` interpolated on the grid (two
+    non-zeros per (p, b), summing to 1)."""
+    i, w = _interp(grid, values)
+    points, bins = np.indices(values.shape)
+    weights = np.zeros((*values.shape, grid.size))
+    np.add.at(weights, (points, bins, i), w)
+    np.add.at(weights, (points, bins, i + 1), 1 - w)
+    return weights
+
+
 @dataclass(frozen=True)
 class _Solve:
     start_slot_utc: int
@@ -64,8 +87,10 @@ class _Solve:
     """The day-ahead run the solve planned on, from `start_slot_utc`'s hour."""
     buckets: tuple[int, ...]
     """The model's bucket of the hour before the run (first) and of each hour of the run."""
-    values: list[NDArray[np.float64]]
-    """V before the decision of each slot from the start on: shape (levels, grid, σ grid)."""
+    continuation: list[NDArray[np.float64]]
+    """Per slot from the start on: the expected value after its move, E[V of the next slot |
+    (level', e, σ)] over the print published in between (at the run's last slot the end's
+    value), shape (levels, grid, σ grid) — what the slot's decision takes its max over."""
 
 
 class SdpPlanner:
@@ -80,11 +105,7 @@ class SdpPlanner:
         after = levels[self.planner.next_state]
         self.grid_kwh = after - levels[:, None] - self.planner.loss_kwh
         """Energy each (level, action) draws from the grid in a slot (negative: sold)."""
-        steps = model.f(model.bin_values_cents)
-        moved = model.smoothing * model.state_grid[:, None] + (1 - model.smoothing) * steps[None]
-        self._e_next = _interp(model.state_grid, moved)  # per (grid point, bin)
-        sums = SIGMA_GRID_CENTS[:, None] + model.bin_values_cents[None]
-        self._sigma_next = _interp(SIGMA_GRID_CENTS, sums)  # per (σ point, bin)
+        self._into, self._restart = self._kernels()
         self._moves = model.grid_transitions()
         self._unseen: dict[tuple[int, int, int], NDArray[np.float64]] = {}
         self._cache: _Solve | None = None
@@ -126,45 +147,50 @@ class SdpPlanner:
         return self._unseen[key]
 
     # -- the backward induction --------------------------------------------------------------
+    def _kernels(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The expectation over the next print as matrices, per bucket: `into`, shape
+        (buckets, e·σ, e'·σ'), when the print adds to σ; `restart`, (buckets, e, e'), when σ
+        restarts at 0. Each is Σ_bin P(bin | e) × the interpolation weights of where the bin
+        moves (e, σ) — the exact DP's expectation, as one matrix product per slot."""
+        model = self.model
+        steps = model.f(model.bin_values_cents)
+        moved = model.smoothing * model.state_grid[:, None] + (1 - model.smoothing) * steps[None]
+        along_e = _interp_matrix(model.state_grid, moved)  # (e, bin, e')
+        sums = SIGMA_GRID_CENTS[:, None] + model.bin_values_cents[None]
+        along_sigma = _interp_matrix(SIGMA_GRID_CENTS, sums)  # (σ, bin, σ')
+        into = np.einsum("kgb,gbh,sbt->kgsht", model.transitions, along_e, along_sigma)
+        cells = model.state_grid.size * SIGMA_GRID_CENTS.size
+        into_t = into.reshape(-1, cells, cells).transpose(0, 2, 1).copy()
+        restart_t = np.einsum("kgb,gbh->khg", model.transitions, along_e).copy()
+        return into_t, restart_t
+
     def _expected_next(
         self, next_values: NDArray[np.float64], buckets: tuple[int, ...], hour: int, position: int
     ) -> NDArray[np.float64]:
         """E[V of the next slot | this slot's (level', e, σ)] over the print that becomes known
-        in between (`_published_next`)."""
+        in between (`_published_next`): one matrix product with the bucket's kernel."""
         bucket, into_sigma = self._published_next(buckets, hour, position)
-        (ie, we), (js, ws) = self._e_next, self._sigma_next
-        probs = self.model.transitions[bucket]
-        expected = np.zeros_like(next_values)
-        for b in range(probs.shape[1]):
-            i, w = ie[:, b], we[:, b]
-            along_e = (
-                w[None, :, None] * next_values[:, i, :]
-                + (1 - w)[None, :, None] * next_values[:, i + 1, :]
-            )
-            if into_sigma:
-                j, v = js[:, b], ws[:, b]
-                moved = (
-                    v[None, None, :] * along_e[:, :, j]
-                    + (1 - v)[None, None, :] * along_e[:, :, j + 1]
-                )
-            else:
-                moved = np.repeat(along_e[:, :, _ZERO : _ZERO + 1], SIGMA_GRID_CENTS.size, axis=2)
-            expected += probs[None, :, b, None] * moved
-        return expected
+        n, grid, sigmas = next_values.shape
+        if into_sigma:
+            flat = next_values.reshape(n, grid * sigmas) @ self._into[bucket]
+            return np.asarray(flat.reshape(n, grid, sigmas))
+        restarted = next_values[:, :, _ZERO] @ self._restart[bucket]  # (n, e)
+        return np.asarray(np.repeat(restarted[:, :, None], sigmas, axis=2))
 
-    def _rewards(
-        self, solve: _Solve, hour: int, position: int, levels: _Levels
-    ) -> NDArray[np.float64]:
-        """Expected cash of every action from the given levels in the slot at `position` of
-        the run's hour `hour`, per (e grid, σ grid): each move paid at E[p_h | e, σ]; the whole
-        table for the solve, one level's row for a decision (the same numbers)."""
+    def _price(self, solve: _Solve, hour: int, position: int) -> NDArray[np.float64]:
+        """E[p_h | e, σ] per (e grid, σ grid) in the slot at `position` of the run's hour."""
         unseen = self._unseen_means(solve.buckets, hour, position)
-        price = (
+        return np.asarray(
             solve.prices_cents[hour]
             + (SIGMA_GRID_CENTS[None, :] + unseen[:, None]) / PRINTS_PER_HOUR
-        )  # E[p_h | e, σ], (grid, σ grid)
-        cash = -self.grid_kwh[levels][..., None, None] * price
-        return np.asarray(cash - self.planner.cycle_cents[levels][..., None, None])
+        )
+
+    def _rewards(self, price: NDArray[np.float64], moves: _Moves) -> NDArray[np.float64]:
+        """Expected cash of the given (level, action) moves at the slot's `price`, per (e grid,
+        σ grid): each move paid at E[p_h | e, σ]; one action of every level for the solve, a
+        level's actions for a decision (the same numbers)."""
+        cash = -self.grid_kwh[moves][..., None, None] * price
+        return np.asarray(cash - self.planner.cycle_cents[moves][..., None, None])
 
     def solve(
         self,
@@ -187,16 +213,19 @@ class SdpPlanner:
             self.planner.levels_kwh[:, None, None] * float(prices_cents[-1]), shape
         ).copy()
         solve = _Solve(
-            start_slot_utc, tuple(float(p) for p in prices_cents), buckets, [value] * (n_slots + 1)
+            start_slot_utc, tuple(float(p) for p in prices_cents), buckets, [value] * n_slots
         )
         for t in range(n_slots - 1, -1, -1):
             hour, position = divmod(first + t, PRINTS_PER_HOUR)
             expected = value
             if t + 1 < n_slots:  # the print published before the next slot's decision
                 expected = self._expected_next(value, buckets, hour, position)
-            rewards = self._rewards(solve, hour, position, slice(None))
-            value = (rewards + expected[self.planner.next_state]).max(axis=1)
-            solve.values[t] = value
+            solve.continuation[t] = expected
+            price = self._price(solve, hour, position)
+            for action in range(self.planner.next_state.shape[1]):  # V = the best action's
+                move = (slice(None), action)
+                q = self._rewards(price, move) + expected[self.planner.next_state[move]]
+                value = q if action == 0 else np.maximum(value, q)
         return solve
 
     # -- a decision --------------------------------------------------------------------------
@@ -256,13 +285,8 @@ class SdpPlanner:
         for these levels only."""
         first = solve.start_slot_utc % HOUR_S // PRINT_S  # the solve's first slot's position
         hour, position = divmod(first + offset, PRINTS_PER_HOUR)
-        nxt = solve.values[offset + 1][self.planner.next_state[levels]]  # (..., A, G, S)
-        lead = nxt.shape[:-2]
-        if offset + 1 < len(solve.values) - 1:  # not the run's last slot
-            flat = nxt.reshape(-1, *nxt.shape[-2:])
-            nxt = self._expected_next(flat, solve.buckets, hour, position)
-            nxt = nxt.reshape(*lead, *flat.shape[-2:])
-        rows = self._rewards(solve, hour, position, levels) + nxt
+        nxt = solve.continuation[offset][self.planner.next_state[levels]]  # (..., A, G, S)
+        rows = self._rewards(self._price(solve, hour, position), levels) + nxt
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
         along_e = w * rows[..., i, :] + (1 - w) * rows[..., i + 1, :]

@@ -126,3 +126,44 @@ def test_it_plans_on_the_model_s_bucket_of_each_hour() -> None:
         SdpPlanner(PAPER_BATTERY, terciles, 1).q_table(view),
         SdpPlanner(PAPER_BATTERY, clock, 1).q_table(view),
     )
+
+
+def _expected_by_bins(
+    planner: SdpPlanner, values: np.ndarray, bucket: int, into: bool
+) -> np.ndarray:
+    """E[V'] the slow way: bin by bin, interpolating e' and σ' on their grids."""
+    from controller.core.sdp import SIGMA_GRID_CENTS
+
+    model = planner.model
+    expected = np.zeros_like(values)
+    for g, point in enumerate(model.state_grid):
+        for b, x in enumerate(model.bin_values_cents):
+            i, w = model.grid_weights(
+                float(model.smoothing * point + (1 - model.smoothing) * model.f(x))
+            )
+            along_e = w * values[:, i, :] + (1 - w) * values[:, i + 1, :]  # (levels, σ)
+            for s, sigma in enumerate(SIGMA_GRID_CENTS):
+                target = sigma + x if into else 0.0
+                clipped = min(max(target, SIGMA_GRID_CENTS[0]), SIGMA_GRID_CENTS[-1])
+                j = min(int(np.searchsorted(SIGMA_GRID_CENTS, clipped, side="right")) - 1, 15)
+                v = (SIGMA_GRID_CENTS[j + 1] - clipped) / (
+                    SIGMA_GRID_CENTS[j + 1] - SIGMA_GRID_CENTS[j]
+                )
+                moved = v * along_e[:, j] + (1 - v) * along_e[:, j + 1]
+                expected[:, g, s] += model.transitions[bucket, g, b] * moved
+    return expected
+
+
+def test_the_expectation_over_the_next_print_is_the_exact_interpolated_sum() -> None:
+    """The solve's matrix products (one per slot, for every level at once) are the DP's
+    expectation bin by bin, to rounding."""
+    planner = SdpPlanner(PAPER_BATTERY, fit_deviation_model(spiky_market(), 0, 96), 1)
+    values = np.random.default_rng(0).normal(0, 50, (5, 16, 17))
+    buckets = (0, 1, 2)
+    for position, into in ((4, True), (11, False)):  # σ grows inside the hour, restarts after
+        assert planner._published_next(buckets, 1, position)[1] is into
+        fast = planner._expected_next(values, buckets, 1, position)
+        bucket = planner._published_next(buckets, 1, position)[0]
+        np.testing.assert_allclose(
+            fast, _expected_by_bins(planner, values, bucket, into), rtol=1e-12, atol=1e-10
+        )
