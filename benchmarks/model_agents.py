@@ -1,12 +1,14 @@
 """DQNs that learn from the deviation model: trained on simulated prints, or hinted by `sdp_mpc`.
 
-The protocol of the model-based issue's goal: the deviation model is fitted on ComEd's real
-prints of Jun 1–30 2024 only (`select_deviation_model`, training likelihood), every
-checkpoint is chosen on the real days Jun 21–30, and each bundle is scored once on July 1–15
-and July 16–31 (never looked at while training or choosing). Variants, 3 seeds each:
+The protocol (fitted on June only, scored on July): the deviation model is fitted on ComEd's
+real prints of Jun 1–20 2024 only (`select_deviation_model`, training likelihood), every
+checkpoint is chosen on the real days Jun 21–30 — which neither the model nor the simulated
+days have seen — and each bundle is scored once on July 1–15 and July 16–31 (never looked at
+while training or choosing). Variants, 3 seeds each:
 
 - `model`: profile `da5-model` (no plan hint), trained on `--days` days of prints the model
-  simulates on June's day-ahead days, resampled (simulator/training/model_prints.py);
+  simulates on the training days' day-ahead prices, resampled
+  (simulator/training/model_prints.py);
 - `sdp-sim`: profile `da5-sdp` (`sdp_mpc` on the same model as its hint, 12-step returns),
   trained on the simulated days;
 - `sdp-real`: `da5-sdp` fine-tuned on the real prints of Jun 1–20.
@@ -66,13 +68,11 @@ TESTS = ("Jul 1–15", "Jul 16–31")
 
 
 def _hours(market: IntraHourMarket) -> dict[str, tuple[int, int]]:
-    """Hour ranges: June (the model's fit), its last ten days (validation), the tests."""
+    """Hour ranges: the training days (the model's fit), validation, the tests."""
     from simulator.evaluation.print_market import periods
 
     split = periods(market)
-    june = (split["train Jun 1–20"][0], split["validation Jun 21–30"][1])
     return {
-        "fit Jun 1–30": june,
         "train Jun 1–20": split["train Jun 1–20"],
         "validation Jun 21–30": split["validation Jun 21–30"],
         "Jul 1–15": split["test Jul 1–15"],
@@ -98,7 +98,6 @@ def _run(
         eval_every=args.eval_every,
         deviation_model=model,
         simulated_days=0 if variant == "sdp-real" else args.days,
-        model_hours=hours["fit Jun 1–30"],
     )
 
 
@@ -112,7 +111,7 @@ def train_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(1)
     market = load_market()
     hours = _hours(market)
-    model, _ = select_deviation_model(market, *hours["fit Jun 1–30"])
+    model, _ = select_deviation_model(market, *hours["train Jun 1–20"])
     first = _run(variant, market, model, args.seeds[0], args)
     validation = first.table(first.validation_hours, progress=True)
     tests = {label: first.table(hours[label], progress=True) for label in TESTS}
@@ -146,7 +145,7 @@ def _args(args: argparse.Namespace) -> dict[str, Any]:
 def _reference_rows(market: IntraHourMarket) -> tuple[dict[str, float], dict[str, list[float]]]:
     """Hourly perfect foresight and the planners on the test periods ($)."""
     hours = _hours(market)
-    model, _ = select_deviation_model(market, *hours["fit Jun 1–30"])
+    model, _ = select_deviation_model(market, *hours["train Jun 1–20"])
     optimum = {t: slot_perfect_foresight(market, PAPER_BATTERY, *hours[t]).value_usd for t in TESTS}
     planners: dict[str, Callable[[], SlotDecideFn]] = {
         "nowcast_mpc last_day_ahead L1": lambda: nowcast_mpc(PAPER_BATTERY, "last_day_ahead"),
@@ -171,7 +170,7 @@ def write_table() -> str:
     optimum, planners = _reference_rows(market)
     total = sum(optimum.values())
     lines = [
-        "DQNs that learn from the deviation model; model fitted on Jun 1–30 2024, checkpoints "
+        "DQNs that learn from the deviation model; model fitted on Jun 1–20 2024, checkpoints "
         "chosen on Jun 21–30, scored on July; paper battery; % of hourly perfect foresight ($)",
         "",
         "| policy | Jul 1–15 | Jul 16–31 | July | best step per seed |",

@@ -11,7 +11,8 @@ worse than the running bundle on the latest days it never saw, reload the daemon
    and both bundles are scored on the last `evaluation_days` — which the candidate's training
    file does not even contain.
 3. Train the candidate with the running bundle's profile (its defaults, `retrain.steps`,
-   `retrain.seed`) into a new directory of its own under `bundles/` beside
+   `retrain.seed`; a deviation model refitted on every day before the evaluation days once
+   the checkpoint is chosen) into a new directory of its own under `bundles/` beside
    `policy.model_dir` (`.candidate-…` until promoted; stores/bundles.py).
 4. Score both on the evaluation days with the battery the daemon runs (with the owner's
    reserve), the same offline evaluation `rtp-battery evaluate` prints.
@@ -227,7 +228,7 @@ def _train(
         slot_run = slot_run_from_files(
             profile.name, files.train, files.day_ahead, validation, **options
         )
-        train_slot_agent(slot_run, out, progress=progress, name=name)
+        train_slot_agent(slot_run, out, progress=progress, name=name, refit_through_validation=True)
     else:
         run = run_from_files(profile.name, files.train, files.day_ahead, validation, **options)
         train_agent(run, out, progress=progress, name=name)

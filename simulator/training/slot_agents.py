@@ -25,7 +25,7 @@ from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import format_iso_utc
-from controller.model.bundle import CURVE_FILE, Manifest, write_manifest
+from controller.model.bundle import CURVE_FILE, MANIFEST_FILE, Manifest, write_manifest
 from controller.model.deviation import save_deviation_model
 from controller.price_files import atomic_write_text
 from simulator.training.agents import TableFit, fit_and_save, new_model
@@ -138,11 +138,14 @@ def train_slot_agent(
     tables: tuple[SlotTable, SlotTable] | None = None,
     progress: bool = False,
     name: str = "",
+    refit_through_validation: bool = False,
 ) -> Manifest:
     """Train, keep the best validation checkpoint, write `<out>/{policy.zip,manifest.json}`.
 
     `tables` (train, validation) can be passed in so seeds share one build; `name` is the
-    bundle's name (default: the output directory's).
+    bundle's name (default: the output directory's). `refit_through_validation` (retrain):
+    once the checkpoint is chosen, the bundle's deviation model is refitted on the training
+    and the validation hours — every day before the days the bundle is then scored on.
     """
     started = time.monotonic()
     profile = run.profile_spec
@@ -154,7 +157,22 @@ def train_slot_agent(
     model = new_model(profile, SlotSpaces(profile.observation_length), settings, run.seed)  # type: ignore[arg-type]
     fit = TableFit(train_table, validation_table, settings, run.steps, run.eval_every, run.seed)
     curve = fit_and_save(model, fit, out, progress)
-    return _write_bundle(run, out, name or out.name, profile, settings, curve, started)
+    manifest = _write_bundle(run, out, name or out.name, profile, settings, curve, started)
+    if refit_through_validation and manifest.deviation_model is not None:
+        manifest = _refit_model(run, out, manifest)
+    return manifest
+
+
+def _refit_model(run: SlotAgentRun, out: Path, manifest: Manifest) -> Manifest:
+    """The bundle's model refitted (`select_deviation_model`) on the training hours through
+    the end of the validation hours; the policy and its hash are unchanged."""
+    hours = (min(run.fit_hours[0], run.validation_hours[0]), run.validation_hours[1])
+    model, _ = select_deviation_model(run.market, *hours)
+    fitted = tuple(run.market.hour_start_utc(h) for h in hours)
+    entry = save_deviation_model(out, model, *fitted)
+    refitted = manifest.model_copy(update={"deviation_model": entry})
+    atomic_write_text(out / MANIFEST_FILE, refitted.dump())
+    return refitted
 
 
 def _write_bundle(
@@ -228,8 +246,9 @@ def slot_run_from_files(
 
     Training uses the hours before `--validate-from` (after 48 hours of history); the
     checkpoint is chosen on the hours from then to `--validate-until` (default: the end). A
-    deviation model (`da5-sdp`, `da5-model`) is fitted on every day before `--validate-until`
-    — the training and the validation days, as `retrain` refits it before its evaluation days.
+    deviation model (`da5-sdp`, `da5-model`) is fitted on the training hours only, so the
+    validation days are unseen by the model and by the days it simulates (`retrain` refits the
+    bundle's model on its validation days too once the checkpoint is chosen).
     """
     from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_day_ahead_file, load_print_file, price_file_sha256
@@ -268,6 +287,5 @@ def slot_run_from_files(
         eval_every,
         settings,
         training_sha256=price_file_sha256(prints_path),
-        model_hours=(48, last_validation),
         simulated_days=simulated_days,
     )

@@ -114,3 +114,28 @@ def test_a_model_trained_agent_has_no_hint_and_trains_on_simulated_days(tmp_path
     assert manifest.deviation_model is not None
     assert manifest.network is not None and manifest.network.kind == "mlp_q"
     assert load_policy(tmp_path / "model", get_profile("da5-model")).plan_hint == "none"
+
+
+def test_retrain_refits_the_model_on_the_validation_days_once_the_checkpoint_is_chosen(
+    untrained_sdp: tuple[SlotAgentRun, Path], tmp_path: Path
+) -> None:
+    """`retrain` scores a bundle on days after its validation days: its model then knows every
+    day before them; the network (chosen on the train-only model's hint) is the same."""
+    from controller.core.timestamps import format_iso_utc
+
+    run, out = untrained_sdp
+    manifest = train_slot_agent(run, tmp_path / "refit", refit_through_validation=True)
+    plain = read_manifest(out)
+    rows = np.random.default_rng(0).normal(size=(50, SDP.observation_length)).astype(np.float32)
+    same = Sb3DqnPolicy.load(out, SDP).forward(rows)  # the same seed trains the same network
+    np.testing.assert_array_equal(Sb3DqnPolicy.load(tmp_path / "refit", SDP).forward(rows), same)
+    assert manifest.deviation_model is not None and plain.deviation_model is not None
+    end = format_iso_utc(run.market.hour_start_utc(run.validation_hours[1]))
+    assert (plain.deviation_model.fitted_end_utc, manifest.deviation_model.fitted_end_utc) == (
+        format_iso_utc(run.market.hour_start_utc(run.train_hours[1])),
+        end,
+    )
+    refitted = Sb3DqnPolicy.load(tmp_path / "refit", SDP).deviation_model
+    assert refitted is not None and run.fitted_model is not None
+    assert not np.array_equal(refitted.transitions, run.fitted_model.transitions)
+    assert read_manifest(tmp_path / "refit") == manifest
