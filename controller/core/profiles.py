@@ -71,6 +71,14 @@ class DqnSettings:
     net_arch: tuple[int, ...] = (64, 64)
     double_dqn: bool = False
     n_step: int = 1
+    replay_every_level: bool = False
+    """Learn from every (charge level, action) of the slots visited so far, not only the
+    visited level: prices do not depend on the battery, so a visited slot's prices give the
+    exact transition of every level (1-step targets only; simulator/training/fast_dqn.py)."""
+
+    def __post_init__(self) -> None:
+        if self.replay_every_level and self.n_step != 1:
+            raise ValueError("replay_every_level learns 1-step targets: set n_step = 1")
 
     def as_dict(self) -> dict[str, Any]:
         """Manifest form."""

@@ -78,6 +78,52 @@ class _Replay:
     def sample(self, rng: np.random.Generator, batch: int) -> NDArray[np.int64]:
         return rng.integers(0, min(self.count, self.size), size=batch)
 
+    def batch(
+        self, rng: np.random.Generator, settings: DqnSettings, table: TrainingTable, seen: int
+    ) -> _Batch:
+        """A uniform sample of the stored transitions."""
+        index = self.sample(rng, settings.batch_size)
+        return _Batch(
+            self.hour[index],
+            self.state[index],
+            self.action[index],
+            self.reward[index],
+            self.next_hour[index],
+            self.next_state[index],
+            self.discount[index],
+        )
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """Transitions for one gradient step, as table indices."""
+
+    hour: NDArray[np.int64]
+    state: NDArray[np.int64]
+    action: NDArray[np.int64]
+    reward: NDArray[np.float32]
+    next_hour: NDArray[np.int64]
+    next_state: NDArray[np.int64]
+    discount: NDArray[np.float32]
+
+
+def _every_level(
+    rng: np.random.Generator, settings: DqnSettings, table: TrainingTable, seen: int
+) -> _Batch:
+    """`replay_every_level`: uniform (slot ≤ the latest visited, level, action) triples, each
+    with its exact 1-step transition from the table (the episode's last slot ends it)."""
+    n_hours, n_levels = table.rows.shape[:2]
+    size = settings.batch_size
+    hour = rng.integers(0, seen + 1, size=size)
+    state = rng.integers(0, n_levels, size=size)
+    action = rng.integers(0, 3, size=size)
+    reward = table.rewards_cents[hour, state, action].astype(np.float32)
+    discount = np.where(hour + 1 >= n_hours, 0.0, settings.gamma).astype(np.float32)
+    following = table.planner.next_state[state, action]
+    return _Batch(
+        hour, state, action, reward, np.minimum(hour + 1, n_hours - 1), following, discount
+    )
+
 
 class _GreedyBlocks:
     """Greedy actions for the next `train_freq` hours from one batched forward pass.
@@ -182,6 +228,7 @@ def train_dqn(
     curve: list[EvalPoint] = []
     started = time.monotonic()
     hour, state = 0, train_table.initial_state
+    seen = 0  # the latest slot visited (an episode's table rows are known up to it)
     greedy = _GreedyBlocks(online, rows, n_hours, n_levels, settings.train_freq)
     explore_steps = settings.exploration_fraction * steps
 
@@ -203,8 +250,11 @@ def train_dqn(
         hour, state = (0, train_table.initial_state) if done else (hour + 1, following)
         if step > settings.learning_starts and step % settings.train_freq == 0:
             greedy.invalidate()  # the network changes: greedy actions must be recomputed
+            batch = _every_level if settings.replay_every_level else replay.batch
             for _ in range(settings.gradient_steps):
-                _gradient_step(online, target_flat, adam, rows, n_levels, replay, rng, settings)
+                sample = batch(rng, settings, train_table, max(seen, hour))
+                _gradient_step(online, target_flat, adam, rows, n_levels, sample, settings)
+        seen = max(seen, hour)
         if done:
             greedy.invalidate()
         if step % settings.target_update_interval == 0:
@@ -261,22 +311,20 @@ def _gradient_step(
     adam: Adam,
     rows: NDArray[np.float32],
     n_levels: int,
-    replay: _Replay,
-    rng: np.random.Generator,
+    batch: _Batch,
     settings: DqnSettings,
 ) -> None:
     """SB3's DQN.train for one batch: TD target, Huber loss, norm clip, Adam."""
-    index = replay.sample(rng, settings.batch_size)
-    observations = rows[replay.hour[index] * n_levels + replay.state[index]]
-    next_hour = np.minimum(replay.next_hour[index], rows.shape[0] // n_levels - 1)
-    next_rows = rows[next_hour * n_levels + replay.next_state[index]]
+    observations = rows[batch.hour * n_levels + batch.state]
+    next_hour = np.minimum(batch.next_hour, rows.shape[0] // n_levels - 1)
+    next_rows = rows[next_hour * n_levels + batch.next_state]
     next_q = online.forward(next_rows, target_flat)
     if settings.double_dqn:
         chosen = online.forward(next_rows).argmax(axis=1)
         next_value = next_q[np.arange(len(chosen)), chosen]
     else:
         next_value = next_q.max(axis=1)
-    target = replay.reward[index] + replay.discount[index] * next_value
-    _, grad = online.loss_gradient(observations, replay.action[index], target.astype(np.float32))
+    target = batch.reward + batch.discount * next_value
+    _, grad = online.loss_gradient(observations, batch.action, target.astype(np.float32))
     clip_grad_norm(grad, settings.max_grad_norm)
     adam.step(grad)

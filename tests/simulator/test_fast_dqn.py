@@ -146,3 +146,45 @@ def test_a_stock_sb3_reference_run_scores_through_the_same_loader(tmp_path: Path
     per_step = evaluate_policy(policy, run.validation, get_profile("paper"))
     batched = greedy_reward_cents(policy, run.validation, get_profile("paper"))
     assert batched == pytest.approx(per_step.total_reward_cents, abs=1e-6)
+
+
+def test_every_level_replay_samples_exact_transitions_of_levels_never_visited() -> None:
+    """`replay_every_level`: the batch is drawn from every (level, action) of the slots visited
+    so far, each with the table's own reward and the battery's own next level."""
+    from controller.core.profiles import DqnSettings
+    from simulator.training.fast_dqn import _every_level
+
+    market = _market()
+    profile = get_profile("da")
+    builder = ObservationBuilder(profile.observation, profile.battery)
+    table = build_table(Period(market, 48, 24 * 10), builder)
+    settings = DqnSettings(replay_every_level=True, batch_size=4000)
+    batch = _every_level(np.random.default_rng(0), settings, table, seen=30)
+    assert batch.hour.max() <= 30 and len(set(batch.state.tolist())) == table.rows.shape[1]
+    np.testing.assert_array_equal(
+        batch.reward, table.rewards_cents[batch.hour, batch.state, batch.action].astype(np.float32)
+    )
+    np.testing.assert_array_equal(
+        batch.next_state, table.planner.next_state[batch.state, batch.action]
+    )
+    assert (batch.next_hour == batch.hour + 1).all() and (batch.discount == np.float32(0.99)).all()
+    with pytest.raises(ValueError, match="1-step"):
+        DqnSettings(replay_every_level=True, n_step=12)
+
+
+def test_every_level_replay_trains_and_its_bundle_loads(tmp_path: Path) -> None:
+    from controller.core.profiles import DqnSettings
+
+    market = _market()
+    run = AgentRun(
+        "da",
+        Period(market, 48, 24 * 10),
+        Period(market, 24 * 10, 24 * 14),
+        seed=0,
+        steps=3000,
+        eval_every=1000,
+        settings=DqnSettings(replay_every_level=True, learning_starts=100),
+    )
+    manifest = train_agent(run, tmp_path / "every")
+    assert manifest.hyperparameters["replay_every_level"] is True
+    Sb3DqnPolicy.load(tmp_path / "every", get_profile("da"))
