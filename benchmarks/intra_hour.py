@@ -14,8 +14,9 @@ policy). The timing model is core/slots.py's: latency 1 = the default (a print i
 after its interval ends, decisions 30 s into the slot), latency 0 = known at once.
 
 Rows: the hourly baselines and the hourly `da` agent (models/da-hourly), held for each hour;
-the bundled default (models/default: the `da5-fit` profile, whose hint is the rounded
-`nowcast_fit` below, trained by `make default-model` on the same train and validation days);
+the bundled 5-minute models (models/da5-fit: the `da5-fit` profile, whose hint is the rounded
+`nowcast_fit` below, and models/default, the default `make default-model` trains — both on the
+same train and validation days; `--bundled-only` scores them again into the saved results);
 `nowcast_mpc` (rest of the hour = last print, or its mean with the day-ahead price) at latency
 0 and 1; `nowcast_fit`, the nowcast fitted to the decision on the train days (the last print's
 weight and the carry of the deviation into later hours, chosen by profit); and the `da5` agent
@@ -66,7 +67,7 @@ from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.training.slot_table import SlotTable, slot_policy_decide
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
-DEFAULT_MODEL = REPO_ROOT / "models" / "default"
+BUNDLED_5MIN = (REPO_ROOT / "models" / "da5-fit", REPO_ROOT / "models" / "default")
 LATENCY = {0: SlotTiming(publication_delay_s=0), 1: SlotTiming()}
 HOUR_S = 3600
 
@@ -107,15 +108,17 @@ def bundled_rows(
     market: IntraHourMarket, split: dict[str, tuple[int, int]]
 ) -> dict[str, dict[str, float]]:
     """The bundled models on the scored periods: the hourly `da` agent (models/da-hourly),
-    held for each hour, and the default 5-minute agent (models/default, `da5-fit`)."""
-    profile = get_profile(read_manifest(DEFAULT_MODEL).profile)
-    assert profile.slot_observation is not None
-    builder = SlotObservationBuilder(profile.slot_observation, profile.battery)
-    decide = slot_policy_decide(builder, load_q_network(DEFAULT_MODEL, profile).forward)
-    policies = {
-        "da agent (hourly, models/da-hourly)": hourly_agent(market),
-        f"bundled default ({profile.name}, models/default)": decide,
-    }
+    held for each hour, and the 5-minute bundles (models/da5-fit, models/default)."""
+    policies = {"da agent (hourly, models/da-hourly)": hourly_agent(market)}
+    for bundle in BUNDLED_5MIN:
+        profile = get_profile(read_manifest(bundle).profile)
+        assert profile.slot_observation is not None
+        policy = load_q_network(bundle, profile)
+        builder = SlotObservationBuilder(
+            profile.slot_observation, profile.battery, deviation_model=policy.deviation_model
+        )
+        name = f"bundled {profile.name} (models/{bundle.name})"
+        policies[name] = slot_policy_decide(builder, policy.forward)
     spec = get_profile("da5").battery
     return {
         name: {
@@ -253,6 +256,11 @@ def main() -> None:
         "(benchmarks/results/intra_hour.json; its baselines are kept)",
     )
     parser.add_argument(
+        "--bundled-only",
+        action="store_true",
+        help="only score the bundled models again and merge them into the saved results",
+    )
+    parser.add_argument(
         "--plot-only",
         action="store_true",
         help="only draw results/intra_hour_day.png (the spikiest test day) and stop",
@@ -264,7 +272,7 @@ def main() -> None:
     if args.plot_only:
         _plot_day(market, split)
         return
-    if args.ideas:
+    if args.ideas or args.bundled_only:
         _merge_ideas(args, market, split)
         return
     scored = [label for label in split if not label.startswith("train")]
@@ -327,15 +335,19 @@ def _merge_ideas(
     args: argparse.Namespace, market: IntraHourMarket, split: dict[str, tuple[int, int]]
 ) -> None:
     """Run some ideas again (or new ones) and merge them into the saved report."""
-    unknown = set(args.ideas) - {idea.name for idea in IDEAS}
+    ideas = set(args.ideas or ())
+    unknown = ideas - {idea.name for idea in IDEAS}
     if unknown:
         raise SystemExit(f"unknown ideas {sorted(unknown)}; known: {[i.name for i in IDEAS]}")
     report = json.loads((RESULTS / "intra_hour.json").read_text())
     fit = report["batteries"]["paper"]["nowcast_fit"]
     fitted = (float(fit["weight"]), tuple(fit["carry"]))
-    kept = [r for r in report.get("agents", []) if r["idea"] not in args.ideas]
-    report["agents"] = kept + _run_agents(args, fitted, set(args.ideas))
-    report["batteries"]["paper"]["rows_usd"] |= bundled_rows(market, split)  # cheap: always fresh
+    kept = [r for r in report.get("agents", []) if r["idea"] not in ideas]
+    report["agents"] = kept + (_run_agents(args, fitted, ideas) if ideas else [])
+    rows = report["batteries"]["paper"]["rows_usd"]
+    for name in [n for n in rows if n.startswith("bundled")]:
+        del rows[name]  # a bundle that moved is not kept under its old name
+    rows |= bundled_rows(market, split)  # cheap: always fresh
     _write(report, args)
 
 

@@ -53,6 +53,7 @@ from controller.core.intra_hour import (
 from controller.core.nowcast import nowcast_mpc
 from controller.core.profiles import get_profile
 from controller.core.sdp import sdp_mpc
+from controller.core.slot_observation import DA5_FIT_OBSERVATION
 from controller.model.bundle import MANIFEST_FILE, read_manifest
 from controller.model.loader import Sb3DqnPolicy
 from simulator.evaluation.print_market import load_market
@@ -142,19 +143,29 @@ def _args(args: argparse.Namespace) -> dict[str, Any]:
     return {"steps": args.steps, "days": args.days, "eval_every": args.eval_every}
 
 
+VALIDATION = "validation Jun 21–30"
+SCORED = (VALIDATION, *TESTS)
+
+
 def _reference_rows(market: IntraHourMarket) -> tuple[dict[str, float], dict[str, list[float]]]:
-    """Hourly perfect foresight and the planners on the test periods ($)."""
+    """Hourly perfect foresight and the planners on the validation and test periods ($)."""
     hours = _hours(market)
     model, _ = select_deviation_model(market, *hours["train Jun 1–20"])
-    optimum = {t: slot_perfect_foresight(market, PAPER_BATTERY, *hours[t]).value_usd for t in TESTS}
+    optimum = {
+        t: slot_perfect_foresight(market, PAPER_BATTERY, *hours[t]).value_usd for t in SCORED
+    }
+    fit = DA5_FIT_OBSERVATION
     planners: dict[str, Callable[[], SlotDecideFn]] = {
         "nowcast_mpc last_day_ahead L1": lambda: nowcast_mpc(PAPER_BATTERY, "last_day_ahead"),
-        f"sdp_mpc (λ {model.smoothing:g}, {model.transform})": lambda: sdp_mpc(
+        "nowcast_fit L1 (da5-fit's hint)": lambda: nowcast_mpc(
+            PAPER_BATTERY, fit.hint_estimate, fit.hint_carry
+        ),
+        f"sdp_mpc ({model.scheme}, λ {model.smoothing:g}, {model.transform})": lambda: sdp_mpc(
             PAPER_BATTERY, model
         ),
     }
     rows = {
-        name: [slot_rollout(market, PAPER_BATTERY, factory(), *hours[t]).profit_usd for t in TESTS]
+        name: [slot_rollout(market, PAPER_BATTERY, factory(), *hours[t]).profit_usd for t in SCORED]
         for name, factory in planners.items()
     }
     return optimum, rows
@@ -168,39 +179,44 @@ def write_table() -> str:
     """Merge the variants' JSON with the planners into model_agents.md."""
     market = load_market()
     optimum, planners = _reference_rows(market)
-    total = sum(optimum.values())
+    total = sum(optimum[t] for t in TESTS)
+    reports = [json.loads(path.read_text()) for path in sorted(OUT.glob("*.json"))]
     lines = [
         "DQNs that learn from the deviation model; model fitted on Jun 1–20 2024, checkpoints "
         "chosen on Jun 21–30, scored on July; paper battery; % of hourly perfect foresight ($)",
         "",
-        "| policy | Jul 1–15 | Jul 16–31 | July | best step per seed |",
-        "|---|---|---|---|---|",
+        "| policy | validation Jun 21–30 | Jul 1–15 | Jul 16–31 | July | best step per seed |",
+        "|---|---|---|---|---|---|",
         "| hourly perfect foresight $ | "
-        + " | ".join(f"{optimum[t]:.2f}" for t in TESTS)
+        + " | ".join(f"{optimum[t]:.2f}" for t in SCORED)
         + f" | {total:.2f} | |",
     ]
     for name, usd in planners.items():
-        cells = [_cell(u, optimum[t]) for u, t in zip(usd, TESTS, strict=True)]
-        lines.append(f"| {name} | {' | '.join(cells)} | {_cell(sum(usd), total)} | |")
-    for path in sorted(OUT.glob("*.json")):
-        lines += _variant_lines(json.loads(path.read_text()), optimum)
+        cells = [_cell(u, optimum[t]) for u, t in zip(usd, SCORED, strict=True)]
+        july = _cell(sum(usd[1:]), total)
+        lines.append(f"| {name} | {' | '.join(cells)} | {july} | |")
+    for report in reports:
+        lines += _variant_lines(report, optimum)
+    if reports:
+        variant, seed = choose_default(reports)
+        lines += ["", f"`choose_default` (highest validation profit) picks {variant} seed {seed}."]
     text = "\n".join(lines) + "\n"
     (RESULTS / "model_agents.md").write_text(text)
     return text
 
 
 def _variant_lines(report: dict[str, Any], optimum: dict[str, float]) -> list[str]:
-    """The variant's mean ± sd over seeds, then each seed."""
-    rows, total = report["rows"], sum(optimum.values())
-    pct = {t: [100 * r["test_usd"][t] / optimum[t] for r in rows] for t in TESTS} | {
-        "July": [100 * sum(r["test_usd"].values()) / total for r in rows]
-    }
+    """The variant's mean ± sd over seeds (validation: the chosen checkpoints')."""
+    rows, total = report["rows"], sum(optimum[t] for t in TESTS)
+    pct = {VALIDATION: [100 * r["validation_usd"] / optimum[VALIDATION] for r in rows]}
+    pct |= {t: [100 * r["test_usd"][t] / optimum[t] for r in rows] for t in TESTS}
+    pct["July"] = [100 * sum(r["test_usd"].values()) / total for r in rows]
     sd = {k: statistics.stdev(v) if len(v) > 1 else 0.0 for k, v in pct.items()}
     mean = " | ".join(f"{statistics.mean(v):.1f} ± {sd[k]:.1f}" for k, v in pct.items())
     steps = ", ".join(str(r["best_step"]) for r in rows)
     args = report["args"]
     how = f"{args['days']} simulated days" if report["variant"] != "sdp-real" else "real Jun 1–20"
-    name = f"{report['profile']} ({how}, {args['steps']} steps), mean of {len(rows)} seeds"
+    name = f"{report['variant']}: {report['profile']} ({how}, {args['steps']} steps)"
     return [f"| {name} | {mean} | {steps} |"]
 
 

@@ -1,6 +1,6 @@
 """The 5-minute loop on real stores and the ComEd stand-in, for tests: a battery state source,
-the loop built on the stand-in, its ledger's rewards, and a whole day run with the default
-bundle. Shared by the slot-loop, Home Assistant and report tests."""
+the loop built on the stand-in, its ledger's rewards, and a whole day run with the bundled
+`da5-fit` agent. Shared by the slot-loop, Home Assistant and report tests."""
 
 from __future__ import annotations
 
@@ -108,15 +108,16 @@ def slot_rewards(tmp_path: Path, first_utc: int, end_utc: int) -> list[float | N
     return [reward for (reward,) in rows]
 
 
-def run_default_model(
+def run_da5_fit_model(
     tmp_path: Path, market: IntraHourMarket, first_hour: int, slots: int
 ) -> ControlLoop:
-    """The default bundle ticked slot by slot from `first_hour` on the stand-in, the battery's
-    charge following the decided actions on the core slot battery (a feasible trajectory)."""
+    """The bundled `da5-fit` agent (models/da5-fit) ticked slot by slot from `first_hour` on
+    the stand-in, the battery's charge following the decided actions on the core slot battery
+    (a feasible trajectory)."""
     from controller.core.slots import SlotBattery
 
     profile = get_profile("da5-fit")
-    policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "default", profile)
+    policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "da5-fit", profile)
     clock = {"t": 0.0}
     loop, source, server = loop_on_stand_in(tmp_path, market, policy, profile, clock)
     battery = SlotBattery(profile.battery)

@@ -30,7 +30,7 @@ from tests.slot_stack import (
     PROFILE,
     battery_state,
     loop_on_stand_in,
-    run_default_model,
+    run_da5_fit_model,
     slot_rewards,
 )
 
@@ -70,7 +70,7 @@ def test_an_hour_settles_only_once_the_feed_has_delivered_it(tmp_path: Path) -> 
     not be booked on its 11 prints when it would settle; once the feed is back the poll
     fetches the missing print and the hour is booked as a run without the outage books it."""
     market = spiky_market(hours=110, seed=12)
-    bundle = REPO_ROOT / "models" / "default"
+    bundle = REPO_ROOT / "models" / "da5-fit"
     profile = get_profile("da5-fit")
     policy = Sb3DqnPolicy.load(bundle, profile)
     hour_100 = market.hour_start_utc(100)
@@ -114,7 +114,7 @@ def test_a_whole_chicago_day_is_judged_against_perfect_foresight(tmp_path: Path)
 
     market = spiky_market(hours=80, seed=7)
     # Jun 3 (hours 48–71), then until hour 71 has settled
-    loop = run_default_model(tmp_path, market, 48, 25 * 12 + 3)
+    loop = run_da5_fit_model(tmp_path, market, 48, 25 * 12 + 3)
     registry = loop.metrics.registry  # type: ignore[attr-defined]
     day_start = market.hour_start_utc(48)
     assert registry.get_sample_value("rtp_battery_day_start_timestamp_seconds") == day_start

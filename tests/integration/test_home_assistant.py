@@ -142,11 +142,11 @@ def _retained(broker: Broker, topic: str) -> bytes | None:
 
 
 def test_each_entity_reads_a_value_from_a_real_ticks_status(tmp_path: Path) -> None:
-    """A real slot tick (real stores, the ComEd stand-in over HTTP, the default bundle), then
+    """A real slot tick (real stores, the ComEd stand-in over HTTP, the bundled da5-fit agent), then
     every discovery template rendered as Home Assistant renders it (Jinja2, `value_json`)."""
     market = spiky_market(hours=110, seed=12)
     profile = get_profile("da5-fit")
-    policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "default", profile)
+    policy = Sb3DqnPolicy.load(REPO_ROOT / "models" / "da5-fit", profile)
     clock = {"t": 0.0}
     loop, source, server = loop_on_stand_in(tmp_path, market, policy, profile, clock)
     try:

@@ -13,15 +13,15 @@ from controller.core.profiles import get_profile
 from simulator.shared_data import REPO_ROOT
 from tests.conftest import run_cli
 from tests.intra_hour_market import spiky_market
-from tests.slot_stack import run_default_model, slot_rewards
+from tests.slot_stack import run_da5_fit_model, slot_rewards
 
 
 def test_report_prints_each_day_next_to_perfect_foresight_and_draws_it(tmp_path: Path) -> None:
     market = spiky_market(hours=80, seed=7)
-    run_default_model(tmp_path, market, 48, 25 * 12 + 3)  # Jun 3 whole, Jun 4 begun
+    run_da5_fit_model(tmp_path, market, 48, 25 * 12 + 3)  # Jun 3 whole, Jun 4 begun
     config = tmp_path / "controller.toml"
     config.write_text(
-        f'state_dir = "{tmp_path}"\n[policy]\nmodel_dir = "{REPO_ROOT / "models" / "default"}"\n'
+        f'state_dir = "{tmp_path}"\n[policy]\nmodel_dir = "{REPO_ROOT / "models" / "da5-fit"}"\n'
     )
     plot = tmp_path / "report.png"
     proc = run_cli(
