@@ -178,19 +178,25 @@ def _costs(market: IntraHourMarket, spec: BatterySpec, model: DeviationModel, da
         timings.append((run.size, time.perf_counter() - started))
     planner.q_values(SlotView(market, day, 0, 1), 0.0)  # its own solve, cached
     time.sleep(1.0)  # in the daemon a decision comes minutes after the solve
-    took = []
-    for slot in range(1, 12 * 12):
-        view = SlotView(market, day + slot // 12, slot % 12, 1)
-        started = time.perf_counter()
-        planner.q_values(view, 5.0)
-        took.append(time.perf_counter() - started)
+    wall, cpu = [], []
+    for _ in range(3):  # 3 passes over 143 slots: a p95 of 429 decisions
+        for slot in range(1, 12 * 12):
+            view = SlotView(market, day + slot // 12, slot % 12, 1)
+            started, started_cpu = time.perf_counter(), time.thread_time()
+            planner.q_values(view, 5.0)
+            wall.append(time.perf_counter() - started)
+            cpu.append(time.thread_time() - started_cpu)
     solves = "; ".join(f"over a {n}-hour day-ahead run {s:.2f} s" for n, s in timings)
     return (
         f"{len(planner.planner.levels_kwh)} slot levels — one solve {solves}; one slot's decision "
-        f"(solve cached): median {1000 * float(np.median(took)):.2f} ms, p95 "
-        f"{1000 * float(np.percentile(took, 95)):.2f} ms ({planner.solves} solve(s) for 143 "
+        f"(solve cached): median {_ms(wall, 50)}, p95 {_ms(wall, 95)} (CPU time: median "
+        f"{_ms(cpu, 50)}, p95 {_ms(cpu, 95)}; {planner.solves} solve(s) for {len(wall)} "
         f"decisions; BLAS threads: {os.environ.get('OPENBLAS_NUM_THREADS', 'default')})"
     )
+
+
+def _ms(seconds: list[float], percentile: int) -> str:
+    return f"{1000 * float(np.percentile(seconds, percentile)):.2f} ms"
 
 
 def main() -> None:
@@ -218,9 +224,7 @@ def main() -> None:
         lines += [_choice(selection, title), ""]
     lossy = {
         "nowcast_mpc last_day_ahead L1": lambda: nowcast_mpc(LOSSY_BATTERY, "last_day_ahead"),
-        f"sdp_mpc, {SCHEME_NAMES[chosen_30.model.scheme]} (chosen)": lambda: sdp_mpc(
-            LOSSY_BATTERY, chosen_30.model
-        ),
+        **_sdp_rows(LOSSY_BATTERY, chosen_30),
     }
     lines += _table(market, LOSSY_BATTERY, lossy, scored_b, "fit Jun 1–30, lossy battery")
     lines.append("Cost (fit Jun 1–30's model, Jul 1):")
