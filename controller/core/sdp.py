@@ -26,7 +26,7 @@ slot levels (66 for the paper battery) within a few seconds a solve. Each slot's
 is kept, so a decision adds its rewards and interpolates: no arithmetic over the table.
 
 The 5-minute cadence only. A solve holds one (levels, 16, 17) table per slot of the run:
-about 55 MB for the paper battery over 32 hours, 0.7 GB for the lossy one.
+about 53 MB for the paper battery over the longest run (31 hours), 0.68 GB for the lossy one.
 """
 
 from __future__ import annotations
