@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper agents ablations train-speed default-model hourly-model replay-speed clean
+.PHONY: install check test lint demo paper agents ablations train-speed default-model da5-fit-model hourly-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -40,20 +40,34 @@ ablations: install
 train-speed: install
 	$(BIN)/python benchmarks/train_speed.py
 
-# The bundled model (models/default): the 5-minute da5-fit agent, the out-of-sample winner of
-# benchmarks/intra_hour.py — trained on ComEd's real prints of Jun 1–20 2024 (with PJM's COMED
-# day-ahead prices), checkpoint chosen on Jun 21–30; July stays the test period.
+# The bundled model (models/default): the 5-minute da5-model agent — a DQN with no plan hint,
+# trained on 60 days of prints the deviation model (fitted on ComEd's real prints of Jun 1–20
+# 2024, with PJM's COMED day-ahead prices) simulates, checkpoint chosen on the real Jun 21–30;
+# the bundle `choose_default` in benchmarks/model_agents.py picked (the highest validation
+# profit, a rule fixed before any test score). July stays the test period. Its predecessor,
+# the da5-fit agent, is models/da5-fit (make da5-fit-model).
 DATA ?= $(or $(RTP_BATTERY_DATA_DIR),../shared/data)/comed
 BUILD ?= build/default-model
 default-model: install
 	rm -rf models/default $(BUILD)
 	$(BIN)/rtp-battery prices import --comed-raw $(DATA)/raw/comed_5minute_2024_may_jul.txt \
 		--out $(BUILD)
-	$(BIN)/rtp-battery train --profile da5-fit --seed 0 --steps 300000 \
+	OPENBLAS_NUM_THREADS=1 $(BIN)/rtp-battery train --profile da5-model --seed 0 --steps 300000 \
+		--simulated-days 60 --train-from 2024-06-01T05:00:00Z \
 		--prices $(BUILD)/comed_5min_20240501_20240731.csv \
 		--day-ahead $(DATA)/pjm_comed_dayahead_hourly_2024_jun_jul.csv \
 		--validate-from 2024-06-21T05:00:00Z --validate-until 2024-07-01T05:00:00Z \
 		--name default --out models/default
+
+da5-fit-model: install
+	rm -rf models/da5-fit $(BUILD)
+	$(BIN)/rtp-battery prices import --comed-raw $(DATA)/raw/comed_5minute_2024_may_jul.txt \
+		--out $(BUILD)
+	$(BIN)/rtp-battery train --profile da5-fit --seed 0 --steps 300000 \
+		--prices $(BUILD)/comed_5min_20240501_20240731.csv \
+		--day-ahead $(DATA)/pjm_comed_dayahead_hourly_2024_jun_jul.csv \
+		--validate-from 2024-06-21T05:00:00Z --validate-until 2024-07-01T05:00:00Z \
+		--name da5-fit --out models/da5-fit
 
 # The hourly bundle (models/da-hourly): the day-ahead agent (profile da) of the real-time group
 # of benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint on Sep–Oct.

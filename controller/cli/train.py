@@ -65,6 +65,12 @@ def add_train(sub: Subparsers) -> None:
         "days before --validate-until) simulates on the training days' day-ahead prices, "
         "instead of the real training days (da5-model trains this way); default 0",
     )
+    p.add_argument(
+        "--train-from",
+        metavar="ISO_UTC",
+        help="5-minute profiles: the first training hour (default: the first after the 48 "
+        "hours of history); e.g. a Chicago midnight, so simulated days start on one",
+    )
     p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_train)
@@ -122,11 +128,13 @@ def _train_fast(args: argparse.Namespace) -> int:
     }
     progress = not args.no_progress
     if slots:
-        slot_run = slot_run_from_files(*files, **options, simulated_days=args.simulated_days)
+        slot_run = slot_run_from_files(
+            *files, **options, simulated_days=args.simulated_days, train_from=args.train_from
+        )
         manifest = train_slot_agent(slot_run, args.out, progress=progress, name=args.name)
     else:
-        if args.simulated_days:
-            raise ValueError("--simulated-days is for 5-minute profiles (da5-model, da5-sdp)")
+        if args.simulated_days or args.train_from:
+            raise ValueError("--simulated-days and --train-from are for 5-minute profiles")
         run = run_from_files(*files, **options)
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation

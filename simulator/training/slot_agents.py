@@ -241,11 +241,13 @@ def slot_run_from_files(
     eval_every: int,
     learning_rate: float,
     simulated_days: int = 0,
+    train_from: str | None = None,
 ) -> SlotAgentRun:
     """`rtp-battery train --profile da5`: a 5-minute file, day-ahead prices, a validation start.
 
     Training uses the hours before `--validate-from` (after 48 hours of history); the
-    checkpoint is chosen on the hours from then to `--validate-until` (default: the end). A
+    checkpoint is chosen on the hours from then to `--validate-until` (default: the end);
+    `--train-from` starts the training hours later than the first after the history. A
     deviation model (`da5-sdp`, `da5-model`) is fitted on the training hours only, so the
     validation days are unseen by the model and by the days it simulates (`retrain` refits the
     bundle's model on its validation days too once the checkpoint is chosen).
@@ -269,7 +271,8 @@ def slot_run_from_files(
 
     first_validation = hour_at(validate_from)
     last_validation = hour_at(validate_until) if validate_until else market.hours
-    if first_validation < 48 + 24 or last_validation <= first_validation:
+    first_train = max(48, hour_at(train_from)) if train_from else 48
+    if first_validation < first_train + 24 or last_validation <= first_validation:
         raise ValueError(
             f"--validate-from {validate_from} leaves {max(0, first_validation - 48)} training "
             "hours after the 48 hours of history; training needs at least a day, and the "
@@ -280,7 +283,7 @@ def slot_run_from_files(
     return SlotAgentRun(
         profile_name,
         market,
-        (48, first_validation),
+        (first_train, first_validation),
         (first_validation, last_validation),
         seed,
         steps,

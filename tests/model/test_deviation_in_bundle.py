@@ -22,7 +22,7 @@ from tests.intra_hour_market import START_UTC, spiky_market
 def _bundle(tmp_path: Path) -> tuple[Path, Manifest]:
     model = fit_deviation_model(spiky_market(), 48, 96)
     entry = save_deviation_model(tmp_path, model, START_UTC, START_UTC + 48 * 3600)
-    default = read_manifest(REPO_ROOT / "models" / "default")
+    default = read_manifest(REPO_ROOT / "models" / "da5-fit")
     manifest = default.model_copy(update={"deviation_model": entry})
     (tmp_path / "manifest.json").write_text(manifest.dump())
     return tmp_path, read_manifest(tmp_path)
@@ -38,11 +38,11 @@ def test_the_model_round_trips_through_the_bundle(tmp_path: Path) -> None:
 
 
 def test_old_bundles_have_no_model_and_say_so() -> None:
-    manifest = read_manifest(REPO_ROOT / "models" / "default")
+    manifest = read_manifest(REPO_ROOT / "models" / "da5-fit")
     assert manifest.deviation_model is None
     assert "deviation_model" not in json.loads(manifest.dump())
     with pytest.raises(ModelBundleError, match="has no deviation model"):
-        load_deviation_model(REPO_ROOT / "models" / "default", manifest)
+        load_deviation_model(REPO_ROOT / "models" / "da5-fit", manifest)
 
 
 def test_a_changed_file_is_refused(tmp_path: Path) -> None:
@@ -74,7 +74,7 @@ def test_a_tercile_model_round_trips_and_its_manifest_says_so(tmp_path: Path) ->
     model = fit_deviation_model(spiky_market(), 48, 96, scheme="day_ahead_tercile")
     entry = save_deviation_model(tmp_path, model, START_UTC, START_UTC + 48 * 3600)
     assert entry.bucket_scheme == "day_ahead_tercile"
-    default = read_manifest(REPO_ROOT / "models" / "default")
+    default = read_manifest(REPO_ROOT / "models" / "da5-fit")
     (tmp_path / "manifest.json").write_text(
         default.model_copy(update={"deviation_model": entry}).dump()
     )
@@ -114,7 +114,7 @@ def test_a_bundle_saved_before_the_scheme_was_recorded_loads_as_hour_of_day(
         "fitted_start_utc": "2024-06-03T05:00:00Z",
         "fitted_end_utc": "2024-06-05T05:00:00Z",
     }
-    text = json.loads(read_manifest(REPO_ROOT / "models" / "default").dump())
+    text = json.loads(read_manifest(REPO_ROOT / "models" / "da5-fit").dump())
     (tmp_path / "manifest.json").write_text(json.dumps(text | {"deviation_model": old_entry}))
     manifest = read_manifest(tmp_path)
     assert manifest.deviation_model is not None
