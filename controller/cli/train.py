@@ -56,6 +56,14 @@ def add_train(sub: Subparsers) -> None:
     )
     p.add_argument("--validate-from", help="ISO UTC start of the validation hours (fast trainer)")
     p.add_argument("--validate-until", help="ISO UTC end of the validation hours (default: end)")
+    _add_slot_options(p)
+    p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_cmd_train)
+
+
+def _add_slot_options(p: argparse.ArgumentParser) -> None:
+    """The options only 5-minute profiles take."""
     p.add_argument(
         "--simulated-days",
         type=int,
@@ -71,9 +79,6 @@ def add_train(sub: Subparsers) -> None:
         help="5-minute profiles: the first training hour (default: the first after the 48 "
         "hours of history); e.g. a Chicago midnight, so simulated days start on one",
     )
-    p.add_argument("--name", default="", help="bundle name (default: OUT's directory name)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.set_defaults(func=_cmd_train)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

@@ -210,25 +210,21 @@ def train_dqn(
     seed: int,
     on_step: Callable[[int], None] | None = None,
 ) -> tuple[NDArray[np.float32], list[EvalPoint]]:
-    """Train from `model.q_net`'s initial weights; returns the best validation weights + curve.
-
-    The returned flat vector goes back into the SB3 model with `NumpyMlp.store_torch`.
-    """
+    """Train from `model.q_net`'s initial weights; returns the best validation weights (a flat
+    vector for `NumpyMlp.store_torch`) and the curve."""
     rng = np.random.default_rng(seed)
     online = NumpyMlp.from_torch(model.q_net)
     target_flat = online.flat.copy()
     adam = Adam(online.flat, settings.learning_rate)
     rows = train_table.rows.reshape(-1, train_table.rows.shape[-1])
     n_hours, n_levels = train_table.rows.shape[:2]
-    next_state = train_table.planner.next_state
-    rewards = train_table.rewards_cents
+    next_state, rewards = train_table.planner.next_state, train_table.rewards_cents
     replay = _Replay(min(settings.buffer_size, steps))
     pending: list[tuple[int, int, int, float]] = []  # the last n steps, for n-step returns
     best: tuple[float, NDArray[np.float32]] = (float("-inf"), online.flat.copy())
     curve: list[EvalPoint] = []
     started = time.monotonic()
-    hour, state = 0, train_table.initial_state
-    seen = 0  # the latest slot visited (an episode's table rows are known up to it)
+    hour, state, seen = 0, train_table.initial_state, 0  # seen: the latest slot visited
     greedy = _GreedyBlocks(online, rows, n_hours, n_levels, settings.train_freq)
     explore_steps = settings.exploration_fraction * steps
 
@@ -248,13 +244,13 @@ def train_dqn(
         if len(pending) == settings.n_step or done:
             _flush(replay, pending, settings, hour + 1, following, done)
         hour, state = (0, train_table.initial_state) if done else (hour + 1, following)
+        seen = max(seen, hour)
         if step > settings.learning_starts and step % settings.train_freq == 0:
             greedy.invalidate()  # the network changes: greedy actions must be recomputed
             batch = _every_level if settings.replay_every_level else replay.batch
             for _ in range(settings.gradient_steps):
-                sample = batch(rng, settings, train_table, max(seen, hour))
+                sample = batch(rng, settings, train_table, seen)
                 _gradient_step(online, target_flat, adam, rows, n_levels, sample, settings)
-        seen = max(seen, hour)
         if done:
             greedy.invalidate()
         if step % settings.target_update_interval == 0:

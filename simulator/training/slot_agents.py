@@ -230,6 +230,27 @@ def _write_bundle(
     return manifest
 
 
+def _split_hours(
+    market: IntraHourMarket, train_from: str | None, validate_from: str, validate_until: str | None
+) -> tuple[int, int, int]:
+    """(first training hour, first and end validation hour) of `train`'s ISO options."""
+    from controller.core.timestamps import parse_iso_utc
+
+    def hour_at(iso: str) -> int:
+        return min(market.hours, max(0, (parse_iso_utc(iso) - market.start_utc) // 3600))
+
+    first_validation = hour_at(validate_from)
+    last_validation = hour_at(validate_until) if validate_until else market.hours
+    first_train = max(48, hour_at(train_from)) if train_from else 48
+    if first_validation < first_train + 24 or last_validation <= first_validation:
+        raise ValueError(
+            f"--validate-from {validate_from} leaves {max(0, first_validation - first_train)} "
+            "training hours after the 48 hours of history (and --train-from); training needs "
+            "at least a day, and the validation period must not be empty"
+        )
+    return first_train, first_validation, last_validation
+
+
 def slot_run_from_files(
     profile_name: str,
     prints_path: Path,
@@ -252,7 +273,6 @@ def slot_run_from_files(
     validation days are unseen by the model and by the days it simulates (`retrain` refits the
     bundle's model on its validation days too once the checkpoint is chosen).
     """
-    from controller.core.timestamps import parse_iso_utc
     from controller.price_files import load_day_ahead_file, load_print_file, price_file_sha256
 
     validate_from, validate_until = validation
@@ -266,18 +286,9 @@ def slot_run_from_files(
         load_print_file(prints_path), load_day_ahead_file(day_ahead_path)
     )
 
-    def hour_at(iso: str) -> int:
-        return min(market.hours, max(0, (parse_iso_utc(iso) - market.start_utc) // 3600))
-
-    first_validation = hour_at(validate_from)
-    last_validation = hour_at(validate_until) if validate_until else market.hours
-    first_train = max(48, hour_at(train_from)) if train_from else 48
-    if first_validation < first_train + 24 or last_validation <= first_validation:
-        raise ValueError(
-            f"--validate-from {validate_from} leaves {max(0, first_validation - 48)} training "
-            "hours after the 48 hours of history; training needs at least a day, and the "
-            "validation period must not be empty"
-        )
+    first_train, first_validation, last_validation = _split_hours(
+        market, train_from, validate_from, validate_until
+    )
     profile = get_profile(profile_name)
     settings = dataclasses.replace(profile.training, learning_rate=learning_rate)
     return SlotAgentRun(
