@@ -42,25 +42,27 @@ from typing import Any
 
 import torch
 
+from controller.core.actions import Action
 from controller.core.battery import PAPER_BATTERY
 from controller.core.deviation_model import DeviationModel, select_deviation_model
 from controller.core.intra_hour import (
     IntraHourMarket,
     SlotDecideFn,
+    SlotView,
     slot_perfect_foresight,
     slot_rollout,
 )
 from controller.core.nowcast import nowcast_mpc
 from controller.core.profiles import get_profile
 from controller.core.sdp import sdp_mpc
-from controller.core.slot_observation import DA5_FIT_OBSERVATION
+from controller.core.slot_observation import DA5_FIT_OBSERVATION, SlotObservationBuilder
 from controller.model.bundle import MANIFEST_FILE, read_manifest
 from controller.model.loader import Sb3DqnPolicy
 from simulator.evaluation.print_market import load_market
 from simulator.shared_data import REPO_ROOT
 from simulator.training.fast_dqn import greedy_actions
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
-from simulator.training.slot_table import SlotTable
+from simulator.training.slot_table import SlotTable, slot_policy_decide
 
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 OUT = RESULTS / "model_agents"
@@ -220,6 +222,45 @@ def _variant_lines(report: dict[str, Any], optimum: dict[str, float]) -> list[st
     return [f"| {name} | {mean} | {steps} |"]
 
 
+def compare_with_planner(bundle: Path) -> str:
+    """On the bundle's own July rollout: the share of slots where `sdp_mpc` on the bundle's
+    deviation model (a `da5-sdp` bundle's hint) would have moved the battery otherwise, and
+    both profits."""
+    torch.set_num_threads(1)
+    market = load_market()
+    hours = _hours(market)
+    profile = get_profile(read_manifest(bundle).profile)
+    policy = Sb3DqnPolicy.load(bundle, profile)
+    assert profile.slot_observation is not None and policy.deviation_model is not None
+    builder = SlotObservationBuilder(
+        profile.slot_observation, profile.battery, profile.cadence, policy.deviation_model
+    )
+    agent = slot_policy_decide(builder, policy.forward)
+    planner = sdp_mpc(profile.battery, policy.deviation_model)
+    differ: list[bool] = []
+
+    steps = builder.nowcast.planner  # the slot battery: where each action leaves the charge
+
+    def both(view: SlotView, charge_kwh: float) -> Action:
+        action = agent(view, charge_kwh)
+        level = steps.state_of(charge_kwh)
+        moves = steps.next_state[level]  # an action that cannot move (full, empty) is idle
+        differ.append(bool(moves[action] != moves[planner(view, charge_kwh)]))
+        return Action(action)
+
+    first, last = hours["Jul 1–15"][0], hours["Jul 16–31"][1]
+    usd = slot_rollout(market, profile.battery, both, first, last).profit_usd
+    alone = slot_rollout(
+        market, profile.battery, sdp_mpc(profile.battery, policy.deviation_model), first, last
+    ).profit_usd
+    share = 100 * sum(differ) / len(differ)
+    return (
+        f"{bundle}: on its own July rollout ({len(differ)} slots) it moves the battery "
+        f"otherwise than sdp_mpc on its model would on {share:.1f} % of the slots; July "
+        f"${usd:.2f} against sdp_mpc's ${alone:.2f} ({usd - alone:+.2f})"
+    )
+
+
 VARIANT_ORDER = ("model", "sdp-sim", "sdp-real")
 
 
@@ -260,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--days", type=int, default=40, help="simulated days per seed")
     parser.add_argument("--table", action="store_true", help="merge the variants' results")
     parser.add_argument(
+        "--compare", type=Path, metavar="BUNDLE", help="the bundle's July actions against sdp_mpc's"
+    )
+    parser.add_argument(
         "--promote", type=Path, metavar="DIR", help="copy the bundle `choose_default` picks to DIR"
     )
     args = parser.parse_args(argv)
@@ -269,8 +313,10 @@ def main(argv: list[str] | None = None) -> int:
         print(write_table())
     if args.promote:
         print(promote(args.promote))
-    if not (args.variant or args.table or args.promote):
-        parser.error("give --variant, --table or --promote")
+    if args.compare:
+        print(compare_with_planner(args.compare))
+    if not (args.variant or args.table or args.promote or args.compare):
+        parser.error("give --variant, --table, --promote or --compare")
     return 0
 
 
