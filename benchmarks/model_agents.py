@@ -23,6 +23,7 @@ exactly what `rtp-battery evaluate`'s slot rollouts score (tests/simulator check
     python benchmarks/model_agents.py --variant sdp-real
     python benchmarks/model_agents.py --table
     python benchmarks/model_agents.py --promote models/default
+    python benchmarks/model_agents.py --promote models/da5-sdp --among sdp-sim sdp-real
 
 The bundled default is chosen by `choose_default`, a rule fixed (and committed) before any
 test score existed: the bundle with the highest profit on the real validation days.
@@ -278,10 +279,12 @@ def choose_default(reports: list[dict[str, Any]]) -> tuple[str, int]:
     return VARIANT_ORDER[-order], -seed
 
 
-def promote(target: Path) -> str:
-    """Copy the chosen bundle to `target` under the name `target.name` (the manifest's name
-    is not hashed; `policy_sha256` and the deviation model's hash are unchanged)."""
+def promote(target: Path, among: list[str]) -> str:
+    """Copy the bundle `choose_default` picks among these variants to `target` under the name
+    `target.name` (the manifest's name is not hashed; `policy_sha256` and the deviation
+    model's hash are unchanged)."""
     reports = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    reports = [report for report in reports if report["variant"] in among]
     variant, seed = choose_default(reports)
     source = OUT / f"{variant}-seed{seed}"
     if target.exists():
@@ -304,6 +307,13 @@ def main(argv: list[str] | None = None) -> int:
         "--compare", type=Path, metavar="BUNDLE", help="the bundle's July actions against sdp_mpc's"
     )
     parser.add_argument(
+        "--among",
+        nargs="+",
+        choices=VARIANT_ORDER,
+        default=list(VARIANT_ORDER),
+        help="--promote chooses among these variants (default: all)",
+    )
+    parser.add_argument(
         "--promote", type=Path, metavar="DIR", help="copy the bundle `choose_default` picks to DIR"
     )
     args = parser.parse_args(argv)
@@ -312,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.table:
         print(write_table())
     if args.promote:
-        print(promote(args.promote))
+        print(promote(args.promote, args.among))
     if args.compare:
         print(compare_with_planner(args.compare))
     if not (args.variant or args.table or args.promote or args.compare):

@@ -7,7 +7,8 @@ pass. This replays days of ComEd's real prints of July 2024 slot by slot through
 (one builder for the run, as the daemon keeps one) and reports the solves (count, seconds)
 and the decisions without a solve (median and p95 milliseconds).
 
-    python benchmarks/slot_decision_cost.py [--bundle models/default] [--days 3]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/slot_decision_cost.py \
+        [--bundle models/default benchmarks/results/model_agents/sdp-sim-seed1] [--days 3]
 
 Writes benchmarks/results/slot_decision_cost.md.
 """
@@ -37,8 +38,9 @@ from simulator.shared_data import REPO_ROOT
 RESULTS = REPO_ROOT / "benchmarks" / "results"
 
 
-def time_decisions(bundle: Path, days: int) -> tuple[list[float], list[float], int]:
-    """(seconds of the decisions that solved, ms of the others, slots) over `days` July days."""
+def time_decisions(bundle: Path, days: int) -> tuple[list[float], list[float], list[float], int]:
+    """(seconds of the decisions that solved, wall and CPU ms of the others, slots) over
+    `days` July days (CPU time: what a busy machine's scheduler does not add)."""
     torch.set_num_threads(1)
     profile = get_profile(read_manifest(bundle).profile)
     policy = Sb3DqnPolicy.load(bundle, profile)
@@ -50,12 +52,13 @@ def time_decisions(bundle: Path, days: int) -> tuple[list[float], list[float], i
     first = periods(market)["test Jul 1–15"][0]
     solving: list[float] = []
     plain: list[float] = []
+    cpu: list[float] = []
     for hour in range(first, first + 24 * days):
         for slot in range(12):
             view = SlotView(market, hour, slot, DEFAULT_TIMING.latency_prints)
             slot_utc = market.hour_start_utc(hour) + slot * PRINT_S
             before = builder.hint_solves
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             decision = decide_slot(
                 site_id="bench",
                 view=view,
@@ -70,32 +73,46 @@ def time_decisions(bundle: Path, days: int) -> tuple[list[float], list[float], i
                 timing=DEFAULT_TIMING,
             )
             elapsed = time.perf_counter() - started
+            cpu_ms = 1000 * (time.process_time() - cpu_started)
             assert decision.reason == "policy", decision.detail
             solved = builder.hint_solves > before
             (solving if solved else plain).append(elapsed if solved else 1000 * elapsed)
-    return solving, plain, 24 * 12 * days
+            if not solved:
+                cpu.append(cpu_ms)
+    return solving, plain, cpu, 24 * 12 * days
+
+
+def _lines(bundle: Path, days: int) -> str:
+    solving, plain, cpu, slots = time_decisions(bundle, days)
+    manifest = read_manifest(bundle)
+    p95 = float(np.percentile(plain, 95))
+    solves = (
+        f"{len(solving)} solve(s) as the day-ahead run moved, {statistics.mean(solving):.2f} s "
+        "each (mean, the decision that solved included)"
+        if solving
+        else "no solve (its observation plans no stochastic DP)"
+    )
+    return (
+        f"`{bundle.name}` (profile {manifest.profile}), {days} days of July 2024 ({slots} "
+        f"slots): {solves}; the other {len(plain)} decisions median "
+        f"{statistics.median(plain):.2f} ms, p95 {p95:.2f} ms, max {max(plain):.2f} ms (CPU "
+        f"time: median {statistics.median(cpu):.2f} ms, p95 {np.percentile(cpu, 95):.2f} ms)."
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--bundle", type=Path, default=REPO_ROOT / "models" / "default")
+    parser.add_argument(
+        "--bundle", type=Path, nargs="+", default=[REPO_ROOT / "models" / "default"]
+    )
     parser.add_argument("--days", type=int, default=3)
     args = parser.parse_args()
-    solving, plain, slots = time_decisions(args.bundle, args.days)
-    manifest = read_manifest(args.bundle)
-    p95 = float(np.percentile(plain, 95))
-    solves = (
-        f"{len(solving)} solve(s), {statistics.mean(solving):.2f} s each (mean)"
-        if solving
-        else "no solve (its hint plans no stochastic DP)"
-    )
-    text = (
-        f"One 5-minute decision of `{manifest.name}` (profile {manifest.profile}) through the "
-        f"daemon's decide_slot, {args.days} days of July 2024 ({slots} slots), this machine:\n\n"
-        f"- {solves};\n"
-        f"- the other {len(plain)} decisions: median {statistics.median(plain):.2f} ms, "
-        f"p95 {p95:.2f} ms, max {max(plain):.2f} ms.\n"
-    )
+    lines = [
+        "One 5-minute decision through the daemon's decide_slot (observation row, hint, "
+        "forward pass), this machine, one BLAS thread:",
+        "",
+    ] + [f"- {_lines(bundle, args.days)}" for bundle in args.bundle]
+    text = "\n".join(lines) + "\n"
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "slot_decision_cost.md").write_text(text)
     print(text)
