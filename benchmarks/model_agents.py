@@ -16,7 +16,8 @@ while training or choosing). Variants, 3 seeds each:
 Each variant writes `benchmarks/results/model_agents/<variant>.json` (so variants can run in
 parallel processes); `--table` merges them with `sdp_mpc` and the baselines on the same
 periods into `benchmarks/results/model_agents.md`. Greedy walks through the test tables score
-exactly what `rtp-battery evaluate`'s slot rollouts score (tests/simulator checks it).
+what `rtp-battery evaluate`'s slot rollouts score (exactly where no print is stale — a
+test checks it on synthetic prints; a rollout idles on stale prints, a few cents on July).
 
     python benchmarks/model_agents.py --variant model --steps 600000
     python benchmarks/model_agents.py --variant sdp-sim
