@@ -123,3 +123,41 @@ def assert_live_is_offline(
     for start, reward in booked.items():
         assert reward == pytest.approx(replayed[start], abs=1e-9)
     return live_actions, booked
+
+
+HISTORY_HOURS = 48
+
+
+def cut_days(prints_path: Path, first_day_utc: int, days: int, out: Path) -> Path:
+    """`days` whole days of a 5-minute file from `first_day_utc`, with the 48 hours before."""
+    from controller.price_files import load_print_file, save_print_file
+
+    prints = load_print_file(prints_path)
+    start = first_day_utc - HISTORY_HOURS * 3600
+    save_print_file(out, prints.hours_between(start, start + (HISTORY_HOURS + 24 * days) * 3600))
+    return out
+
+
+def train_day_bundle(
+    profile: str, tmp_path: Path, prints_path: Path, day_ahead: Path, first_day_utc: int
+) -> Path:
+    """A real bundle of `profile` from a short run: the day from `first_day_utc` to train on
+    (and fit a deviation model on), the next to choose the checkpoint — the plumbing, not a
+    policy."""
+    from controller.core.timestamps import format_iso_utc
+    from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
+
+    train_path = cut_days(prints_path, first_day_utc, 2, tmp_path / "train.csv")
+    run = slot_run_from_files(
+        profile,
+        train_path,
+        day_ahead,
+        (format_iso_utc(first_day_utc + 24 * 3600), None),
+        seed=0,
+        steps=400,
+        eval_every=200,
+        learning_rate=1e-4,
+    )
+    bundle = tmp_path / profile
+    train_slot_agent(run, bundle, name=f"{profile}-test")
+    return bundle

@@ -21,41 +21,18 @@ from controller.core.cadence import FIVE_MINUTES
 from controller.core.profiles import get_profile
 from controller.core.timestamps import parse_iso_utc
 from controller.model.bundle import read_manifest
-from controller.price_files import load_print_file, save_print_file
 from simulator.evaluation import evaluate as ev
 from simulator.evaluation.evaluate_slots import evaluate_slots
-from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 from tests.conftest import Broker
-from tests.replay_run import assert_live_is_offline, replay_through_controller
+from tests.replay_run import (
+    assert_live_is_offline,
+    cut_days,
+    replay_through_controller,
+    train_day_bundle,
+)
 
-HISTORY_HOURS = 48
 TRAIN_FIRST_DAY_UTC = parse_iso_utc("2024-06-25T05:00:00Z")  # Chicago midnight
 TEST_DAY_UTC = parse_iso_utc("2024-07-01T05:00:00Z")
-
-
-def _cut(prints_path: Path, first_day_utc: int, days: int, out: Path) -> Path:
-    prints = load_print_file(prints_path)
-    start = first_day_utc - HISTORY_HOURS * 3600
-    save_print_file(out, prints.hours_between(start, start + (HISTORY_HOURS + 24 * days) * 3600))
-    return out
-
-
-def _train_bundle(tmp_path: Path, prints_path: Path, day_ahead: Path) -> Path:
-    """A real `da5-sdp` bundle: one day to train on (and fit the model), the next to choose."""
-    train_path = _cut(prints_path, TRAIN_FIRST_DAY_UTC, 2, tmp_path / "train.csv")
-    run = slot_run_from_files(
-        "da5-sdp",
-        train_path,
-        day_ahead,
-        ("2024-06-26T05:00:00Z", None),
-        seed=0,
-        steps=400,
-        eval_every=200,
-        learning_rate=1e-4,
-    )
-    bundle = tmp_path / "sdp"
-    train_slot_agent(run, bundle, name="sdp-test")
-    return bundle
 
 
 def test_an_sdp_hinted_bundle_live_matches_offline_slot_by_slot(
@@ -64,12 +41,14 @@ def test_an_sdp_hinted_bundle_live_matches_offline_slot_by_slot(
     from controller.adapters.comed.archive import import_raw_export
 
     imported = import_raw_export(comed_raw_2024, tmp_path / "imported")
-    bundle = _train_bundle(tmp_path, imported.five_minute_path, comed_da_2024_csv)
+    bundle = train_day_bundle(
+        "da5-sdp", tmp_path, imported.five_minute_path, comed_da_2024_csv, TRAIN_FIRST_DAY_UTC
+    )
     manifest = read_manifest(bundle)
     assert manifest.deviation_model is not None  # fitted on the training day, in the bundle
     assert manifest.deviation_model.fitted_end_utc == "2024-06-26T05:00:00Z"
     profile = get_profile(manifest.profile)
-    path = _cut(imported.five_minute_path, TEST_DAY_UTC, 1, tmp_path / "prints.csv")
+    path = cut_days(imported.five_minute_path, TEST_DAY_UTC, 1, tmp_path / "prints.csv")
 
     summary = replay_through_controller(tmp_path, mosquitto, bundle, path, comed_da_2024_csv)
 
@@ -86,5 +65,7 @@ def test_an_sdp_hinted_bundle_live_matches_offline_slot_by_slot(
     assert len(booked) == slots - 2 * FIVE_MINUTES.steps_per_hour  # the last two hours wait
     with sqlite3.connect(tmp_path / "controller" / "ledger.sqlite3") as db:
         model_ids = {row[0] for row in db.execute("SELECT DISTINCT model_id FROM decisions")}
-    version = f"sdp-test@{manifest.policy_sha256[:12]}+dev{manifest.deviation_model.sha256[:12]}"
+    version = (
+        f"da5-sdp-test@{manifest.policy_sha256[:12]}+dev{manifest.deviation_model.sha256[:12]}"
+    )
     assert model_ids == {version}  # the ledger records the policy and the model that planned
