@@ -16,6 +16,7 @@ from controller.errors import ModelBundleError
 from controller.model.bundle import read_manifest
 from controller.model.loader import Sb3DqnPolicy
 from controller.registry import load_policy
+from simulator.shared_data import REPO_ROOT
 from simulator.training.model_prints import simulated_market
 from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.training.slot_table import slot_policy_decide
@@ -57,7 +58,11 @@ def test_the_bundle_records_its_model_and_the_registry_names_the_planner(
     loaded = load_policy(out, SDP)
     assert loaded.plan_hint == "sdp_mpc"
     assert loaded.model_id.endswith(f"+dev{manifest.deviation_model.sha256[:12]}")
-    assert load_policy(Path("models/default"), get_profile("da5-fit")).plan_hint == "nowcast_mpc"
+    assert load_policy(REPO_ROOT / "models" / "da5-fit", get_profile("da5-fit")).plan_hint == (
+        "nowcast_mpc"
+    )
+    default = REPO_ROOT / "models" / "default"  # the hint-free da5-model agent
+    assert load_policy(default, get_profile(read_manifest(default).profile)).plan_hint == "none"
 
 
 def test_an_sdp_bundle_without_its_model_is_refused(
