@@ -33,6 +33,7 @@ test score existed: the bundle with the highest profit on the real validation da
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import statistics
@@ -93,6 +94,10 @@ def _run(
     args: argparse.Namespace,
 ) -> SlotAgentRun:
     hours = _hours(market)
+    overrides = json.loads(args.settings) if args.settings else {}
+    if "net_arch" in overrides:
+        overrides["net_arch"] = tuple(overrides["net_arch"])
+    settings = dataclasses.replace(get_profile(VARIANTS[variant]).training, **overrides)
     return SlotAgentRun(
         VARIANTS[variant],
         market,
@@ -101,6 +106,7 @@ def _run(
         seed,
         steps=args.steps,
         eval_every=args.eval_every,
+        settings=settings,
         deviation_model=model,
         simulated_days=0 if variant == "sdp-real" else args.days,
     )
@@ -124,7 +130,7 @@ def train_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
     for seed in args.seeds:
         run = _run(variant, market, model, seed, args)
         started = time.monotonic()
-        out = OUT / f"{variant}-seed{seed}"
+        out = OUT / f"{_name(variant, args)}-seed{seed}"
         manifest = train_slot_agent(run, out, (run.training_table(True), validation), True)
         policy = Sb3DqnPolicy.load(out, get_profile(VARIANTS[variant]))
         rows.append(
@@ -138,13 +144,24 @@ def train_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
         )
         print(variant, rows[-1], flush=True)
     report = {"variant": variant, "profile": VARIANTS[variant], "args": _args(args), "rows": rows}
+    if args.label:  # an attempt beside the candidates: never one `choose_default` sees
+        report["label"] = args.label
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / f"{variant}.json").write_text(json.dumps(report, indent=2) + "\n")
+    (OUT / f"{_name(variant, args)}.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
 
 
+def _name(variant: str, args: argparse.Namespace) -> str:
+    return f"{variant}+{args.label}" if args.label else variant
+
+
 def _args(args: argparse.Namespace) -> dict[str, Any]:
-    return {"steps": args.steps, "days": args.days, "eval_every": args.eval_every}
+    return {
+        "steps": args.steps,
+        "days": args.days,
+        "eval_every": args.eval_every,
+        "settings": json.loads(args.settings) if args.settings else {},
+    }
 
 
 VALIDATION = "validation Jun 21–30"
@@ -184,7 +201,9 @@ def write_table() -> str:
     market = load_market()
     optimum, planners = _reference_rows(market)
     total = sum(optimum[t] for t in TESTS)
-    reports = [json.loads(path.read_text()) for path in sorted(OUT.glob("*.json"))]
+    everything = [json.loads(path.read_text()) for path in sorted(OUT.glob("*.json"))]
+    reports = [report for report in everything if "label" not in report]
+    attempts = [report for report in everything if "label" in report]
     lines = [
         "DQNs that learn from the deviation model; model fitted on Jun 1–20 2024, checkpoints "
         "chosen on Jun 21–30, scored on July; paper battery; % of hourly perfect foresight ($)",
@@ -199,7 +218,7 @@ def write_table() -> str:
         cells = [_cell(u, optimum[t]) for u, t in zip(usd, SCORED, strict=True)]
         july = _cell(sum(usd[1:]), total)
         lines.append(f"| {name} | {' | '.join(cells)} | {july} | |")
-    for report in reports:
+    for report in reports + attempts:
         lines += _variant_lines(report, optimum)
     if reports:
         variant, seed = choose_default(reports)
@@ -221,6 +240,9 @@ def _variant_lines(report: dict[str, Any], optimum: dict[str, float]) -> list[st
     args = report["args"]
     how = f"{args['days']} simulated days" if report["variant"] != "sdp-real" else "real Jun 1–20"
     name = f"{report['variant']}: {report['profile']} ({how}, {args['steps']} steps)"
+    if "label" in report:
+        changed = ", ".join(f"{k} {v}" for k, v in args["settings"].items()) or "as above"
+        name = f"attempt {report['label']}: {name}, {changed}, every {args['eval_every']}"
     return [f"| {name} | {mean} | {steps} |"]
 
 
@@ -285,7 +307,7 @@ def promote(target: Path, among: list[str]) -> str:
     `target.name` (the manifest's name is not hashed; `policy_sha256` and the deviation
     model's hash are unchanged)."""
     reports = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
-    reports = [report for report in reports if report["variant"] in among]
+    reports = [r for r in reports if r["variant"] in among and "label" not in r]
     variant, seed = choose_default(reports)
     source = OUT / f"{variant}-seed{seed}"
     if target.exists():
@@ -303,6 +325,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--days", type=int, default=40, help="simulated days per seed")
+    parser.add_argument(
+        "--settings", help="DQN settings to change, as JSON (e.g. '{\"double_dqn\": true}')"
+    )
+    parser.add_argument(
+        "--label", help="run an attempt under this name: a table row, never a default candidate"
+    )
     parser.add_argument("--table", action="store_true", help="merge the variants' results")
     parser.add_argument(
         "--compare", type=Path, metavar="BUNDLE", help="the bundle's July actions against sdp_mpc's"
