@@ -8,6 +8,8 @@ to do next.
 from __future__ import annotations
 
 from controller.core.errors import (
+    HomeEnergyCoverageError,
+    HomeEnergyFileError,
     PriceFeedEmpty,
     PriceFeedError,
     PriceFeedMalformed,
@@ -20,6 +22,8 @@ from controller.core.errors import (
 
 __all__ = [
     "CorruptDatabaseError",
+    "HomeEnergyCoverageError",
+    "HomeEnergyFileError",
     "InstanceLockedError",
     "LedgerError",
     "ModelBundleError",

@@ -8,6 +8,8 @@ docs/ARCHITECTURE.md). Messages always say what to do next.
 from __future__ import annotations
 
 __all__ = [
+    "HomeEnergyCoverageError",
+    "HomeEnergyFileError",
     "PriceFeedEmpty",
     "PriceFeedError",
     "PriceFeedMalformed",
@@ -78,3 +80,18 @@ class PriceFeedEmpty(PriceFeedError):
     """The API answered with no prices for a range that should have some."""
 
     kind = "empty"
+
+
+class HomeEnergyFileError(RtpBatteryError, ValueError):
+    """A load / PV file (ours or a Green Button download) is unreadable; names file and line."""
+
+    def __init__(self, path: str, line: int | None, problem: str) -> None:
+        where = f"{path}:{line}" if line is not None else path
+        super().__init__(f"{where}: {problem}")
+        self.path = path
+        self.line = line
+        self.problem = problem
+
+
+class HomeEnergyCoverageError(RtpBatteryError, ValueError):
+    """The home's load series does not cover the steps a use needs (it never fills a gap)."""
