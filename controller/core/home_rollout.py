@@ -25,7 +25,7 @@ from controller.core.home import HomeBattery, idle_meter_kwh
 from controller.core.home_energy import HomeEnergy
 from controller.core.intra_hour import SlotDecideFn, SlotView
 from controller.core.market import Market
-from controller.core.timestamps import CHICAGO
+from controller.core.timestamps import CHICAGO, HOUR_S
 
 __all__ = [
     "HomeMarket",
@@ -58,15 +58,33 @@ class HomeMarket:
         cls, market: Market, home: HomeEnergy, cadence: Cadence, first_hour: int, last_hour: int
     ) -> HomeMarket:
         """Hours [first_hour, last_hour) of an hourly market, each billed at its price."""
-        prices = market.prices.prices_cents_per_kwh
-        start_utc = market.prices.hour_start_utc(first_hour)
+        prices = market.prices
+        return cls.over_hours(
+            prices.prices_cents_per_kwh, prices.start_utc, home, cadence, first_hour, last_hour
+        )
+
+    @classmethod
+    def over_hours(
+        cls,
+        billed_cents_per_kwh: NDArray[np.float64],
+        start_utc: int,
+        home: HomeEnergy,
+        cadence: Cadence,
+        first_hour: int,
+        last_hour: int,
+    ) -> HomeMarket:
+        """Hours [first_hour, last_hour) of hourly billed prices that start at `start_utc`
+        (an hourly series, or an intra-hour market's billed means)."""
+        if not 1 <= first_hour < last_hour <= len(billed_cents_per_kwh):
+            raise ValueError(f"need 1 <= first_hour < last_hour <= {len(billed_cents_per_kwh)}")
+        first_utc = start_utc + first_hour * HOUR_S
         n_steps = (last_hour - first_hour) * cadence.steps_per_hour
         return cls(
-            start_utc,
+            first_utc,
             cadence,
-            np.repeat(prices[first_hour:last_hour], cadence.steps_per_hour),
-            home.net_kwh(start_utc, n_steps, cadence.step_s),
-            float(prices[first_hour - 1]),
+            np.repeat(billed_cents_per_kwh[first_hour:last_hour], cadence.steps_per_hour),
+            home.net_kwh(first_utc, n_steps, cadence.step_s),
+            float(billed_cents_per_kwh[first_hour - 1]),
         )
 
     def __len__(self) -> int:

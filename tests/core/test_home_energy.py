@@ -8,12 +8,16 @@ import pytest
 from controller.core.battery import PAPER_BATTERY
 from controller.core.cadence import FIVE_MINUTES, HOURLY
 from controller.core.errors import HomeEnergyCoverageError, HomeEnergyFileError
-from controller.core.home import HomeBattery, HomeRule
+from controller.core.home import ARBITRAGE_RULE, HomeBattery, HomeRule
 from controller.core.home_energy import HomeEnergy, format_home_csv, parse_home_csv
+from controller.core.home_nowcast import HomeNowcastPlanner
 from controller.core.home_planners import DayAheadHomePlanner, net_load_forecast
 from controller.core.home_rollout import HomeMarket, home_rollout, monthly
+from controller.core.intra_hour import slot_rollout
 from controller.core.market import Market
+from controller.core.nowcast import nowcast_mpc
 from tests.conftest import START_2024_UTC, random_series
+from tests.intra_hour_market import START_UTC, spiky_market
 
 HALF_HOURLY = """interval_end_utc,load_kwh,pv_kwh
 2024-05-01T05:30:00Z,0.5,0
@@ -92,3 +96,35 @@ def test_day_ahead_planner_is_causal_and_solves_once_a_day() -> None:
     assert [r.month for r in rows] == ["2024-05"]  # 2024-05-01T05Z is midnight in Chicago
     assert rows[0].savings_usd == pytest.approx(result.total_savings_usd)
     assert result.total_savings_usd > 0
+
+
+def test_home_nowcast_without_load_is_the_arbitrage_nowcast_mpc() -> None:
+    """Export everything, grid charging, no load: every step's command is nowcast_mpc's."""
+    market = spiky_market(hours=96)
+    zero = HomeEnergy(START_UTC, 300, np.zeros(96 * 12), np.zeros(96 * 12))
+    battery = HomeBattery(PAPER_BATTERY, ARBITRAGE_RULE, FIVE_MINUTES)
+    home = HomeMarket.over_hours(
+        market.billed_cents_per_kwh, market.start_utc, zero, FIVE_MINUTES, 48, 96
+    )
+    planner = HomeNowcastPlanner(battery, market, home, 48)
+    ours = home_rollout(battery, home, planner)
+    theirs = slot_rollout(market, PAPER_BATTERY, nowcast_mpc(PAPER_BATTERY), 48, 96)
+    assert np.array_equal(ours.actions, theirs.actions.ravel())
+    assert ours.profit_cents == pytest.approx(theirs.profit_cents)
+    assert planner.solves <= 4  # once per published run, not once per step
+
+
+def test_home_nowcast_never_plans_an_export_it_may_not_make() -> None:
+    market = spiky_market(hours=96)
+    load = np.full(96 * 12, 0.05)  # 600 W: a discharge may cover 50 Wh a slot
+    home_energy = HomeEnergy(START_UTC, 300, load, np.zeros(96 * 12))
+    battery = HomeBattery(PAPER_BATTERY, HomeRule("none"), FIVE_MINUTES)
+    home = HomeMarket.over_hours(
+        market.billed_cents_per_kwh, market.start_utc, home_energy, FIVE_MINUTES, 48, 96
+    )
+    result = home_rollout(battery, home, HomeNowcastPlanner(battery, market, home, 48))
+    assert (result.meter_kwh >= -1e-12).all()
+    assert result.profit_cents > 0  # (energy still stored at the end counts at its price)
+    full = HomeBattery(PAPER_BATTERY, ARBITRAGE_RULE, FIVE_MINUTES)
+    free = home_rollout(full, home, HomeNowcastPlanner(full, market, home, 48))
+    assert free.profit_cents > result.profit_cents  # the spikes are worth exporting
