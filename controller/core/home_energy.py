@@ -6,7 +6,8 @@ smart meter's 30-minute reads, the simulator's 5-minute household). A row stamps
 its interval, as a meter read and ComEd's prints do. Energies are kWh in the interval, ≥ 0.
 A missing interval is an error, never filled: a battery planned on invented load would promise
 savings the home cannot give. A Green Button download converts to this format
-(green_button.py); the simulator writes a synthetic household in it.
+(green_button.py); the simulator writes a synthetic household in it. A PV-only file
+(`interval_end_utc,pv_kwh`, e.g. from PVWatts) reads as zero load.
 
 The battery sees only the *net* load (load − PV) of each of its steps (home.py). A step longer
 than the interval sums whole intervals; a step shorter than it gets an equal share of its
@@ -19,6 +20,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,13 +32,16 @@ from controller.core.timestamps import HOUR_S, format_iso_utc, parse_iso_utc
 __all__ = [
     "HOME_CSV_HEADER",
     "POWER_LIMIT_KW",
+    "CombinedEnergy",
     "HomeEnergy",
+    "NetLoad",
     "format_home_csv",
     "parse_home_csv",
 ]
 
 HOME_CSV_HEADER = ("interval_end_utc", "load_kwh")
 _HEADER_WITH_PV = (*HOME_CSV_HEADER, "pv_kwh")
+_PV_ONLY_HEADER = ("interval_end_utc", "pv_kwh")
 POWER_LIMIT_KW = 200.0
 """Mean power above which a row is refused as corrupt: a 400 A residential service at 240 V
 is 96 kW; anything above 200 kW is a unit error (Wh read as kWh), not a home."""
@@ -75,6 +80,11 @@ class HomeEnergy:
     def end_utc(self) -> int:
         """End of the last interval."""
         return self.start_utc + len(self) * self.interval_s
+
+    @property
+    def span_utc(self) -> tuple[int, int]:
+        """[start, end) of the metered intervals."""
+        return self.start_utc, self.end_utc
 
     @property
     def has_pv(self) -> bool:
@@ -133,6 +143,38 @@ class HomeEnergy:
         return float(self.load_kwh.sum()), float(self.pv_kwh.sum())
 
 
+class NetLoad(Protocol):
+    """Anything that gives the home's net load per step: one series, or load and PV apart."""
+
+    def net_kwh(self, start_utc: int, n_steps: int, step_s: int) -> NDArray[np.float64]:
+        """Net load (load − PV) of each step."""
+        ...
+
+    @property
+    def span_utc(self) -> tuple[int, int]:
+        """[start, end) of what it covers."""
+        ...
+
+
+@dataclass(frozen=True)
+class CombinedEnergy:
+    """The load of one file and the PV of another (each at its own interval length)."""
+
+    load: HomeEnergy
+    pv: HomeEnergy
+
+    @property
+    def span_utc(self) -> tuple[int, int]:
+        """Where both cover."""
+        return max(self.load.start_utc, self.pv.start_utc), min(self.load.end_utc, self.pv.end_utc)
+
+    def net_kwh(self, start_utc: int, n_steps: int, step_s: int) -> NDArray[np.float64]:
+        """Load − PV of each step, each series split or summed to the step on its own."""
+        return self.load.net_kwh(start_utc, n_steps, step_s) + self.pv.net_kwh(
+            start_utc, n_steps, step_s
+        )
+
+
 def parse_home_csv(text: str, path: str = "<load>") -> HomeEnergy:
     """Parse the load CSV; every problem is a HomeEnergyFileError naming file and line."""
     text = text.removeprefix(BYTE_ORDER_MARK)
@@ -140,20 +182,21 @@ def parse_home_csv(text: str, path: str = "<load>") -> HomeEnergy:
         rows = [row for row in csv.reader(io.StringIO(text, newline="")) if row]
     except csv.Error as error:
         raise HomeEnergyFileError(path, None, f"not a readable CSV: {error}") from None
-    expected = f"{','.join(HOME_CSV_HEADER)}[,pv_kwh]"
+    expected = f"{','.join(HOME_CSV_HEADER)}[,pv_kwh] (or interval_end_utc,pv_kwh)"
     if not rows:
         raise HomeEnergyFileError(path, None, f"file is empty; expected header {expected}")
     header = tuple(field.strip() for field in rows[0])
-    if header not in (HOME_CSV_HEADER, _HEADER_WITH_PV):
+    if header not in (HOME_CSV_HEADER, _HEADER_WITH_PV, _PV_ONLY_HEADER):
         raise HomeEnergyFileError(path, 1, f"header {clipped(','.join(header))} is not {expected}")
     if len(rows) < 3:
         raise HomeEnergyFileError(path, None, "need at least two intervals to know their length")
     ends, loads, pvs = [], [], []
+    pv_only = header == _PV_ONLY_HEADER
     for line, row in enumerate(rows[1:], start=2):
-        end, load, pv = _parse_row(row, path, line, len(header))
+        end, load, pv = _parse_row(row, path, line, header[1:])
         ends.append(end)
-        loads.append(load)
-        pvs.append(pv)
+        loads.append(0.0 if pv_only else load)
+        pvs.append(load if pv_only else pv)
     interval_s = ends[1] - ends[0]
     if interval_s not in _INTERVALS_S:
         raise HomeEnergyFileError(
@@ -167,7 +210,10 @@ def parse_home_csv(text: str, path: str = "<load>") -> HomeEnergy:
     )
 
 
-def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, float, float]:
+def _parse_row(
+    row: list[str], path: str, line: int, names: tuple[str, ...]
+) -> tuple[int, float, float]:
+    width = len(names) + 1
     if len(row) != width:
         raise HomeEnergyFileError(
             path, line, f"expected {width} fields, found {len(row)}: {clipped(','.join(row))}"
@@ -177,7 +223,7 @@ def _parse_row(row: list[str], path: str, line: int, width: int) -> tuple[int, f
     except ValueError as error:
         raise HomeEnergyFileError(path, line, f"bad interval_end_utc: {error}") from None
     values = []
-    for name, field in zip(("load_kwh", "pv_kwh"), row[1:], strict=False):
+    for name, field in zip(names, row[1:], strict=True):
         try:
             value = float(field)
         except ValueError:

@@ -22,7 +22,7 @@ from controller.core.accounting import DecideFn
 from controller.core.actions import Action
 from controller.core.cadence import Cadence
 from controller.core.home import HomeBattery, idle_meter_kwh
-from controller.core.home_energy import HomeEnergy
+from controller.core.home_energy import NetLoad
 from controller.core.intra_hour import SlotDecideFn, SlotView
 from controller.core.market import Market
 from controller.core.timestamps import CHICAGO, HOUR_S
@@ -55,7 +55,7 @@ class HomeMarket:
 
     @classmethod
     def from_hourly(
-        cls, market: Market, home: HomeEnergy, cadence: Cadence, first_hour: int, last_hour: int
+        cls, market: Market, home: NetLoad, cadence: Cadence, first_hour: int, last_hour: int
     ) -> HomeMarket:
         """Hours [first_hour, last_hour) of an hourly market, each billed at its price."""
         prices = market.prices
@@ -68,7 +68,7 @@ class HomeMarket:
         cls,
         billed_cents_per_kwh: NDArray[np.float64],
         start_utc: int,
-        home: HomeEnergy,
+        home: NetLoad,
         cadence: Cadence,
         first_hour: int,
         last_hour: int,

@@ -1,0 +1,229 @@
+"""What a battery would have saved on a home's ComEd bill: `rtp-battery savings`.
+
+For a range of the owner's metered load (and PV) and ComEd's prices, the supply charge without a
+battery and with it under each rule, per Chicago month, in $ and % of the most any rule could
+save (perfect foresight with the energy left at the end worth nothing: the bill's own bound).
+The rules are the causal planners behind the meter — the day-ahead planner on hourly prices, and
+on 5-minute prints also `nowcast_mpc` — all on the same exact home model (controller/core/home*:
+the owner's export rule and grid charging, the meter billed at the hour's mean price). docs/HOME.md
+says which charges of a ComEd bill this is and which it leaves out.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from controller.core.battery import BatterySpec
+from controller.core.cadence import FIVE_MINUTES, HOURLY, Cadence
+from controller.core.home import HomeBattery, HomeRule
+from controller.core.home_energy import NetLoad
+from controller.core.home_nowcast import HomeNowcastPlanner
+from controller.core.home_planners import DayAheadHomePlanner, home_perfect_foresight
+from controller.core.home_rollout import (
+    HomeMarket,
+    HomeRolloutResult,
+    MonthRow,
+    StepDecideFn,
+    home_rollout,
+    monthly,
+)
+from controller.core.intra_hour import IntraHourMarket
+from controller.core.prices import HourlyPriceSeries
+from controller.core.timestamps import HOUR_S, format_iso_utc
+from controller.errors import HomeEnergyCoverageError
+
+__all__ = ["PERFECT", "PolicySavings", "SavingsReport", "savings_report"]
+
+PERFECT = "perfect foresight"
+HISTORY_DAYS = 7
+"""Days of load before the range the planners' forecast may read (when the load file has them)."""
+SLOT_HISTORY_HOURS = 48
+"""Hours of prints before the first decided hour on 5-minute prints (what a slot view reads)."""
+
+
+@dataclass
+class PolicySavings:
+    """One rule over the range."""
+
+    name: str
+    savings_usd: float
+    pct_of_perfect: float
+    months: list[MonthRow]
+    seconds: float
+    """Wall time of its rollout (the planners' solves included)."""
+
+
+@dataclass
+class SavingsReport:
+    """Every rule on one home and one price series."""
+
+    prices: str
+    load: str
+    rule: dict[str, object]
+    battery: dict[str, float]
+    cadence: str
+    start_utc: str
+    end_utc: str
+    bill_without_usd: float
+    net_load_kwh: float
+    policies: list[PolicySavings] = field(default_factory=list)
+    months: list[str] = field(default_factory=list)
+    bill_without_by_month_usd: list[float] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """The report as plain JSON types."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class _Range:
+    market: HomeMarket
+    first_hour: int
+    history_net_kwh: NDArray[np.float64]
+
+
+def savings_report(
+    prices: HourlyPriceSeries | IntraHourMarket,
+    day_ahead: HourlyPriceSeries | None,
+    load: NetLoad,
+    rule: HomeRule,
+    spec: BatterySpec,
+    names: tuple[str, str] = ("", ""),
+    progress: bool = True,
+) -> SavingsReport:
+    """Bills without and with the battery under every rule the inputs allow (see the module
+    docstring); `names` are the price and load files' names for the report."""
+    cadence = FIVE_MINUTES if isinstance(prices, IntraHourMarket) else HOURLY
+    battery = HomeBattery(spec, rule, cadence)
+    span = _covered_range(prices, load, cadence)
+    rules = _rules(battery, prices, day_ahead, span)
+    started = time.perf_counter()
+    perfect = home_perfect_foresight(battery, span.market, bill_only=True)
+    plan = perfect.actions
+    results = {PERFECT: (_rollout(battery, span.market, lambda t, c: plan[t]), started)}
+    bar = tqdm(rules.items(), desc="savings", unit="rule", disable=not progress, leave=False)
+    for name, make in bar:
+        bar.set_postfix_str(name)
+        started_rule = time.perf_counter()
+        results[name] = (_rollout(battery, span.market, make()), started_rule)
+    return _report(results, span, rule, spec, cadence, names)
+
+
+def _rollout(
+    battery: HomeBattery, market: HomeMarket, decide: StepDecideFn
+) -> tuple[HomeRolloutResult, float]:
+    result = home_rollout(battery, market, decide)
+    return result, time.perf_counter()
+
+
+def _covered_range(
+    prices: HourlyPriceSeries | IntraHourMarket, load: NetLoad, cadence: Cadence
+) -> _Range:
+    """The hours both the prices and the load cover (the load's coverage found by asking it)."""
+    if isinstance(prices, IntraHourMarket):
+        billed, start_utc, first = prices.billed_cents_per_kwh, prices.start_utc, SLOT_HISTORY_HOURS
+    else:
+        prices.require_no_gaps()
+        billed, start_utc, first = prices.prices_cents_per_kwh, prices.start_utc, 1
+    hours = len(billed)
+    load_start, load_end = load.span_utc
+    first_hour = max(first, -(-(load_start - start_utc) // HOUR_S))
+    last_hour = min(hours, (load_end - start_utc) // HOUR_S)
+    if last_hour <= first_hour:
+        raise HomeEnergyCoverageError(
+            f"the load ({format_iso_utc(load_start)} … {format_iso_utc(load_end)}) covers none "
+            f"of the prices' decided hours {format_iso_utc(start_utc + first * HOUR_S)} … "
+            f"{format_iso_utc(start_utc + hours * HOUR_S)}; give load and prices for the same days"
+        )
+    market = HomeMarket.over_hours(billed, start_utc, load, cadence, first_hour, last_hour)
+    return _Range(market, first_hour, _history(load, market, cadence))
+
+
+def _history(load: NetLoad, market: HomeMarket, cadence: Cadence) -> NDArray[np.float64]:
+    """The net load of up to `HISTORY_DAYS` days before the range, as far as the file has it."""
+    for days in range(HISTORY_DAYS, 0, -1):
+        steps = days * 24 * cadence.steps_per_hour
+        try:
+            return load.net_kwh(market.start_utc - steps * cadence.step_s, steps, cadence.step_s)
+        except HomeEnergyCoverageError:
+            continue
+    return np.zeros(0)
+
+
+def _rules(
+    battery: HomeBattery,
+    prices: HourlyPriceSeries | IntraHourMarket,
+    day_ahead: HourlyPriceSeries | None,
+    span: _Range,
+) -> dict[str, Callable[[], StepDecideFn]]:
+    """The causal rules these inputs allow, each made fresh (planners keep plans)."""
+    rules: dict[str, Callable[[], StepDecideFn]] = {}
+    if day_ahead is not None:
+        rules["day-ahead planner"] = lambda: DayAheadHomePlanner(
+            battery, span.market, day_ahead, span.history_net_kwh
+        )
+    if isinstance(prices, IntraHourMarket) and prices.day_ahead is not None:
+        rules["nowcast_mpc"] = lambda: HomeNowcastPlanner(
+            battery, prices, span.market, span.first_hour, history_net_kwh=span.history_net_kwh
+        )
+    return rules
+
+
+def _report(
+    results: dict[str, tuple[tuple[HomeRolloutResult, float], float]],
+    span: _Range,
+    rule: HomeRule,
+    spec: BatterySpec,
+    cadence: Cadence,
+    names: tuple[str, str],
+) -> SavingsReport:
+    perfect = results[PERFECT][0][0]
+    best = perfect.total_savings_usd
+    market = span.market
+    months = monthly(perfect)
+    report = SavingsReport(
+        prices=names[0],
+        load=names[1],
+        rule=rule.as_dict(),
+        battery=spec.as_dict(),
+        cadence=cadence.name,
+        start_utc=format_iso_utc(market.start_utc),
+        end_utc=format_iso_utc(market.step_start_utc(len(market))),
+        bill_without_usd=float(perfect.idle_bill_cents.sum()) / 100,
+        net_load_kwh=float(market.net_kwh.sum()),
+        months=[m.month for m in months],
+        bill_without_by_month_usd=[m.bill_without_usd for m in months],
+    )
+    for name, ((result, finished), started) in results.items():
+        total = result.total_savings_usd
+        report.policies.append(
+            PolicySavings(
+                name,
+                total,
+                100.0 * total / best if best > 0 else float("nan"),
+                monthly(result),
+                finished - started,
+            )
+        )
+    return report
+
+
+def write_report(report: SavingsReport, out_dir: Path) -> list[Path]:
+    """savings.json, savings.md and savings.png in `out_dir`."""
+    from simulator.evaluation.savings_output import format_markdown, plot
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    json_path = out_dir / "savings.json"
+    json_path.write_text(json.dumps(report.to_json(), indent=2) + "\n", encoding="utf-8")
+    md_path = out_dir / "savings.md"
+    md_path.write_text(format_markdown(report), encoding="utf-8")
+    return [json_path, md_path, plot(report, out_dir / "savings.png")]
