@@ -22,6 +22,7 @@ __all__ = [
     "chicago_day",
     "day_ahead_window",
     "local_day_bounds_utc",
+    "publication_anchor_utc",
     "published_until_utc",
 ]
 
@@ -48,6 +49,19 @@ def published_until_utc(decision_hour_utc: int) -> int:
     local = datetime.fromtimestamp(decision_hour_utc, UTC).astimezone(CHICAGO)
     last_known_day = local.date() + timedelta(days=int(local.hour >= PUBLISHED_FROM_LOCAL_HOUR))
     return local_day_bounds_utc(last_known_day)[1]
+
+
+def publication_anchor_utc(decision_hour_utc: int) -> int:
+    """The start of the hour from which the day-ahead prices known now have all been known:
+    17:00 Chicago once tomorrow's are published, else today's midnight (Chicago). A plan made
+    from this hour on what was known then is the same whenever it is made (a restarted daemon
+    makes the plan it would have made)."""
+    local = datetime.fromtimestamp(decision_hour_utc, UTC).astimezone(CHICAGO)
+    midnight = local_day_bounds_utc(local.date())[0]
+    if local.hour < PUBLISHED_FROM_LOCAL_HOUR:
+        return midnight
+    five_pm = datetime.combine(local.date(), time(PUBLISHED_FROM_LOCAL_HOUR), tzinfo=CHICAGO)
+    return int(five_pm.timestamp())
 
 
 def day_ahead_window(

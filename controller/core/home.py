@@ -112,7 +112,7 @@ def _on_grid(kwh: float) -> bool:
 
 @dataclass(frozen=True)
 class HomeMoves:
-    """What one action does from every level of `levels` in one step (arrays per level)."""
+    """What each action does from every level of `levels` in one step (level × action)."""
 
     next_units: NDArray[np.int64]
     meter_change_kwh: NDArray[np.float64]
@@ -155,49 +155,52 @@ class HomeBattery:
             raise ValueError(f"charge {charge_kwh} kWh is not a level of the home battery")
         return round(charge_kwh * HOME_UNITS_PER_KWH)
 
-    def moves(self, levels: NDArray[np.int64], action: Action, net_kwh: float) -> HomeMoves:
-        """`action` from each unit level in `levels`, in a step whose net load is `net_kwh`."""
+    def moves(self, levels: NDArray[np.int64], net_kwh: float) -> HomeMoves:
+        """Every action from each unit level in `levels` (columns in `Action` order), in a
+        step whose net load is `net_kwh` — the one implementation `step` and the DP share."""
         levels = np.asarray(levels, dtype=np.int64)
-        if action is Action.CHARGE:
-            stored = self._charge_units(levels, net_kwh)
-            battery_ac_kwh = stored / HOME_UNITS_PER_KWH / self.eta
-        elif action is Action.DISCHARGE:
-            stored = -self._discharge_units(levels, net_kwh)
-            battery_ac_kwh = stored / HOME_UNITS_PER_KWH * self.eta
-        else:
-            stored = np.zeros_like(levels)
-            battery_ac_kwh = np.zeros(levels.shape)
+        charged = np.clip(self.capacity_units - levels, 0, self._charge_cap(net_kwh))
+        discharged = np.clip(levels - self.reserve_units, 0, self._discharge_cap(net_kwh))
+        moved = np.zeros((levels.size, 3), dtype=np.int64)
+        moved[:, Action.CHARGE] = charged
+        moved[:, Action.DISCHARGE] = -discharged
+        battery_ac_kwh = np.zeros((levels.size, 3))
+        battery_ac_kwh[:, Action.CHARGE] = charged / HOME_UNITS_PER_KWH / self.eta
+        battery_ac_kwh[:, Action.DISCHARGE] = -discharged / HOME_UNITS_PER_KWH * self.eta
+        out = np.zeros((levels.size, 3))
+        out[:, Action.DISCHARGE] = discharged / HOME_UNITS_PER_KWH
         return HomeMoves(
-            next_units=levels + stored,
+            next_units=levels[:, None] + moved,
             meter_change_kwh=self._meter_change(battery_ac_kwh, net_kwh),
-            discharged_kwh=np.maximum(-stored, 0) / HOME_UNITS_PER_KWH,
+            discharged_kwh=out,
         )
 
-    def _charge_units(self, levels: NDArray[np.int64], net_kwh: float) -> NDArray[np.int64]:
-        cap = self.charge_units_max
-        if not self.rule.grid_charging:
-            cap = min(cap, _units(max(0.0, -net_kwh) * self.eta))
-        return np.clip(self.capacity_units - levels, 0, cap)
+    def _charge_cap(self, net_kwh: float) -> int:
+        """Units a charging step may store: the step's energy, or only the surplus PV."""
+        if self.rule.grid_charging:
+            return self.charge_units_max
+        return min(self.charge_units_max, _units(max(0.0, -net_kwh) * self.eta))
 
-    def _discharge_units(self, levels: NDArray[np.int64], net_kwh: float) -> NDArray[np.int64]:
-        cap = self.discharge_units_max
-        if not self.rule.battery_exports:
-            cap = min(cap, _units(max(0.0, net_kwh) / self.eta))
-        return np.clip(levels - self.reserve_units, 0, cap)
+    def _discharge_cap(self, net_kwh: float) -> int:
+        """Units a discharging step may draw: the step's energy, or only the net load."""
+        if self.rule.battery_exports:
+            return self.discharge_units_max
+        return min(self.discharge_units_max, _units(max(0.0, net_kwh) / self.eta))
 
     def _meter_change(
         self, battery_ac_kwh: NDArray[np.float64], net_kwh: float
     ) -> NDArray[np.float64]:
         if self.rule.pv_exports:
-            return np.asarray(battery_ac_kwh, dtype=np.float64)
+            return battery_ac_kwh
         idle = max(net_kwh, 0.0)
         return np.maximum(net_kwh + battery_ac_kwh, 0.0) - idle
 
     def step(self, charge_kwh: float, action: Action | int, net_kwh: float) -> StepResult:
         """One step of `action` from `charge_kwh` (the scalar form of `moves`)."""
-        moves = self.moves(np.array([self.units_of(charge_kwh)]), Action(int(action)), net_kwh)
+        moves = self.moves(np.array([self.units_of(charge_kwh)]), net_kwh)
+        column = int(action)
         return StepResult(
-            charge_kwh=int(moves.next_units[0]) / HOME_UNITS_PER_KWH,
-            grid_kwh=float(moves.meter_change_kwh[0]),
-            discharged_kwh=float(moves.discharged_kwh[0]),
+            charge_kwh=int(moves.next_units[0, column]) / HOME_UNITS_PER_KWH,
+            grid_kwh=float(moves.meter_change_kwh[0, column]),
+            discharged_kwh=float(moves.discharged_kwh[0, column]),
         )

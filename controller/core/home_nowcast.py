@@ -5,21 +5,28 @@ nowcast of its billed mean (the prints known so far, each unseen one estimated f
 print and the hour's day-ahead price), the later hours at their published day-ahead prices.
 This one plans the same prices with the exact home DP (home_optimum.py) and a forecast of the
 home's net load (home_planners.net_load_forecast), so its plan knows that a discharge is worth
-at most the net load when the battery may not export.
+at most the net load when the battery may not export. Its Q-table is also the plan hint of the
+`da5-home` observation.
 
-Cost. One backward pass over the whole published run whenever the run moves (once a day)
-gives the value of every level at every later hour boundary; each step then plans only the
-rest of its own hour (≤ 12 steps) at the nowcast and adds that value at the boundary: the same
-plan as a backward pass over everything, at a twelfth of the cost per step.
+Cost, and why the plan is the same live and offline. The later hours are planned once per
+published run, from the run's *anchor* (day_ahead.publication_anchor_utc: today's midnight, or
+17:00 once tomorrow's prices are out) on the load metered before the anchor: one backward pass
+gives the value of every level at every later hour boundary. Each step then plans only the
+rest of its own hour (≤ 12 steps) at the nowcast and adds that value at the boundary. Because
+the anchor and what was known before it do not depend on when the plan is made, a daemon
+restarted mid-day makes the plan the offline rollout made.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.actions import Action
-from controller.core.day_ahead import WINDOW_HOURS, published_until_utc
+from controller.core.cadence import PRINTS_PER_HOUR
+from controller.core.day_ahead import WINDOW_HOURS, publication_anchor_utc
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.home import HomeBattery
 from controller.core.home_optimum import HomePlanner
@@ -28,58 +35,44 @@ from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import IntraHourMarket, SlotView
 from controller.core.nowcast import Estimate, nowcast_hour_mean
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
+from controller.core.timestamps import HOUR_S
 
-__all__ = ["HomeNowcastPlanner"]
+__all__ = ["HomeNowcastPlanner", "HomeNowcastRule", "slot_view_at"]
 
 
 class HomeNowcastPlanner:
-    """The home `nowcast_mpc` as a step rule on a home market cut from an intra-hour market
-    (step t of `home` is a step of hour `first_hour + t // steps_per_hour` of `prints`)."""
+    """The home `nowcast_mpc`'s Q-table of a slot, from its view and the metered net load."""
 
-    def __init__(
-        self,
-        battery: HomeBattery,
-        prints: IntraHourMarket,
-        home: HomeMarket,
-        first_hour: int,
-        estimate: Estimate | float = "last_day_ahead",
-        timing: SlotTiming = DEFAULT_TIMING,
-        history_net_kwh: NDArray[np.float64] | None = None,
-    ) -> None:
+    def __init__(self, battery: HomeBattery, estimate: Estimate | float = "last_day_ahead") -> None:
         self.planner = HomePlanner(battery)
-        self.prints, self.home, self.first_hour = prints, home, first_hour
-        self.estimate, self.latency = estimate, timing.latency_prints
-        self.cadence = home.cadence
-        self.history = np.zeros(0) if history_net_kwh is None else history_net_kwh
-        self._run_hour = -1
-        self._run_until = -1
-        self._run_step = 0
+        self.cadence = battery.cadence
+        self.estimate = estimate
+        self._anchor_utc = -1
         self._run = np.zeros(0)
         self._forecast = np.zeros(0)
         self._boundary: list[NDArray[np.float64]] = []
         self.solves = 0
 
-    def __call__(self, step: int, charge_kwh: float) -> Action:
-        """The action of step `step` from `charge_kwh`."""
-        q = self.q_table(step)
-        if q is None:
-            return Action.IDLE  # no published day-ahead price for this hour: never guess
-        return Action(int(np.argmax(q[self.planner.battery.units_of(charge_kwh)])))
+    def q_table(
+        self, view: SlotView, known_net_kwh: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """The planned value of every (level, action) of the view's step, or None when the
+        step's hour has no published day-ahead price (never guess one).
 
-    def q_table(self, step: int) -> NDArray[np.float64] | None:
-        """The planned value of every (level, action) at step `step` (None: nothing known)."""
+        `known_net_kwh`: the net load of the steps before this one, oldest first — at least the
+        seven days before the run's anchor for the forecast to see them all.
+        """
         per_hour = self.cadence.steps_per_hour
-        offset, position = divmod(step, per_hour)
-        hour = self.first_hour + offset
-        self._prepare(hour, step - position)
-        k = hour - self._run_hour
+        position = view.slot // self.cadence.prints_per_step
+        step_utc = view.market.hour_start_utc(view.hour) + position * self.cadence.step_s
+        self._prepare(view, step_utc, known_net_kwh)
+        k = (view.market.hour_start_utc(view.hour) - self._anchor_utc) // HOUR_S
         if k >= len(self._run):
             return None
-        view = SlotView(self.prints, hour, position * self.cadence.prints_per_step, self.latency)
         now = nowcast_hour_mean(view, self.estimate, float(self._run[k]))
         steps_left = per_hour - position
-        forecast_from = step - self._run_step
-        nets = self._forecast[forecast_from : forecast_from + steps_left]
+        first = k * per_hour + position
+        nets = self._forecast[first : first + steps_left]
         terminal = None
         if k + 1 < len(self._run):
             first_tail = float(self._run[k + 1])
@@ -87,18 +80,19 @@ class HomeNowcastPlanner:
         q, _ = self.planner.backward(now, np.full(steps_left, now), nets, terminal)
         return q
 
-    def _prepare(self, hour: int, hour_step: int) -> None:
-        """Solve the published run once it moves (see the module docstring)."""
-        hour_utc = self.prints.hour_start_utc(hour)
-        until = published_until_utc(hour_utc)
-        if until == self._run_until and 0 <= hour - self._run_hour < len(self._run):
+    def _prepare(self, view: SlotView, step_utc: int, known_net_kwh: NDArray[np.float64]) -> None:
+        """Solve the published run from its anchor once (see the module docstring)."""
+        anchor = publication_anchor_utc(view.market.hour_start_utc(view.hour))
+        if anchor == self._anchor_utc:
             return
-        window = self.prints.day_ahead_at(hour, WINDOW_HOURS)
+        anchor_hour = view.hour - (view.market.hour_start_utc(view.hour) - anchor) // HOUR_S
+        window = view.market.day_ahead_at(anchor_hour, WINDOW_HOURS)
         self._run = known_day_ahead_run(window) if window is not None else np.zeros(0)
-        self._run_hour, self._run_until, self._run_step = hour, until, hour_step
         per_hour = self.cadence.steps_per_hour
-        known = np.concatenate([self.history, self.home.net_kwh[:hour_step]])
-        self._forecast = net_load_forecast(known, len(self._run) * per_hour, 24 * per_hour)
+        since_anchor = (step_utc - anchor) // self.cadence.step_s
+        before = known_net_kwh[: max(0, len(known_net_kwh) - since_anchor)]
+        self._forecast = net_load_forecast(before, len(self._run) * per_hour, 24 * per_hour)
+        self._anchor_utc = anchor
         self._boundary = self._boundary_values(per_hour)
         self.solves += 1
 
@@ -121,3 +115,49 @@ class HomeNowcastPlanner:
             before = float(self._run[k - 1])
             values[k] = steps[k * per_hour] - levels * (float(self._run[k]) - before)
         return values
+
+
+class HomeNowcastRule:
+    """The planner as a step rule (`StepDecideFn`) on a home market cut from `prints`: step t
+    of `home` is a step of hour `first_hour + t // steps_per_hour`; `history_net_kwh` is the
+    metered net load before the market's first step."""
+
+    def __init__(
+        self,
+        battery: HomeBattery,
+        prints: IntraHourMarket,
+        home: HomeMarket,
+        first_hour: int,
+        estimate: Estimate | float = "last_day_ahead",
+        timing: SlotTiming = DEFAULT_TIMING,
+        history_net_kwh: NDArray[np.float64] | None = None,
+    ) -> None:
+        self.battery = battery
+        self.planner = HomeNowcastPlanner(battery, estimate)
+        self.view = slot_view_at(prints, first_hour, battery.cadence.steps_per_hour, timing)
+        history = np.zeros(0) if history_net_kwh is None else history_net_kwh
+        self._net = np.concatenate([history, home.net_kwh])
+        self._history_steps = len(history)
+
+    def __call__(self, step: int, charge_kwh: float) -> Action:
+        """The action of step `step` from `charge_kwh`."""
+        known = self._net[: self._history_steps + step]
+        q = self.planner.q_table(self.view(step), known)
+        if q is None:
+            return Action.IDLE
+        return Action(int(np.argmax(q[self.battery.units_of(charge_kwh)])))
+
+
+def slot_view_at(
+    prints: IntraHourMarket, first_hour: int, steps_per_hour: int, timing: SlotTiming
+) -> Callable[[int], SlotView]:
+    """The view of step t of a home market that starts at `first_hour` of `prints`."""
+    prints_per_step = PRINTS_PER_HOUR // steps_per_hour
+
+    def view(step: int) -> SlotView:
+        offset, position = divmod(step, steps_per_hour)
+        return SlotView(
+            prints, first_hour + offset, position * prints_per_step, timing.latency_prints
+        )
+
+    return view

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.home import HOME_UNITS_PER_KWH, HomeBattery
-from controller.core.optimum import OptimumResult
+from controller.core.optimum import OptimumResult, best_of_actions
 
 __all__ = ["HomePlanner", "StepTables"]
 
@@ -59,16 +59,13 @@ class HomePlanner:
             return found
         if len(self._cache) >= _CACHE_LIMIT:
             self._cache.clear()
-        columns = [self.battery.moves(self.levels, action, key) for action in Action]
-        next_state = np.stack([m.next_units for m in columns], axis=1)
-        meter = np.stack([m.meter_change_kwh for m in columns], axis=1)
-        discharged = np.stack([m.discharged_kwh for m in columns], axis=1)
-        moved_kwh = (next_state - self.levels[:, None]) / HOME_UNITS_PER_KWH
+        moves = self.battery.moves(self.levels, key)
+        moved_kwh = (moves.next_units - self.levels[:, None]) / HOME_UNITS_PER_KWH
         tables = StepTables(
-            next_state,
-            meter,
-            moved_kwh - meter,
-            self.battery.spec.cycle_cost_cents_per_kwh * discharged,
+            moves.next_units,
+            moves.meter_change_kwh,
+            moved_kwh - moves.meter_change_kwh,
+            self.battery.spec.cycle_cost_cents_per_kwh * moves.discharged_kwh,
         )
         self._cache[key] = tables
         return tables
@@ -101,7 +98,7 @@ class HomePlanner:
             tables = self.tables(float(nets_kwh[t]))
             before = float(prices[t - 1]) if t > 0 else previous_price
             q = self.step_rewards(tables, before, float(prices[t])) + value[tables.next_state]
-            value = q.max(axis=1)
+            value = best_of_actions(q)
             if on_step is not None:
                 on_step(t, q)
         return q, value

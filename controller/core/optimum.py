@@ -24,7 +24,7 @@ from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
 from controller.core.prices import HourlyPriceSeries
 
-__all__ = ["OptimumResult", "Planner", "StateSpaceTooLarge", "perfect_foresight"]
+__all__ = ["OptimumResult", "Planner", "StateSpaceTooLarge", "best_of_actions", "perfect_foresight"]
 
 _KEY_DIGITS = 9
 _Rewards = Callable[[int], NDArray[np.float64]]
@@ -151,7 +151,7 @@ class Planner:
         rewards = self._rewards_along(previous_price, prices)
         for t in range(len(prices) - 1, -1, -1):
             q = rewards(t) + value[self.next_state]
-            value = _best_of_actions(q)
+            value = best_of_actions(q)
         return q
 
     def values(
@@ -188,7 +188,7 @@ class Planner:
         for t in range(n - 1, -1, -1):
             q = rewards(t) + value[self.next_state]
             choice[t] = q.argmax(axis=1)
-            value = _best_of_actions(q)
+            value = best_of_actions(q)
         state = self.state_of(self.spec.initial_charge_kwh)
         best = float(value[state])
         actions = np.zeros(n, dtype=np.int64)
@@ -200,7 +200,7 @@ class Planner:
         return OptimumResult(best, actions, charges)
 
 
-def _best_of_actions(q: NDArray[np.float64]) -> NDArray[np.float64]:
+def best_of_actions(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """`q.max(axis=1)` as elementwise maxima of the action columns: the same numbers (a max is
     exact, NaN propagates alike) in a third of the time on a table this narrow."""
     best = q[:, 0]

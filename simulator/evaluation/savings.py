@@ -26,7 +26,7 @@ from controller.core.battery import BatterySpec
 from controller.core.cadence import FIVE_MINUTES, HOURLY, Cadence
 from controller.core.home import HomeBattery, HomeRule
 from controller.core.home_energy import NetLoad
-from controller.core.home_nowcast import HomeNowcastPlanner
+from controller.core.home_nowcast import HomeNowcastRule
 from controller.core.home_planners import DayAheadHomePlanner, home_perfect_foresight
 from controller.core.home_rollout import (
     HomeMarket,
@@ -172,7 +172,7 @@ def _rules(
             battery, span.market, day_ahead, span.history_net_kwh
         )
     if isinstance(prices, IntraHourMarket) and prices.day_ahead is not None:
-        rules["nowcast_mpc"] = lambda: HomeNowcastPlanner(
+        rules["nowcast_mpc"] = lambda: HomeNowcastRule(
             battery, prices, span.market, span.first_hour, history_net_kwh=span.history_net_kwh
         )
     return rules

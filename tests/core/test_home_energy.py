@@ -10,7 +10,7 @@ from controller.core.cadence import FIVE_MINUTES, HOURLY
 from controller.core.errors import HomeEnergyCoverageError, HomeEnergyFileError
 from controller.core.home import ARBITRAGE_RULE, HomeBattery, HomeRule
 from controller.core.home_energy import HomeEnergy, format_home_csv, parse_home_csv
-from controller.core.home_nowcast import HomeNowcastPlanner
+from controller.core.home_nowcast import HomeNowcastRule
 from controller.core.home_planners import DayAheadHomePlanner, net_load_forecast
 from controller.core.home_rollout import HomeMarket, home_rollout, monthly
 from controller.core.intra_hour import slot_rollout
@@ -106,12 +106,12 @@ def test_home_nowcast_without_load_is_the_arbitrage_nowcast_mpc() -> None:
     home = HomeMarket.over_hours(
         market.billed_cents_per_kwh, market.start_utc, zero, FIVE_MINUTES, 48, 96
     )
-    planner = HomeNowcastPlanner(battery, market, home, 48)
+    planner = HomeNowcastRule(battery, market, home, 48)
     ours = home_rollout(battery, home, planner)
     theirs = slot_rollout(market, PAPER_BATTERY, nowcast_mpc(PAPER_BATTERY), 48, 96)
     assert np.array_equal(ours.actions, theirs.actions.ravel())
     assert ours.profit_cents == pytest.approx(theirs.profit_cents)
-    assert planner.solves <= 4  # once per published run, not once per step
+    assert planner.planner.solves <= 9  # once per published run (two a day), not per step
 
 
 def test_home_nowcast_never_plans_an_export_it_may_not_make() -> None:
@@ -122,9 +122,9 @@ def test_home_nowcast_never_plans_an_export_it_may_not_make() -> None:
     home = HomeMarket.over_hours(
         market.billed_cents_per_kwh, market.start_utc, home_energy, FIVE_MINUTES, 48, 96
     )
-    result = home_rollout(battery, home, HomeNowcastPlanner(battery, market, home, 48))
+    result = home_rollout(battery, home, HomeNowcastRule(battery, market, home, 48))
     assert (result.meter_kwh >= -1e-12).all()
     assert result.profit_cents > 0  # (energy still stored at the end counts at its price)
     full = HomeBattery(PAPER_BATTERY, ARBITRAGE_RULE, FIVE_MINUTES)
-    free = home_rollout(full, home, HomeNowcastPlanner(full, market, home, 48))
+    free = home_rollout(full, home, HomeNowcastRule(full, market, home, 48))
     assert free.profit_cents > result.profit_cents  # the spikes are worth exporting
