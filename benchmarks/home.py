@@ -24,6 +24,7 @@ Prints the tables and writes benchmarks/results/home.md.
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -126,6 +127,7 @@ def _year(
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     started = time.perf_counter()
     market = load_market()
     split = periods(market)

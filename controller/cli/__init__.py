@@ -19,6 +19,7 @@ from controller.cli import (
     prices,
     report,
     retrain,
+    savings,
     simulator,
     train,
 )
@@ -46,10 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_report(sub)
     retrain.add_retrain(sub)
     bridge.add_bridge(sub)
+    savings.add_savings(sub)
+    savings.add_home(sub)
     return parser
 
 
-EXTRAS = {"amqtt": "sim"}
+EXTRAS = {"amqtt": "sim", "pvlib": "sim"}
 """Optional packages by the install extra that brings them (pyproject.toml)."""
 
 

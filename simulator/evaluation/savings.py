@@ -41,7 +41,7 @@ from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import HomeEnergyCoverageError
 
-__all__ = ["PERFECT", "PolicySavings", "SavingsReport", "savings_report"]
+__all__ = ["PERFECT", "PolicySavings", "SavingsReport", "savings_report", "write_report"]
 
 PERFECT = "perfect foresight"
 HISTORY_DAYS = 7
