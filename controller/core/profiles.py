@@ -10,7 +10,10 @@ nowcast rule fitted to the decision on the train days; `da5-lossy` is `da5` for 
 battery; `da15-fit` is `da5-fit` deciding every 15 minutes (a rate-limited vendor API).
 `da5-sdp` takes its hint from `sdp_mpc` on the bundle's deviation model, and `da5-model` has
 no hint: a network trained on prints the deviation model simulates (both with 12-step
-returns: a slot's worth shows within the hour it is billed in). `lossy`
+returns: a slot's worth shows within the hour it is billed in). `da5-home` is `da5` behind
+the meter with export "none" (a Powerwall that covers the home's load and exports nothing):
+its rows add the home's net load and the owner's rules, its hint is the home `nowcast_mpc`
+(core/home.py, core/home_nowcast.py). `lossy`
 is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
 general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
 reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
@@ -25,6 +28,7 @@ from typing import Any
 
 from controller.core.battery import PAPER_BATTERY, BatterySpec
 from controller.core.cadence import FIFTEEN_MINUTES, FIVE_MINUTES, HOURLY, Cadence
+from controller.core.home import HomeRule
 from controller.core.observation import (
     DAY_AHEAD_NO_HINT_OBSERVATION,
     DAY_AHEAD_OBSERVATION,
@@ -35,6 +39,7 @@ from controller.core.observation import (
 )
 from controller.core.slot_observation import (
     DA5_FIT_OBSERVATION,
+    DA5_HOME_OBSERVATION,
     DA5_MODEL_OBSERVATION,
     DA5_OBSERVATION,
     DA5_SDP_OBSERVATION,
@@ -102,8 +107,16 @@ class Profile:
     cadence: Cadence = HOURLY
     """How long each decided step lasts (core/cadence.py): the hour, or a step of the hour's
     prints for agents with a `slot_observation`."""
+    home: HomeRule | None = None
+    """The owner's rules of a battery behind the meter (core/home.py); None: the paper's
+    arbitrage battery, with nothing else behind the meter."""
 
     def __post_init__(self) -> None:
+        slot_home = self.slot_observation is not None and self.slot_observation.home
+        if slot_home != (self.home is not None):
+            raise ValueError(
+                f"profile {self.name}: a home observation needs the owner's rules, and only it"
+            )
         if (self.slot_observation is not None) != self.cadence.decides_inside_the_hour:
             raise ValueError(
                 f"profile {self.name}: a step shorter than the hour needs a slot observation, "
@@ -168,6 +181,15 @@ PROFILES: dict[str, Profile] = {
         DqnSettings(gamma=0.995),
         slot_observation=DA5_OBSERVATION,
         cadence=FIVE_MINUTES,
+    ),
+    "da5-home": Profile(
+        "da5-home",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(gamma=0.995),
+        slot_observation=DA5_HOME_OBSERVATION,
+        cadence=FIVE_MINUTES,
+        home=HomeRule("none"),
     ),
     "da15-fit": Profile(
         "da15-fit",

@@ -16,6 +16,11 @@ what happens inside the hour. All prices are scaled like da-v1's: relative to th
   `da5-sdp-v1` takes the hint from `sdp_mpc` (core/sdp.py) on the bundle's deviation model
   instead; `da5-model-v1` has no hint at all (a network that must learn the decision itself,
   trained on prints the deviation model simulates).
+- `da5-home-v1` (the battery behind the meter, core/home.py) adds, before the hint, what the
+  home does: the metered net load (load − PV) of the 12 steps before, and the forecast of the
+  next 12 (home_planners.net_load_forecast), each as mean power over the battery's rated power;
+  the export rule (one-hot) and whether grid charging is allowed. Its hint is the home
+  `nowcast_mpc` (home_nowcast.py), which plans within the owner's rules.
 
 The view (`SlotView`) decides what is known, so the same row is built offline from a market
 and live from the prints the daemon has received.
@@ -33,6 +38,9 @@ from controller.core.actions import Action
 from controller.core.battery import BatterySpec
 from controller.core.cadence import FIVE_MINUTES, PRINTS_PER_HOUR, Cadence
 from controller.core.deviation_model import DeviationModel
+from controller.core.home import EXPORT_RULES, HOME_UNITS_PER_KWH, HomeBattery, HomeRule
+from controller.core.home_nowcast import HomeNowcastPlanner
+from controller.core.home_planners import net_load_forecast
 from controller.core.intra_hour import SlotView
 from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
 from controller.core.observation import (
@@ -47,6 +55,7 @@ from controller.core.sdp import SdpPlanner
 
 __all__ = [
     "DA5_FIT_OBSERVATION",
+    "DA5_HOME_OBSERVATION",
     "DA5_MODEL_OBSERVATION",
     "DA5_OBSERVATION",
     "DA5_SDP_OBSERVATION",
@@ -63,7 +72,9 @@ HISTORY_HOURS = N_HOURLY + 2
 whose prints the recent prints may reach into (their means are never read: NaN)."""
 DAY_AHEAD_HOURS = 32
 RECENT_PRINTS = 12
-HintPlanner = Literal["nowcast", "sdp", "none"]
+HintPlanner = Literal["nowcast", "sdp", "home_nowcast", "none"]
+HOME_STEPS = 12
+"""Steps of metered net load before the decision, and of its forecast after, in a home row."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +88,13 @@ class SlotObservationSpec:
     hint_planner: HintPlanner = "nowcast"
     """Who plans the hint: `nowcast_mpc`, `sdp_mpc` on the bundle's deviation model, or no
     hint (the row ends with the nowcast feature)."""
+
+    home: bool = False
+    """The row describes the home behind the meter (see the module docstring)."""
+
+    def __post_init__(self) -> None:
+        if self.home != (self.hint_planner == "home_nowcast") and self.hint_planner != "none":
+            raise ValueError(f"{self.version}: a home row takes the home nowcast's hint")
 
     @property
     def needs_deviation_model(self) -> bool:
@@ -98,6 +116,10 @@ class SlotObservationSpec:
         names += [f"print_known_slot_{k}" for k in range(PRINTS_PER_HOUR)]
         names += [f"recent_print_scaled_{k}" for k in range(RECENT_PRINTS, 0, -1)]
         names += ["nowcast_minus_day_ahead_scaled"]
+        if self.home:
+            names += [f"net_load_power_lag_{k}" for k in range(HOME_STEPS, 0, -1)]
+            names += [f"net_load_forecast_power_{k}" for k in range(HOME_STEPS)]
+            names += [f"export_{rule}" for rule in EXPORT_RULES] + ["grid_charging"]
         if self.hint_planner != "none":
             names += [f"plan_hint_{self.hint_planner}_{a.name.lower()}" for a in Action]
         return names
@@ -135,6 +157,11 @@ DA5_MODEL_OBSERVATION = SlotObservationSpec(
 )
 """`da5-sdp-v1` without the hint: what a network trained on the deviation model's simulated
 prints sees. Profile `da5-model`."""
+DA5_HOME_OBSERVATION = SlotObservationSpec(
+    version="da5-home-v1", hint_planner="home_nowcast", home=True
+)
+"""`da5-v1` behind the meter: the home's net load, its forecast and the owner's rules, with the
+home `nowcast_mpc`'s hint. Profile `da5-home`."""
 
 
 class SlotObservationBuilder:
@@ -148,6 +175,7 @@ class SlotObservationBuilder:
         battery: BatterySpec,
         cadence: Cadence = FIVE_MINUTES,
         deviation_model: DeviationModel | None = None,
+        home_rule: HomeRule | None = None,
     ) -> None:
         self.spec = spec
         self.battery = battery
@@ -161,12 +189,29 @@ class SlotObservationBuilder:
         if spec.needs_deviation_model and cadence != FIVE_MINUTES:
             raise ValueError(f"{spec.version}: sdp_mpc plans 5-minute slots only")
         self._sdp: dict[int, SdpPlanner] = {}
+        self.home_rule = home_rule
+        """The owner's rules a home row describes and its hint plans within."""
+        self.home_nowcast: HomeNowcastPlanner | None = None
+        if spec.home:
+            if home_rule is None:
+                raise ValueError(f"{spec.version} describes a home: give the owner's rules")
+            home_battery = HomeBattery(battery, home_rule, cadence)
+            self.home_nowcast = HomeNowcastPlanner(home_battery, spec.hint_estimate)
+            self.levels_kwh = home_battery.levels_kwh
 
     def build_levels(
-        self, view: SlotView, charges_kwh: NDArray[np.float64] | None = None
+        self,
+        view: SlotView,
+        charges_kwh: NDArray[np.float64] | None = None,
+        known_net_kwh: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float32]:
-        """One row per charge level (default: every reachable slot level) for this slot."""
+        """One row per charge level (default: every reachable slot level) for this slot.
+
+        A home row also needs `known_net_kwh`: the metered net load of the steps before this
+        one, oldest first (a week of it for the forecasts to see every lag).
+        """
         levels = self.levels_kwh if charges_kwh is None else np.asarray(charges_kwh)
+        home_part = self._home_features(known_net_kwh)
         history = view.hourly_history(N_HOURLY)
         if not np.isfinite(history).all():
             raise ObservationError("the hourly window has missing hours")
@@ -194,19 +239,58 @@ class SlotObservationBuilder:
                 np.isfinite(current),
                 scaled(_recent_prints(view)),
                 scaled(np.array([now])) - scaled(np.array([day_ahead[0]])),
+                home_part,
             ]
         )
         rows = np.empty((len(levels), self.spec.length), dtype=np.float32)
         rows[:, : shared.size] = shared
         rows[:, N_HOURLY] = levels / self.battery.capacity_kwh
         if self.spec.hint_planner != "none":
-            rows[:, shared.size :] = self._hint(view, levels, scale)
+            rows[:, shared.size :] = self._hint(view, levels, scale, known_net_kwh)
         return rows
 
+    def _home_features(self, known_net_kwh: NDArray[np.float64] | None) -> NDArray[np.float64]:
+        """The home part of a row (empty for the arbitrage specs)."""
+        if not self.spec.home:
+            return np.zeros(0)
+        assert self.home_rule is not None  # checked in __init__
+        if known_net_kwh is None or len(known_net_kwh) < HOME_STEPS:
+            raise ObservationError(
+                f"{self.spec.version} needs the home's metered net load of the last "
+                f"{HOME_STEPS} steps"
+            )
+        per_hour = self.cadence.steps_per_hour
+        to_power = per_hour / self.battery.max_energy_per_hour_kwh  # kWh a step → share of rating
+        forecast = net_load_forecast(known_net_kwh, HOME_STEPS, 24 * per_hour)
+        rule = [float(self.home_rule.export == name) for name in EXPORT_RULES]
+        return np.concatenate(
+            [
+                known_net_kwh[-HOME_STEPS:] * to_power,
+                forecast * to_power,
+                rule,
+                [float(self.home_rule.grid_charging)],
+            ]
+        )
+
     def _hint(
-        self, view: SlotView, levels: NDArray[np.float64], scale: float
+        self,
+        view: SlotView,
+        levels: NDArray[np.float64],
+        scale: float,
+        known_net_kwh: NDArray[np.float64] | None,
     ) -> NDArray[np.float64]:
         unit = scale * self.battery.max_energy_per_hour_kwh
+        if self.home_nowcast is not None:
+            assert known_net_kwh is not None  # _home_features checked it
+            home_q = self.home_nowcast.q_table(view, known_net_kwh)
+            if home_q is None:
+                raise ObservationError(f"{self.spec.version} needs the hour's day-ahead price")
+            # the nearest unit level of each charge (a live charge need not be on the grid)
+            # (plan_hint_rows' arithmetic, without its search over 1,621 levels per row)
+            units = np.rint(levels * HOME_UNITS_PER_KWH).astype(np.int64)
+            q = home_q[np.clip(units, 0, len(self.levels_kwh) - 1)]
+            relative = q - q.max(axis=1, keepdims=True)
+            return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0), dtype=np.float64)
         if self.spec.hint_planner == "sdp":  # only the rows asked for: a decision asks one
             grid = self.levels_kwh
             nearest = np.unique(np.abs(grid[None, :] - levels[:, None]).argmin(axis=1))

@@ -38,6 +38,7 @@ from simulator.training.fast_dqn import (
     train_dqn,
 )
 from simulator.training.numpy_mlp import NumpyMlp
+from simulator.training.table_access import StepTable
 from simulator.training.train import MIN_TRAINING_HOURS, warn_if_under_a_week
 
 __all__ = [
@@ -188,8 +189,8 @@ def train_agent(run: AgentRun, out: Path, progress: bool = False, name: str = ""
 class TableFit:
     """What the fast trainer fits: the tables, the settings and the budget."""
 
-    train: TrainingTable
-    validation: TrainingTable
+    train: TrainingTable | StepTable
+    validation: TrainingTable | StepTable
     settings: DqnSettings
     steps: int
     eval_every: int

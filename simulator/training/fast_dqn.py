@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from controller.core.optimum import Planner
 from controller.core.profiles import DqnSettings
 from simulator.training.numpy_mlp import Adam, NumpyMlp, clip_grad_norm
+from simulator.training.table_access import GreedyOne, StepTable, TableAccess
 
 __all__ = ["BatchedQ", "EvalPoint", "TrainingTable", "greedy_actions", "train_dqn"]
 
@@ -202,8 +203,8 @@ def greedy_actions(mlp: BatchedQ, table: TrainingTable) -> NDArray[np.int64]:
 
 def train_dqn(
     model: Any,
-    train_table: TrainingTable,
-    validation_table: TrainingTable,
+    train_table: TrainingTable | StepTable,
+    validation_table: TrainingTable | StepTable,
     settings: DqnSettings,
     steps: int,
     eval_every: int,
@@ -216,21 +217,21 @@ def train_dqn(
     online = NumpyMlp.from_torch(model.q_net)
     target_flat = online.flat.copy()
     adam = Adam(online.flat, settings.learning_rate)
-    rows = train_table.rows.reshape(-1, train_table.rows.shape[-1])
-    n_hours, n_levels = train_table.rows.shape[:2]
-    next_state, rewards = train_table.planner.next_state, train_table.rewards_cents
+    access = TableAccess(train_table)
+    n_hours = access.n_steps
+    rewards = train_table.rewards_cents
     replay = _Replay(min(settings.buffer_size, steps))
     pending: list[tuple[int, int, int, float]] = []  # the last n steps, for n-step returns
     best: tuple[float, NDArray[np.float32]] = (float("-inf"), online.flat.copy())
     curve: list[EvalPoint] = []
     started = time.monotonic()
     hour, state, seen = 0, train_table.initial_state, 0  # seen: the latest slot visited
-    greedy = _GreedyBlocks(online, rows, n_hours, n_levels, settings.train_freq)
+    greedy = _behaviour_greedy(online, access, settings)
     explore_steps = settings.exploration_fraction * steps
 
     def evaluate(step: int) -> None:
         nonlocal best
-        _, reward = validation_table.greedy_states(greedy_actions(online, validation_table))
+        reward = _greedy_reward(online, validation_table)
         curve.append(EvalPoint(step, reward, time.monotonic() - started))
         if reward > best[0]:
             best = (reward, online.flat.copy())
@@ -238,7 +239,7 @@ def train_dqn(
     evaluate(0)  # the untrained network is a candidate too (the planner, for hint profiles)
     for step in range(1, steps + 1):
         action = _behaviour_action(step, hour, state, rng, settings, greedy, explore_steps)
-        following = int(next_state[state, action])
+        following = access.following(hour, state, action)
         done = hour + 1 >= n_hours
         pending.append((hour, state, action, float(rewards[hour, state, action])))
         if len(pending) == settings.n_step or done:
@@ -249,8 +250,8 @@ def train_dqn(
             greedy.invalidate()  # the network changes: greedy actions must be recomputed
             batch = _every_level if settings.replay_every_level else replay.batch
             for _ in range(settings.gradient_steps):
-                sample = batch(rng, settings, train_table, seen)
-                _gradient_step(online, target_flat, adam, rows, n_levels, sample, settings)
+                sample = batch(rng, settings, train_table, seen)  # type: ignore[arg-type]
+                _gradient_step(online, target_flat, adam, access, sample, settings)
         if done:
             greedy.invalidate()
         if step % settings.target_update_interval == 0:
@@ -262,13 +263,33 @@ def train_dqn(
     return best[1], curve
 
 
+def _behaviour_greedy(
+    online: NumpyMlp, access: TableAccess, settings: DqnSettings
+) -> _GreedyBlocks | GreedyOne:
+    """Where the behaviour policy's greedy actions come from (table_access.py says why)."""
+    if not access.step_built:
+        return _GreedyBlocks(
+            online, access.rows, access.n_steps, access.n_levels, settings.train_freq
+        )
+    if settings.replay_every_level:
+        raise ValueError("replay_every_level reads dense tables; a home table builds rows")
+    return GreedyOne(online, access)
+
+
+def _greedy_reward(online: NumpyMlp, table: TrainingTable | StepTable) -> float:
+    """The validation reward of the network's greedy policy."""
+    if isinstance(table, StepTable):
+        return table.greedy_reward(online)
+    return table.greedy_states(greedy_actions(online, table))[1]
+
+
 def _behaviour_action(
     step: int,
     hour: int,
     state: int,
     rng: np.random.Generator,
     settings: DqnSettings,
-    greedy: _GreedyBlocks,
+    greedy: _GreedyBlocks | GreedyOne,
     explore_steps: float,
 ) -> int:
     """SB3's epsilon-greedy: random before `learning_starts`, then a linear schedule (the same
@@ -305,15 +326,14 @@ def _gradient_step(
     online: NumpyMlp,
     target_flat: NDArray[np.float32],
     adam: Adam,
-    rows: NDArray[np.float32],
-    n_levels: int,
+    access: TableAccess,
     batch: _Batch,
     settings: DqnSettings,
 ) -> None:
     """SB3's DQN.train for one batch: TD target, Huber loss, norm clip, Adam."""
-    observations = rows[batch.hour * n_levels + batch.state]
-    next_hour = np.minimum(batch.next_hour, rows.shape[0] // n_levels - 1)
-    next_rows = rows[next_hour * n_levels + batch.next_state]
+    observations = access.observe(batch.hour, batch.state)
+    next_hour = np.minimum(batch.next_hour, access.n_steps - 1)
+    next_rows = access.observe(next_hour, batch.next_state)
     next_q = online.forward(next_rows, target_flat)
     if settings.double_dqn:
         chosen = online.forward(next_rows).argmax(axis=1)

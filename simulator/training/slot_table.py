@@ -24,7 +24,7 @@ from controller.core.optimum import Planner
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 
-__all__ = ["SlotTable", "build_slot_table", "slot_policy_decide"]
+__all__ = ["QForward", "SlotTable", "build_slot_table", "slot_policy_decide"]
 
 
 @dataclass(frozen=True)
