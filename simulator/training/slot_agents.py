@@ -20,6 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.deviation_model import DeviationModel, select_deviation_model
+from controller.core.home_energy import NetLoad
+from controller.core.home_planners import FORECAST_DAYS as HISTORY_DAYS
+from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
@@ -30,6 +33,7 @@ from controller.model.deviation import save_deviation_model
 from controller.price_files import atomic_write_text
 from simulator.training.agents import TableFit, fit_and_save, new_model
 from simulator.training.fast_dqn import EvalPoint
+from simulator.training.home_table import HomeSlotTable, build_home_table
 from simulator.training.model_prints import simulated_market
 from simulator.training.slot_table import SlotTable, build_slot_table
 
@@ -75,6 +79,9 @@ class SlotAgentRun:
     model_hours: tuple[int, int] | None = None
     """Hours the deviation model is fitted on and simulated days copy their day-ahead prices
     from (default: the training hours; they may include the validation hours, never a test)."""
+    home_load: NetLoad | None = None
+    """The home's metered load (and PV) a `da5-home` agent lives with (core/home_energy.py);
+    it must cover the week before the training and validation hours too (the forecasts)."""
 
     @property
     def fit_hours(self) -> tuple[int, int]:
@@ -87,6 +94,14 @@ class SlotAgentRun:
             raise ValueError("train and validation hours must be non-empty and not overlap")
         if self.simulated_days < 0:
             raise ValueError("simulated_days must be ≥ 0")
+        home = self.profile_spec.home is not None
+        if home != (self.home_load is not None):
+            raise ValueError(
+                f"profile {self.profile}: a home profile trains with the home's load "
+                "(--load FILE), and only a home profile does"
+            )
+        if home and self.simulated_days:
+            raise ValueError("a home profile trains on real prints (no --simulated-days)")
 
     @property
     def needs_deviation_model(self) -> bool:
@@ -114,14 +129,42 @@ class SlotAgentRun:
         profile = self.profile_spec
         assert profile.slot_observation is not None
         return SlotObservationBuilder(
-            profile.slot_observation, profile.battery, profile.cadence, self.fitted_model
+            profile.slot_observation,
+            profile.battery,
+            profile.cadence,
+            self.fitted_model,
+            home_rule=profile.home,
         )
 
-    def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable:
-        """The slot table of hours [first, last)."""
+    def table(self, hours: tuple[int, int], progress: bool = False) -> SlotTable | HomeSlotTable:
+        """The slot table of hours [first, last) (a home table for a home profile)."""
+        if self.home_load is not None:
+            return self.home_table(hours, progress)
         return build_slot_table(self.builder(), self.market, *hours, self.timing, progress)
 
-    def training_table(self, progress: bool = False) -> SlotTable:
+    def home_market(self, hours: tuple[int, int]) -> tuple[HomeMarket, NDArray[np.float64]]:
+        """The home market of hours [first, last) and the week of net load before it."""
+        assert self.home_load is not None
+        cadence = self.profile_spec.cadence
+        market = HomeMarket.over_hours(
+            self.market.billed_cents_per_kwh,
+            self.market.start_utc,
+            self.home_load,
+            cadence,
+            *hours,
+        )
+        steps = HISTORY_DAYS * 24 * cadence.steps_per_hour
+        start = market.start_utc - steps * cadence.step_s
+        return market, self.home_load.net_kwh(start, steps, cadence.step_s)
+
+    def home_table(self, hours: tuple[int, int], progress: bool = False) -> HomeSlotTable:
+        """The home table of hours [first, last)."""
+        market, history = self.home_market(hours)
+        return build_home_table(
+            self.builder(), self.market, market, hours[0], history, self.timing, progress
+        )
+
+    def training_table(self, progress: bool = False) -> SlotTable | HomeSlotTable:
         """The table the network learns on: the real training hours, or the simulated days."""
         if self.simulated_days == 0:
             return self.table(self.train_hours, progress)
@@ -135,7 +178,7 @@ class SlotAgentRun:
 def train_slot_agent(
     run: SlotAgentRun,
     out: Path,
-    tables: tuple[SlotTable, SlotTable] | None = None,
+    tables: tuple[SlotTable | HomeSlotTable, SlotTable | HomeSlotTable] | None = None,
     progress: bool = False,
     name: str = "",
     refit_through_validation: bool = False,

@@ -31,13 +31,30 @@ class Forward(Protocol):
 class StepTable(Protocol):
     """A table whose rows are built on demand, with transitions that change every step."""
 
-    n_steps: int
-    n_levels: int
-    initial_state: int
-    rewards_cents: NDArray[Any]
-    """rewards_cents[i, s, a]: the step reward of action a at level s in step i."""
-    next_states: NDArray[Any]
-    """next_states[i, s, a]: the level after action a at level s in step i."""
+    @property
+    def n_steps(self) -> int:
+        """Decisions in the episode."""
+        ...
+
+    @property
+    def n_levels(self) -> int:
+        """Charge levels of every step."""
+        ...
+
+    @property
+    def initial_state(self) -> int:
+        """Level index of the start of an episode."""
+        ...
+
+    @property
+    def rewards_cents(self) -> NDArray[Any]:
+        """rewards_cents[i, s, a]: the step reward of action a at level s in step i."""
+        ...
+
+    @property
+    def next_states(self) -> NDArray[Any]:
+        """next_states[i, s, a]: the level after action a at level s in step i."""
+        ...
 
     def observe(self, steps: NDArray[np.int64], states: NDArray[np.int64]) -> NDArray[np.float32]:
         """The observation rows of those (step, level) pairs."""
