@@ -11,9 +11,12 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
+    from controller.core.home import HomeRule
     from controller.core.home_energy import NetLoad
     from controller.core.intra_hour import IntraHourMarket
     from controller.core.prices import HourlyPriceSeries
+    from controller.core.profiles import Profile
+    from simulator.evaluation.savings import HomePolicy
 
 __all__ = ["add_home", "add_savings"]
 
@@ -57,7 +60,13 @@ def add_savings(sub: Subparsers) -> None:
     )
     p.add_argument("--pv", type=Path, help="PV in its own file: interval_end_utc,pv_kwh")
     p.add_argument(
-        "--export", choices=["full", "solar_only", "none"], default="full", help=EXPORT_HELP
+        "--export", choices=["full", "solar_only", "none"], default=None, help=EXPORT_HELP
+    )
+    p.add_argument(
+        "--bundle",
+        type=Path,
+        help="add a trained home bundle's row (models/da5-home: 5-minute --prices with "
+        "--day-ahead); --export then defaults to the rule it was trained for",
     )
     p.add_argument(
         "--no-grid-charging", action="store_true", help="the battery charges from surplus PV only"
@@ -87,14 +96,15 @@ def add_savings(sub: Subparsers) -> None:
 
 
 def _cmd_savings(args: argparse.Namespace) -> int:
-    from controller.core.home import HomeRule
     from controller.core.profiles import get_profile, with_reserve
     from simulator.evaluation.savings import savings_report, write_report
     from simulator.evaluation.savings_output import format_table
 
     started = time.perf_counter()
-    spec = with_reserve(get_profile(args.profile), args.reserve_percent).battery
-    rule = HomeRule(args.export, grid_charging=not args.no_grid_charging)
+    policy, trained = _policy(args.bundle)
+    profile = trained or get_profile(args.profile)
+    spec = with_reserve(profile, args.reserve_percent).battery
+    rule = _rule(args, trained)
     prices, day_ahead = _prices(args)
     report = savings_report(
         prices,
@@ -104,12 +114,53 @@ def _cmd_savings(args: argparse.Namespace) -> int:
         spec,
         (args.prices.name, args.load.name),
         progress=not args.no_progress,
+        policy=policy,
     )
     print(format_table(report), end="")
     for path in write_report(report, args.out):
         print(f"wrote {path}")
     print(f"in {time.perf_counter() - started:.1f} s")
     return 0
+
+
+def _rule(args: argparse.Namespace, trained: Profile | None) -> HomeRule:
+    """--export / --no-grid-charging; with a bundle, its own rule unless they say otherwise
+    (and then they must agree with it)."""
+    from controller.core.home import HomeRule
+
+    home = trained.home if trained is not None else None
+    export = args.export or (home.export if home is not None else "full")
+    rule = HomeRule(export, grid_charging=not args.no_grid_charging)
+    if home is not None and home != rule:
+        raise ValueError(
+            f"{args.bundle} was trained for export {home.export} with grid charging "
+            f"{'on' if home.grid_charging else 'off'}; leave out --export / --no-grid-charging "
+            "or give a bundle trained for yours"
+        )
+    return rule
+
+
+def _policy(bundle: Path | None) -> tuple[HomePolicy | None, Profile | None]:
+    """A home bundle's row and the profile it was trained for (None, None without one)."""
+    if bundle is None:
+        return None, None
+    from controller.core.profiles import get_profile
+    from controller.core.slot_observation import SlotObservationBuilder
+    from controller.model.bundle import read_manifest
+    from controller.model.loader import Sb3DqnPolicy
+    from simulator.evaluation.savings import HomePolicy
+
+    profile = get_profile(read_manifest(bundle).profile)
+    if profile.home is None or profile.slot_observation is None:
+        raise ValueError(
+            f"{bundle} is a {profile.name} bundle, trained with nothing behind the meter; "
+            "give a home bundle (models/da5-home)"
+        )
+    loaded = Sb3DqnPolicy.load(bundle, profile)
+    builder = SlotObservationBuilder(
+        profile.slot_observation, profile.battery, profile.cadence, home_rule=profile.home
+    )
+    return HomePolicy(f"{bundle.name} (trained)", loaded.forward, builder), profile
 
 
 def _bounds(args: argparse.Namespace) -> tuple[int | None, int | None]:

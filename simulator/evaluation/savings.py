@@ -38,10 +38,19 @@ from controller.core.home_rollout import (
 )
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prices import HourlyPriceSeries
+from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import HomeEnergyCoverageError
+from simulator.training.home_table import home_policy_decide
 
-__all__ = ["PERFECT", "PolicySavings", "SavingsReport", "savings_report", "write_report"]
+__all__ = [
+    "PERFECT",
+    "HomePolicy",
+    "PolicySavings",
+    "SavingsReport",
+    "savings_report",
+    "write_report",
+]
 
 PERFECT = "perfect foresight"
 HISTORY_DAYS = 7
@@ -91,6 +100,15 @@ class _Range:
     history_net_kwh: NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class HomePolicy:
+    """A trained home bundle for the report: its name, its forward pass and its builder."""
+
+    name: str
+    forward: Callable[[NDArray[np.float32]], NDArray[np.float32]]
+    builder: SlotObservationBuilder
+
+
 def savings_report(
     prices: HourlyPriceSeries | IntraHourMarket,
     day_ahead: HourlyPriceSeries | None,
@@ -99,13 +117,26 @@ def savings_report(
     spec: BatterySpec,
     names: tuple[str, str] = ("", ""),
     progress: bool = True,
+    policy: HomePolicy | None = None,
 ) -> SavingsReport:
     """Bills without and with the battery under every rule the inputs allow (see the module
-    docstring); `names` are the price and load files' names for the report."""
+    docstring); `names` are the price and load files' names for the report; `policy` adds a
+    trained home bundle's row (5-minute prints only: the home agents decide every print)."""
     cadence = FIVE_MINUTES if isinstance(prices, IntraHourMarket) else HOURLY
     battery = HomeBattery(spec, rule, cadence)
     span = _covered_range(prices, load, cadence)
     rules = _rules(battery, prices, day_ahead, span)
+    if policy is not None:
+        if not isinstance(prices, IntraHourMarket):
+            raise ValueError(f"{policy.name} decides 5-minute prints: give a 5-minute --prices")
+        rules[policy.name] = lambda: home_policy_decide(
+            policy.builder,
+            policy.forward,
+            prices,
+            span.market,
+            span.first_hour,
+            span.history_net_kwh,
+        )
     started = time.perf_counter()
     perfect = home_perfect_foresight(battery, span.market, bill_only=True)
     plan = perfect.actions

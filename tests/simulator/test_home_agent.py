@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from controller.core.home import HomeBattery
+from controller.core.home_energy import HomeEnergy
 from controller.core.home_nowcast import HomeNowcastRule, slot_view_at
 from controller.core.home_rollout import home_rollout
 from controller.core.profiles import get_profile
@@ -108,3 +109,51 @@ def test_a_home_profile_needs_the_load_and_only_it() -> None:
     )
     with pytest.raises(ValueError, match="only a home profile"):
         SlotAgentRun("da5", market, (48, 70), (70, 96), seed=0, home_load=load)
+
+
+def test_savings_adds_the_home_bundles_row(
+    run: SlotAgentRun, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from controller.cli import main
+    from controller.core.print_series import PrintSeries
+    from controller.home_files import save_home_file
+    from controller.price_files import save_price_file, save_print_file
+
+    train_slot_agent(
+        SlotAgentRun(
+            "da5-home",
+            run.market,
+            (60, 100),
+            (100, 132),
+            seed=3,
+            steps=500,
+            eval_every=500,
+            home_load=run.home_load,
+        ),
+        tmp_path / "bundle",
+    )
+    market = run.market
+    assert market.day_ahead is not None and isinstance(run.home_load, HomeEnergy)
+    save_print_file(
+        tmp_path / "prints.csv",
+        PrintSeries(market.start_utc + 300, market.prints_cents_per_kwh.ravel()),
+    )
+    save_price_file(tmp_path / "day_ahead.csv", market.day_ahead)
+    save_home_file(run.home_load, tmp_path / "load.csv")
+    args = [
+        "savings",
+        "--prices",
+        str(tmp_path / "prints.csv"),
+        "--day-ahead",
+        str(tmp_path / "day_ahead.csv"),
+        "--load",
+        str(tmp_path / "load.csv"),
+        "--out",
+        str(tmp_path / "out"),
+        "--no-progress",
+    ]
+    assert main([*args, "--bundle", str(tmp_path / "bundle")]) == 0
+    printed = capsys.readouterr().out
+    assert "export none" in printed and "saved: bundle (trained)" in printed
+    assert main([*args, "--bundle", str(tmp_path / "bundle"), "--export", "full"]) == 2
+    assert "was trained for export none" in capsys.readouterr().err
