@@ -214,8 +214,8 @@ def promote(target: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=200_000)
-    parser.add_argument("--eval-every", type=int, default=10_000)
+    parser.add_argument("--steps", type=int, default=150_000)
+    parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--promote", type=Path, help="copy the chosen seed's bundle here")
     args = parser.parse_args()
     if args.promote:

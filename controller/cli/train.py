@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
+    from controller.core.home_energy import HomeEnergy
 
 __all__ = ["add_train"]
 
@@ -39,7 +40,11 @@ def add_train(sub: Subparsers) -> None:
         default=10_000,
         help="greedy evaluation interval in steps (default 10000)",
     )
-    p.add_argument("--learning-rate", type=float, default=1e-4, help="Adam lr (default 1e-4)")
+    p.add_argument(
+        "--learning-rate",
+        type=float,
+        help="Adam lr (default: the profile's; 1e-4 for all but da5-home's 1e-5)",
+    )
     p.add_argument(
         "--profile", default="paper", help="MDP profile: paper (default), hist, da, … or lossy"
     )
@@ -79,6 +84,22 @@ def _add_slot_options(p: argparse.ArgumentParser) -> None:
         help="5-minute profiles: the first training hour (default: the first after the 48 "
         "hours of history); e.g. a Chicago midnight, so simulated days start on one",
     )
+    p.add_argument(
+        "--load",
+        type=Path,
+        metavar="FILE",
+        help="home profiles (da5-home): the home's metered load (and PV) — the load CSV or a "
+        "Green Button download (docs/HOME.md), covering the week before the training hours too",
+    )
+
+
+def _home_load(path: Path | None) -> HomeEnergy | None:
+    """The --load file, read as `savings --load` reads it (None without one)."""
+    if path is None:
+        return None
+    from controller.home_files import load_home_file
+
+    return load_home_file(path)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -102,7 +123,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             steps=args.steps,
             seed=args.seed,
             eval_every=args.eval_every,
-            learning_rate=args.learning_rate,
+            learning_rate=args.learning_rate or 1e-4,
             profile=args.profile,
             name=args.name,
             progress=not args.no_progress,
@@ -134,12 +155,16 @@ def _train_fast(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     if slots:
         slot_run = slot_run_from_files(
-            *files, **options, simulated_days=args.simulated_days, train_from=args.train_from
+            *files,
+            **options,
+            simulated_days=args.simulated_days,
+            train_from=args.train_from,
+            home_load=_home_load(args.load),
         )
         manifest = train_slot_agent(slot_run, args.out, progress=progress, name=args.name)
     else:
-        if args.simulated_days or args.train_from:
-            raise ValueError("--simulated-days and --train-from are for 5-minute profiles")
+        if args.simulated_days or args.train_from or args.load:
+            raise ValueError("--simulated-days, --train-from and --load are for 5-minute profiles")
         run = run_from_files(*files, **options)
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation

@@ -13,7 +13,9 @@ no hint: a network trained on prints the deviation model simulates (both with 12
 returns: a slot's worth shows within the hour it is billed in). `da5-home` is `da5` behind
 the meter with export "none" (a Powerwall that covers the home's load and exports nothing):
 its rows add the home's net load and the owner's rules, its hint is the home `nowcast_mpc`
-(core/home.py, core/home_nowcast.py). `lossy`
+(core/home.py, core/home_nowcast.py); it explores little and learns slowly (ε 0.05 → 0.02, lr
+1e-5): full exploration and SB3's lr undo the hint within 10,000 steps
+(benchmarks/home_agents.py). `lossy`
 is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
 general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
 reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
@@ -186,7 +188,12 @@ PROFILES: dict[str, Profile] = {
         "da5-home",
         PAPER_BATTERY,
         DAY_AHEAD_OBSERVATION,
-        DqnSettings(gamma=0.995),
+        DqnSettings(
+            gamma=0.995,
+            learning_rate=1e-5,
+            exploration_initial_eps=0.05,
+            exploration_final_eps=0.02,
+        ),
         slot_observation=DA5_HOME_OBSERVATION,
         cadence=FIVE_MINUTES,
         home=HomeRule("none"),

@@ -103,7 +103,7 @@ def run_from_files(
     seed: int,
     steps: int,
     eval_every: int,
-    learning_rate: float,
+    learning_rate: float | None,
 ) -> AgentRun:
     """`rtp-battery train --trainer fast`: the periods and settings from files and options.
 
@@ -124,8 +124,9 @@ def run_from_files(
         validation_period = period(market, validate_from, validate_until)
     else:
         train_period = validation_period = period(market, None, None)
+    profile_settings = settings_for(get_profile(profile_name))
     settings = dataclasses.replace(
-        settings_for(get_profile(profile_name)), learning_rate=learning_rate
+        profile_settings, learning_rate=learning_rate or profile_settings.learning_rate
     )
     sha256 = price_file_sha256(prices)
     return AgentRun(

@@ -303,9 +303,10 @@ def slot_run_from_files(
     seed: int,
     steps: int,
     eval_every: int,
-    learning_rate: float,
+    learning_rate: float | None,
     simulated_days: int = 0,
     train_from: str | None = None,
+    home_load: NetLoad | None = None,
 ) -> SlotAgentRun:
     """`rtp-battery train --profile da5`: a 5-minute file, day-ahead prices, a validation start.
 
@@ -333,7 +334,9 @@ def slot_run_from_files(
         market, train_from, validate_from, validate_until
     )
     profile = get_profile(profile_name)
-    settings = dataclasses.replace(profile.training, learning_rate=learning_rate)
+    settings = dataclasses.replace(
+        profile.training, learning_rate=learning_rate or profile.training.learning_rate
+    )
     return SlotAgentRun(
         profile_name,
         market,
@@ -345,4 +348,5 @@ def slot_run_from_files(
         settings,
         training_sha256=price_file_sha256(prints_path),
         simulated_days=simulated_days,
+        home_load=home_load,
     )
