@@ -34,15 +34,23 @@ def test_a_handler_that_raises_is_counted_and_the_next_message_still_arrives(
     received: list[tuple[bytes, bool]] = []
     session = _session(mosquitto, dropped)
 
+    probes: list[tuple[bytes, bool]] = []
+
     def handle(payload: bytes, retained: bool) -> None:
         if payload.startswith(b"bad"):
             raise ValueError(payload)
-        received.append((payload, retained))
+        (probes if payload == b"probe" else received).append((payload, retained))
 
     session.subscribe(TOPICS.mode_set, handle, role="mode_set")
     session.start()
     try:
         assert session.connected.wait(5)
+        # `connected` is set once SUBSCRIBE is queued, not acknowledged: probe until it holds
+        wait_until(
+            lambda: subscriber.publish(TOPICS.mode_set, b"probe", retain=False) or probes,
+            5,
+            "the subscription",
+        )
         for payload in (b"bad 1", b"bad 2", b"good"):
             subscriber.publish(TOPICS.mode_set, payload, retain=False)
         wait_until(lambda: received, 5, "the message after the ones that raised")
