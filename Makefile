@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper agents ablations train-speed default-model da5-fit-model hourly-model replay-speed clean
+.PHONY: install check test lint demo paper agents ablations train-speed default-model da5-fit-model hourly-model home-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -71,6 +71,11 @@ da5-fit-model: install
 
 # The hourly bundle (models/da-hourly): the day-ahead agent (profile da) of the real-time group
 # of benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint on Sep–Oct.
+# the agent behind the meter: three seeds on the synthetic household, the best validation one
+home-model: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/home_agents.py
+	$(BIN)/python benchmarks/home_agents.py --promote models/da5-home
+
 hourly-model: install
 	rm -rf models/da-hourly
 	$(BIN)/rtp-battery train --profile da --seed 0 \
