@@ -10,6 +10,7 @@ from __future__ import annotations
 from controller.core.errors import (
     HomeEnergyCoverageError,
     HomeEnergyFileError,
+    InputFileError,
     PriceFeedEmpty,
     PriceFeedError,
     PriceFeedMalformed,
@@ -24,6 +25,7 @@ __all__ = [
     "CorruptDatabaseError",
     "HomeEnergyCoverageError",
     "HomeEnergyFileError",
+    "InputFileError",
     "InstanceLockedError",
     "LedgerError",
     "ModelBundleError",

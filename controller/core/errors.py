@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "HomeEnergyCoverageError",
     "HomeEnergyFileError",
+    "InputFileError",
     "PriceFeedEmpty",
     "PriceFeedError",
     "PriceFeedMalformed",
@@ -25,8 +26,8 @@ class RtpBatteryError(Exception):
     """Base class of every error this project raises on purpose."""
 
 
-class PriceFileError(RtpBatteryError, ValueError):
-    """A price CSV is unreadable: wrong header, bad row, unordered or duplicate hours, NaN."""
+class InputFileError(RtpBatteryError, ValueError):
+    """A file of outside data is unreadable; the message is `path[:line]: problem`."""
 
     def __init__(self, path: str, line: int | None, problem: str) -> None:
         where = f"{path}:{line}" if line is not None else path
@@ -34,6 +35,10 @@ class PriceFileError(RtpBatteryError, ValueError):
         self.path = path
         self.line = line
         self.problem = problem
+
+
+class PriceFileError(InputFileError):
+    """A price CSV is unreadable: wrong header, bad row, unordered or duplicate hours, NaN."""
 
 
 class PriceGapError(RtpBatteryError, ValueError):
@@ -82,15 +87,8 @@ class PriceFeedEmpty(PriceFeedError):
     kind = "empty"
 
 
-class HomeEnergyFileError(RtpBatteryError, ValueError):
+class HomeEnergyFileError(InputFileError):
     """A load / PV file (ours or a Green Button download) is unreadable; names file and line."""
-
-    def __init__(self, path: str, line: int | None, problem: str) -> None:
-        where = f"{path}:{line}" if line is not None else path
-        super().__init__(f"{where}: {problem}")
-        self.path = path
-        self.line = line
-        self.problem = problem
 
 
 class HomeEnergyCoverageError(RtpBatteryError, ValueError):

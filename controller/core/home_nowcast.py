@@ -37,7 +37,7 @@ from controller.core.nowcast import Estimate, nowcast_hour_mean
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import HOUR_S
 
-__all__ = ["HomeNowcastPlanner", "HomeNowcastRule", "slot_view_at"]
+__all__ = ["HomeNowcastPlanner", "HomeNowcastRule", "slot_view_at", "step_inputs"]
 
 
 class HomeNowcastPlanner:
@@ -134,18 +134,33 @@ class HomeNowcastRule:
     ) -> None:
         self.battery = battery
         self.planner = HomeNowcastPlanner(battery, estimate)
-        self.view = slot_view_at(prints, first_hour, battery.cadence.steps_per_hour, timing)
         history = np.zeros(0) if history_net_kwh is None else history_net_kwh
-        self._net = np.concatenate([history, home.net_kwh])
-        self._history_steps = len(history)
+        self.inputs = step_inputs(prints, home, first_hour, history, timing)
 
     def __call__(self, step: int, charge_kwh: float) -> Action:
         """The action of step `step` from `charge_kwh`."""
-        known = self._net[: self._history_steps + step]
-        q = self.planner.q_table(self.view(step), known)
+        q = self.planner.q_table(*self.inputs(step))
         if q is None:
             return Action.IDLE
         return Action(int(np.argmax(q[self.battery.units_of(charge_kwh)])))
+
+
+def step_inputs(
+    prints: IntraHourMarket,
+    home: HomeMarket,
+    first_hour: int,
+    history_net_kwh: NDArray[np.float64],
+    timing: SlotTiming = DEFAULT_TIMING,
+) -> Callable[[int], tuple[SlotView, NDArray[np.float64]]]:
+    """What step t of `home` (cut from hour `first_hour` of `prints`) knows: its view, and the
+    metered net load of every step before it (`history_net_kwh`, then the market's own)."""
+    view = slot_view_at(prints, first_hour, home.cadence.steps_per_hour, timing)
+    net = np.concatenate([history_net_kwh, home.net_kwh])
+
+    def inputs(step: int) -> tuple[SlotView, NDArray[np.float64]]:
+        return view(step), net[: len(history_net_kwh) + step]
+
+    return inputs
 
 
 def slot_view_at(

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from controller.core.actions import Action
 from controller.core.home import HomeBattery
-from controller.core.home_nowcast import slot_view_at
+from controller.core.home_nowcast import step_inputs
 from controller.core.home_optimum import HomePlanner
 from controller.core.home_rollout import HomeMarket, StepDecideFn
 from controller.core.intra_hour import IntraHourMarket
@@ -89,8 +89,7 @@ def build_home_table(
     battery = HomeBattery(builder.battery, builder.home_rule, builder.cadence)
     planner = HomePlanner(battery)
     n_steps, levels = len(home), planner.levels_kwh
-    view = slot_view_at(prints, first_hour, builder.cadence.steps_per_hour, timing)
-    net = np.concatenate([history_net_kwh, home.net_kwh])
+    inputs = step_inputs(prints, home, first_hour, history_net_kwh, timing)
     width = builder.spec.length - HINT_SIZE
     shared = np.empty((n_steps, width), dtype=np.float32)
     hints = np.empty((n_steps, len(levels), HINT_SIZE), dtype=np.float32)
@@ -98,7 +97,8 @@ def build_home_table(
     rewards = np.empty((n_steps, len(levels), len(Action)))
     prices = home.billed_cents_per_kwh
     for i in tqdm(range(n_steps), disable=not progress, desc="home table", unit="step"):
-        rows = builder.build_levels(view(i), levels, net[: len(history_net_kwh) + i])
+        view, known = inputs(i)
+        rows = builder.build_levels(view, levels, known)
         shared[i], hints[i] = rows[0, :width], rows[:, width:]
         tables = planner.tables(float(home.net_kwh[i]))
         before = float(prices[i - 1]) if i else home.previous_price_cents_per_kwh
@@ -126,15 +126,13 @@ def home_policy_decide(
 ) -> StepDecideFn:
     """A home policy as a step rule for `home_rollout` (the offline twin of the daemon: a
     step whose prints are stale idles, as the daemon's guardrail makes it)."""
-    view = slot_view_at(prints, first_hour, builder.cadence.steps_per_hour, timing)
-    net = np.concatenate([history_net_kwh, home.net_kwh])
+    inputs = step_inputs(prints, home, first_hour, history_net_kwh, timing)
 
     def decide(step: int, charge_kwh: float) -> Action:
-        slot_view = view(step)
-        if slot_view.prints_stale():
+        view, known = inputs(step)
+        if view.prints_stale():
             return Action.IDLE
-        known = net[: len(history_net_kwh) + step]
-        row = builder.build_levels(slot_view, np.array([charge_kwh]), known)
+        row = builder.build_levels(view, np.array([charge_kwh]), known)
         return Action(int(np.argmax(forward(row)[0])))
 
     return decide
