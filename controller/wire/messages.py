@@ -19,6 +19,7 @@ from controller.errors import RtpBatteryError
 __all__ = [
     "BatteryCommand",
     "BatteryState",
+    "HomeInterval",
     "ModeRequest",
     "ModeState",
     "PayloadError",
@@ -107,8 +108,33 @@ class BatteryCommand(_Wire):
     _utc = field_validator("hour_start_utc", "issued_at_utc", "valid_until_utc")(_aware_utc)
 
 
+MAX_HOME_INTERVALS = 24
+"""Metered intervals one state may carry: the last two hours of 5-minute reads, so a daemon
+that missed a few states (a reconnect) still sees every interval."""
+HOME_INTERVAL_S = 300
+HOME_INTERVAL_LIMIT_KWH = 200.0 * HOME_INTERVAL_S / 3600
+"""A 5-minute interval above 200 kW is a unit error, not a home (core/home_energy.py)."""
+
+
+class HomeInterval(_Wire):
+    """The home's metered energy in one 5-minute interval, stamped at its end."""
+
+    interval_end_utc: datetime
+    load_kwh: float = Field(ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
+    pv_kwh: float = Field(default=0.0, ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
+
+    @field_validator("interval_end_utc")
+    @classmethod
+    def _on_the_grid(cls, value: datetime) -> datetime:
+        utc = _aware_utc(value)
+        if int(utc.timestamp()) % HOME_INTERVAL_S or utc.microsecond:
+            raise ValueError("a 5-minute interval ends on a multiple of 5 minutes")
+        return utc
+
+
 class BatteryState(_Wire):
-    """`…/battery/state`: the battery's charge and what it last applied."""
+    """`…/battery/state`: the battery's charge and what it last applied; a battery behind the
+    meter also reports the home's metered load (and PV) of its last intervals."""
 
     schema_version: Literal[1] = Field(default=1, alias="schema")
     charge_kwh: float = Field(ge=0, allow_inf_nan=False)
@@ -117,6 +143,9 @@ class BatteryState(_Wire):
     mode: ActionName
     applied_decision_id: str | None = Field(default=None, max_length=200)
     as_of_utc: datetime
+    home_intervals: list[HomeInterval] = Field(default_factory=list, max_length=MAX_HOME_INTERVALS)
+    """Oldest first, each ended by `as_of_utc` (optional: a battery with nothing behind the
+    meter, and every payload written before it, sends none)."""
 
     _utc = field_validator("as_of_utc")(_aware_utc)
 
@@ -129,7 +158,8 @@ def _parse(model: type[_W], payload: bytes, what: str) -> _W:
     except ValidationError as error:
         first = error.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "payload"
-        kind = where if where in model.model_fields or where in _ALIASES else "payload"
+        top = str(first["loc"][0]) if first["loc"] else ""  # a nested field counts as its own
+        kind = top if top in model.model_fields or top in _ALIASES else "payload"
         raise PayloadError(f"{what} rejected: {where}: {first['msg']}", kind) from None
     return parsed
 
@@ -151,6 +181,13 @@ def parse_state(payload: bytes) -> BatteryState:
             f"battery state rejected: charge_kwh {state.charge_kwh} exceeds "
             f"capacity_kwh {state.capacity_kwh}",
             "charge_kwh",
+        )
+    ends = [i.interval_end_utc for i in state.home_intervals]
+    if ends != sorted(set(ends)) or (ends and ends[-1] > state.as_of_utc):
+        raise PayloadError(
+            "battery state rejected: home_intervals must be ascending, distinct and ended by "
+            "as_of_utc",
+            "home_intervals",
         )
     return state
 
