@@ -53,6 +53,7 @@ def replay_through_controller(
     cadence: str | None = None,
     faults: Path | None = None,
     extra_config: str = "",
+    load: Path | None = None,
 ) -> dict[str, Any]:
     """Run both processes until the replay ends (with the price-feed faults of a `faults`
     schedule file, simulator/faults/schedule.py); both must exit 0."""
@@ -61,6 +62,7 @@ def replay_through_controller(
     controller = run_cli("controller", "run", "--config", str(config))
     extra = ["--day-ahead", str(day_ahead)] if day_ahead else []
     extra += ["--faults", str(faults)] if faults else []
+    extra += ["--load", str(load)] if load else []
     try:
         replay = run_cli(
             "simulator",
@@ -139,7 +141,12 @@ def cut_days(prints_path: Path, first_day_utc: int, days: int, out: Path) -> Pat
 
 
 def train_day_bundle(
-    profile: str, tmp_path: Path, prints_path: Path, day_ahead: Path, first_day_utc: int
+    profile: str,
+    tmp_path: Path,
+    prints_path: Path,
+    day_ahead: Path,
+    first_day_utc: int,
+    home_load: Any = None,
 ) -> Path:
     """A real bundle of `profile` from a short run: the day from `first_day_utc` to train on
     (and fit a deviation model on), the next to choose the checkpoint — the plumbing, not a
@@ -157,6 +164,7 @@ def train_day_bundle(
         steps=400,
         eval_every=200,
         learning_rate=1e-4,
+        home_load=home_load,
     )
     bundle = tmp_path / profile
     train_slot_agent(run, bundle, name=f"{profile}-test")

@@ -19,13 +19,16 @@ def test_every_command_has_help(argv: list[str]) -> None:
 
 
 def test_train_defaults_are_the_paper_protocol() -> None:
+    from controller.core.profiles import get_profile
+
     args = build_parser().parse_args(["train", "--prices", "p.csv", "--out", "o"])
     assert (args.steps, args.eval_every, args.learning_rate, args.profile) == (
         200_000,
         10_000,
-        1e-4,
+        None,  # the profile's: the paper's 1e-4
         "paper",
     )
+    assert get_profile("paper").training.learning_rate == 1e-4
 
 
 def test_fast_training_and_evaluation_of_a_day_ahead_agent_from_the_cli(

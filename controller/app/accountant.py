@@ -11,14 +11,16 @@ from __future__ import annotations
 from datetime import timedelta
 from functools import partial
 
+from controller.app.home_meter import HomeMeter
 from controller.app.ports import Metrics
 from controller.app.report import day_hindsight_cents
 from controller.app.storage_guard import StorageGuard
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
-from controller.core.battery import BatterySpec
+from controller.core.battery import BatterySpec, StepResult
 from controller.core.cadence import Cadence
 from controller.core.day_ahead import chicago_day, local_day_bounds_utc
+from controller.core.home import HomeBattery, HomeRule
 from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour
 from controller.stores.ledger import Ledger
@@ -40,6 +42,7 @@ class Accountant:
         storage: StorageGuard,
         *,
         owned: bool,
+        home: tuple[HomeRule, HomeMeter] | None = None,
     ) -> None:
         self.ledger = ledger
         self.store = store
@@ -49,6 +52,10 @@ class Accountant:
         self.metrics = metrics
         self.storage = storage
         self.owned = owned
+        self.home = home
+        """Behind the meter: the owner's rules and the meter whose intervals say what each
+        step's command could do (core/home.py); a row waits until its interval is reported."""
+        self._home_batteries: dict[int, HomeBattery] = {}
         self._hindsight_day_utc: int | None = None
         """The Chicago day whose hindsight the metrics hold (computed once per day)."""
         self._pnl_settled_hour: int | None = None
@@ -87,7 +94,9 @@ class Accountant:
             if price is None or before is None or past.charge_kwh is None:
                 continue
             ran = owner.get(past.hour_start_utc, past.action)  # the owner's, if overridden
-            result = self._battery(past.slot_s).step(past.charge_kwh, ran)
+            result = self._step(past.hour_start_utc, past.slot_s, past.charge_kwh, ran)
+            if result is None:
+                continue  # behind the meter: the step's interval is not reported yet
             before = before if past.hour_start_utc % HOUR_S == 0 else price
             reward_cents = step_reward_cents(
                 self.battery_spec, past.charge_kwh, result, price, before
@@ -102,6 +111,21 @@ class Accountant:
         self.metrics.mark_to_market(self.ledger.total_reward_cents())
         if booked:
             self._day_hindsight(hour_start)
+
+    def _step(
+        self, step_start_utc: int, step_s: int, charge_kwh: float, action: Action
+    ) -> StepResult | None:
+        """What the step did: the step battery's move, or behind the meter the home battery's
+        on the step's metered net load (None until the battery has reported it)."""
+        if self.home is None:
+            return self._battery(step_s).step(charge_kwh, action)
+        rule, meter = self.home
+        net_kwh = meter.net_of(step_start_utc + step_s)
+        if net_kwh is None:
+            return None
+        if step_s not in self._home_batteries:
+            self._home_batteries[step_s] = HomeBattery(self.battery_spec, rule, Cadence(step_s))
+        return self._home_batteries[step_s].step(charge_kwh, action, net_kwh)
 
     def _battery(self, step_s: int) -> SlotBattery:
         """The step battery of a ledger row's step length (`battery.step` for an hour)."""

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 
 from controller.app.accountant import Accountant
+from controller.app.home_meter import HomeMeter
 from controller.app.owner_override import OwnerOverride
 from controller.app.ports import (
     BatteryStateSource,
@@ -40,6 +41,7 @@ from controller.core.decision import Decision
 from controller.core.guardrails import GuardrailLimits
 from controller.core.profiles import Profile
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
+from controller.stores.home_energy import HomeEnergyStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
 
@@ -73,6 +75,7 @@ class ControlLoop:
         day_ahead: DayAheadFeed | None = None,
         owner: OwnerOverride | None = None,
         timing: SlotTiming = DEFAULT_TIMING,
+        home: HomeEnergyStore | None = None,
     ) -> None:
         self.site_id = site_id
         self.owner = owner
@@ -94,14 +97,14 @@ class ControlLoop:
             prices, store, day_ahead, metrics, self.storage, profile.observation.n_prices
         )
         """Every price fetch of a tick (price_refresh.py)."""
-        self.accountant = Accountant(
-            ledger, store, profile.battery, metrics, self.storage, owned=owner is not None
-        )
+        self.home = None if home is None else HomeMeter(battery_state, home, self.storage)
+        """The home's metered load behind the meter (home_meter.py); None: nothing there."""
+        self.accountant = self._accountant(owned=owner is not None)
         """The rewards, the P&L and the day's hindsight (accountant.py)."""
         self.publisher = Publisher(ledger, sink, metrics, self.storage, owner)
         """The end of each step: ledger, command, counts (publisher.py)."""
         self.inputs: StepInputs = (
-            HourPrints(profile, self.refresher, self.accountant, store, timing)
+            HourPrints(profile, self.refresher, self.accountant, store, timing, self.home)
             if self.cadence.decides_inside_the_hour
             else HourWindow(profile, self.refresher, self.accountant, store)
         )
@@ -111,6 +114,21 @@ class ControlLoop:
         when its tick began (the fetches before it may take up to the source's tick deadline,
         `comed.tick_deadline_s`). None (replay, tests): the tick's `now` is the decision's
         time."""
+
+    def _accountant(self, *, owned: bool) -> Accountant:
+        """The rewards, the P&L and the day's hindsight (accountant.py), behind the meter on
+        the home's metered load."""
+        rule = self.profile.home
+        home = None if self.home is None or rule is None else (rule, self.home)
+        return Accountant(
+            self.ledger,
+            self.store,
+            self.profile.battery,
+            self.metrics,
+            self.storage,
+            owned=owned,
+            home=home,
+        )
 
     def decision_time(self, now_utc: float) -> float:
         """When a decision being taken now is stamped (see `wall_clock`)."""

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from controller.app.accountant import Accountant
+from controller.app.home_meter import HomeMeter
 from controller.app.ports import Policy
 from controller.app.price_refresh import PriceRefresher
 from controller.app.slot_inputs import live_market
@@ -122,6 +123,7 @@ class HourPrints:
         accountant: Accountant,
         store: PriceStore,
         timing: SlotTiming,
+        home: HomeMeter | None = None,
     ) -> None:
         spec = profile.slot_observation
         if spec is None:
@@ -132,6 +134,10 @@ class HourPrints:
         self.store = store
         self.timing = timing
         self.profile = profile
+        self.home = home
+        """The home's metered load, for a profile behind the meter (home_meter.py)."""
+        if (home is None) != (profile.home is None):
+            raise ValueError(f"profile {profile.name}: a home profile decides on a home meter")
         self._builder: tuple[DeviationModel | None, SlotObservationBuilder] | None = None
         self._day_ahead_ready_hour: int | None = None
         """The hour whose published day-ahead window is complete in the store: its other
@@ -145,7 +151,9 @@ class HourPrints:
         if self._builder is None or self._builder[0] is not model:
             spec = self.profile.slot_observation
             assert spec is not None  # checked in __init__
-            built = SlotObservationBuilder(spec, self.profile.battery, self.cadence, model)
+            built = SlotObservationBuilder(
+                spec, self.profile.battery, self.cadence, model, home_rule=self.profile.home
+            )
             self._builder = (model, built)
         return self._builder[1]
 
@@ -181,6 +189,10 @@ class HourPrints:
         market = live_market(self.store, None if feed is None else feed.store, hour_start, window)
         position = self.cadence.print_position(step_start_utc)
         view = SlotView(market, HISTORY_HOURS, position, self.timing.latency_prints)
+        known_net = None
+        if self.home is not None:
+            self.home.refresh(now_utc)
+            known_net = self.home.known_net(step_start_utc)
 
         def decide_step(inputs: DecisionInputs) -> Decision:
             return decide_slot(
@@ -196,6 +208,7 @@ class HourPrints:
                 limits=inputs.limits,
                 timing=self.timing,
                 cadence=self.cadence,
+                known_net_kwh=known_net,
             )
 
         return Gathered("", decide_step)

@@ -59,6 +59,21 @@ def add_savings(sub: Subparsers) -> None:
         "download (ESPI XML or the utility's CSV) as it is",
     )
     p.add_argument("--pv", type=Path, help="PV in its own file: interval_end_utc,pv_kwh")
+    _add_rules(p)
+    p.add_argument("--start", help="first Chicago day YYYY-MM-DD (default: where data starts)")
+    p.add_argument("--end", help="last Chicago day YYYY-MM-DD, inclusive")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("savings"),
+        help="write savings.md, savings.json and savings.png here (default ./savings)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_cmd_savings)
+
+
+def _add_rules(p: argparse.ArgumentParser) -> None:
+    """The battery and the owner's rules (and a trained home bundle)."""
     p.add_argument(
         "--export", choices=["full", "solar_only", "none"], default=None, help=EXPORT_HELP
     )
@@ -83,16 +98,6 @@ def add_savings(sub: Subparsers) -> None:
         default=0.0,
         help="backup reserve, as the daemon's battery.reserve_percent",
     )
-    p.add_argument("--start", help="first Chicago day YYYY-MM-DD (default: where data starts)")
-    p.add_argument("--end", help="last Chicago day YYYY-MM-DD, inclusive")
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=Path("savings"),
-        help="write savings.md, savings.json and savings.png here (default ./savings)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.set_defaults(func=_cmd_savings)
 
 
 def _cmd_savings(args: argparse.Namespace) -> int:

@@ -16,6 +16,7 @@ from controller.cli.arguments import (
 
 if TYPE_CHECKING:
     from controller.cli.arguments import Subparsers
+    from controller.core.home_energy import HomeEnergy
     from controller.settings import ControllerSettings
 
 __all__ = ["add_simulator"]
@@ -176,10 +177,24 @@ def _add_replay(ssub: Subparsers) -> None:
         help="day-ahead price CSV served on rrtp/ServletFeed (needed by day-ahead profiles; "
         "the same file as --prices for a day-ahead-priced series)",
     )
+    rep.add_argument(
+        "--load",
+        type=Path,
+        help="the home the simulated battery sits in: a load CSV or Green Button download "
+        "(docs/HOME.md), 5-minute intervals for reads the controller matches exactly; needed by "
+        "home profiles (da5-home)",
+    )
     rep.add_argument("--start", help="first hour to decide, ISO UTC (default: the 49th hour)")
     rep.add_argument("--end", help="end (exclusive), ISO UTC (default: the series end)")
     rep.add_argument("--summary", type=Path, required=True, help="summary JSON path")
     rep.add_argument("--ledger", type=Path, help="ledger CSV (default: beside the summary)")
+    _add_replay_waits(rep)
+    rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    rep.set_defaults(func=_cmd_simulator_replay)
+
+
+def _add_replay_waits(rep: argparse.ArgumentParser) -> None:
+    """The replay's port, its waits for the controller, and its faults."""
     rep.add_argument(
         "--http-port",
         type=port_number,
@@ -209,8 +224,6 @@ def _add_replay(ssub: Subparsers) -> None:
         type=Path,
         help="fault schedule JSON (simulator/faults/schedule.py): price-feed faults to serve",
     )
-    rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    rep.set_defaults(func=_cmd_simulator_replay)
 
 
 def simulator_settings(args: argparse.Namespace) -> ControllerSettings:
@@ -255,6 +268,15 @@ def _cmd_simulator_battery(args: argparse.Namespace) -> int:
     return 0
 
 
+def _home_load(path: Path | None) -> HomeEnergy | None:
+    """The replay's --load file (None without one)."""
+    if path is None:
+        return None
+    from controller.home_files import load_home_file
+
+    return load_home_file(path)
+
+
 def _cmd_simulator_replay(args: argparse.Namespace) -> int:
     import json
 
@@ -291,6 +313,7 @@ def _cmd_simulator_replay(args: argparse.Namespace) -> int:
             faults=FaultSchedule.load(args.faults) if args.faults else None,
             day_ahead=load_day_ahead_file(args.day_ahead) if args.day_ahead else None,
             prints=prints,
+            home_load=_home_load(args.load),
         )
     )
     replay.start()

@@ -19,6 +19,7 @@ __all__ = [
     "REASON_POLICY",
     "REASON_POLICY_ERROR",
     "REASON_STALE_DAY_AHEAD",
+    "REASON_STALE_HOME_LOAD",
     "REASON_STALE_PRICES",
     "REASON_STORAGE_ERROR",
     "GuardrailLimits",
@@ -31,6 +32,9 @@ REASON_STALE_PRICES = "stale_prices"
 REASON_STALE_BATTERY_STATE = "stale_battery_state"
 REASON_POLICY_ERROR = "policy_error"
 REASON_STALE_DAY_AHEAD = "stale_day_ahead"
+REASON_STALE_HOME_LOAD = "stale_home_load"
+"""A policy behind the meter lacks the home's metered load of the last hour (the battery has
+not reported it): it would plan on load that is not there (controller/app/home_meter.py)."""
 REASON_STORAGE_ERROR = "storage_error"
 """The ledger could not record the step's decision (a full disk): the battery idles, and the
 idle is recorded once the ledger can be written again (controller/app/storage_guard.py)."""
@@ -40,10 +44,16 @@ REASONS = (
     REASON_STALE_BATTERY_STATE,
     REASON_POLICY_ERROR,
     REASON_STALE_DAY_AHEAD,
+    REASON_STALE_HOME_LOAD,
     REASON_STORAGE_ERROR,
 )
 GUARDRAIL_REASONS = frozenset(
-    {REASON_STALE_PRICES, REASON_STALE_BATTERY_STATE, REASON_STALE_DAY_AHEAD}
+    {
+        REASON_STALE_PRICES,
+        REASON_STALE_BATTERY_STATE,
+        REASON_STALE_DAY_AHEAD,
+        REASON_STALE_HOME_LOAD,
+    }
 )
 """Reasons that depend on inputs which may still arrive within the hour (retried until the
 decide-by minute); `policy_error` does not: a broken model stays broken."""

@@ -96,6 +96,21 @@ class HomeEnergy:
 
         Raises HomeEnergyCoverageError when the series does not cover them all.
         """
+        return self._per_step(self.load_kwh - self.pv_kwh, start_utc, n_steps, step_s)
+
+    def energy_kwh(
+        self, start_utc: int, n_steps: int, step_s: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(load, PV) of each step apart — what a meter reports (the simulated Powerwall's
+        5-minute reads); `net_kwh` is their difference taken per interval."""
+        return (
+            self._per_step(self.load_kwh, start_utc, n_steps, step_s),
+            self._per_step(self.pv_kwh, start_utc, n_steps, step_s),
+        )
+
+    def _per_step(
+        self, values: NDArray[np.float64], start_utc: int, n_steps: int, step_s: int
+    ) -> NDArray[np.float64]:
         end_utc = start_utc + n_steps * step_s
         if start_utc < self.start_utc or end_utc > self.end_utc:
             raise HomeEnergyCoverageError(
@@ -104,7 +119,7 @@ class HomeEnergy:
                 f"{format_iso_utc(start_utc)} … {format_iso_utc(end_utc)} is needed; give a "
                 "load file that covers the prices' range (or cut the prices with --start/--end)"
             )
-        net = self.load_kwh - self.pv_kwh
+        net = values
         first = (start_utc - self.start_utc) // self.interval_s
         if step_s >= self.interval_s:
             return self._summed(net, start_utc, first, n_steps, step_s)

@@ -10,12 +10,18 @@ are stale when the two newest prints the timing model says are known are both mi
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controller.core.cadence import FIVE_MINUTES, PRINT_S, Cadence
 from controller.core.decision import Decision, PolicyFn, Problem, decide_step
-from controller.core.guardrails import REASON_STALE_DAY_AHEAD, REASON_STALE_PRICES, GuardrailLimits
+from controller.core.guardrails import (
+    REASON_STALE_DAY_AHEAD,
+    REASON_STALE_HOME_LOAD,
+    REASON_STALE_PRICES,
+    GuardrailLimits,
+)
 from controller.core.intra_hour import SlotView
-from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
+from controller.core.slot_observation import HOME_STEPS, N_HOURLY, SlotObservationBuilder
 from controller.core.slots import SlotTiming
 from controller.core.timestamps import format_iso_utc
 
@@ -36,8 +42,11 @@ def decide_slot(
     limits: GuardrailLimits,
     timing: SlotTiming,
     cadence: Cadence = FIVE_MINUTES,
+    known_net_kwh: NDArray[np.float64] | None = None,
 ) -> Decision:
-    """Guardrails first; the policy sees only a complete window, fresh prints, a known charge."""
+    """Guardrails first; the policy sees only a complete window, fresh prints, a known charge
+    (and behind the meter the home's metered net load of the last hour, `known_net_kwh`: the
+    steps before this one, oldest first)."""
     slot_start = view.market.hour_start_utc(view.hour) + view.slot * PRINT_S
     history = view.hourly_history(N_HOURLY)
     window = [float(p) if np.isfinite(p) else None for p in history]
@@ -52,6 +61,10 @@ def decide_slot(
         day_ahead = view.market.day_ahead_at(view.hour, 1)
         if day_ahead is None or not np.isfinite(day_ahead[0]):
             return REASON_STALE_DAY_AHEAD, "no day-ahead price for the hour"
+        known = 0 if known_net_kwh is None else len(known_net_kwh)
+        if builder.spec.home and known < HOME_STEPS:
+            detail = f"the home's metered load of {known} of the last {HOME_STEPS} steps is known"
+            return REASON_STALE_HOME_LOAD, detail
         return None
 
     return decide_step(
@@ -65,7 +78,7 @@ def decide_slot(
         battery_as_of_utc=battery_as_of_utc,
         limits=limits,
         input_problem=lacking,
-        build_row=lambda charge: builder.build_levels(view, np.array([charge]))[0],
+        build_row=lambda charge: builder.build_levels(view, np.array([charge]), known_net_kwh)[0],
         policy=policy,
         model_id=model_id,
     )

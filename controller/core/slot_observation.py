@@ -61,6 +61,7 @@ __all__ = [
     "DA5_SDP_OBSERVATION",
     "DA15_FIT_OBSERVATION",
     "HISTORY_HOURS",
+    "HOME_STEPS",
     "N_HOURLY",
     "SlotObservationBuilder",
     "SlotObservationSpec",

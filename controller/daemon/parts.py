@@ -34,6 +34,7 @@ from controller.registry import (
 from controller.settings import ControllerSettings
 from controller.stores.client_id import install_client_id
 from controller.stores.day_ahead import DayAheadStore
+from controller.stores.home_energy import HomeEnergyStore
 from controller.stores.ledger import Ledger
 from controller.stores.owner_mode import OwnerModeFile
 from controller.stores.prices import PriceStore
@@ -45,6 +46,8 @@ if TYPE_CHECKING:  # built by the registry; named here for the annotations
 __all__ = ["Parts", "build", "served_profile"]
 
 log = logging.getLogger(__name__)
+HOME_ENERGY_FILE = "home_energy.sqlite3"
+"""The home's metered intervals, for a profile behind the meter (stores/home_energy.py)."""
 
 
 class DroppedPrints:
@@ -240,6 +243,7 @@ def build(
         day_ahead=day_ahead,
         owner=owner,
         timing=settings.slot_timing(),
+        home=HomeEnergyStore(settings.state_dir / HOME_ENERGY_FILE) if profile.home else None,
     )
     ahead_store = day_ahead.store if day_ahead else None
     return Parts(loop, metrics, session, link, store, ledger, prices, ahead_store)

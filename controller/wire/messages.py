@@ -17,6 +17,8 @@ from controller.core.owner_mode import MAX_OVERRIDE_S, ModeName
 from controller.errors import RtpBatteryError
 
 __all__ = [
+    "HOME_INTERVAL_S",
+    "MAX_HOME_INTERVALS",
     "BatteryCommand",
     "BatteryState",
     "HomeInterval",

@@ -24,7 +24,7 @@ from controller.core.home_nowcast import step_inputs
 from controller.core.home_optimum import HomePlanner
 from controller.core.home_rollout import HomeMarket, StepDecideFn
 from controller.core.intra_hour import IntraHourMarket
-from controller.core.slot_observation import N_HOURLY, SlotObservationBuilder
+from controller.core.slot_observation import HOME_STEPS, N_HOURLY, SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from simulator.training.slot_table import QForward
 from simulator.training.table_access import Forward
@@ -125,13 +125,16 @@ def home_policy_decide(
     timing: SlotTiming = DEFAULT_TIMING,
 ) -> StepDecideFn:
     """A home policy as a step rule for `home_rollout` (the offline twin of the daemon: a
-    step whose prints are stale idles, as the daemon's guardrail makes it)."""
+    step whose prints are stale, whose hour has no day-ahead price or which knows less than
+    the last hour of metered load idles, as the daemon's guardrails make it)."""
     inputs = step_inputs(prints, home, first_hour, history_net_kwh, timing)
 
     def decide(step: int, charge_kwh: float) -> Action:
         view, known = inputs(step)
-        if view.prints_stale():
-            return Action.IDLE
+        day_ahead = view.market.day_ahead_at(view.hour, 1)
+        no_day_ahead = day_ahead is None or not np.isfinite(day_ahead[0])
+        if view.prints_stale() or no_day_ahead or len(known) < HOME_STEPS:
+            return Action.IDLE  # the daemon's guardrails (core/slot_decision.py)
         row = builder.build_levels(view, np.array([charge_kwh]), known)
         return Action(int(np.argmax(forward(row)[0])))
 

@@ -37,7 +37,7 @@ from simulator.training.home_table import HomeSlotTable, build_home_table
 from simulator.training.model_prints import simulated_market
 from simulator.training.slot_table import SlotTable, build_slot_table
 
-__all__ = ["SlotAgentRun", "slot_run_from_files", "train_slot_agent"]
+__all__ = ["SlotAgentRun", "SlotSpaces", "slot_run_from_files", "train_slot_agent"]
 
 SLOT_STEPS = 300_000
 SLOT_EVAL_EVERY = 10_000

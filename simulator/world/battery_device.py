@@ -21,7 +21,6 @@ from pathlib import Path
 from controller.core import battery
 from controller.core.actions import Action
 from controller.core.battery import BatterySpec, StepResult
-from controller.core.slots import SlotBattery
 from controller.price_files import atomic_write_text
 from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
@@ -193,12 +192,13 @@ class BatteryDevice:
         self,
         command: BatteryCommand | None,
         next_cursor_utc: int,
-        slot_battery: SlotBattery,
+        step: Callable[[float, Action], StepResult],
         save: bool = True,
     ) -> StepResult:
-        """Lockstep at 5 minutes: one slot under `command` with the core's slot battery (exact
-        1/12 kWh units for the paper battery), saved with the cursor as `apply_hour` is."""
-        return self._apply(command, next_cursor_utc, slot_battery.step, save)
+        """Lockstep at 5 minutes: one slot under `command` with the core's step (the slot
+        battery's: exact 1/12 kWh units for the paper battery; or the home battery's on the
+        slot's net load), saved with the cursor as `apply_hour` is."""
+        return self._apply(command, next_cursor_utc, step, save)
 
     def _apply(
         self,
@@ -221,10 +221,13 @@ class BatteryDevice:
             self.save()
         return result
 
-    def state_message(self, as_of_utc: datetime) -> BatteryState:
-        """The `…/battery/state` payload."""
+    def state_message(
+        self, as_of_utc: datetime, home_intervals: list[dict[str, object]] | None = None
+    ) -> BatteryState:
+        """The `…/battery/state` payload (with the home's last metered intervals, if any)."""
         return BatteryState.model_validate(
             {
+                "home_intervals": home_intervals or [],
                 "schema": 1,
                 "charge_kwh": self.state.charge_kwh,
                 "capacity_kwh": self.spec.capacity_kwh,

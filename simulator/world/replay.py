@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
 
 from tqdm import tqdm
@@ -41,10 +42,11 @@ from tqdm import tqdm
 from controller.core import battery
 from controller.core.accounting import step_reward_cents
 from controller.core.actions import Action
+from controller.core.battery import StepResult
 from controller.core.cadence import PRINT_S
 from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
-from controller.wire.messages import BatteryCommand
+from controller.wire.messages import HOME_INTERVAL_S, MAX_HOME_INTERVALS, BatteryCommand
 from controller.wire.topics import Topics
 from simulator.world.battery_device import BatteryDevice
 from simulator.world.comed_api import ComedApiServer
@@ -83,6 +85,8 @@ class Replay:
         self.device = BatteryDevice(config.profile.battery, config.state_dir)
         self.slot_battery = SlotBattery(config.profile.battery, config.profile.cadence)
         """The step battery of the controller's cadence (core/slots.py)."""
+        self.home_battery = config.home_battery
+        """The battery behind the meter when the replay has a home (core/home.py)."""
         self._unsaved: HourRecord | None = None
         """The step applied in memory whose ledger row and battery state are not saved yet."""
         self.ledger = LedgerFile(config.ledger_path)
@@ -126,7 +130,8 @@ class Replay:
         c = self.config
         step_start = datetime.fromtimestamp(step_start_utc, UTC)
         hour_start = datetime.fromtimestamp(floor_hour(step_start_utc), UTC)
-        self.link.publish_state(self.device.state_message(step_start).to_json())
+        state = self.device.state_message(step_start, self._home_intervals(step_start_utc))
+        self.link.publish_state(state.to_json())
         offsets = c.step_attempts_s()
         until = None if c.day_ahead is None else c.day_ahead.end_utc
         for attempt, offset_s in enumerate(offsets):
@@ -177,14 +182,43 @@ class Replay:
         command = self._attempts(slot_start_utc, slot=True)
         before = self.device.state.charge_kwh
         action = Action.IDLE if command is None else Action.from_wire_name(command.action)
-        result = self.slot_battery.step(before, action)
+        step = self._step_of(slot_start_utc)
+        result = step(before, action)
         price = float(prices[index])
         mark = float(prices[index - 1]) if position == 0 else price
         reward = step_reward_cents(c.profile.battery, before, result, price, mark)
         record = step_record(slot_start_utc, price, command, before, result, reward, step_s)
-        self.device.apply_slot(command, slot_start_utc + step_s, self.slot_battery, save=False)
+        self.device.apply_slot(command, slot_start_utc + step_s, step, save=False)
         self._unsaved = record
         return record
+
+    def _step_of(self, slot_start_utc: int) -> Callable[[float, Action], StepResult]:
+        """How the battery moves in this step: the slot battery, or behind the meter the home
+        battery on the step's net load."""
+        home, load = self.home_battery, self.config.home_load
+        if home is None or load is None:
+            return self.slot_battery.step
+        step_s = self.config.profile.cadence.step_s
+        net_kwh = float(load.net_kwh(slot_start_utc, 1, step_s)[0])
+        return lambda charge, action: home.step(charge, action, net_kwh)
+
+    def _home_intervals(self, as_of_utc: int) -> list[dict[str, object]] | None:
+        """The home's metered 5-minute intervals of the last two hours (as far as the load
+        covers them), for the battery state."""
+        load = self.config.home_load
+        if load is None:
+            return None
+        first = max(load.start_utc, as_of_utc - MAX_HOME_INTERVALS * HOME_INTERVAL_S)
+        n = max(0, (min(as_of_utc, load.end_utc) - first) // HOME_INTERVAL_S)
+        loads, pvs = load.energy_kwh(first, n, HOME_INTERVAL_S)
+        return [
+            {
+                "interval_end_utc": format_iso_utc(first + (k + 1) * HOME_INTERVAL_S),
+                "load_kwh": float(loads[k]),
+                "pv_kwh": float(pvs[k]),
+            }
+            for k in range(n)
+        ]
 
     def _save_step(self) -> None:
         """Persist the step just applied: its ledger row first, then the battery state with its

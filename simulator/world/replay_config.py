@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from controller.core.home import ARBITRAGE_RULE, HomeBattery
+from controller.core.home_energy import HomeEnergy
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp
@@ -84,6 +86,26 @@ class ReplayConfig:
     `decision_delay_s` after the slot starts."""
     slot_decide_by_s: int = 150
     """The controller's `schedule.slot_decide_by_s`: the slot's last clock attempt."""
+    home_load: HomeEnergy | None = None
+    """The home the simulated battery sits in (`simulator replay --load FILE`): each step's
+    command is carried out within the profile's rules on that step's net load
+    (core/home.py), and every state reports the home's last metered 5-minute intervals."""
+
+    def __post_init__(self) -> None:
+        if self.profile.home is not None and self.home_load is None:
+            raise ValueError(
+                f"profile {self.profile.name} is a battery behind the meter: give the replay "
+                "the home's load (--load FILE, docs/HOME.md)"
+            )
+
+    @property
+    def home_battery(self) -> HomeBattery | None:
+        """The battery behind the meter, when the replay has a home (export "full" for a
+        profile with nothing behind the meter: its commands then move what they always do)."""
+        if self.home_load is None:
+            return None
+        rule = self.profile.home or ARBITRAGE_RULE
+        return HomeBattery(self.profile.battery, rule, self.profile.cadence)
 
     @property
     def slot_mode(self) -> bool:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from controller.core import battery
+from controller.core.home_planners import home_perfect_foresight
+from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import slot_prices
 from controller.core.optimum import perfect_foresight
 from controller.core.slots import SlotBattery
@@ -124,6 +126,17 @@ def _optimum_usd(config: ReplayConfig, slot_battery: SlotBattery) -> float:
     )
     if not c.slot_mode:
         return perfect_foresight(window, c.profile.battery, first_index=1).value_usd
+    home = c.home_battery
+    if home is not None and c.home_load is not None:  # the home's own bound (core/home.py)
+        market = HomeMarket.over_hours(
+            window.prices_cents_per_kwh,
+            window.start_utc,
+            c.home_load,
+            c.profile.cadence,
+            1,
+            len(window),
+        )
+        return home_perfect_foresight(home, market).value_usd
     planner = slot_battery.planner()
     billed = window.prices_cents_per_kwh
     steps = slot_prices(billed[1:], slot_battery.cadence)
