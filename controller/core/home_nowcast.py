@@ -30,7 +30,7 @@ from controller.core.day_ahead import WINDOW_HOURS, publication_anchor_utc
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.home import HomeBattery
 from controller.core.home_optimum import HomePlanner
-from controller.core.home_planners import net_load_forecast
+from controller.core.home_planners import FORECAST_DAYS, net_load_forecast
 from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import IntraHourMarket, SlotView
 from controller.core.nowcast import Estimate, nowcast_hour_mean
@@ -48,6 +48,7 @@ class HomeNowcastPlanner:
         self.cadence = battery.cadence
         self.estimate = estimate
         self._anchor_utc = -1
+        self._key: tuple[int, bytes, int] | None = None
         self._run = np.zeros(0)
         self._forecast = np.zeros(0)
         self._boundary: list[NDArray[np.float64]] = []
@@ -81,18 +82,23 @@ class HomeNowcastPlanner:
         return q
 
     def _prepare(self, view: SlotView, step_utc: int, known_net_kwh: NDArray[np.float64]) -> None:
-        """Solve the published run from its anchor once (see the module docstring)."""
+        """Solve the published run from its anchor once per what it plans on: the anchor, the
+        run as published by it, and the days of metered load before it that the forecast
+        reads (so a run still missing at the first step, or a history that has just been
+        reported, is planned again; see the module docstring)."""
         anchor = publication_anchor_utc(view.market.hour_start_utc(view.hour))
-        if anchor == self._anchor_utc:
-            return
         anchor_hour = view.hour - (view.market.hour_start_utc(view.hour) - anchor) // HOUR_S
         window = view.market.day_ahead_at(anchor_hour, WINDOW_HOURS)
-        self._run = known_day_ahead_run(window) if window is not None else np.zeros(0)
+        run = known_day_ahead_run(window) if window is not None else np.zeros(0)
         per_hour = self.cadence.steps_per_hour
         since_anchor = (step_utc - anchor) // self.cadence.step_s
         before = known_net_kwh[: max(0, len(known_net_kwh) - since_anchor)]
-        self._forecast = net_load_forecast(before, len(self._run) * per_hour, 24 * per_hour)
-        self._anchor_utc = anchor
+        read = min(len(before), FORECAST_DAYS * 24 * per_hour)
+        key = (anchor, run.tobytes(), read)
+        if key == self._key:
+            return
+        self._key, self._run, self._anchor_utc = key, run, anchor
+        self._forecast = net_load_forecast(before, len(run) * per_hour, 24 * per_hour)
         self._boundary = self._boundary_values(per_hour)
         self.solves += 1
 
