@@ -187,6 +187,7 @@ def _prices(
         load_price_file,
         load_print_file,
     )
+    from simulator.evaluation.savings import SLOT_HISTORY_HOURS
 
     start, end = _bounds(args)
     day_ahead = None
@@ -198,7 +199,9 @@ def _prices(
         return load_price_file(args.prices).slice_utc(start, end), day_ahead
     prints = load_print_file(args.prices)
     first, last = prints.first_end_utc - 300, prints.interval_end_utc(len(prints) - 1)
-    prints = prints.hours_between(start or first, end or last)
+    # the 48 hours before --start are the slot views' history, not decided
+    history_from = None if start is None else start - SLOT_HISTORY_HOURS * 3600
+    prints = prints.hours_between(max(first, history_from or first), end or last)
     if day_ahead is None:
         return IntraHourMarket.from_prints(prints), None
     return IntraHourMarket.over_day_ahead(prints, day_ahead), day_ahead
@@ -213,7 +216,12 @@ def _load(args: argparse.Namespace) -> NetLoad:
         return load
     if load.has_pv:
         raise ValueError(f"{args.load} has a pv_kwh column already; leave out --pv")
-    return CombinedEnergy(load, load_home_file(args.pv))
+    pv = load_home_file(args.pv)
+    if pv.load_kwh.any():
+        raise ValueError(
+            f"{args.pv} has load in it: --pv takes a PV-only file (interval_end_utc,pv_kwh)"
+        )
+    return CombinedEnergy(load, pv)
 
 
 def add_home(sub: Subparsers) -> None:

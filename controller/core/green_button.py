@@ -5,10 +5,9 @@ data: the NAESB ESPI Atom XML ("Download My Data") or the CSV export (Opower's l
 ComEd/Exelon). Both become a HomeEnergy checked as strictly as our own load CSV: one interval
 length, contiguous, no disagreeing duplicates; a missing interval is an error, never filled.
 
-The meter knows only net flows. Energy delivered to the home (ESPI flowDirection 1, the CSV's
-USAGE or IMPORT) becomes `load_kwh`; energy received from it (flowDirection 19, EXPORT) becomes
-`pv_kwh`, standing in for the PV surplus (PV the home uses itself never crosses the meter). The
-battery model only uses load − PV, which is then exactly the meter's net: exact for our use.
+The meter knows only net flows: energy delivered to the home (ESPI flowDirection 1, USAGE or
+IMPORT) becomes `load_kwh`, energy received from it (flowDirection 19, EXPORT) `pv_kwh` — the
+PV surplus; the battery model uses only load − PV, the meter's net, so that is exact for it.
 
 A DOCTYPE is refused before ElementTree parses XML (entity expansion; Green Button files never
 need one). CSV times are Chicago wall clock: a fall-back day's 01:xx starts appear twice (first
@@ -25,7 +24,7 @@ import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Iterator
 from datetime import datetime
-from decimal import Decimal, InvalidOperation
+from decimal import Decimal, DecimalException
 from typing import Generic, NamedTuple, NoReturn, TypeVar
 
 import numpy as np
@@ -246,11 +245,11 @@ def _readings(doc: _Espi, block: ET.Element, power: int, received: bool) -> Iter
         text = _field(reading, "value")
         try:
             value = Decimal(text)
-        except InvalidOperation:
-            value = Decimal(-1)
-        if not value.is_finite() or value < 0:
+            kwh = float(value.scaleb(power - 3))  # value × 10^power Wh, exact until here
+        except (DecimalException, OverflowError):  # a crafted exponent (1e99999999)
+            value, kwh = Decimal(-1), -1.0
+        if not value.is_finite() or value < 0 or not np.isfinite(kwh):
             doc.fail(f"IntervalReading value {clipped(text)} is not a number ≥ 0", reading)
-        kwh = float(value.scaleb(power - 3))  # value × 10^power Wh, exact until this rounding
         yield _Reading(start_utc, duration_s, kwh, received, reading)
 
 
@@ -388,7 +387,11 @@ def _local_start(day: str, clock: str, seen: set[datetime], line: int) -> int:
             f"DATE {clipped(day)} START TIME {clipped(clock)} is not YYYY-MM-DD HH:MM", line
         ) from None
     local = wall.replace(tzinfo=CHICAGO)
-    if datetime.fromtimestamp(local.timestamp(), CHICAGO).replace(tzinfo=None) != wall:
+    try:
+        round_trip = datetime.fromtimestamp(local.timestamp(), CHICAGO).replace(tzinfo=None)
+    except (OverflowError, ValueError, OSError):  # 9999-12-31 23:00 Chicago is year 10000 UTC
+        raise _Problem(f"DATE {clipped(day)} is outside the years a meter reads", line) from None
+    if round_trip != wall:
         problem = f"{day} {clock} does not exist in Chicago (its clocks jump from 02:00 to 03:00)"
         raise _Problem(f"{problem}: the times are not Chicago's, or the row is corrupt", line)
     later = local.replace(fold=1)

@@ -37,6 +37,7 @@ __all__ = [
     "NetLoad",
     "format_home_csv",
     "parse_home_csv",
+    "require_reads_every",
 ]
 
 HOME_CSV_HEADER = ("interval_end_utc", "load_kwh")
@@ -170,6 +171,11 @@ class NetLoad(Protocol):
         """[start, end) of what it covers."""
         ...
 
+    @property
+    def interval_s(self) -> int:
+        """The longest metered interval behind it (a step shorter than it sees its share)."""
+        ...
+
 
 @dataclass(frozen=True)
 class CombinedEnergy:
@@ -177,6 +183,11 @@ class CombinedEnergy:
 
     load: HomeEnergy
     pv: HomeEnergy
+
+    @property
+    def interval_s(self) -> int:
+        """The longer of the two files' intervals."""
+        return max(self.load.interval_s, self.pv.interval_s)
 
     @property
     def span_utc(self) -> tuple[int, int]:
@@ -187,6 +198,18 @@ class CombinedEnergy:
         """Load − PV of each step, each series split or summed to the step on its own."""
         return self.load.net_kwh(start_utc, n_steps, step_s) + self.pv.net_kwh(
             start_utc, n_steps, step_s
+        )
+
+
+def require_reads_every(load: NetLoad, step_s: int, what: str) -> None:
+    """Refuse a load whose intervals are longer than the steps of `what` (a policy reading
+    the last steps' load, or a meter reading every step): a step would see its interval's
+    later load — split evenly — before it happens."""
+    if load.interval_s > step_s:
+        raise ValueError(
+            f"{what} reads the home's load every {step_s // 60} minutes, but the load file has "
+            f"{load.interval_s // 60}-minute intervals: its later load would be seen before it "
+            "happens; give 5-minute meter reads (the synthetic household has them)"
         )
 
 
@@ -213,9 +236,18 @@ def parse_home_csv(text: str, path: str = "<load>") -> HomeEnergy:
         loads.append(0.0 if pv_only else load)
         pvs.append(load if pv_only else pv)
     interval_s = ends[1] - ends[0]
+    if interval_s <= 0:
+        _check_spacing(ends, interval_s, path)  # says "not ascending" at the line
     if interval_s not in _INTERVALS_S:
         raise HomeEnergyFileError(
             path, 3, f"intervals of {interval_s} s; use 5, 10, 15, 20, 30 minutes or an hour"
+        )
+    if ends[0] % interval_s:
+        raise HomeEnergyFileError(
+            path,
+            2,
+            f"intervals of {interval_s // 60} minutes must end on the clock's "
+            f"{interval_s // 60}-minute marks (an interval ending :15 is not a 30-minute read)",
         )
     _check_spacing(ends, interval_s, path)
     _check_power(loads, pvs, interval_s, path)

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from controller.core.battery import BatterySpec
 from controller.core.cadence import FIVE_MINUTES, HOURLY, Cadence
 from controller.core.home import HomeBattery, HomeRule
-from controller.core.home_energy import NetLoad
+from controller.core.home_energy import NetLoad, require_reads_every
 from controller.core.home_nowcast import HomeNowcastRule
 from controller.core.home_planners import DayAheadHomePlanner, home_perfect_foresight
 from controller.core.home_rollout import (
@@ -45,6 +45,7 @@ from simulator.training.home_table import home_policy_decide
 
 __all__ = [
     "PERFECT",
+    "SLOT_HISTORY_HOURS",
     "HomePolicy",
     "PolicySavings",
     "SavingsReport",
@@ -129,6 +130,7 @@ def savings_report(
     if policy is not None:
         if not isinstance(prices, IntraHourMarket):
             raise ValueError(f"{policy.name} decides 5-minute prints: give a 5-minute --prices")
+        require_reads_every(load, cadence.step_s, policy.name)
         rules[policy.name] = lambda: home_policy_decide(
             policy.builder,
             policy.forward,

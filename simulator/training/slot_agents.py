@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.deviation_model import DeviationModel, select_deviation_model
-from controller.core.home_energy import NetLoad
+from controller.core.home_energy import NetLoad, require_reads_every
 from controller.core.home_planners import FORECAST_DAYS as HISTORY_DAYS
 from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import IntraHourMarket
@@ -102,6 +102,8 @@ class SlotAgentRun:
             )
         if home and self.simulated_days:
             raise ValueError("a home profile trains on real prints (no --simulated-days)")
+        if self.home_load is not None:
+            require_reads_every(self.home_load, self.profile_spec.cadence.step_s, self.profile)
 
     @property
     def needs_deviation_model(self) -> bool:

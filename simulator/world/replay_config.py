@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from controller.core.home import ARBITRAGE_RULE, HomeBattery
-from controller.core.home_energy import HomeEnergy
+from controller.core.home_energy import HomeEnergy, require_reads_every
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp
@@ -23,6 +23,7 @@ from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import HOUR_S, parse_iso_utc
 from controller.settings import ControllerSettings, MqttSettings
+from controller.wire.messages import HOME_INTERVAL_S
 from simulator.world.comed_api import Fault
 
 __all__ = ["FeedFaults", "ReplayConfig", "decided_range", "replay_config"]
@@ -97,6 +98,8 @@ class ReplayConfig:
                 f"profile {self.profile.name} is a battery behind the meter: give the replay "
                 "the home's load (--load FILE, docs/HOME.md)"
             )
+        if self.home_load is not None:
+            require_reads_every(self.home_load, HOME_INTERVAL_S, "the simulated Powerwall's meter")
 
     @property
     def home_battery(self) -> HomeBattery | None:

@@ -189,6 +189,7 @@ def test_links_that_lead_nowhere_are_refused() -> None:
         ("<value>987</value>", "<value>-987</value>", "value '-987' is not a number ≥ 0"),
         ("<value>987</value>", "<value>9e99</value>", "is over 200 kW: a unit error"),
         ("<value>987</value>", "<value>NaN</value>", "value 'NaN' is not a number"),
+        ("<value>987</value>", "<value>1e99999999</value>", "is not a number ≥ 0"),
     ],
 )
 def test_bad_values_name_their_reading(old: str, new: str, says: str) -> None:
@@ -263,6 +264,7 @@ def test_import_and_export_columns_give_load_and_pv() -> None:
         ("2024-07-01,01:00,", "2024-07-01,00:00,", 2, "not after the row before"),
         ("2024-07-01,01:30,", "2024-07-01,01:10,", 3, "600 s after .*, not 1800 s: intervals"),
         (",0.03,kWh,$0.00,\n", ",0.03\n", 2, "5 fields, need 6"),
+        ("2024-07-01,01:00,", "9999-12-31,23:00,", 2, "outside the years a meter reads"),
     ],
 )
 def test_csv_mistakes_name_their_line(old: str, new: str, row: int, says: str) -> None:

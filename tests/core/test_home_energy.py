@@ -52,6 +52,15 @@ def test_round_trip_and_net_per_step() -> None:
         (HALF_HOURLY.replace("0.7,0.1", "0.7"), 3, "expected 3 fields"),
         (HALF_HOURLY.replace("2024-05-01T06:00:00Z", "2024-05-01 06:00"), 3, "no UTC offset"),
         (HALF_HOURLY.replace("T06:00:00Z", "T05:37:00Z"), 3, "intervals of 420 s"),
+        (HALF_HOURLY.replace("T05:30", "T07:30"), 3, "not ascending"),
+        (
+            HALF_HOURLY.replace("T05:30", "T05:45")
+            .replace("T06:00", "T06:15")
+            .replace("T06:30", "T06:45")
+            .replace("T07:00", "T07:15"),
+            2,
+            "marks",
+        ),
     ],
 )
 def test_mistakes_name_the_line(text: str, line: int, says: str) -> None:

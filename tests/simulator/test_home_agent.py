@@ -157,3 +157,14 @@ def test_savings_adds_the_home_bundles_row(
     assert "export none" in printed and "saved: bundle (trained)" in printed
     assert main([*args, "--bundle", str(tmp_path / "bundle"), "--export", "full"]) == 2
     assert "was trained for export none" in capsys.readouterr().err
+
+
+def test_a_home_agent_refuses_load_read_less_often_than_it_decides() -> None:
+    """A 30-minute read split into 5-minute steps would show the row the rest of the
+    interval's load before it happens."""
+    market = spiky_market(hours=96)
+    load = synthesize_household(
+        market.start_utc - WEEK_S, market.hour_start_utc(96), DEFAULT_HOUSEHOLD, 0, 1800
+    )
+    with pytest.raises(ValueError, match="30-minute intervals"):
+        SlotAgentRun("da5-home", market, (48, 70), (70, 96), seed=0, home_load=load)

@@ -136,3 +136,60 @@ def test_cli_refuses_pv_twice(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     )
     assert code == 2
     assert "has a pv_kwh column already" in capsys.readouterr().err
+
+
+def test_cli_refuses_a_pv_file_with_load(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    prices = random_series(48, seed=2)
+    home = HomeEnergy(prices.start_utc, 3600, np.ones(48), np.zeros(48))
+    (tmp_path / "prices.csv").write_text(format_price_csv(prices), encoding="utf-8")
+    (tmp_path / "load.csv").write_text(format_home_csv(home), encoding="utf-8")
+    args = [
+        "savings",
+        "--prices",
+        str(tmp_path / "prices.csv"),
+        "--load",
+        str(tmp_path / "load.csv"),
+    ]
+    assert main([*args, "--pv", str(tmp_path / "load.csv"), "--out", str(tmp_path / "o")]) == 2
+    assert "--pv takes a PV-only file" in capsys.readouterr().err
+
+
+def test_five_minute_prints_decide_from_start(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--start is the first decided day: the 48 hours before it are the views' history."""
+    from controller.core.print_series import PrintSeries
+    from controller.price_files import save_price_file, save_print_file
+
+    market = spiky_market(hours=120)
+    save_print_file(
+        tmp_path / "prints.csv",
+        PrintSeries(market.start_utc + 300, market.prints_cents_per_kwh.ravel()),
+    )
+    assert market.day_ahead is not None
+    save_price_file(tmp_path / "da.csv", market.day_ahead)
+    load = synthesize_household(
+        market.start_utc, market.hour_start_utc(120), DEFAULT_HOUSEHOLD, 0, 300
+    )
+    (tmp_path / "load.csv").write_text(format_home_csv(load), encoding="utf-8")
+    code = main(
+        [
+            "savings",
+            "--prices",
+            str(tmp_path / "prints.csv"),
+            "--day-ahead",
+            str(tmp_path / "da.csv"),
+            "--load",
+            str(tmp_path / "load.csv"),
+            "--start",
+            "2024-06-03",
+            "--out",
+            str(tmp_path / "o"),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    data = json.loads((tmp_path / "o" / "savings.json").read_text(encoding="utf-8"))
+    assert data["start_utc"] == "2024-06-03T05:00:00Z"  # Chicago midnight of --start
