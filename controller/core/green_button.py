@@ -100,9 +100,6 @@ def _series(path: str, interval_s: int, points: list[tuple[int, float, float, _W
     return energy
 
 
-# --- ESPI Atom XML -------------------------------------------------------------------------
-
-
 class _Reading(NamedTuple):
     start_utc: int
     duration_s: int
@@ -283,9 +280,6 @@ def _merge(
         (start, reading.kwh, received[start].kwh if received else 0.0, reading.element)
         for start, reading in sorted(delivered.items())
     ]
-
-
-# --- the utilities' CSV export ---------------------------------------------------------------
 
 
 class _Columns(NamedTuple):
