@@ -229,7 +229,8 @@ def plan_hint(profile: Profile) -> str:
     spec = profile.slot_observation
     if spec is None:
         return profile.observation.hint
-    return {"nowcast": "nowcast_mpc", "sdp": "sdp_mpc"}.get(spec.hint_planner, "none")
+    planners = {"nowcast": "nowcast_mpc", "sdp": "sdp_mpc", "home_nowcast": "home_nowcast_mpc"}
+    return planners.get(spec.hint_planner, "none")
 
 
 def controller_metrics(clock: Callable[[], float], *, day_ahead: bool) -> ControllerMetrics:

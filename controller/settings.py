@@ -167,6 +167,21 @@ class ControllerSettings(BaseSettings):
     prices: PriceSettings = Field(default_factory=PriceSettings)  # type: ignore[arg-type]
 
     @model_validator(mode="after")
+    def _export_the_link_can_carry_out(self) -> ControllerSettings:
+        """The Powerwall bridge's `mode` strategy drives the gateway's operation mode; in
+        self-powered mode a Powerwall covers the home's load and exports no battery energy, so
+        it cannot carry out `battery.export = "full"` (docs/HOME.md)."""
+        bridge = self.powerwall.host is not None and self.powerwall.strategy == "mode"
+        if bridge and self.battery.export == "full":
+            raise ValueError(
+                'battery.export = "full", but the Powerwall bridge\'s strategy "mode" never '
+                "exports battery energy (self-powered mode covers the home's load only): set "
+                'battery.export = "solar_only" or "none" (and serve a bundle trained for it), '
+                'or powerwall.strategy = "dispatch"'
+            )
+        return self
+
+    @model_validator(mode="after")
     def _publication_delay_moved(self) -> ControllerSettings:
         """`comed.publication_delay_s` is `prices.publication_delay_s` now: an old config's
         key still counts (with one warning saying where it moved), two that disagree are

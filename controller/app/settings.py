@@ -4,9 +4,12 @@ reads them, settings.py assembles them (docs/ARCHITECTURE.md)."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator, model_validator
 
 from controller.core.cadence import Cadence, parse_cadence
+from controller.core.home import ARBITRAGE_RULE, HomeRule
 from controller.setting_fields import Section
 
 __all__ = [
@@ -60,6 +63,27 @@ class BatterySettings(Section):
         description="backup reserve: never discharge below this share of the capacity (rounded "
         "up to 1/12 kWh); applied alike live and offline (core/profiles.with_reserve)",
     )
+
+    export: Literal["full", "solar_only", "none"] | None = Field(
+        None,
+        description="what may leave the house (docs/HOME.md): full = battery and PV energy, "
+        "solar_only = PV only (a Powerwall in self-powered mode), none = nothing; unset: the "
+        "served bundle's (full for one trained with nothing behind the meter); a bundle "
+        "trained for another rule is refused at start",
+    )
+    grid_charging: bool | None = Field(
+        None,
+        description="false: the battery charges from surplus PV only; unset: the served "
+        "bundle's (true for one trained with nothing behind the meter)",
+    )
+
+    def home_rule(self, trained: HomeRule | None) -> HomeRule:
+        """The owner's rules: what is set, else what the bundle was trained for."""
+        default = trained or ARBITRAGE_RULE
+        return HomeRule(
+            self.export or default.export,
+            default.grid_charging if self.grid_charging is None else self.grid_charging,
+        )
 
     spec_tolerance_percent: float = Field(
         10,

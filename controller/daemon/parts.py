@@ -19,6 +19,7 @@ from controller.app.owner_override import OwnerOverride
 from controller.app.ports import BatteryLink, MarketPrices
 from controller.app.status import StatusSources, controller_status, publish_status
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
+from controller.core.home import ARBITRAGE_RULE
 from controller.core.prints import PricePoint
 from controller.core.profiles import Profile, get_profile, with_reserve
 from controller.core.timestamps import HOUR_S, format_iso_utc
@@ -186,6 +187,17 @@ def served_profile(settings: ControllerSettings) -> Profile:
             f"{settings.policy.model_dir}: profile {profile.name} was trained to decide "
             f"every {every}, but schedule.cadence is {settings.schedule.cadence!r}; set "
             f'[schedule] cadence = "{profile.cadence}" or serve a bundle of that cadence'
+        )
+    rule = settings.battery.home_rule(profile.home)
+    if rule != (profile.home or ARBITRAGE_RULE):
+        trained = profile.home or ARBITRAGE_RULE
+        behind = "with nothing behind the meter" if profile.home is None else "behind the meter"
+        raise ModelBundleError(
+            f"{settings.policy.model_dir}: profile {profile.name} was trained {behind} for "
+            f"export {trained.export}, grid charging {'on' if trained.grid_charging else 'off'}; "
+            f"[battery] asks for export {rule.export}, grid charging "
+            f"{'on' if rule.grid_charging else 'off'}: serve a bundle trained for that "
+            "(models/da5-home: export none, grid charging on) or change [battery]"
         )
     return profile
 

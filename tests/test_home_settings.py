@@ -1,0 +1,71 @@
+"""The owner's export rule and grid charging in the config: the served bundle must have been
+trained for them, and the Powerwall bridge's mode strategy cannot export battery energy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from controller.cli import main
+from controller.errors import ModelBundleError
+from tests.conftest import write_toml
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def _config(tmp_path: Path, model: str, **battery: object) -> Path:
+    return write_toml(
+        tmp_path / "c.toml",
+        {"state_dir": str(tmp_path / "state")},
+        policy={"model_dir": str(MODELS / model)},
+        battery=battery,  # type: ignore[arg-type]
+    )
+
+
+@pytest.mark.parametrize(
+    ("model", "battery", "refused"),
+    [
+        ("default", {}, False),  # nothing behind the meter: export full, as trained
+        ("default", {"export": "full"}, False),
+        ("default", {"export": "none"}, True),  # an arbitrage bundle cannot plan a home
+        ("da5-home", {}, False),  # its own rule: export none
+        ("da5-home", {"export": "none", "grid_charging": True}, False),
+        ("da5-home", {"export": "solar_only"}, True),
+        ("da5-home", {"grid_charging": False}, True),
+    ],
+)
+def test_the_served_bundle_must_be_trained_for_the_owners_rules(
+    tmp_path: Path, model: str, battery: dict[str, object], refused: bool
+) -> None:
+    from controller.daemon import served_profile
+    from controller.settings import load_settings
+
+    settings = load_settings(_config(tmp_path, model, **battery))
+    if refused:
+        with pytest.raises(ModelBundleError, match=r"\[battery\] asks for export"):
+            served_profile(settings)
+    else:
+        assert served_profile(settings).name in ("da5-model", "da5-home")
+
+
+def test_check_config_refuses_export_full_with_the_bridges_mode_strategy(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = write_toml(
+        tmp_path / "c.toml",
+        {"state_dir": str(tmp_path / "state")},
+        battery={"export": "full"},
+        powerwall={"host": "127.0.0.1:8443", "strategy": "mode"},
+    )
+    assert main(["controller", "check-config", "--config", str(path)]) == 2
+    assert 'strategy "mode" never exports battery energy' in capsys.readouterr().err
+    path = write_toml(
+        tmp_path / "d.toml",
+        {"state_dir": str(tmp_path / "state")},
+        battery={"export": "solar_only"},
+        powerwall={"host": "127.0.0.1:8443", "strategy": "mode"},
+    )
+    from controller.settings import load_settings
+
+    assert load_settings(path).battery.export == "solar_only"
