@@ -43,6 +43,7 @@ __all__ = [
     "price_archive",
     "price_store",
     "print_rules",
+    "serves_home",
 ]
 
 
@@ -100,7 +101,8 @@ def mqtt_session(settings: ControllerSettings, hooks: LinkHooks) -> tuple[MqttSe
     )
     link = BATTERY_LINKS[settings.battery_link](settings, session, hooks)
     if hooks.discovery:
-        announce_discovery(session, home_assistant_discovery(settings.site_id, topics))
+        home = serves_home(settings)
+        announce_discovery(session, home_assistant_discovery(settings.site_id, topics, home))
     if hooks.on_sim_clock is not None:
         replay_clock.listen(session, hooks.on_sim_clock)
     return session, link
@@ -116,10 +118,18 @@ def mqtt(settings: ControllerSettings, session: MqttSession, hooks: LinkHooks) -
     )
 
 
-def home_assistant_discovery(site_id: str, topics: Topics) -> Announcement:
-    """The controller as one Home Assistant device (adapters/homeassistant/discovery.py)."""
+def serves_home(settings: ControllerSettings) -> bool:
+    """The served bundle's profile is behind the meter (docs/HOME.md)."""
+    from controller.core.profiles import get_profile
+
+    return get_profile(settings.policy.resolved_profile()).home is not None
+
+
+def home_assistant_discovery(site_id: str, topics: Topics, home: bool = False) -> Announcement:
+    """The controller as one Home Assistant device (adapters/homeassistant/discovery.py);
+    `home`: it serves a profile behind the meter (the home's power and savings too)."""
     mode = ModeTopics(topics.mode, topics.mode_set)
-    return announcement(site_id, topics.status, topics.controller_availability, mode)
+    return announcement(site_id, topics.status, topics.controller_availability, mode, home)
 
 
 def announce_discovery(session: MqttSession, discovery: Announcement) -> None:

@@ -97,7 +97,7 @@ class ControlLoop:
             prices, store, day_ahead, metrics, self.storage, profile.observation.n_prices
         )
         """Every price fetch of a tick (price_refresh.py)."""
-        self.home = None if home is None else HomeMeter(battery_state, home, self.storage)
+        self.home = None if home is None else HomeMeter(battery_state, home, self.storage, metrics)
         """The home's metered load behind the meter (home_meter.py); None: nothing there."""
         self.accountant = self._accountant(owned=owner is not None)
         """The rewards, the P&L and the day's hindsight (accountant.py)."""

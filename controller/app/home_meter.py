@@ -16,7 +16,7 @@ import logging
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.app.ports import BatteryStateSource
+from controller.app.ports import BatteryStateSource, Metrics
 from controller.app.storage_guard import StorageGuard
 from controller.core.home_planners import FORECAST_DAYS
 from controller.stores.home_energy import INTERVAL_S, HomeEnergyStore
@@ -34,11 +34,16 @@ class HomeMeter:
     """Stores the reported intervals and reads the net load before a step."""
 
     def __init__(
-        self, battery_state: BatteryStateSource, store: HomeEnergyStore, storage: StorageGuard
+        self,
+        battery_state: BatteryStateSource,
+        store: HomeEnergyStore,
+        storage: StorageGuard,
+        metrics: Metrics,
     ) -> None:
         self.battery_state = battery_state
         self.store = store
         self.storage = storage
+        self.metrics = metrics
         self.conflicts = 0
         """Intervals the battery reported again with another reading (the first is kept)."""
 
@@ -52,6 +57,9 @@ class HomeMeter:
             (int(i.interval_end_utc.timestamp()), i.load_kwh, i.pv_kwh)
             for i in state.home_intervals
         ]
+        end, load_kwh, pv_kwh = rows[-1]
+        per_hour = 3600 / INTERVAL_S  # a 5-minute read's kWh × 12 = its mean kW
+        self.metrics.home_power(load_kwh * per_hour, pv_kwh * per_hour, end)
 
         def add() -> None:
             result = self.store.add(rows, now_utc)

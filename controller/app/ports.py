@@ -155,6 +155,9 @@ class Metrics(Protocol):
     def day_ahead_known(self, hours: int) -> None:
         """How many consecutive day-ahead hours the decision could see."""
 
+    def home_power(self, load_kw: float, pv_kw: float, interval_end_utc: int) -> None:
+        """Behind the meter: the home's last metered 5-minute read, as mean power."""
+
     def owner_mode_set(self, mode: OwnerMode, changed: bool) -> None:
         """The owner's mode now (`changed` False: loaded from the state dir at start-up)."""
 

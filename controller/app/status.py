@@ -23,6 +23,7 @@ from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
+from controller.wire.messages import HOME_INTERVAL_S
 
 if TYPE_CHECKING:
     from controller.adapters.mqtt.session import MqttSession
@@ -55,6 +56,30 @@ class StatusSources:
     owner: OwnerOverride | None
     capacity_kwh: float
     max_battery_state_age_s: float
+    home: bool = False
+    """The served profile is behind the meter: the status adds the home's metered power and
+    names the profit what it is there, the bill's savings (marked to market)."""
+
+
+def _home_status(
+    sources: StatusSources, state: BatteryState | None, fresh: bool, profit: dict[str, Any]
+) -> dict[str, Any]:
+    """The home's last metered interval (mean kW) and the savings, for a home profile."""
+    if not sources.home:
+        return {}
+    last = (
+        state.home_intervals[-1] if state is not None and fresh and state.home_intervals else None
+    )
+    per_hour = HOUR_S / HOME_INTERVAL_S  # a 5-minute read's kWh × 12 = its mean kW
+    return {
+        "home_load_kw": None if last is None else round(last.load_kwh * per_hour, 3),
+        "home_pv_kw": None if last is None else round(last.pv_kwh * per_hour, 3),
+        "home_interval_end_utc": None
+        if last is None
+        else format_iso_utc(int(last.interval_end_utc.timestamp())),
+        "savings_today_usd": profit["profit_today_usd"],
+        "savings_month_usd": profit["profit_month_usd"],
+    }
 
 
 def controller_status(
@@ -79,6 +104,10 @@ def controller_status(
         and now_utc - state.as_of_utc.timestamp() <= sources.max_battery_state_age_s
     )
     charge = state.charge_kwh if state is not None and fresh else None  # an old state: unknown
+    profit = {
+        "profit_today_usd": _usd(sources.ledger.reward_cents_between(day_start, until)),
+        "profit_month_usd": _usd(sources.ledger.reward_cents_between(month_start, until)),
+    }
     return {
         "schema": STATUS_SCHEMA,
         "as_of_utc": format_iso_utc(int(now_utc)),
@@ -101,10 +130,10 @@ def controller_status(
         "battery_as_of_utc": (
             format_iso_utc(int(state.as_of_utc.timestamp())) if state is not None else None
         ),
-        "profit_today_usd": _usd(sources.ledger.reward_cents_between(day_start, until)),
-        "profit_month_usd": _usd(sources.ledger.reward_cents_between(month_start, until)),
+        **profit,
         "day_start_utc": format_iso_utc(day_start),
         "month_start_utc": format_iso_utc(month_start),
+        **_home_status(sources, state, fresh, profit),
     }
 
 

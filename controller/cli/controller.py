@@ -260,12 +260,12 @@ def _rounded(value: object) -> object:
 def _cmd_discovery(args: argparse.Namespace) -> int:
     import json
 
-    from controller.registry import home_assistant_discovery
+    from controller.registry import home_assistant_discovery, serves_home
     from controller.wire.topics import Topics, make_client
 
     settings = settings_from(args)
     topics = Topics(settings.topic_prefix)
-    discovery = home_assistant_discovery(settings.site_id, topics)
+    discovery = home_assistant_discovery(settings.site_id, topics, serves_home(settings))
     payload = "" if args.remove else discovery.payload
     if args.print:
         print(f"{discovery.topic} (retained, QoS 1):")

@@ -47,8 +47,8 @@ class HomeNowcastPlanner:
         self.planner = HomePlanner(battery)
         self.cadence = battery.cadence
         self.estimate = estimate
-        self._anchor_utc = -1
-        self._key: tuple[int, bytes, int] | None = None
+        self._plan_hour_utc = -1
+        self._key: tuple[int, int] | None = None
         self._run = np.zeros(0)
         self._forecast = np.zeros(0)
         self._boundary: list[NDArray[np.float64]] = []
@@ -67,8 +67,8 @@ class HomeNowcastPlanner:
         position = view.slot // self.cadence.prints_per_step
         step_utc = view.market.hour_start_utc(view.hour) + position * self.cadence.step_s
         self._prepare(view, step_utc, known_net_kwh)
-        k = (view.market.hour_start_utc(view.hour) - self._anchor_utc) // HOUR_S
-        if k >= len(self._run):
+        k = (view.market.hour_start_utc(view.hour) - self._plan_hour_utc) // HOUR_S
+        if not 0 <= k < len(self._run):
             return None
         now = nowcast_hour_mean(view, self.estimate, float(self._run[k]))
         steps_left = per_hour - position
@@ -82,23 +82,28 @@ class HomeNowcastPlanner:
         return q
 
     def _prepare(self, view: SlotView, step_utc: int, known_net_kwh: NDArray[np.float64]) -> None:
-        """Solve the published run from its anchor once per what it plans on: the anchor, the
-        run as published by it, and the days of metered load before it that the forecast
-        reads (so a run still missing at the first step, or a history that has just been
-        reported, is planned again; see the module docstring)."""
-        anchor = publication_anchor_utc(view.market.hour_start_utc(view.hour))
-        anchor_hour = view.hour - (view.market.hour_start_utc(view.hour) - anchor) // HOUR_S
-        window = view.market.day_ahead_at(anchor_hour, WINDOW_HOURS)
+        """The plan of the later hours, made once per what it plans on: the anchor, the days of
+        metered load before it the forecast reads, and the run as published (a run still
+        missing at the first step is planned when it arrives). A plan made at an earlier hour
+        serves while the run it knows is the published run from this hour on; else it is made
+        from this hour, on the anchor's forecast: the values at the later boundaries depend on
+        nothing before them, so it is the plan from the anchor, which the day-ahead prices of
+        the hours already past (which a live daemon no longer reads) would not change."""
+        hour_utc = view.market.hour_start_utc(view.hour)
+        anchor = publication_anchor_utc(hour_utc)
+        window = view.market.day_ahead_at(view.hour, WINDOW_HOURS)
         run = known_day_ahead_run(window) if window is not None else np.zeros(0)
         per_hour = self.cadence.steps_per_hour
         since_anchor = (step_utc - anchor) // self.cadence.step_s
         before = known_net_kwh[: max(0, len(known_net_kwh) - since_anchor)]
-        read = min(len(before), FORECAST_DAYS * 24 * per_hour)
-        key = (anchor, run.tobytes(), read)
-        if key == self._key:
+        key = (anchor, min(len(before), FORECAST_DAYS * 24 * per_hour))
+        k = (hour_utc - self._plan_hour_utc) // HOUR_S
+        if key == self._key and k >= 0 and np.array_equal(self._run[k:], run):
             return
-        self._key, self._run, self._anchor_utc = key, run, anchor
-        self._forecast = net_load_forecast(before, len(run) * per_hour, 24 * per_hour)
+        hours_in = (hour_utc - anchor) // HOUR_S
+        forecast = net_load_forecast(before, (hours_in + len(run)) * per_hour, 24 * per_hour)
+        self._key, self._run, self._plan_hour_utc = key, run, hour_utc
+        self._forecast = forecast[hours_in * per_hour :]
         self._boundary = self._boundary_values(per_hour)
         self.solves += 1
 

@@ -165,6 +165,7 @@ class Parts:
             self.loop.owner,
             self.loop.profile.battery.capacity_kwh,
             self.loop.limits.max_battery_state_age_s,
+            home=self.loop.profile.home is not None,
         )
 
     def close(self) -> None:

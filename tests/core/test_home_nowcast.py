@@ -70,3 +70,21 @@ def test_a_run_published_after_the_first_step_is_planned_when_it_arrives() -> No
     later = planner.q_table(*inputs(11))
     assert later is not None
     np.testing.assert_array_equal(later, HomeNowcastPlanner(BATTERY).q_table(*inputs(11)))
+
+
+def test_a_live_market_without_the_past_hours_day_ahead_plans_the_same() -> None:
+    """The daemon's market holds the day-ahead prices from the hour before the decided one
+    (app/slot_inputs.py), not back to the anchor: the plan must not need them."""
+    market, home, history = _home()
+    inputs = step_inputs(market, home, 48, history)  # type: ignore[arg-type]
+    full = HomeNowcastPlanner(BATTERY)
+    for step in (30, 200, 520):
+        view, known = inputs(step)
+        assert view.market.day_ahead is not None
+        hour_utc = view.market.hour_start_utc(view.hour)
+        cut = view.market.day_ahead.slice_utc(hour_utc - 3600, None)
+        live = replace(view, market=replace(view.market, day_ahead=cut))
+        got = HomeNowcastPlanner(BATTERY).q_table(live, known)
+        want = full.q_table(view, known)
+        assert got is not None and want is not None
+        np.testing.assert_array_equal(got, want)

@@ -56,6 +56,7 @@ def _exporter(now: float) -> ControllerMetrics:
     metrics.mqtt_state(True)
     metrics.owner_mode_set(OwnerMode("charge", now + 3600, now, 1), changed=True)
     metrics.owner_mode_refused("retained")
+    metrics.home_power(1.5, 0.6, int(now) - 30)
     return metrics
 
 

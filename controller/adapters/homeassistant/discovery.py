@@ -34,7 +34,15 @@ from typing import Any
 from controller import __version__
 from controller.core.owner_mode import MODE_NAMES
 
-__all__ = ["BIRTH_TOPIC", "ENTITIES", "Announcement", "ModeTopics", "announcement", "config_topic"]
+__all__ = [
+    "BIRTH_TOPIC",
+    "ENTITIES",
+    "HOME_ENTITIES",
+    "Announcement",
+    "ModeTopics",
+    "announcement",
+    "config_topic",
+]
 
 DISCOVERY_PREFIX = "homeassistant"
 BIRTH_TOPIC = f"{DISCOVERY_PREFIX}/status"
@@ -143,6 +151,53 @@ ENTITIES = (
 )
 
 
+HOME_ENTITIES = (
+    Entity(
+        "home_load",
+        "sensor",
+        "Home load, last 5 minutes",
+        "home_load_kw",
+        "kW",
+        device_class="power",
+        state_class="measurement",
+        icon="mdi:home-lightning-bolt",
+    ),
+    Entity(
+        "home_solar",
+        "sensor",
+        "Home solar, last 5 minutes",
+        "home_pv_kw",
+        "kW",
+        device_class="power",
+        state_class="measurement",
+        icon="mdi:solar-power",
+    ),
+    Entity(
+        "savings_today",
+        "sensor",
+        "Bill savings today (mark to market)",
+        "savings_today_usd",
+        "USD",
+        device_class="monetary",
+        state_class="total",
+        resets="day_start_utc",
+    ),
+    Entity(
+        "savings_month",
+        "sensor",
+        "Bill savings this month (mark to market)",
+        "savings_month_usd",
+        "USD",
+        device_class="monetary",
+        state_class="total",
+        resets="month_start_utc",
+    ),
+)
+"""A battery behind the meter (docs/HOME.md): the home's metered power (the mean of the last
+5-minute read the battery reported) and what the battery saved on the supply charge, which for
+a home profile is its profit marked to market."""
+
+
 def device_id(site_id: str) -> str:
     """The device's id in HA (and its config topic's node id)."""
     return f"rtp_battery_{site_id}"
@@ -216,10 +271,16 @@ def mode_select(site_id: str, topics: ModeTopics) -> dict[str, Any]:
 
 
 def discovery_config(
-    site_id: str, status_topic: str, availability_topic: str, mode: ModeTopics
+    site_id: str,
+    status_topic: str,
+    availability_topic: str,
+    mode: ModeTopics,
+    home: bool = False,
 ) -> dict[str, Any]:
-    """The device's discovery payload (HA's device-form schema)."""
-    components = {e.key: _component(e, site_id, status_topic) for e in ENTITIES}
+    """The device's discovery payload (HA's device-form schema); `home`: the served profile
+    is behind the meter, so the home's power and the bill's savings are entities too."""
+    entities = ENTITIES + (HOME_ENTITIES if home else ())
+    components = {e.key: _component(e, site_id, status_topic) for e in entities}
     components["owner_mode"] = mode_select(site_id, mode)
     return {
         "dev": {
@@ -254,8 +315,12 @@ class Announcement:
 
 
 def announcement(
-    site_id: str, status_topic: str, availability_topic: str, mode: ModeTopics
+    site_id: str,
+    status_topic: str,
+    availability_topic: str,
+    mode: ModeTopics,
+    home: bool = False,
 ) -> Announcement:
     """The device's announcement (its config topic and discovery payload)."""
-    config = discovery_config(site_id, status_topic, availability_topic, mode)
+    config = discovery_config(site_id, status_topic, availability_topic, mode, home)
     return Announcement(config_topic(site_id), json.dumps(config))

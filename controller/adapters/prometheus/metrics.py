@@ -228,6 +228,7 @@ class ControllerMetrics:
             registry=r,
         )
         self.day_pnl.set(math.nan)
+        self._home_metrics(r)
         self.day_hindsight = Gauge(
             f"{PREFIX}_day_perfect_foresight_cents",
             "What perfect foresight would have earned that day from its starting charge",
@@ -303,6 +304,27 @@ class ControllerMetrics:
         """Count a publish attempt."""
         self.published.labels("ok" if ok else "failed").inc()
 
+    def _home_metrics(self, r: CollectorRegistry) -> None:
+        """Behind the meter: the home's last metered read (docs/HOME.md)."""
+        self.home_load = Gauge(
+            f"{PREFIX}_home_load_kw",
+            "Behind the meter: the home's load in its last 5-minute read the battery reported "
+            "(mean kW; NaN before one)",
+            registry=r,
+        )
+        self.home_load.set(math.nan)
+        self.home_pv = Gauge(
+            f"{PREFIX}_home_pv_kw",
+            "Behind the meter: the home's PV (or export) in that read (mean kW)",
+            registry=r,
+        )
+        self.home_pv.set(math.nan)
+        self.home_read = Gauge(
+            f"{PREFIX}_home_read_timestamp_seconds",
+            "End of the home's last 5-minute read the battery reported (UTC)",
+            registry=r,
+        )
+
     def mqtt_state(self, connected: bool) -> None:
         """Broker connection state."""
         self.mqtt_connected.set(1 if connected else 0)
@@ -310,6 +332,12 @@ class ControllerMetrics:
     def mark_to_market(self, pnl_cents: float | None) -> None:
         """Running P&L (None: no step's reward is booked yet, shown as NaN)."""
         self.pnl.set(math.nan if pnl_cents is None else pnl_cents)
+
+    def home_power(self, load_kw: float, pv_kw: float, interval_end_utc: int) -> None:
+        """The home's last metered read."""
+        self.home_load.set(load_kw)
+        self.home_pv.set(pv_kw)
+        self.home_read.set(interval_end_utc)
 
     def day_result(self, day_start_utc: int, pnl_cents: float, hindsight_cents: float) -> None:
         """The last complete Chicago day."""
