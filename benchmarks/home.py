@@ -10,7 +10,8 @@ Two markets, both from the shared data, read by the product's own parsers:
   year, not ComEd's own: see ../shared's PROVENANCE), the household metered hourly — the
   year `rtp-battery savings` is timed on (docs/HOME.md).
 
-Households (simulator/world/household.py, seed 0): `DEFAULT_HOUSEHOLD` (no PV) and
+Households (simulator/world/household.py, seed 0; on the prints one series from a week before
+the market, the same as benchmarks/home_agents.py's): `DEFAULT_HOUSEHOLD` (no PV) and
 `SOLAR_HOUSEHOLD` (7 kW DC rooftop PV). Battery: the paper's (13.5 kWh, 5 kW, loss-free), grid
 charging on. Each cell: $ saved on the hourly supply charge over the period, and % of the
 perfect-foresight savings (the energy left at the end worth nothing, so 100 % is the most any
@@ -73,11 +74,11 @@ def _table(title: str, rows: list[tuple[str, SavingsReport]]) -> list[str]:
 def _print_period(
     market: IntraHourMarket, first_hour: int, last_hour: int, household: HouseholdSpec
 ) -> list[tuple[str, SavingsReport]]:
-    start = market.hour_start_utc(first_hour)
-    end = market.hour_start_utc(last_hour)
-    # the market from 48 hours before the period: the slot view's history
+    # the market from 48 hours before the period: the slot view's history; the household's
+    # one series from a week before the market (the same draws as benchmarks/home_agents.py)
     prints = _cut(market, first_hour - 48, last_hour)
-    load = synthesize_household(start - WEEK_S, end, household, seed=0, interval_s=300)
+    end = market.hour_start_utc(market.hours)
+    load = synthesize_household(market.start_utc - WEEK_S, end, household, seed=0, interval_s=300)
     return [
         (
             household.name,

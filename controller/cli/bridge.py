@@ -58,5 +58,6 @@ def _cmd_bridge_powerwall(args: argparse.Namespace) -> int:
             PAPER_BATTERY.capacity_kwh,
             PAPER_BATTERY.max_energy_per_hour_kwh,
             settings.battery.reserve_percent,
+            settings.powerwall.poll_s,
         )
         return BridgeService(settings, bridge, metrics=metrics).run(stop)

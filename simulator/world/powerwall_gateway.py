@@ -1,6 +1,7 @@
 """A stand-in for a Tesla gateway's local HTTPS API on 127.0.0.1, as pypowerwall's local mode
 uses it: `POST /api/login/Basic` (cookies), `GET /api/status`, `GET /api/system_status/soe`,
-`GET|POST /api/operation`. Anything else is a 404, which pypowerwall treats as "not there".
+`GET|POST /api/operation`, `GET /api/meters/aggregates` (the home's load and solar power).
+Anything else is a 404, which pypowerwall treats as "not there".
 
 Only the calls the bridge's `mode` strategy makes; every request is recorded, so a test can say
 what reached the gateway and that nothing else did. The TLS certificate is self-signed and
@@ -39,6 +40,9 @@ class GatewayState:
     soe_percent: float = 50.0
     mode: str = "self_consumption"
     reserve_percent: float = 20.0
+    load_w: float = 1200.0
+    solar_w: float = 0.0
+    """The home's power the gateway reports on `/api/meters/aggregates`."""
     password: str = "customer-pw"
     requests: list[tuple[str, str, Any]] = field(default_factory=list)
     """(method, path, JSON body or None) of every request, in order."""
@@ -151,6 +155,14 @@ class _Handler(BaseHTTPRequestHandler):
                 self._reply(200, operation)
             elif self.path == "/api/status":
                 self._reply(200, {"din": "1232100-00-E--TG000000000000"})
+            elif self.path == "/api/meters/aggregates":
+                meters = {
+                    "site": {"instant_power": state.load_w - state.solar_w},
+                    "battery": {"instant_power": 0.0},
+                    "load": {"instant_power": state.load_w},
+                    "solar": {"instant_power": state.solar_w},
+                }
+                self._reply(200, meters)
             else:
                 self._reply(404, {"error": "not found"})
 

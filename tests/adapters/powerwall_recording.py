@@ -46,6 +46,14 @@ class RecordingGateway:
         self.calls.append(("resume", None))
         return {"ok": True}
 
+    load_w: float | None = 1200.0
+    solar_w: float = 0.0
+
+    def poll(self, api: str = "", jsonformat: bool = False) -> Any:
+        if api != "/api/meters/aggregates" or self.load_w is None:
+            return None
+        return {"load": {"instant_power": self.load_w}, "solar": {"instant_power": self.solar_w}}
+
 
 def command_payload(
     action: str, decision_id: str = "d1", start: int = HOUR, slot_s: int = 3600

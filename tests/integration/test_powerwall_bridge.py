@@ -120,7 +120,8 @@ def test_the_bridge_drives_the_gateway_and_gives_it_back(
         assert not (tmp_path / "state" / "powerwall" / "owner_setting.json").exists()
         paths = {path for _, path, _ in state.requests}
         assert paths <= {"/api/login/Basic", "/api/status", "/api/operation",
-                         "/api/system_status/soe"}  # fmt: skip
+                         "/api/system_status/soe", "/api/meters/aggregates"}  # fmt: skip
+        assert "/api/meters/aggregates" in paths  # the home's power, for the meter reads
 
         # a SIGKILLed bridge leaves the gateway forced; the next one restores the owner's
         bridge = spawn(["bridge", "powerwall", "--config", str(config)], tmp_path / "bridge.log")

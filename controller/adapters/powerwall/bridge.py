@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal, Protocol
 
+from controller.adapters.powerwall.meter_reads import MeterReads
 from controller.errors import RtpBatteryError
 from controller.wire.messages import BatteryCommand, BatteryState, PayloadError, parse_command
 
@@ -109,6 +110,8 @@ class Gateway(Protocol):
 
     def resume_battery_operation(self) -> Any: ...  # noqa: D102
 
+    def poll(self, api: str = ..., jsonformat: bool = False) -> Any: ...  # noqa: D102
+
 
 @dataclass(frozen=True)
 class OwnerSetting:
@@ -127,6 +130,10 @@ class Applied:
     """What the gateway was told: the command's action, or `idle` for a refused discharge."""
 
 
+METER_AGGREGATES = "/api/meters/aggregates"
+"""The gateway's power by meter (site, battery, load, solar), W."""
+
+
 class PowerwallBridge:
     """Commands in, gateway calls out (see the module docstring)."""
 
@@ -137,6 +144,7 @@ class PowerwallBridge:
         capacity_kwh: float,
         power_kw: float,
         reserve_percent: float,
+        poll_s: float = 30.0,
     ) -> None:
         self.gateway = gateway
         self.strategy = strategy
@@ -156,6 +164,10 @@ class PowerwallBridge:
         self.charge_fault: str | None = None
         """Why the last charge read was no charge (None while it was one): the service logs
         it once until a good reading returns."""
+        self.meter = MeterReads(poll_s)
+        """The home's 5-minute reads from the gateway's load and solar power (meter_reads.py)."""
+        self.meter_fault: str | None = None
+        """Why the last load/solar poll failed (None while it worked), for one log line."""
 
     @property
     def forced(self) -> bool:
@@ -325,9 +337,25 @@ class PowerwallBridge:
                 log.info("reserve reached (%.1f %%): dispatch at 0 W", charge_percent)
             else:
                 self.release("the reserve was reached and 0 W was refused")
+        self._read_meter(now_utc)
         if charge_percent is None:
             return None
         return self.state(charge_percent, now_utc)
+
+    def _read_meter(self, now_utc: float) -> None:
+        """One load/solar sample from the gateway's meter aggregates (read here, not through
+        the library's `load()`, which says 0 W when the gateway answers nothing); a failed or
+        malformed answer is a gap in the reads, never the poll's end."""
+        try:
+            aggregates = self.gateway.poll(METER_AGGREGATES)
+            load = aggregates["load"]["instant_power"]
+            solar = aggregates["solar"]["instant_power"]
+        except Exception as error:  # whatever the library or the answer raises: one lost sample
+            self.meter_fault = f"{type(error).__name__}: {error}"
+            load = solar = None
+        else:
+            self.meter_fault = None
+        self.meter.add(now_utc, load, solar)
 
     def state(self, charge_percent: float, now_utc: float) -> BatteryState:
         """The `…/battery/state` payload for a charge read from the gateway and checked by
@@ -342,5 +370,6 @@ class PowerwallBridge:
                 "mode": "idle" if applied is None else applied.action,
                 "applied_decision_id": None if applied is None else applied.command.decision_id,
                 "as_of_utc": datetime.fromtimestamp(now_utc, UTC),
+                "home_intervals": self.meter.intervals(),
             }
         )
