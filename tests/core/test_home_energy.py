@@ -13,9 +13,10 @@ from controller.core.home_energy import HomeEnergy, format_home_csv, parse_home_
 from controller.core.home_nowcast import HomeNowcastRule
 from controller.core.home_planners import DayAheadHomePlanner, net_load_forecast
 from controller.core.home_rollout import HomeMarket, home_rollout, monthly
-from controller.core.intra_hour import slot_rollout
+from controller.core.intra_hour import SlotView, slot_rollout
 from controller.core.market import Market
 from controller.core.nowcast import nowcast_mpc
+from controller.core.slots import SlotBattery
 from tests.conftest import START_2024_UTC, random_series
 from tests.intra_hour_market import START_UTC, spiky_market
 
@@ -123,17 +124,33 @@ def test_home_nowcast_without_load_is_the_arbitrage_nowcast_mpc() -> None:
     assert planner.planner.solves <= 9  # once per published run (two a day), not per step
 
 
-def test_home_nowcast_never_plans_an_export_it_may_not_make() -> None:
+def test_home_nowcast_plans_better_than_an_arbitrage_plan_in_the_same_home() -> None:
+    """Planning within the rules pays here: `nowcast_mpc`'s own commands, carried out by the
+    home battery (export none, a steady 600 W load the week before shows), earn less than the
+    home nowcast's plan (59 ¢ against 91 ¢ on this market; not a law — both are heuristics —
+    but a plan blind to the load should not win on a load this plain)."""
     market = spiky_market(hours=96)
-    load = np.full(96 * 12, 0.05)  # 600 W: a discharge may cover 50 Wh a slot
-    home_energy = HomeEnergy(START_UTC, 300, load, np.zeros(96 * 12))
+    week = 7 * 288
+    load = np.full(96 * 12 + week, 0.05)  # 600 W: a discharge may cover 50 Wh a slot
+    home_energy = HomeEnergy(START_UTC - week * 300, 300, load, np.zeros(len(load)))
     battery = HomeBattery(PAPER_BATTERY, HomeRule("none"), FIVE_MINUTES)
     home = HomeMarket.over_hours(
         market.billed_cents_per_kwh, market.start_utc, home_energy, FIVE_MINUTES, 48, 96
     )
-    result = home_rollout(battery, home, HomeNowcastRule(battery, market, home, 48))
-    assert (result.meter_kwh >= -1e-12).all()
-    assert result.profit_cents > 0  # (energy still stored at the end counts at its price)
+    history = home_energy.net_kwh(home.start_utc - week * 300, week, 300)
+    rule = HomeNowcastRule(battery, market, home, 48, history_net_kwh=history)
+    planned = home_rollout(battery, home, rule)
+    arbitrage = nowcast_mpc(PAPER_BATTERY)
+    levels = SlotBattery(PAPER_BATTERY, FIVE_MINUTES).planner().levels_kwh
+
+    def unaware_decide(step: int, charge: float) -> int:
+        nearest = float(levels[np.abs(levels - charge).argmin()])  # its grid's nearest level
+        return int(arbitrage(SlotView(market, 48 + step // 12, step % 12, 1), nearest))
+
+    unaware = home_rollout(battery, home, unaware_decide)
+    assert planned.profit_cents > unaware.profit_cents + 10  # more than a rounding's worth
     full = HomeBattery(PAPER_BATTERY, ARBITRAGE_RULE, FIVE_MINUTES)
-    free = home_rollout(full, home, HomeNowcastRule(full, market, home, 48))
-    assert free.profit_cents > result.profit_cents  # the spikes are worth exporting
+    free = home_rollout(
+        full, home, HomeNowcastRule(full, market, home, 48, history_net_kwh=history)
+    )
+    assert free.profit_cents > planned.profit_cents  # the spikes are worth exporting

@@ -15,25 +15,44 @@ from controller.core.home_energy import HomeEnergy, format_home_csv
 from controller.core.prices import HourlyPriceSeries, format_price_csv
 from controller.errors import HomeEnergyCoverageError
 from simulator.evaluation.savings import PERFECT, savings_report
-from simulator.world.household import DEFAULT_HOUSEHOLD, synthesize_household
+from simulator.world.household import (
+    DEFAULT_HOUSEHOLD,
+    SOLAR_HOUSEHOLD,
+    HouseholdSpec,
+    synthesize_household,
+)
 from tests.conftest import random_series
 from tests.intra_hour_market import spiky_market
 
 APRIL_30_UTC = 1_714_453_200  # 2024-04-30T05:00:00Z: Chicago midnight, a month boundary ahead
 
 
-def _home(prices: HourlyPriceSeries, interval_s: int = 3600) -> HomeEnergy:
-    return synthesize_household(prices.start_utc, prices.end_utc, DEFAULT_HOUSEHOLD, 1, interval_s)
+def _home(
+    prices: HourlyPriceSeries, interval_s: int = 3600, spec: HouseholdSpec = DEFAULT_HOUSEHOLD
+) -> HomeEnergy:
+    return synthesize_household(prices.start_utc, prices.end_utc, spec, 1, interval_s)
 
 
-@pytest.mark.parametrize("export", ["full", "solar_only", "none"])
-def test_report_bills_months_and_bound(export: str) -> None:
+@pytest.mark.parametrize(
+    ("export", "solar", "grid_charging"),
+    [
+        ("full", False, True),
+        ("none", False, True),
+        ("solar_only", True, True),  # PV exports, the battery does not
+        ("full", True, False),  # the battery charges from surplus PV only
+    ],
+)
+def test_report_bills_months_and_bound(export: str, solar: bool, grid_charging: bool) -> None:
+    if solar:
+        pytest.importorskip("pvlib")
     prices = random_series(24 * 9, seed=2, start_utc=APRIL_30_UTC)
-    home = _home(prices)
-    report = savings_report(prices, prices, home, HomeRule(export), PAPER_BATTERY, progress=False)  # type: ignore[arg-type]
+    home = _home(prices, spec=SOLAR_HOUSEHOLD if solar else DEFAULT_HOUSEHOLD)
+    assert home.has_pv == solar
+    rule = HomeRule(export, grid_charging)  # type: ignore[arg-type]
+    report = savings_report(prices, prices, home, rule, PAPER_BATTERY, progress=False)
     assert [p.name for p in report.policies] == [PERFECT, "day-ahead planner"]
     assert report.months == ["2024-04", "2024-05"]
-    # the bill without a battery is the meter at each hour's price (no PV: the load itself)
+    # the bill without a battery is the meter at each hour's price (PV exported: the net)
     net = home.net_kwh(prices.hour_start_utc(1), len(prices) - 1, 3600)
     assert report.bill_without_usd == pytest.approx(
         float(net @ prices.prices_cents_per_kwh[1:]) / 100
