@@ -15,6 +15,8 @@ from simulator.evaluation.savings import PERFECT, SavingsReport
 __all__ = ["format_markdown", "format_table", "plot"]
 
 _COLOURS = {PERFECT: "#1f77b4", "day-ahead planner": "#ff7f0e", "nowcast_mpc": "#2ca02c"}
+_OTHER_COLOURS = ("#9467bd", "#8c564b", "#e377c2")
+"""A trained bundle's row (and any other): never one of the planners' colours."""
 
 
 def _header(report: SavingsReport) -> list[str]:
@@ -84,8 +86,9 @@ def plot(report: SavingsReport, path: Path) -> Path:
         color="#999999",
         label="no battery",
     )
+    others = iter(_OTHER_COLOURS)
     for i, policy in enumerate(report.policies, start=1):
-        colour = _COLOURS.get(policy.name)
+        colour = _COLOURS.get(policy.name) or next(others, None)
         with_battery = [m.bill_with_usd for m in policy.months]
         saved = [m.savings_usd for m in policy.months]
         offset = x - 0.4 + width / 2 + i * width
@@ -94,7 +97,7 @@ def plot(report: SavingsReport, path: Path) -> Path:
         bottom.bar(offset, saved, width, color=colour, label=label)
     top.set_ylabel("supply charge ($ per month)")
     top.set_title(_header(report)[0], fontsize=10)
-    top.legend(fontsize=8, ncol=4, loc="lower left", framealpha=0.9)
+    top.legend(fontsize=8, ncol=2, loc="upper left", framealpha=0.9)
     bottom.set_ylabel("saved by the battery ($ per month)")
     bottom.axhline(0, color="black", linewidth=0.8)
     bottom.legend(fontsize=8)
