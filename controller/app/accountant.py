@@ -148,7 +148,12 @@ class Accountant:
         day_start, day_end = local_day_bounds_utc(chicago_day(hour_start) - timedelta(days=1))
         if self._hindsight_day_utc == day_start:
             return
-        best = day_hindsight_cents(self.ledger, self.store, self.battery_spec, day_start, day_end)
+        home = None
+        if self.home is not None:
+            home = (self.home[0], self.home[1].store.net_before)
+        best = day_hindsight_cents(
+            self.ledger, self.store, self.battery_spec, day_start, day_end, home=home
+        )
         if best is None:
             return  # only whole, priced days are judged, once their last hours have settled
         pnl = self.ledger.reward_cents_between(day_start, day_end)

@@ -11,16 +11,19 @@ the same sums, with the share of perfect foresight over the days it covers.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import date, timedelta
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controller.core.battery import BatterySpec
 from controller.core.cadence import Cadence
 from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.decision import Decision
-from controller.core.hindsight import hindsight_cents
+from controller.core.hindsight import hindsight_cents, home_hindsight_cents
+from controller.core.home import HomeRule
 from controller.core.profiles import Profile
 from controller.core.timestamps import HOUR_S
 from controller.stores.ledger import Ledger, PeriodSummary
@@ -85,6 +88,7 @@ def day_hindsight_cents(
     start_utc: int,
     end_utc: int,
     summary: PeriodSummary | None = None,
+    home: tuple[HomeRule, Callable[[int, int], NDArray[np.float64]]] | None = None,
 ) -> float | None:
     """What perfect foresight would have earned over the day [start_utc, end_utc) from its
     first charge, at the day's own cadence; None unless the day is whole (every step, one
@@ -99,7 +103,15 @@ def day_hindsight_cents(
     prices = np.array([h.price_cents_per_kwh for h in window if h is not None])
     assert summary.slot_s is not None  # a whole day has one step length
     cadence = Cadence(summary.slot_s)  # the day's own cadence, not today's bundle's
-    return hindsight_cents(spec, prices[0], prices[1:], summary.first_charge_kwh, cadence)
+    if home is None:
+        return hindsight_cents(spec, prices[0], prices[1:], summary.first_charge_kwh, cadence)
+    rule, net_before = home  # behind the meter: on every step's metered net load
+    n_steps = (end_utc - start_utc) // cadence.step_s
+    nets = net_before(end_utc, n_steps)
+    if len(nets) < n_steps:
+        return None  # a read is missing: the day is not judged
+    first = summary.first_charge_kwh
+    return home_hindsight_cents(spec, rule, prices[0], prices[1:], nets, first, cadence)
 
 
 def build_report(

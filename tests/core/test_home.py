@@ -174,3 +174,22 @@ def test_arbitrage_planner_and_home_planner_agree_on_first_actions() -> None:
         assert home.first_action(1.0, prices, np.zeros(30), float(level)) == (
             arbitrage.first_action(1.0, prices, float(level))
         )
+
+
+def test_the_days_hindsight_behind_the_meter() -> None:
+    """The dashboard's "perfect foresight" gauge: with export full and no load it is the
+    arbitrage hindsight; with export none and a small load it is less."""
+    from controller.core.hindsight import hindsight_cents, home_hindsight_cents
+
+    prices = random_series(25, seed=4).prices_cents_per_kwh
+    steps = 24 * 12
+    arbitrage = hindsight_cents(PAPER_BATTERY, prices[0], prices[1:], 5.0, FIVE_MINUTES)
+    home = home_hindsight_cents(
+        PAPER_BATTERY, ARBITRAGE_RULE, prices[0], prices[1:], np.zeros(steps), 5.0, FIVE_MINUTES
+    )
+    assert home == pytest.approx(arbitrage, rel=1e-12)
+    limited = home_hindsight_cents(
+        PAPER_BATTERY, HomeRule("none"), prices[0], prices[1:], np.full(steps, 0.05), 5.0,
+        FIVE_MINUTES,
+    )  # fmt: skip
+    assert limited < home
