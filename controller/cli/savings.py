@@ -102,8 +102,8 @@ def _add_rules(p: argparse.ArgumentParser) -> None:
 
 def _cmd_savings(args: argparse.Namespace) -> int:
     from controller.core.profiles import get_profile, with_reserve
-    from simulator.evaluation.savings import savings_report, write_report
-    from simulator.evaluation.savings_output import format_table
+    from simulator.evaluation.savings import savings_report
+    from simulator.evaluation.savings_output import format_table, write_report
 
     started = time.perf_counter()
     policy, trained = _policy(args.bundle)

@@ -11,11 +11,9 @@ says which charges of a ComEd bill this is and which it leaves out.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,7 +48,6 @@ __all__ = [
     "PolicySavings",
     "SavingsReport",
     "savings_report",
-    "write_report",
 ]
 
 PERFECT = "perfect foresight"
@@ -248,15 +245,3 @@ def _report(
             )
         )
     return report
-
-
-def write_report(report: SavingsReport, out_dir: Path) -> list[Path]:
-    """savings.json, savings.md and savings.png in `out_dir`."""
-    from simulator.evaluation.savings_output import format_markdown, plot
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    json_path = out_dir / "savings.json"
-    json_path.write_text(json.dumps(report.to_json(), indent=2) + "\n", encoding="utf-8")
-    md_path = out_dir / "savings.md"
-    md_path.write_text(format_markdown(report), encoding="utf-8")
-    return [json_path, md_path, plot(report, out_dir / "savings.png")]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -12,7 +13,7 @@ import numpy as np
 
 from simulator.evaluation.savings import PERFECT, SavingsReport
 
-__all__ = ["format_markdown", "format_table", "plot"]
+__all__ = ["format_markdown", "format_table", "plot", "write_report"]
 
 _COLOURS = {PERFECT: "#1f77b4", "day-ahead planner": "#ff7f0e", "nowcast_mpc": "#2ca02c"}
 _OTHER_COLOURS = ("#9467bd", "#8c564b", "#e377c2")
@@ -109,3 +110,13 @@ def plot(report: SavingsReport, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def write_report(report: SavingsReport, out_dir: Path) -> list[Path]:
+    """savings.json, savings.md and savings.png in `out_dir`."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    json_path = out_dir / "savings.json"
+    json_path.write_text(json.dumps(report.to_json(), indent=2) + "\n", encoding="utf-8")
+    md_path = out_dir / "savings.md"
+    md_path.write_text(format_markdown(report), encoding="utf-8")
+    return [json_path, md_path, plot(report, out_dir / "savings.png")]
