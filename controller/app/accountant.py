@@ -150,7 +150,7 @@ class Accountant:
             return
         home = None
         if self.home is not None:
-            home = (self.home[0], self.home[1].store.net_before)
+            home = (self.home[0], self.home[1].net_before)
         best = day_hindsight_cents(
             self.ledger, self.store, self.battery_spec, day_start, day_end, home=home
         )

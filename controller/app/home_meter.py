@@ -57,9 +57,8 @@ class HomeMeter:
             (int(i.interval_end_utc.timestamp()), i.load_kwh, i.pv_kwh)
             for i in state.home_intervals
         ]
-        end, load_kwh, pv_kwh = rows[-1]
-        per_hour = 3600 / INTERVAL_S  # a 5-minute read's kWh × 12 = its mean kW
-        self.metrics.home_power(load_kwh * per_hour, pv_kwh * per_hour, end)
+        last = state.home_intervals[-1]
+        self.metrics.home_power(last.load_kw, last.pv_kw, rows[-1][0])
 
         def add() -> None:
             result = self.store.add(rows, now_utc)
@@ -75,7 +74,11 @@ class HomeMeter:
 
     def known_net(self, step_start_utc: int) -> NDArray[np.float64]:
         """The net load of the intervals before the step, oldest first, back to the first gap."""
-        return self.store.net_before(step_start_utc, KNOWN_STEPS)
+        return self.net_before(step_start_utc, KNOWN_STEPS)
+
+    def net_before(self, end_utc: int, max_steps: int) -> NDArray[np.float64]:
+        """The net load of up to `max_steps` intervals ending by `end_utc`, back to a gap."""
+        return self.store.net_before(end_utc, max_steps)
 
     def net_of(self, interval_end_utc: int) -> float | None:
         """One interval's net load (None: not reported yet)."""

@@ -23,7 +23,6 @@ from controller.core.timestamps import HOUR_S, floor_hour, format_iso_utc
 from controller.stores.day_ahead import DayAheadStore
 from controller.stores.ledger import Ledger
 from controller.stores.prices import PriceStore
-from controller.wire.messages import HOME_INTERVAL_S
 
 if TYPE_CHECKING:
     from controller.adapters.mqtt.session import MqttSession
@@ -70,10 +69,9 @@ def _home_status(
     last = (
         state.home_intervals[-1] if state is not None and fresh and state.home_intervals else None
     )
-    per_hour = HOUR_S / HOME_INTERVAL_S  # a 5-minute read's kWh × 12 = its mean kW
     return {
-        "home_load_kw": None if last is None else round(last.load_kwh * per_hour, 3),
-        "home_pv_kw": None if last is None else round(last.pv_kwh * per_hour, 3),
+        "home_load_kw": None if last is None else round(last.load_kw, 3),
+        "home_pv_kw": None if last is None else round(last.pv_kw, 3),
         "home_interval_end_utc": None
         if last is None
         else format_iso_utc(int(last.interval_end_utc.timestamp())),

@@ -125,6 +125,16 @@ class HomeInterval(_Wire):
     load_kwh: float = Field(ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
     pv_kwh: float = Field(default=0.0, ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
 
+    @property
+    def load_kw(self) -> float:
+        """The interval's mean load power."""
+        return self.load_kwh * 3600 / HOME_INTERVAL_S
+
+    @property
+    def pv_kw(self) -> float:
+        """The interval's mean PV power."""
+        return self.pv_kwh * 3600 / HOME_INTERVAL_S
+
     @field_validator("interval_end_utc")
     @classmethod
     def _on_the_grid(cls, value: datetime) -> datetime:
