@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install check test lint demo paper agents ablations train-speed default-model da5-fit-model hourly-model home-model replay-speed clean
+.PHONY: install check test lint demo paper agents ablations train-speed default-model da5-fit-model hourly-model home-model hourly-home-model replay-speed clean
 
 $(BIN)/rtp-battery: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -69,13 +69,28 @@ da5-fit-model: install
 		--validate-from 2024-06-21T05:00:00Z --validate-until 2024-07-01T05:00:00Z \
 		--name da5-fit --out models/da5-fit
 
-# The hourly bundle (models/da-hourly): the day-ahead agent (profile da) of the real-time group
-# of benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint on Sep–Oct.
 # the agent behind the meter: three seeds on the synthetic household, the best validation one
 home-model: install
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/home_agents.py
 	$(BIN)/python benchmarks/home_agents.py --promote models/da5-home
 
+# The hourly home bundle (models/da-home) for `rtp-battery savings` on hourly prices: da5-home's
+# rows at the hourly step on ComEd's hourly means of Jun 1–20 2024 with the synthetic household
+# (hourly reads), checkpoint on Jun 21–30; scored out of sample on July 2024 and PJM-RTO 2016.
+hourly-home-model: install
+	rm -rf models/da-home $(BUILD)
+	mkdir -p $(BUILD)
+	$(BIN)/rtp-battery home synthesize --start 2024-05-20 --end 2024-07-31 --interval hour \
+		--out $(BUILD)/household_hourly_2024.csv
+	OPENBLAS_NUM_THREADS=1 $(BIN)/rtp-battery train --profile da-home --seed 0 \
+		--steps 20000 --eval-every 1000 \
+		--prices $(DATA)/comed_rt_hourly_2024_may_jul.csv \
+		--day-ahead $(DATA)/pjm_comed_dayahead_hourly_2024_jun_jul.csv \
+		--validate-from 2024-06-21T05:00:00Z --validate-until 2024-07-01T05:00:00Z \
+		--load $(BUILD)/household_hourly_2024.csv --name da-home --out models/da-home
+
+# The hourly bundle (models/da-hourly): the day-ahead agent (profile da) of the real-time group
+# of benchmarks/agents.py — trained on PJM-RTO real-time 2016 Jan–Aug, checkpoint on Sep–Oct.
 hourly-model: install
 	rm -rf models/da-hourly
 	$(BIN)/rtp-battery train --profile da --seed 0 \

@@ -16,7 +16,9 @@ the market, the same as benchmarks/home_agents.py's): `DEFAULT_HOUSEHOLD` (no PV
 charging on. Each cell: $ saved on the hourly supply charge over the period, and % of the
 perfect-foresight savings (the energy left at the end worth nothing, so 100 % is the most any
 rule could save on the bill). Rules: the day-ahead planner (plans the published day-ahead
-prices and a 7-day load forecast), and on prints `nowcast_mpc` behind the meter.
+prices and a 7-day load forecast), and on prints `nowcast_mpc` and `sdp_mpc` behind the meter
+(the stochastic DP on the deviation model chosen and fitted on June's prints alone, as
+benchmarks/sdp.py's "fit Jun 1–30"; it plans the same load forecast).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/home.py
 
@@ -30,6 +32,7 @@ import time
 from pathlib import Path
 
 from controller.core.battery import PAPER_BATTERY
+from controller.core.deviation_model import DeviationModel, choose_deviation_model
 from controller.core.home import HomeRule
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prices import HourlyPriceSeries
@@ -48,7 +51,7 @@ from simulator.world.household import (
 RESULTS = Path(__file__).parent / "results" / "home.md"
 RULES = (HomeRule("full"), HomeRule("none"))
 HOUSEHOLDS = (DEFAULT_HOUSEHOLD, SOLAR_HOUSEHOLD)
-POLICIES = (PERFECT, "day-ahead planner", "nowcast_mpc")
+POLICIES = (PERFECT, "day-ahead planner", "nowcast_mpc", "sdp_mpc")
 WEEK_S = 7 * 24 * HOUR_S
 
 
@@ -72,7 +75,11 @@ def _table(title: str, rows: list[tuple[str, SavingsReport]]) -> list[str]:
 
 
 def _print_period(
-    market: IntraHourMarket, first_hour: int, last_hour: int, household: HouseholdSpec
+    market: IntraHourMarket,
+    first_hour: int,
+    last_hour: int,
+    household: HouseholdSpec,
+    deviation: DeviationModel,
 ) -> list[tuple[str, SavingsReport]]:
     # the market from 48 hours before the period: the slot view's history; the household's
     # one series from a week before the market (the same draws as benchmarks/home_agents.py)
@@ -90,6 +97,7 @@ def _print_period(
                 PAPER_BATTERY,
                 ("ComEd 5-minute prints", household.name),
                 False,
+                deviation=deviation,
             ),
         )
         for rule in RULES
@@ -132,10 +140,12 @@ def main() -> None:
     started = time.perf_counter()
     market = load_market()
     split = periods(market)
+    june = (split["train Jun 1–20"][0], split["validation Jun 21–30"][1])
+    deviation = choose_deviation_model(market, *june).model
     lines = [__doc__.split("\n\n    OPENBLAS")[0], ""]
     for label in ("test Jul 1–15", "test Jul 16–31"):
         first, last = split[label]
-        rows = [row for h in HOUSEHOLDS for row in _print_period(market, first, last, h)]
+        rows = [row for h in HOUSEHOLDS for row in _print_period(market, first, last, h, deviation)]
         lines += _table(f"5-minute prints, {label}", rows)
     comed = shared_data_dir() / "comed"
     prices = load_price_file(comed / "pjm_rto_rt_hourly_2016.csv")

@@ -49,6 +49,19 @@ def test_the_served_bundle_must_be_trained_for_the_owners_rules(
         assert served_profile(settings).name in ("da5-model", "da5-home")
 
 
+def test_the_daemon_and_the_replay_refuse_the_offline_hourly_home_bundle(tmp_path: Path) -> None:
+    from controller.core.profiles import get_profile
+    from controller.daemon import served_profile
+    from controller.settings import load_settings
+    from simulator.world.replay_config import ReplayConfig
+
+    settings = load_settings(_config(tmp_path, "da-home"))
+    with pytest.raises(ModelBundleError, match=r"da-home decides whole hours offline.*da5-home"):
+        served_profile(settings)
+    with pytest.raises(ValueError, match="the replay runs on ComEd's live or replayed prints"):
+        ReplayConfig(None, get_profile("da-home"), None, "p", 0, 1, Path("l"))  # type: ignore[arg-type]
+
+
 def test_check_config_refuses_export_full_with_the_bridges_mode_strategy(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -62,6 +62,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from simulator.evaluation import evaluate as ev
 
     trained = get_profile(args.profile or _bundles_profile(args.models))
+    if trained.home is not None:
+        raise ValueError(
+            f"profile {trained.name} is a battery behind the meter: score it on a home's load "
+            "with `rtp-battery savings --bundle DIR` (docs/HOME.md)"
+        )
     models = ev.load_models(args.models, trained)
     profile = with_reserve(trained, args.reserve_percent)
     if profile.cadence.decides_inside_the_hour:

@@ -80,8 +80,9 @@ def _add_rules(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--bundle",
         type=Path,
-        help="add a trained home bundle's row (models/da5-home: 5-minute --prices with "
-        "--day-ahead); --export then defaults to the rule it was trained for",
+        help="add a trained home bundle's row, with --day-ahead: models/da5-home on 5-minute "
+        "--prices, models/da-home on hourly ones; --export then defaults to the rule it was "
+        "trained for",
     )
     p.add_argument(
         "--no-grid-charging", action="store_true", help="the battery charges from surplus PV only"
@@ -159,7 +160,8 @@ def _policy(bundle: Path | None) -> tuple[HomePolicy | None, Profile | None]:
     if profile.home is None or profile.slot_observation is None:
         raise ValueError(
             f"{bundle} is a {profile.name} bundle, trained with nothing behind the meter; "
-            "give a home bundle (models/da5-home)"
+            "give a home bundle (models/da5-home for 5-minute prints, models/da-home for "
+            "hourly prices)"
         )
     loaded = Sb3DqnPolicy.load(bundle, profile)
     builder = SlotObservationBuilder(

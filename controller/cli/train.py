@@ -107,9 +107,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from simulator.training.train import TrainConfig, train
 
     trainer = args.trainer or ("sb3" if args.profile == "paper" else "fast")
-    if get_profile(args.profile).cadence.decides_inside_the_hour and args.trainer == "sb3":
+    if get_profile(args.profile).decides_on_prints and args.trainer == "sb3":
         raise ValueError(f"profile {args.profile} trains on the fast trainer only")
-    if trainer == "fast" or get_profile(args.profile).cadence.decides_inside_the_hour:
+    if trainer == "fast" or get_profile(args.profile).decides_on_prints:
         return _train_fast(args)
     if args.profile not in ("paper", "tod", "lossy") or args.day_ahead or args.validate_from:
         raise ValueError(
@@ -144,7 +144,7 @@ def _train_fast(args: argparse.Namespace) -> int:
     from simulator.training.agents import run_from_files, train_agent
     from simulator.training.slot_agents import slot_run_from_files, train_slot_agent
 
-    slots = get_profile(args.profile).cadence.decides_inside_the_hour
+    slots = get_profile(args.profile).decides_on_prints
     files = (args.profile, args.prices, args.day_ahead, (args.validate_from, args.validate_until))
     options: dict[str, Any] = {
         "seed": args.seed,
@@ -169,7 +169,7 @@ def _train_fast(args: argparse.Namespace) -> int:
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation
     step_s = get_profile(args.profile).cadence.step_s
-    steps = f" ({step_s // 60}-minute slots)" if slots else ""
+    steps = f" ({step_s // 60}-minute slots)" if step_s < 3600 else ""
     print(
         f"wrote {args.out}: profile {args.profile}{steps}, best validation "
         f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "

@@ -26,11 +26,11 @@ from numpy.typing import NDArray
 
 from controller.core.actions import Action
 from controller.core.cadence import PRINTS_PER_HOUR
-from controller.core.day_ahead import WINDOW_HOURS, publication_anchor_utc
+from controller.core.day_ahead import WINDOW_HOURS
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.home import HomeBattery
 from controller.core.home_optimum import HomePlanner
-from controller.core.home_planners import FORECAST_DAYS, net_load_forecast
+from controller.core.home_planners import anchored_load
 from controller.core.home_rollout import HomeMarket
 from controller.core.intra_hour import IntraHourMarket, SlotView
 from controller.core.nowcast import Estimate, nowcast_hour_mean
@@ -90,19 +90,16 @@ class HomeNowcastPlanner:
         nothing before them, so it is the plan from the anchor, which the day-ahead prices of
         the hours already past (which a live daemon no longer reads) would not change."""
         hour_utc = view.market.hour_start_utc(view.hour)
-        anchor = publication_anchor_utc(hour_utc)
+        load = anchored_load(hour_utc, step_utc, known_net_kwh, self.cadence)
         window = view.market.day_ahead_at(view.hour, WINDOW_HOURS)
         run = known_day_ahead_run(window) if window is not None else np.zeros(0)
         per_hour = self.cadence.steps_per_hour
-        since_anchor = (step_utc - anchor) // self.cadence.step_s
-        before = known_net_kwh[: max(0, len(known_net_kwh) - since_anchor)]
-        key = (anchor, min(len(before), FORECAST_DAYS * 24 * per_hour))
         k = (hour_utc - self._plan_hour_utc) // HOUR_S
-        if key == self._key and k >= 0 and np.array_equal(self._run[k:], run):
+        if load.key == self._key and k >= 0 and np.array_equal(self._run[k:], run):
             return
-        hours_in = (hour_utc - anchor) // HOUR_S
-        forecast = net_load_forecast(before, (hours_in + len(run)) * per_hour, 24 * per_hour)
-        self._key, self._run, self._plan_hour_utc = key, run, hour_utc
+        hours_in = (hour_utc - load.anchor_utc) // HOUR_S
+        forecast = load.forecast(hours_in + len(run))
+        self._key, self._run, self._plan_hour_utc = load.key, run, hour_utc
         self._forecast = forecast[hours_in * per_hour :]
         self._boundary = self._boundary_values(per_hour)
         self.solves += 1

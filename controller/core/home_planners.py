@@ -17,11 +17,19 @@ the battery does in acting.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.core.actions import Action
-from controller.core.day_ahead import WINDOW_HOURS, day_ahead_window, published_until_utc
+from controller.core.cadence import Cadence
+from controller.core.day_ahead import (
+    WINDOW_HOURS,
+    day_ahead_window,
+    publication_anchor_utc,
+    published_until_utc,
+)
 from controller.core.forecasts import known_day_ahead_run
 from controller.core.home import HomeBattery
 from controller.core.home_optimum import HomePlanner
@@ -30,7 +38,14 @@ from controller.core.optimum import OptimumResult
 from controller.core.prices import HourlyPriceSeries
 from controller.core.timestamps import HOUR_S
 
-__all__ = ["FORECAST_DAYS", "DayAheadHomePlanner", "home_perfect_foresight", "net_load_forecast"]
+__all__ = [
+    "FORECAST_DAYS",
+    "AnchoredLoad",
+    "DayAheadHomePlanner",
+    "anchored_load",
+    "home_perfect_foresight",
+    "net_load_forecast",
+]
 
 FORECAST_DAYS = 7
 
@@ -62,6 +77,41 @@ def net_load_forecast(
         if known:
             forecast[k] = float(known_net_kwh[known].mean())
     return forecast
+
+
+@dataclass(frozen=True)
+class AnchoredLoad:
+    """What a plan for a published day-ahead run knows of the home: the net load metered before
+    the run's anchor (day_ahead.publication_anchor_utc). A plan made on it is the same whenever
+    it is made, so a daemon restarted mid-day plans what the offline rollout planned."""
+
+    anchor_utc: int
+    before_kwh: NDArray[np.float64]
+    steps_per_hour: int
+
+    @property
+    def key(self) -> tuple[int, int]:
+        """What the forecast depends on: the anchor, and how many steps of the week before it
+        were metered."""
+        week = FORECAST_DAYS * 24 * self.steps_per_hour
+        return (self.anchor_utc, min(len(self.before_kwh), week))
+
+    def forecast(self, hours: int) -> NDArray[np.float64]:
+        """The net load forecast of every step of the `hours` hours from the anchor (a step's
+        value does not depend on how many hours are asked for)."""
+        per_hour = self.steps_per_hour
+        return net_load_forecast(self.before_kwh, hours * per_hour, 24 * per_hour)
+
+
+def anchored_load(
+    hour_utc: int, step_utc: int, known_net_kwh: NDArray[np.float64], cadence: Cadence
+) -> AnchoredLoad:
+    """The anchored load of the step at `step_utc` in the hour at `hour_utc`, from the net
+    load of every step before it (`known_net_kwh`, oldest first)."""
+    anchor = publication_anchor_utc(hour_utc)
+    since_anchor = (step_utc - anchor) // cadence.step_s
+    before = known_net_kwh[: max(0, len(known_net_kwh) - since_anchor)]
+    return AnchoredLoad(anchor, before, cadence.steps_per_hour)
 
 
 class DayAheadHomePlanner:

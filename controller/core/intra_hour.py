@@ -91,6 +91,18 @@ class IntraHourMarket:
             )
         return cls.from_prints(prints.hours_between(start, end), day_ahead)
 
+    @classmethod
+    def from_hourly(
+        cls, prices: HourlyPriceSeries, day_ahead: HourlyPriceSeries | None = None
+    ) -> IntraHourMarket:
+        """Hourly prices as hours of twelve equal prints: all an hourly file says of an hour
+        is its billed mean, so an agent that decides whole hours on the slot machinery (the
+        hourly home agent, profile `da-home`) sees each hour's prints as that mean."""
+        prices.require_no_gaps()
+        hourly = prices.prices_cents_per_kwh
+        flat = np.repeat(hourly[:, None], PRINTS_PER_HOUR, axis=1)
+        return cls(prices.start_utc, flat, hourly.copy(), day_ahead, prices.name)
+
     @property
     def hours(self) -> int:
         """Number of hours."""

@@ -15,7 +15,10 @@ the meter with export "none" (a Powerwall that covers the home's load and export
 its rows add the home's net load and the owner's rules, its hint is the home `nowcast_mpc`
 (core/home.py, core/home_nowcast.py); it explores little and learns slowly (ε 0.05 → 0.02, lr
 1e-5): full exploration and SB3's lr undo the hint within 10,000 steps
-(benchmarks/home_agents.py). `lossy`
+(benchmarks/home_agents.py). `da-home` is `da5-home` deciding whole hours on hourly prices
+(each hour's prints its billed mean: IntraHourMarket.from_hourly) — the bundle `rtp-battery
+savings` runs on a year of hourly prices; it decides offline only (`Profile.live`: the daemon
+behind the meter decides ComEd's 5-minute prints with `da5-home`). `lossy`
 is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
 general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
 reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
@@ -46,10 +49,19 @@ from controller.core.slot_observation import (
     DA5_OBSERVATION,
     DA5_SDP_OBSERVATION,
     DA15_FIT_OBSERVATION,
+    DA_HOME_OBSERVATION,
     SlotObservationSpec,
 )
 
-__all__ = ["LOSSY_BATTERY", "PROFILES", "DqnSettings", "Profile", "get_profile", "with_reserve"]
+__all__ = [
+    "LOSSY_BATTERY",
+    "PROFILES",
+    "DqnSettings",
+    "Profile",
+    "get_profile",
+    "require_live",
+    "with_reserve",
+]
 
 LOSSY_BATTERY = BatterySpec(
     round_trip_efficiency=0.9, cycle_cost_cents_per_kwh=1.0, reserve_kwh=1.35
@@ -119,11 +131,29 @@ class Profile:
             raise ValueError(
                 f"profile {self.name}: a home observation needs the owner's rules, and only it"
             )
-        if (self.slot_observation is not None) != self.cadence.decides_inside_the_hour:
+        if self.cadence.decides_inside_the_hour and self.slot_observation is None:
             raise ValueError(
-                f"profile {self.name}: a step shorter than the hour needs a slot observation, "
-                "and only such a step has one"
+                f"profile {self.name}: a step shorter than the hour needs a slot observation"
             )
+        hourly_rows = not self.cadence.decides_inside_the_hour and self.slot_observation
+        if hourly_rows and self.home is None:
+            raise ValueError(
+                f"profile {self.name}: an hourly step has a slot observation only behind the "
+                "meter (the offline hourly home agent)"
+            )
+
+    @property
+    def decides_on_prints(self) -> bool:
+        """The agent reads the slot machinery's rows (a slot observation), at any step."""
+        return self.slot_observation is not None
+
+    @property
+    def live(self) -> bool:
+        """The daemon, the replay and the demo can serve it. False only for the hourly home
+        agent (`da-home`): it decides whole hours on the slot machinery for `rtp-battery
+        savings` on hourly prices, while the daemon's hourly loop reads the hourly rows and
+        the live battery behind the meter decides 5-minute prints (`da5-home`)."""
+        return self.slot_observation is None or self.cadence.decides_inside_the_hour
 
     def observation_dict(self) -> dict[str, object]:
         """The observation spec a bundle of this profile records (and the loader checks)."""
@@ -198,6 +228,15 @@ PROFILES: dict[str, Profile] = {
         cadence=FIVE_MINUTES,
         home=HomeRule("none"),
     ),
+    "da-home": Profile(
+        "da-home",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(learning_rate=1e-5, exploration_initial_eps=0.05, exploration_final_eps=0.02),
+        slot_observation=DA_HOME_OBSERVATION,
+        cadence=HOURLY,
+        home=HomeRule("none"),
+    ),
     "da15-fit": Profile(
         "da15-fit",
         PAPER_BATTERY,
@@ -241,3 +280,13 @@ def get_profile(name: str) -> Profile:
         return PROFILES[name]
     except KeyError:
         raise ValueError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None
+
+
+def require_live(profile: Profile, what: str) -> None:
+    """Refuse an offline-only profile (`Profile.live`) where `what` would run it on a clock."""
+    if not profile.live:
+        raise ValueError(
+            f"profile {profile.name} decides whole hours offline, for `rtp-battery savings` on "
+            f"hourly prices; {what} runs on ComEd's live or replayed prints: behind the meter "
+            "use a 5-minute home bundle (models/da5-home, docs/HOME.md)"
+        )

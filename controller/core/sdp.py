@@ -46,7 +46,7 @@ from controller.core.intra_hour import SlotDecideFn, SlotView
 from controller.core.slots import SlotBattery
 from controller.core.timestamps import HOUR_S
 
-__all__ = ["SIGMA_GRID_CENTS", "SdpPlanner", "sdp_mpc"]
+__all__ = ["SIGMA_GRID_CENTS", "SdpPlanner", "SdpSolve", "SlotMoves", "sdp_mpc"]
 
 SIGMA_GRID_CENTS = np.array(
     [-300, -120, -50, -20, -8, -3, -1, 0, 1, 3, 8, 20, 50, 120, 300, 700, 1200], dtype=np.float64
@@ -81,7 +81,9 @@ def _interp_matrix(grid: NDArray[np.float64], values: NDArray[np.float64]) -> ND
 
 
 @dataclass(frozen=True)
-class _Solve:
+class SdpSolve:
+    """One backward induction: what every later slot of the same day-ahead run decides on."""
+
     start_slot_utc: int
     prices_cents: tuple[float, ...]
     """The day-ahead run the solve planned on, from `start_slot_utc`'s hour."""
@@ -91,6 +93,19 @@ class _Solve:
     """Per slot from the start on: the expected value after its move, E[V of the next slot |
     (level', e, σ)] over the print published in between (at the run's last slot the end's
     value), shape (levels, grid, σ grid) — what the slot's decision takes its max over."""
+    nets_kwh: tuple[float, ...] = ()
+    """Per slot from the start on, the home's forecast net load the solve planned on (a home
+    planner's, core/home_sdp.py; empty for the arbitrage battery)."""
+
+
+@dataclass(frozen=True)
+class SlotMoves:
+    """Every (level, action) of one slot: the next level, the energy drawn from the grid (kWh,
+    negative: sold) and the cycle cost (cents)."""
+
+    next_state: NDArray[np.int64]
+    grid_kwh: NDArray[np.float64]
+    cycle_cents: NDArray[np.float64]
 
 
 class SdpPlanner:
@@ -103,12 +118,17 @@ class SdpPlanner:
         self.planner = SlotBattery(spec).planner()
         levels = self.planner.levels_kwh
         after = levels[self.planner.next_state]
-        self.grid_kwh = after - levels[:, None] - self.planner.loss_kwh
-        """Energy each (level, action) draws from the grid in a slot (negative: sold)."""
+        self.levels_kwh = levels
+        """The battery's levels (kWh) the DP runs over."""
+        self._fixed = SlotMoves(
+            self.planner.next_state,
+            after - levels[:, None] - self.planner.loss_kwh,
+            self.planner.cycle_cents,
+        )
         self._into, self._restart = self._kernels()
         self._moves = model.grid_transitions()
         self._unseen: dict[tuple[int, int, int], NDArray[np.float64]] = {}
-        self._cache: _Solve | None = None
+        self._cache: SdpSolve | None = None
         self.solves = 0
         """How many backward inductions ran (one per day-ahead run; a benchmark counts them)."""
 
@@ -177,7 +197,7 @@ class SdpPlanner:
         restarted = next_values[:, :, _ZERO] @ self._restart[bucket]  # (n, e)
         return np.asarray(np.repeat(restarted[:, :, None], sigmas, axis=2))
 
-    def _price(self, solve: _Solve, hour: int, position: int) -> NDArray[np.float64]:
+    def _price(self, solve: SdpSolve, hour: int, position: int) -> NDArray[np.float64]:
         """E[p_h | e, σ] per (e grid, σ grid) in the slot at `position` of the run's hour."""
         unseen = self._unseen_means(solve.buckets, hour, position)
         return np.asarray(
@@ -185,19 +205,30 @@ class SdpPlanner:
             + (SIGMA_GRID_CENTS[None, :] + unseen[:, None]) / PRINTS_PER_HOUR
         )
 
-    def _rewards(self, price: NDArray[np.float64], moves: _Moves) -> NDArray[np.float64]:
+    def _moves_at(self, solve: SdpSolve, t: int) -> SlotMoves:
+        """The (level, action) moves of the solve's slot t: the same every slot for the
+        arbitrage battery (a home planner's follow the slot's net load)."""
+        return self._fixed
+
+    def _slot_nets(self, start_slot_utc: int, n_slots: int) -> tuple[float, ...]:
+        """The net load a solve from `start_slot_utc` plans each slot on (none here)."""
+        return ()
+
+    def _rewards(
+        self, price: NDArray[np.float64], tables: SlotMoves, moves: _Moves
+    ) -> NDArray[np.float64]:
         """Expected cash of the given (level, action) moves at the slot's `price`, per (e grid,
         σ grid): each move paid at E[p_h | e, σ]; one action of every level for the solve, a
         level's actions for a decision (the same numbers)."""
-        cash = -self.grid_kwh[moves][..., None, None] * price
-        return np.asarray(cash - self.planner.cycle_cents[moves][..., None, None])
+        cash = -tables.grid_kwh[moves][..., None, None] * price
+        return np.asarray(cash - tables.cycle_cents[moves][..., None, None])
 
     def solve(
         self,
         start_slot_utc: int,
         prices_cents: NDArray[np.float64],
         previous_cents: float = float("nan"),
-    ) -> _Solve:
+    ) -> SdpSolve:
         """V before every slot from `start_slot_utc` to the end of the run's last hour
         (`previous_cents`: the day-ahead price of the hour before the run, whose last prints
         are still being published; the tercile scheme's bucket of it, unknown: the middle)."""
@@ -208,12 +239,16 @@ class SdpPlanner:
             self.model.bucket(hour0 + h * HOUR_S, float(p))
             for h, p in enumerate([previous_cents, *prices_cents], start=-1)
         )
-        shape = (len(self.planner.levels_kwh), self.model.state_grid.size, SIGMA_GRID_CENTS.size)
+        shape = (len(self.levels_kwh), self.model.state_grid.size, SIGMA_GRID_CENTS.size)
         value = np.broadcast_to(
-            self.planner.levels_kwh[:, None, None] * float(prices_cents[-1]), shape
+            self.levels_kwh[:, None, None] * float(prices_cents[-1]), shape
         ).copy()
-        solve = _Solve(
-            start_slot_utc, tuple(float(p) for p in prices_cents), buckets, [value] * n_slots
+        solve = SdpSolve(
+            start_slot_utc,
+            tuple(float(p) for p in prices_cents),
+            buckets,
+            [value] * n_slots,
+            self._slot_nets(start_slot_utc, n_slots),
         )
         for t in range(n_slots - 1, -1, -1):
             hour, position = divmod(first + t, PRINTS_PER_HOUR)
@@ -222,16 +257,17 @@ class SdpPlanner:
                 expected = self._expected_next(value, buckets, hour, position)
             solve.continuation[t] = expected
             price = self._price(solve, hour, position)
-            for action in range(self.planner.next_state.shape[1]):  # V = the best action's
+            tables = self._moves_at(solve, t)
+            for action in range(tables.next_state.shape[1]):  # V = the best action's
                 move = (slice(None), action)
-                q = self._rewards(price, move) + expected[self.planner.next_state[move]]
+                q = self._rewards(price, tables, move) + expected[tables.next_state[move]]
                 value = q if action == 0 else np.maximum(value, q)
         return solve
 
     # -- a decision --------------------------------------------------------------------------
     def _solve_for(
         self, slot_utc: int, run: NDArray[np.float64], previous_cents: float
-    ) -> tuple[_Solve, int]:
+    ) -> tuple[SdpSolve, int]:
         """The cached solve when it planned on this run (same prices from this hour on, same
         end), else a new one from this slot; and the slot's offset in it."""
         hour = slot_utc - slot_utc % HOUR_S
@@ -247,8 +283,11 @@ class SdpPlanner:
 
     def q_values(self, view: SlotView, charge_kwh: float) -> NDArray[np.float64]:
         """Expected value of each action for this slot from `charge_kwh` (nearest level)."""
-        level = int(np.argmin(np.abs(self.planner.levels_kwh - charge_kwh)))
-        return self._q(view, level)
+        return self._q(view, self._level_of(charge_kwh))
+
+    def _level_of(self, charge_kwh: float) -> int:
+        """The DP level of a charge: the nearest."""
+        return int(np.argmin(np.abs(self.levels_kwh - charge_kwh)))
 
     def q_table(
         self, view: SlotView, levels: NDArray[np.int64] | None = None
@@ -278,15 +317,16 @@ class SdpPlanner:
         return self._q_at(solve, offset, levels, state, sigma)
 
     def _q_at(
-        self, solve: _Solve, offset: int, levels: _Levels, state: float, sigma: float
+        self, solve: SdpSolve, offset: int, levels: _Levels, state: float, sigma: float
     ) -> NDArray[np.float64]:
         """Q of each action at (level(s), e, σ) in the solve's slot `offset`: the slot's rows
         of the table, interpolated — the same numbers `solve` computes for the whole table,
         for these levels only."""
         first = solve.start_slot_utc % HOUR_S // PRINT_S  # the solve's first slot's position
         hour, position = divmod(first + offset, PRINTS_PER_HOUR)
-        nxt = solve.continuation[offset][self.planner.next_state[levels]]  # (..., A, G, S)
-        rows = self._rewards(self._price(solve, hour, position), levels) + nxt
+        tables = self._moves_at(solve, offset)
+        nxt = solve.continuation[offset][tables.next_state[levels]]  # (..., A, G, S)
+        rows = self._rewards(self._price(solve, hour, position), tables, levels) + nxt
         i, w = self.model.grid_weights(state)
         (j,), (v,) = _interp(SIGMA_GRID_CENTS, np.array([sigma]))
         along_e = w * rows[..., i, :] + (1 - w) * rows[..., i + 1, :]

@@ -60,6 +60,7 @@ __all__ = [
     "DA5_OBSERVATION",
     "DA5_SDP_OBSERVATION",
     "DA15_FIT_OBSERVATION",
+    "DA_HOME_OBSERVATION",
     "HISTORY_HOURS",
     "HOME_STEPS",
     "N_HOURLY",
@@ -163,6 +164,15 @@ DA5_HOME_OBSERVATION = SlotObservationSpec(
 )
 """`da5-v1` behind the meter: the home's net load, its forecast and the owner's rules, with the
 home `nowcast_mpc`'s hint. Profile `da5-home`."""
+DA_HOME_OBSERVATION = SlotObservationSpec(
+    version="da-home-v1", hint_estimate=0.0, hint_planner="home_nowcast", home=True
+)
+"""`da5-home-v1`'s features at the hourly step, on hourly prices seen as flat prints
+(IntraHourMarket.from_hourly): the net load of the last and next 12 hours, the hint planned
+in hourly steps with the decided hour at its day-ahead price (estimate 0: no print of it is
+known at its start; on the validation days Jun 21–30 2024 this hint saved $5.54 against
+`last_day_ahead`'s $4.69, benchmarks/home_hourly.py). Profile `da-home`, for `rtp-battery
+savings` on a year of hourly prices."""
 
 
 class SlotObservationBuilder:

@@ -21,7 +21,7 @@ from controller.app.status import StatusSources, controller_status, publish_stat
 from controller.core.guardrails import GuardrailLimits, battery_state_problem
 from controller.core.home import ARBITRAGE_RULE
 from controller.core.prints import PricePoint
-from controller.core.profiles import Profile, get_profile, with_reserve
+from controller.core.profiles import Profile, get_profile, require_live, with_reserve
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import ModelBundleError
 from controller.registry import (
@@ -181,6 +181,10 @@ def served_profile(settings: ControllerSettings) -> Profile:
     says otherwise is refused with what to do instead (an owner who wrote "hour" and was handed
     a 5-minute bundle should hear so, not get a daemon that ticks twelve times as often)."""
     profile = get_profile(settings.policy.resolved_profile())
+    try:
+        require_live(profile, "the daemon")
+    except ValueError as error:
+        raise ModelBundleError(f"{settings.policy.model_dir}: {error}") from None
     if settings.schedule.cadence not in (None, profile.cadence.name):
         step_s = profile.cadence.step_s
         every = "hour" if step_s == HOUR_S else f"{step_s // 60}-minute slot"

@@ -49,7 +49,7 @@ from controller.core.day_ahead import local_day_bounds_utc
 from controller.core.errors import PriceGapError
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries, fill_empty_hours
-from controller.core.profiles import Profile, get_profile, with_reserve
+from controller.core.profiles import Profile, get_profile, require_live, with_reserve
 from controller.core.timestamps import CHICAGO, FIVE_MINUTES_S, HOUR_S, format_iso_utc
 from controller.errors import PriceFeedEmpty
 from controller.model.bundle import read_manifest
@@ -305,6 +305,7 @@ def _retrain_locked(
 ) -> RetrainSummary:
     running = slot.current()
     profile = get_profile(read_manifest(running).profile)
+    require_live(profile, "retrain (it promotes a bundle the daemon serves)")
     stamp = datetime.fromtimestamp(now_utc, CHICAGO).strftime("%Y%m%d-%H%M")
     summary = RetrainSummary(
         "refused",

@@ -4,7 +4,8 @@ For a range of the owner's metered load (and PV) and ComEd's prices, the supply 
 battery and with it under each rule, per Chicago month, in $ and % of the most any rule could
 save (perfect foresight with the energy left at the end worth nothing: the bill's own bound).
 The rules are the causal planners behind the meter — the day-ahead planner on hourly prices, and
-on 5-minute prints also `nowcast_mpc` — all on the same exact home model (controller/core/home*:
+on 5-minute prints also `nowcast_mpc` (and `sdp_mpc` when given a deviation model fitted on
+earlier prints) — all on the same exact home model (controller/core/home*:
 the owner's export rule and grid charging, the meter billed at the hour's mean price). docs/HOME.md
 says which charges of a ComEd bill this is and which it leaves out.
 """
@@ -22,6 +23,7 @@ from tqdm import tqdm
 
 from controller.core.battery import BatterySpec
 from controller.core.cadence import FIVE_MINUTES, HOURLY, Cadence
+from controller.core.deviation_model import DeviationModel
 from controller.core.home import HomeBattery, HomeRule
 from controller.core.home_energy import NetLoad, require_reads_every
 from controller.core.home_nowcast import HomeNowcastRule
@@ -34,6 +36,7 @@ from controller.core.home_rollout import (
     home_rollout,
     monthly,
 )
+from controller.core.home_sdp import HomeSdpRule
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prices import HourlyPriceSeries
 from controller.core.slot_observation import SlotObservationBuilder
@@ -116,25 +119,40 @@ def savings_report(
     names: tuple[str, str] = ("", ""),
     progress: bool = True,
     policy: HomePolicy | None = None,
+    deviation: DeviationModel | None = None,
 ) -> SavingsReport:
     """Bills without and with the battery under every rule the inputs allow (see the module
     docstring); `names` are the price and load files' names for the report; `policy` adds a
-    trained home bundle's row (5-minute prints only: the home agents decide every print)."""
+    trained home bundle's row (a 5-minute bundle on prints, the hourly `da-home` on hourly
+    prices);
+    `deviation` adds `sdp_mpc`'s (5-minute prints only; fit it on prints before the range).
+    With a bundle every rule starts after the 48 hours its rows read."""
     cadence = FIVE_MINUTES if isinstance(prices, IntraHourMarket) else HOURLY
     battery = HomeBattery(spec, rule, cadence)
-    span = _covered_range(prices, load, cadence)
+    prints = _policy_prints(prices, day_ahead, policy, cadence)
+    history = SLOT_HISTORY_HOURS if prints is not None else 1
+    span = _covered_range(prices, load, cadence, history)
     rules = _rules(battery, prices, day_ahead, span)
-    if policy is not None:
-        if not isinstance(prices, IntraHourMarket):
-            raise ValueError(f"{policy.name} decides 5-minute prints: give a 5-minute --prices")
+    if policy is not None and prints is not None:
         require_reads_every(load, cadence.step_s, policy.name)
         rules[policy.name] = lambda: home_policy_decide(
             policy.builder,
             policy.forward,
-            prices,
+            prints,
             span.market,
             span.first_hour,
             span.history_net_kwh,
+        )
+    if deviation is not None:
+        if not isinstance(prices, IntraHourMarket):
+            raise ValueError("sdp_mpc decides 5-minute prints: give a 5-minute --prices")
+        rules["sdp_mpc"] = lambda: HomeSdpRule(
+            battery,
+            prices,
+            span.market,
+            span.first_hour,
+            deviation,
+            history_net_kwh=span.history_net_kwh,
         )
     started = time.perf_counter()
     perfect = home_perfect_foresight(battery, span.market, bill_only=True)
@@ -155,15 +173,40 @@ def _rollout(
     return result, time.perf_counter()
 
 
-def _covered_range(
-    prices: HourlyPriceSeries | IntraHourMarket, load: NetLoad, cadence: Cadence
-) -> _Range:
-    """The hours both the prices and the load cover (the load's coverage found by asking it)."""
+def _policy_prints(
+    prices: HourlyPriceSeries | IntraHourMarket,
+    day_ahead: HourlyPriceSeries | None,
+    policy: HomePolicy | None,
+    cadence: Cadence,
+) -> IntraHourMarket | None:
+    """The prints the rows of a slot view read: the 5-minute market, or — for the hourly home
+    bundle on hourly prices — each hour's price as its twelve prints; None without a bundle on
+    hourly prices (the planners need no history of prints)."""
+    if policy is not None and policy.builder.cadence != cadence:
+        raise ValueError(
+            f"{policy.name} decides every {policy.builder.cadence.name}, the prices are "
+            f"{'5-minute prints' if cadence == FIVE_MINUTES else 'hourly'}: give models/da5-home "
+            "with 5-minute prints, models/da-home with hourly prices"
+        )
     if isinstance(prices, IntraHourMarket):
-        billed, start_utc, first = prices.billed_cents_per_kwh, prices.start_utc, SLOT_HISTORY_HOURS
+        return prices
+    if policy is None:
+        return None
+    if day_ahead is None:
+        raise ValueError(f"{policy.name} plans on day-ahead prices: give --day-ahead FILE")
+    return IntraHourMarket.from_hourly(prices, day_ahead)
+
+
+def _covered_range(
+    prices: HourlyPriceSeries | IntraHourMarket, load: NetLoad, cadence: Cadence, first: int
+) -> _Range:
+    """The hours both the prices and the load cover (the load's coverage found by asking it),
+    from hour `first` of the prices (the hours before it are the rows' history)."""
+    if isinstance(prices, IntraHourMarket):
+        billed, start_utc = prices.billed_cents_per_kwh, prices.start_utc
     else:
         prices.require_no_gaps()
-        billed, start_utc, first = prices.prices_cents_per_kwh, prices.start_utc, 1
+        billed, start_utc = prices.prices_cents_per_kwh, prices.start_utc
     hours = len(billed)
     load_start, load_end = load.span_utc
     first_hour = max(first, -(-(load_start - start_utc) // HOUR_S))

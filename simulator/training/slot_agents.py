@@ -27,7 +27,7 @@ from controller.core.intra_hour import IntraHourMarket
 from controller.core.profiles import DqnSettings, Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
-from controller.core.timestamps import format_iso_utc
+from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.model.bundle import CURVE_FILE, MANIFEST_FILE, Manifest, write_manifest
 from controller.model.deviation import save_deviation_model
 from controller.price_files import atomic_write_text
@@ -296,6 +296,20 @@ def _split_hours(
     return first_train, first_validation, last_validation
 
 
+def _training_market(profile: Profile, prices_path: Path, day_ahead_path: Path) -> IntraHourMarket:
+    """The 5-minute prints over the day-ahead file's hours (and the 48 before them); for a
+    profile that decides whole hours (`da-home`), an hourly file's prices as flat prints."""
+    from controller.price_files import load_day_ahead_file, load_price_file, load_print_file
+
+    day_ahead = load_day_ahead_file(day_ahead_path)
+    if profile.cadence.decides_inside_the_hour:
+        return IntraHourMarket.over_day_ahead(load_print_file(prices_path), day_ahead)
+    hourly = load_price_file(prices_path)
+    start = max(hourly.start_utc, day_ahead.start_utc - 48 * HOUR_S)
+    end = min(hourly.end_utc, day_ahead.end_utc)
+    return IntraHourMarket.from_hourly(hourly.slice_utc(start, end), day_ahead)
+
+
 def slot_run_from_files(
     profile_name: str,
     prints_path: Path,
@@ -319,18 +333,16 @@ def slot_run_from_files(
     validation days are unseen by the model and by the days it simulates (`retrain` refits the
     bundle's model on its validation days too once the checkpoint is chosen).
     """
-    from controller.price_files import load_day_ahead_file, load_print_file, price_file_sha256
+    from controller.price_files import price_file_sha256
 
     validate_from, validate_until = validation
     if day_ahead_path is None or not validate_from:
         raise ValueError(
-            f"profile {profile_name!r} decides 5-minute slots on day-ahead prices: pass "
+            f"profile {profile_name!r} decides on prints and day-ahead prices: pass "
             "--day-ahead FILE and --validate-from ISO_UTC (a validation period the training "
             "hours do not include)"
         )
-    market = IntraHourMarket.over_day_ahead(
-        load_print_file(prints_path), load_day_ahead_file(day_ahead_path)
-    )
+    market = _training_market(get_profile(profile_name), prints_path, day_ahead_path)
 
     first_train, first_validation, last_validation = _split_hours(
         market, train_from, validate_from, validate_until

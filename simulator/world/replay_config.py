@@ -19,7 +19,7 @@ from controller.core.home_energy import HomeEnergy, require_reads_every
 from controller.core.prices import HourlyPriceSeries
 from controller.core.print_series import PrintSeries
 from controller.core.prints import IntervalStamp
-from controller.core.profiles import Profile, get_profile, with_reserve
+from controller.core.profiles import Profile, get_profile, require_live, with_reserve
 from controller.core.slots import DEFAULT_TIMING, SlotTiming
 from controller.core.timestamps import HOUR_S, parse_iso_utc
 from controller.settings import ControllerSettings, MqttSettings
@@ -93,6 +93,7 @@ class ReplayConfig:
     (core/home.py), and every state reports the home's last metered 5-minute intervals."""
 
     def __post_init__(self) -> None:
+        require_live(self.profile, "the replay")
         if self.profile.home is not None and self.home_load is None:
             raise ValueError(
                 f"profile {self.profile.name} is a battery behind the meter: give the replay "

@@ -113,8 +113,12 @@ def test_the_nowcast_rule_runs_at_its_cadence(cadence: Cadence) -> None:
 
 
 def test_every_profile_states_its_cadence() -> None:
-    for profile in PROFILES.values():
-        assert (profile.slot_observation is not None) == profile.cadence.decides_inside_the_hour
+    for profile in PROFILES.values():  # only the offline hourly home agent has both
+        hourly_rows = profile.slot_observation is not None and profile.cadence == HOURLY
+        assert profile.decides_on_prints == profile.cadence.decides_inside_the_hour or (
+            hourly_rows and profile.home is not None and not profile.live
+        )
+    assert [name for name, p in PROFILES.items() if not p.live] == ["da-home"]
     assert PROFILES["da15-fit"].cadence == FIFTEEN_MINUTES
     assert PROFILES["da5-fit"].cadence == FIVE_MINUTES
     assert PROFILES["paper"].cadence == HOURLY

@@ -13,8 +13,9 @@ from controller.core.battery import PAPER_BATTERY
 from controller.core.home import HomeRule
 from controller.core.home_energy import HomeEnergy, format_home_csv
 from controller.core.prices import HourlyPriceSeries, format_price_csv
+from controller.core.timestamps import format_iso_utc
 from controller.errors import HomeEnergyCoverageError
-from simulator.evaluation.savings import PERFECT, savings_report
+from simulator.evaluation.savings import PERFECT, HomePolicy, savings_report
 from simulator.world.household import (
     DEFAULT_HOUSEHOLD,
     SOLAR_HOUSEHOLD,
@@ -24,6 +25,7 @@ from simulator.world.household import (
 from tests.conftest import random_series
 from tests.intra_hour_market import spiky_market
 
+MODELS = Path(__file__).resolve().parents[2] / "models"
 APRIL_30_UTC = 1_714_453_200  # 2024-04-30T05:00:00Z: Chicago midnight, a month boundary ahead
 
 
@@ -94,6 +96,52 @@ def test_five_minute_prints_add_nowcast_mpc() -> None:
     assert report.cadence == "5min"
     best = report.policies[0].savings_usd
     assert all(p.savings_usd <= best + 1e-9 for p in report.policies)
+
+
+def _bundled(name: str) -> HomePolicy:
+    """A bundled home policy as `savings --bundle models/NAME` loads it."""
+    from controller.core.profiles import get_profile
+    from controller.core.slot_observation import SlotObservationBuilder
+    from controller.model.bundle import read_manifest
+    from controller.model.loader import Sb3DqnPolicy
+
+    profile = get_profile(read_manifest(MODELS / name).profile)
+    assert profile.slot_observation is not None
+    loaded = Sb3DqnPolicy.load(MODELS / name, profile)
+    builder = SlotObservationBuilder(
+        profile.slot_observation, profile.battery, profile.cadence, home_rule=profile.home
+    )
+    return HomePolicy(name, loaded.forward, builder)
+
+
+def test_hourly_prices_as_prints_are_each_hours_mean() -> None:
+    from controller.core.intra_hour import IntraHourMarket
+
+    prices = random_series(72, seed=5)
+    market = IntraHourMarket.from_hourly(prices, prices)
+    np.testing.assert_array_equal(market.billed_cents_per_kwh, prices.prices_cents_per_kwh)
+    assert np.ptp(market.prints_cents_per_kwh, axis=1).max() == 0.0  # twelve equal prints
+    np.testing.assert_array_equal(market.prints_cents_per_kwh[:, 0], market.billed_cents_per_kwh)
+
+
+def test_the_hourly_home_bundle_decides_hourly_prices() -> None:
+    raw = random_series(24 * 8, seed=4)
+    prices = HourlyPriceSeries(raw.start_utc, np.abs(raw.prices_cents_per_kwh))
+    load = _home(prices)
+    bundle = _bundled("da-home")
+    report = savings_report(
+        prices, prices, load, HomeRule("none"), PAPER_BATTERY, progress=False, policy=bundle
+    )
+    assert [p.name for p in report.policies] == [PERFECT, "day-ahead planner", "da-home"]
+    assert report.start_utc == format_iso_utc(prices.start_utc + 48 * 3600)  # the rows' history
+    perfect, planner, trained = (p.savings_usd for p in report.policies)
+    assert 0 < trained <= perfect + 1e-9 and 0 < planner <= perfect + 1e-9
+    with pytest.raises(ValueError, match="models/da5-home with 5-minute prints"):
+        savings_report(
+            prices, prices, load, HomeRule("none"), PAPER_BATTERY, policy=_bundled("da5-home")
+        )
+    with pytest.raises(ValueError, match="give --day-ahead"):
+        savings_report(prices, None, load, HomeRule("none"), PAPER_BATTERY, policy=bundle)
 
 
 def test_load_that_misses_the_prices_is_refused() -> None:
