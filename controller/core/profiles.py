@@ -8,21 +8,22 @@ feature is). `da5` decides every 5-minute slot on `da5-v1` (slot_observation.py)
 hint from `nowcast_mpc`; `da5-fit` (the bundled default model) is `da5` with the hint on the
 nowcast rule fitted to the decision on the train days; `da5-lossy` is `da5` for the lossy
 battery; `da15-fit` is `da5-fit` deciding every 15 minutes (a rate-limited vendor API).
-`da5-sdp` takes its hint from `sdp_mpc` on the bundle's deviation model, and `da5-model` has
-no hint: a network trained on prints the deviation model simulates (both with 12-step
-returns: a slot's worth shows within the hour it is billed in). `da5-home` is `da5` behind
-the meter with export "none" (a Powerwall that covers the home's load and exports nothing):
-its rows add the home's net load and the owner's rules, its hint is the home `nowcast_mpc`
-(core/home.py, core/home_nowcast.py); it explores little and learns slowly (ε 0.05 → 0.02, lr
-1e-5): full exploration and SB3's lr undo the hint within 10,000 steps
-(benchmarks/home_agents.py). `da-home` is `da5-home` deciding whole hours on hourly prices
-(each hour's prints its billed mean: IntraHourMarket.from_hourly) — the bundle `rtp-battery
-savings` runs on a year of hourly prices; it decides offline only (`Profile.live`: the daemon
-behind the meter decides ComEd's 5-minute prints with `da5-home`). `lossy`
-is a realistic battery (90 % round trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the
-general code paths, and `da-lossy` is the `da` agent for it; their DP is still exact (the
-reachable set stays finite, see optimum.py). A bundle records its profile; the daemon serves it
-only with the same observation spec and battery.
+`da5-sdp` takes its hint from `sdp_mpc` on the bundle's deviation model, and `da5-model` has no
+hint: a network trained on prints the deviation model simulates (both with 12-step returns: a
+slot's worth shows within the hour it is billed in). `da5-home` is `da5` behind the meter with
+export "none" (a Powerwall that covers the home's load and exports nothing): its rows add the
+home's net load and the owner's rules, its hint is the home `nowcast_mpc` (core/home.py,
+core/home_nowcast.py); it explores little and learns slowly (ε 0.05 → 0.02, lr 1e-5): full
+exploration and SB3's lr undo the hint within 10,000 steps (benchmarks/home_agents.py);
+`da5-home-sdp` takes its hint from the home `sdp_mpc` (core/home_sdp.py) on the bundle's
+deviation model. `da-home` is `da5-home` deciding whole hours on hourly prices (each hour's
+prints its billed mean: IntraHourMarket.from_hourly) — the bundle `rtp-battery savings` runs on
+a year of hourly prices; it decides offline only (`Profile.live`: the daemon behind the meter
+decides ComEd's 5-minute prints with `da5-home`). `lossy` is a realistic battery (90 % round
+trip, 1 ¢/kWh cycle cost, 10 % reserve) that exercises the general code paths, and `da-lossy` is
+the `da` agent for it; their DP is still exact (the reachable set stays finite, see optimum.py).
+A bundle records its profile; the daemon serves it only with the same observation spec and
+battery.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from controller.core.observation import (
 from controller.core.slot_observation import (
     DA5_FIT_OBSERVATION,
     DA5_HOME_OBSERVATION,
+    DA5_HOME_SDP_OBSERVATION,
     DA5_MODEL_OBSERVATION,
     DA5_OBSERVATION,
     DA5_SDP_OBSERVATION,
@@ -225,6 +227,20 @@ PROFILES: dict[str, Profile] = {
             exploration_final_eps=0.02,
         ),
         slot_observation=DA5_HOME_OBSERVATION,
+        cadence=FIVE_MINUTES,
+        home=HomeRule("none"),
+    ),
+    "da5-home-sdp": Profile(
+        "da5-home-sdp",
+        PAPER_BATTERY,
+        DAY_AHEAD_OBSERVATION,
+        DqnSettings(
+            gamma=0.995,
+            learning_rate=1e-5,
+            exploration_initial_eps=0.05,
+            exploration_final_eps=0.02,
+        ),
+        slot_observation=DA5_HOME_SDP_OBSERVATION,
         cadence=FIVE_MINUTES,
         home=HomeRule("none"),
     ),

@@ -20,7 +20,8 @@ what happens inside the hour. All prices are scaled like da-v1's: relative to th
   home does: the metered net load (load − PV) of the 12 steps before, and the forecast of the
   next 12 (home_planners.net_load_forecast), each as mean power over the battery's rated power;
   the export rule (one-hot) and whether grid charging is allowed. Its hint is the home
-  `nowcast_mpc` (home_nowcast.py), which plans within the owner's rules.
+  `nowcast_mpc` (home_nowcast.py), which plans within the owner's rules; `da5-home-sdp-v1`'s
+  is the home `sdp_mpc` (home_sdp.py) on the bundle's deviation model.
 
 The view (`SlotView`) decides what is known, so the same row is built offline from a market
 and live from the prints the daemon has received.
@@ -41,6 +42,7 @@ from controller.core.deviation_model import DeviationModel
 from controller.core.home import EXPORT_RULES, HOME_UNITS_PER_KWH, HomeBattery, HomeRule
 from controller.core.home_nowcast import HomeNowcastPlanner
 from controller.core.home_planners import net_load_forecast
+from controller.core.home_sdp import HomeSdpPlanner
 from controller.core.intra_hour import SlotView
 from controller.core.nowcast import Estimate, NowcastPlanner, nowcast_hour_mean
 from controller.core.observation import (
@@ -56,6 +58,7 @@ from controller.core.sdp import SdpPlanner
 __all__ = [
     "DA5_FIT_OBSERVATION",
     "DA5_HOME_OBSERVATION",
+    "DA5_HOME_SDP_OBSERVATION",
     "DA5_MODEL_OBSERVATION",
     "DA5_OBSERVATION",
     "DA5_SDP_OBSERVATION",
@@ -74,7 +77,9 @@ HISTORY_HOURS = N_HOURLY + 2
 whose prints the recent prints may reach into (their means are never read: NaN)."""
 DAY_AHEAD_HOURS = 32
 RECENT_PRINTS = 12
-HintPlanner = Literal["nowcast", "sdp", "home_nowcast", "none"]
+HintPlanner = Literal["nowcast", "sdp", "home_nowcast", "home_sdp", "none"]
+HOME_HINTS = ("home_nowcast", "home_sdp")
+"""The hints that plan within the owner's rules: a home row takes one of them."""
 HOME_STEPS = 12
 """Steps of metered net load before the decision, and of its forecast after, in a home row."""
 
@@ -95,13 +100,13 @@ class SlotObservationSpec:
     """The row describes the home behind the meter (see the module docstring)."""
 
     def __post_init__(self) -> None:
-        if self.home != (self.hint_planner == "home_nowcast") and self.hint_planner != "none":
-            raise ValueError(f"{self.version}: a home row takes the home nowcast's hint")
+        if self.home != (self.hint_planner in HOME_HINTS) and self.hint_planner != "none":
+            raise ValueError(f"{self.version}: a home row takes a home planner's hint")
 
     @property
     def needs_deviation_model(self) -> bool:
         """The builder cannot build a row without the bundle's deviation model."""
-        return self.hint_planner == "sdp"
+        return self.hint_planner in ("sdp", "home_sdp")
 
     @property
     def length(self) -> int:
@@ -164,6 +169,11 @@ DA5_HOME_OBSERVATION = SlotObservationSpec(
 )
 """`da5-v1` behind the meter: the home's net load, its forecast and the owner's rules, with the
 home `nowcast_mpc`'s hint. Profile `da5-home`."""
+DA5_HOME_SDP_OBSERVATION = SlotObservationSpec(
+    version="da5-home-sdp-v1", hint_planner="home_sdp", home=True
+)
+"""`da5-home-v1`'s rows with the hint planned by the home `sdp_mpc` on the bundle's deviation
+model. Profile `da5-home-sdp`."""
 DA_HOME_OBSERVATION = SlotObservationSpec(
     version="da-home-v1", hint_estimate=0.0, hint_planner="home_nowcast", home=True
 )
@@ -203,12 +213,14 @@ class SlotObservationBuilder:
         self.home_rule = home_rule
         """The owner's rules a home row describes and its hint plans within."""
         self.home_nowcast: HomeNowcastPlanner | None = None
+        self._home_sdp: dict[int, HomeSdpPlanner] = {}
         if spec.home:
             if home_rule is None:
                 raise ValueError(f"{spec.version} describes a home: give the owner's rules")
-            home_battery = HomeBattery(battery, home_rule, cadence)
-            self.home_nowcast = HomeNowcastPlanner(home_battery, spec.hint_estimate)
-            self.levels_kwh = home_battery.levels_kwh
+            self.home_battery = HomeBattery(battery, home_rule, cadence)
+            if spec.hint_planner == "home_nowcast":
+                self.home_nowcast = HomeNowcastPlanner(self.home_battery, spec.hint_estimate)
+            self.levels_kwh = self.home_battery.levels_kwh
 
     def build_levels(
         self,
@@ -291,15 +303,12 @@ class SlotObservationBuilder:
         known_net_kwh: NDArray[np.float64] | None,
     ) -> NDArray[np.float64]:
         unit = scale * self.battery.max_energy_per_hour_kwh
-        if self.home_nowcast is not None:
+        if self.spec.home:
             assert known_net_kwh is not None  # _home_features checked it
-            home_q = self.home_nowcast.q_table(view, known_net_kwh)
-            if home_q is None:
-                raise ObservationError(f"{self.spec.version} needs the hour's day-ahead price")
             # the nearest unit level of each charge (a live charge need not be on the grid)
             # (plan_hint_rows' arithmetic, without its search over 1,621 levels per row)
-            units = np.rint(levels * HOME_UNITS_PER_KWH).astype(np.int64)
-            q = home_q[np.clip(units, 0, len(self.levels_kwh) - 1)]
+            units = np.clip(np.rint(levels * HOME_UNITS_PER_KWH), 0, len(self.levels_kwh) - 1)
+            q = self._home_q(view, known_net_kwh, units.astype(np.int64))
             relative = q - q.max(axis=1, keepdims=True)
             return np.asarray(np.clip(relative / unit, -SCALED_LIMIT, 0.0), dtype=np.float64)
         if self.spec.hint_planner == "sdp":  # only the rows asked for: a decision asks one
@@ -310,11 +319,35 @@ class SlotObservationBuilder:
         q = self.nowcast.q_table(view, self.spec.hint_estimate)
         return plan_hint_rows(q, self.nowcast.planner.levels_kwh, levels, unit)
 
+    def _home_q(
+        self, view: SlotView, known_net_kwh: NDArray[np.float64], units: NDArray[np.int64]
+    ) -> NDArray[np.float64]:
+        """The home planner's Q rows at those unit levels (the SDP computes only those: a
+        decision asks one)."""
+        if self.home_nowcast is not None:
+            table = self.home_nowcast.q_table(view, known_net_kwh)
+            home_q = None if table is None else table[units]
+        else:
+            home_q = self._home_sdp_planner(view.latency_prints).q_rows(view, known_net_kwh, units)
+        if home_q is None:
+            raise ObservationError(f"{self.spec.version} needs the hour's day-ahead price")
+        return home_q
+
+    def _home_sdp_planner(self, latency_prints: int) -> HomeSdpPlanner:
+        """One home SDP per latency (its cached solve serves the run's slots)."""
+        if latency_prints not in self._home_sdp:
+            assert self.deviation_model is not None  # checked in __init__
+            self._home_sdp[latency_prints] = HomeSdpPlanner(
+                self.home_battery, self.deviation_model, latency_prints
+            )
+        return self._home_sdp[latency_prints]
+
     @property
     def hint_solves(self) -> int:
         """Backward inductions the `sdp` hint has run (one per day-ahead run; benchmarks and
         tests count them)."""
-        return sum(planner.solves for planner in self._sdp.values())
+        planners = [*self._sdp.values(), *self._home_sdp.values()]
+        return sum(planner.solves for planner in planners)
 
     def _sdp_planner(self, latency_prints: int) -> SdpPlanner:
         """One planner per latency (its cached solve serves every slot of a day-ahead run)."""

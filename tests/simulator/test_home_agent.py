@@ -168,3 +168,32 @@ def test_a_home_agent_refuses_load_read_less_often_than_it_decides() -> None:
     )
     with pytest.raises(ValueError, match="30-minute intervals"):
         SlotAgentRun("da5-home", market, (48, 70), (70, 96), seed=0, home_load=load)
+
+
+def test_the_sdp_hinted_home_agent_starts_as_the_home_sdp(run: SlotAgentRun) -> None:
+    """`da5-home-sdp`: its untrained network decides what the home `sdp_mpc` decides on the
+    bundle's deviation model (fitted on the training hours only)."""
+    import dataclasses
+
+    from controller.core.home_sdp import HomeSdpRule
+    from simulator.training.agents import new_model
+    from simulator.training.numpy_mlp import NumpyMlp
+    from simulator.training.slot_agents import SlotSpaces
+
+    profile = get_profile("da5-home-sdp")
+    sdp_run = dataclasses.replace(run, profile="da5-home-sdp", validation_hours=(100, 112))
+    assert sdp_run.fitted_model is not None
+    market, history = sdp_run.home_market(sdp_run.validation_hours)
+    model = new_model(profile, SlotSpaces(profile.observation_length), profile.training, 0)  # type: ignore[arg-type]
+    mlp = NumpyMlp.from_torch(model.q_net)
+    battery = HomeBattery(profile.battery, profile.home, profile.cadence)  # type: ignore[arg-type]
+    builder = sdp_run.builder()
+    decide = home_policy_decide(builder, mlp.forward, run.market, market, 100, history)
+    rollout = home_rollout(battery, market, decide)
+    rule = HomeSdpRule(
+        battery, run.market, market, 100, sdp_run.fitted_model, history_net_kwh=history
+    )
+    planned = home_rollout(battery, market, rule)
+    assert np.array_equal(planned.actions, rollout.actions)
+    assert len(set(rollout.actions.tolist())) > 1  # it moves: not idle throughout
+    assert 1 <= builder.hint_solves <= 2  # one solve per run, not one per slot
