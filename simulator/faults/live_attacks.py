@@ -5,8 +5,10 @@ battery and `rtp-battery controller run` (see system_clock.py for the set-up the
 for the current step's first decision, and then:
 
 - `hostile_payload`: one client publishes hostile payloads on every topic the controller
-  reads — huge and tiny numbers, dates far off with far offsets, bad UTF-8, 256 KB bodies —
-  and then asks for `charge` as the owner would. The controller must still hear it.
+  reads — huge and tiny numbers, dates far off with far offsets, bad UTF-8, 256 KB bodies,
+  the battery state's meter reads (hostile_home.py) — and then asks for `charge` as the owner
+  would. The controller must still hear it (the row serves the arbitrage bundle, which reads
+  no meter: the parser still validates the reads and must refuse them all).
 - `dribbling_feed`: ComEd answers valid headers and then a byte every two seconds. While the
   daemon's first tick waits on it the owner asks for `charge`: the tick deadline must free the
   daemon for it within seconds, and the step's decision must be stamped when it was taken.
@@ -25,7 +27,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,9 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
 from controller.core.profiles import get_profile
-from controller.core.timestamps import format_iso_utc
+from controller.core.timestamps import format_iso_utc, parse_iso_utc
 from controller.model.bundle import read_manifest
+from simulator.faults.hostile_home import hostile_home_intervals
 from simulator.faults.mosquitto_process import MosquittoBroker
 from simulator.faults.system_clock import (
     PREFIX,
@@ -80,6 +82,8 @@ def hostile_payloads() -> dict[str, list[bytes]]:
     states += [json.dumps(state | {"as_of_utc": "0001-01-01T00:00:00+14:00"}).encode()]
     states += [json.dumps(state | {"charge_kwh": value}).encode() for value in odd_values]
     states += [json.dumps(state | {"capacity_kwh": 1e-320}).encode()]
+    homes = hostile_home_intervals(parse_iso_utc(str(state["as_of_utc"])))
+    states += [json.dumps(state | {"home_intervals": reads}).encode() for reads in homes]
     modes = [
         b'{"mode":"charge","for_minutes":1e300}',
         b'{"mode":"idle","for_minutes":1e12}',
@@ -367,7 +371,7 @@ def _first_step(watcher: Watcher) -> int:
     """The step of the first policy (or guardrail) decision seen."""
     with watcher.lock:
         first = next(d for d in watcher.decisions if d["reason"] != "owner_override")
-    return _epoch(first["hour_start_utc"])
+    return parse_iso_utc(first["hour_start_utc"])
 
 
 def _ledger_decisions(work: Path) -> list[tuple[int, float]]:
@@ -393,8 +397,3 @@ def _ledger_first_decision(work: Path, step_start_utc: int, step_s: int) -> tupl
                 return step, decided[step]
         time.sleep(0.2)
     raise TimeoutError("timed out after 180 s waiting for the step's decision in the ledger")
-
-
-def _epoch(stamp: str) -> int:
-    """`YYYY-MM-DDTHH:MM:SSZ` → epoch seconds."""
-    return int(datetime.strptime(stamp, "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=UTC).timestamp())
