@@ -7,7 +7,7 @@ missing fields, or values out of range raises `PayloadError` and changes nothing
 from __future__ import annotations
 
 import json
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -119,11 +119,14 @@ HOME_INTERVAL_LIMIT_KWH = 200.0 * HOME_INTERVAL_S / 3600
 
 
 class HomeInterval(_Wire):
-    """The home's metered energy in one 5-minute interval, stamped at its end."""
+    """The home's metered energy in one 5-minute interval, stamped at its end (each energy a
+    JSON number: `true` or `"0.1"` is no reading, as the bridge's own samples are not)."""
 
     interval_end_utc: datetime
-    load_kwh: float = Field(ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
-    pv_kwh: float = Field(default=0.0, ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False)
+    load_kwh: float = Field(ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False, strict=True)
+    pv_kwh: float = Field(
+        default=0.0, ge=0, le=HOME_INTERVAL_LIMIT_KWH, allow_inf_nan=False, strict=True
+    )
 
     @property
     def load_kw(self) -> float:
@@ -149,9 +152,9 @@ class BatteryState(_Wire):
     meter also reports the home's metered load (and PV) of its last intervals."""
 
     schema_version: Literal[1] = Field(default=1, alias="schema")
-    charge_kwh: float = Field(ge=0, allow_inf_nan=False)
-    capacity_kwh: float = Field(gt=0, allow_inf_nan=False)
-    max_energy_per_hour_kwh: float = Field(gt=0, allow_inf_nan=False)
+    charge_kwh: float = Field(ge=0, allow_inf_nan=False, strict=True)
+    capacity_kwh: float = Field(gt=0, allow_inf_nan=False, strict=True)
+    max_energy_per_hour_kwh: float = Field(gt=0, allow_inf_nan=False, strict=True)
     mode: ActionName
     applied_decision_id: str | None = Field(default=None, max_length=200)
     as_of_utc: datetime
@@ -195,10 +198,11 @@ def parse_state(payload: bytes) -> BatteryState:
             "charge_kwh",
         )
     ends = [i.interval_end_utc for i in state.home_intervals]
-    if ends != sorted(set(ends)) or (ends and ends[-1] > state.as_of_utc):
+    oldest = state.as_of_utc - timedelta(seconds=(MAX_HOME_INTERVALS + 1) * HOME_INTERVAL_S)
+    if ends != sorted(set(ends)) or (ends and not oldest <= ends[0] <= ends[-1] <= state.as_of_utc):
         raise PayloadError(
-            "battery state rejected: home_intervals must be ascending, distinct and ended by "
-            "as_of_utc",
+            "battery state rejected: home_intervals must be ascending, distinct, ended by "
+            "as_of_utc and within the two hours before it",
             "home_intervals",
         )
     return state

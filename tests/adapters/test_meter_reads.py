@@ -39,6 +39,17 @@ def test_a_poorly_covered_interval_is_a_gap_and_a_bad_sample_restarts() -> None:
     assert T0 + 1200 in ends and reads.reads[-1][2] == 0.0
 
 
+@pytest.mark.parametrize("lost_s", [30, 150, 270])
+def test_one_lost_poll_costs_its_seconds_not_the_interval(lost_s: int) -> None:
+    """A gateway that does not answer one poll (a timeout) leaves the interval at 80 % or more:
+    dropping it would idle the daemon for an hour (`stale_home_load`)."""
+    reads = MeterReads(poll_s=30)
+    for k in range(0, 21):
+        reads.add(T0 + 30 * k, None if 30 * k == lost_s else 1200.0, 0.0)
+    assert [end for end, _, _ in reads.reads] == [T0 + 300, T0 + 600]
+    assert reads.reads[0][1] == pytest.approx(0.1)  # the mean of what was sampled
+
+
 def test_the_bridge_reports_its_reads_on_the_state() -> None:
     gateway = RecordingGateway()
     bridge = PowerwallBridge(gateway, "mode", 13.5, 5.0, 20.0, poll_s=30)  # type: ignore[arg-type]

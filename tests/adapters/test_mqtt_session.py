@@ -93,8 +93,14 @@ def test_announcements_run_on_every_connect_and_one_that_raises_spoils_no_other(
         mosquitto.start()
         wait_until(lambda: subscriber.count(TOPICS.status) >= 2, 15, "announced again")
         assert dropped == [("connect_broken", "RuntimeError")] * 2
-        subscriber.publish(TOPICS.sim_clock, b"after the restart", retain=False)
-        wait_until(lambda: heard == [b"after the restart"], 5, "still subscribed")
+
+        def probe() -> bool:  # the resubscription may land just after the announcement
+            if not heard:
+                subscriber.publish(TOPICS.sim_clock, b"after the restart", retain=False)
+            return bool(heard)
+
+        wait_until(probe, 10, "still subscribed")
+        assert set(heard) == {b"after the restart"}
     finally:
         session.stop()
     assert subscriber.last(TOPICS.controller_availability) == b"offline"

@@ -309,23 +309,6 @@ def _bridge_reads(home: Home) -> dict[int, tuple[float, float]]:
     return reads
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=pytest.fail.Exception,  # "DID NOT RAISE": the payload was accepted
-    reason='HomeInterval\'s energies are lax floats: true reads as 1.0 kWh, "0.1" as 0.1 '
-    "(Field(strict=True) on load_kwh and pv_kwh refuses both)",
-)
-@pytest.mark.parametrize("reading", [True, "0.1"], ids=["boolean", "numeric-string"])
-def test_a_meter_read_that_is_not_a_number_is_refused(reading: object) -> None:
-    """The bridge itself drops such a sample (meter_reads._power); the wire must too."""
-    state = json.loads(_hostile_states()[0])
-    state["home_intervals"] = [
-        {"interval_end_utc": state["as_of_utc"][:14] + "00:00Z", "load_kwh": reading}
-    ]
-    with pytest.raises(PayloadError, match="home_intervals"):
-        parse_state(json.dumps(state).encode())
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(
     not os.environ.get("HOME_BRIDGE_LONG_E2E"),

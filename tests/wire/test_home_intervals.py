@@ -51,6 +51,10 @@ def test_intervals_parse_in_kwh() -> None:
         [_interval("2024-07-01T17:00:00Z", load=-0.1)],
         [_interval("2024-07-01T17:00:00Z", load=17.0)],  # 204 kW: a unit error
         [_interval("2024-07-01T17:00:00Z", load="NaN")],
+        [_interval("2024-07-01T14:50:00Z")],  # older than the two hours a state carries
+        [_interval("2024-07-01T17:00:00Z", load=True)],  # not a number: no 1.0 kWh from it
+        [_interval("2024-07-01T17:00:00Z", load="0.1")],
+        [_interval("2024-07-01T17:00:00Z", pv=False)],
         [_interval("2024-07-01T17:00:00", load=0.1)],  # no offset
         [{"interval_end_utc": "2024-07-01T17:00:00Z"}],  # no load
         [_interval("2024-07-01T17:00:00Z") | {"extra": 1}],
@@ -65,6 +69,14 @@ def test_bad_intervals_are_one_kind_of_payload_error(intervals: list[dict[str, o
     with pytest.raises(PayloadError) as caught:
         parse_state(json.dumps(STATE | {"home_intervals": intervals}).encode())
     assert caught.value.kind == "home_intervals"
+
+
+@pytest.mark.parametrize("field", ["charge_kwh", "capacity_kwh", "max_energy_per_hour_kwh"])
+@pytest.mark.parametrize("value", [True, "5.0"])
+def test_a_state_number_that_is_not_a_json_number_is_refused(field: str, value: object) -> None:
+    with pytest.raises(PayloadError):
+        parse_state(json.dumps(STATE | {field: value}).encode())
+    assert parse_state(json.dumps(STATE | {field: 5}).encode()).charge_kwh == 5.0  # ints are
 
 
 @settings(max_examples=200, deadline=None)

@@ -6,8 +6,11 @@ the time since the one before (the power held since then), split at the 5-minute
 is kept when its samples cover at least 80 % of its interval (scaled to the whole interval),
 else the interval is a gap — never filled. A sample that is no power (not a number, a load
 below 0 or above 200 kW), or one after a pause of more than three polls, restarts the
-integration. The last two hours of reads go out on every state (`home_intervals`), so a
-daemon behind the meter decides on them exactly as on the simulated Powerwall's.
+integration from the next good sample: the span in between is not covered, and the interval
+keeps what was sampled before it (one lost poll costs its seconds, not the interval, which the
+daemon would miss for an hour: `stale_home_load` needs twelve reads in a row). The last two
+hours of reads go out on every state (`home_intervals`), so a daemon behind the meter decides
+on them exactly as on the simulated Powerwall's.
 """
 
 from __future__ import annotations
@@ -57,7 +60,12 @@ class MeterReads:
             return
         self._last_utc = now_utc
         if last is None or not 0 < now_utc - last <= self.max_gap_s:
-            self._open(now_utc)  # a first sample, or one after a pause: start afresh
+            # a first sample, or one after a lost sample or a pause: integrate from here on
+            if last is not None and now_utc <= last:
+                self._open(now_utc)  # the clock stepped back: what was sampled may recur
+            elif now_utc >= self._bucket_end:
+                self._close()  # the break ended the interval: kept if it was covered enough
+                self._open(now_utc)
             return
         start = last
         while start < now_utc:
