@@ -56,6 +56,7 @@ from controller.core.slot_observation import (
 )
 
 __all__ = [
+    "HOME_TRAINING",
     "LOSSY_BATTERY",
     "PROFILES",
     "DqnSettings",
@@ -168,6 +169,11 @@ class Profile:
         return (self.slot_observation or self.observation).length
 
 
+HOME_TRAINING = DqnSettings(
+    gamma=0.995, learning_rate=1e-5, exploration_initial_eps=0.05, exploration_final_eps=0.02
+)
+"""The 5-minute home agents' trainer: little exploration, slow learning (the hint survives)."""
+
 PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", PAPER_BATTERY, PAPER_OBSERVATION),
     "tod": Profile("tod", PAPER_BATTERY, TOD_OBSERVATION),
@@ -220,12 +226,7 @@ PROFILES: dict[str, Profile] = {
         "da5-home",
         PAPER_BATTERY,
         DAY_AHEAD_OBSERVATION,
-        DqnSettings(
-            gamma=0.995,
-            learning_rate=1e-5,
-            exploration_initial_eps=0.05,
-            exploration_final_eps=0.02,
-        ),
+        HOME_TRAINING,
         slot_observation=DA5_HOME_OBSERVATION,
         cadence=FIVE_MINUTES,
         home=HomeRule("none"),
@@ -234,12 +235,7 @@ PROFILES: dict[str, Profile] = {
         "da5-home-sdp",
         PAPER_BATTERY,
         DAY_AHEAD_OBSERVATION,
-        DqnSettings(
-            gamma=0.995,
-            learning_rate=1e-5,
-            exploration_initial_eps=0.05,
-            exploration_final_eps=0.02,
-        ),
+        HOME_TRAINING,
         slot_observation=DA5_HOME_SDP_OBSERVATION,
         cadence=FIVE_MINUTES,
         home=HomeRule("none"),
