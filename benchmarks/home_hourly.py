@@ -38,15 +38,13 @@ from controller.core.home_rollout import HomeMarket, home_rollout
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.nowcast import Estimate
 from controller.core.prices import HourlyPriceSeries
-from controller.core.profiles import get_profile
-from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.timestamps import HOUR_S
-from controller.model.loader import Sb3DqnPolicy
 from controller.price_files import load_price_file
 from simulator.evaluation.savings import (
     PERFECT,
     SLOT_HISTORY_HOURS,
     HomePolicy,
+    load_home_policy,
     savings_report,
 )
 from simulator.shared_data import shared_data_dir
@@ -61,13 +59,7 @@ WEEK_S = 7 * 86_400
 
 
 def _policy() -> HomePolicy:
-    profile = get_profile("da-home")
-    assert profile.slot_observation is not None
-    loaded = Sb3DqnPolicy.load(BUNDLE, profile)
-    builder = SlotObservationBuilder(
-        profile.slot_observation, profile.battery, profile.cadence, home_rule=profile.home
-    )
-    return HomePolicy("models/da-home", loaded.forward, builder)
+    return load_home_policy(BUNDLE, "models/da-home")[0]
 
 
 def _utc(day: str) -> int:

@@ -239,7 +239,12 @@ def plan_hint(profile: Profile) -> str:
     spec = profile.slot_observation
     if spec is None:
         return profile.observation.hint
-    planners = {"nowcast": "nowcast_mpc", "sdp": "sdp_mpc", "home_nowcast": "home_nowcast_mpc"}
+    planners = {
+        "nowcast": "nowcast_mpc",
+        "sdp": "sdp_mpc",
+        "home_nowcast": "home_nowcast_mpc",
+        "home_sdp": "home_sdp_mpc",
+    }
     return planners.get(spec.hint_planner, "none")
 
 

@@ -62,6 +62,20 @@ def test_the_daemon_and_the_replay_refuse_the_offline_hourly_home_bundle(tmp_pat
         ReplayConfig(None, get_profile("da-home"), None, "p", 0, 1, Path("l"))  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize(
+    ("model", "said"),
+    [("da-home", "decides whole hours offline"), ("da5-home", "simulator replay --load FILE")],
+)
+def test_the_demo_refuses_a_home_bundle_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], model: str, said: str
+) -> None:
+    summary = tmp_path / "summary.json"
+    args = ["demo", "--model", str(MODELS / model), "--prices", "synthetic", "--days", "1"]
+    assert main([*args, "--summary", str(summary), "--no-progress"]) == 2
+    assert said in capsys.readouterr().err
+    assert not summary.exists()
+
+
 def test_check_config_refuses_export_full_with_the_bridges_mode_strategy(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

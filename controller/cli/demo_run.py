@@ -34,7 +34,7 @@ from controller.cli.demo_prices import (
     resolve_prices,
 )
 from controller.core.baselines import baseline_rollouts
-from controller.core.profiles import Profile, get_profile
+from controller.core.profiles import Profile, get_profile, require_live
 from controller.daemon import run as run_controller
 from controller.price_files import save_price_file, save_print_file
 from controller.settings import ControllerSettings, load_settings
@@ -136,6 +136,13 @@ def run_demo(options: DemoOptions) -> ReplayResult:
         api_port = free_port()
         settings = _demo_settings(options, work, (host, port), api_port)
         profile = get_profile(settings.policy.resolved_profile())
+        require_live(profile, "the demo")
+        if profile.home is not None:
+            raise ValueError(
+                f"the demo replays a battery with nothing behind the meter; {profile.name} "
+                "lives in a home: run `rtp-battery simulator replay --load FILE` with it "
+                "(docs/HOME.md, Running it live)"
+            )
         slots = profile.cadence.decides_inside_the_hour
         prices = resolve_prices(options, work, slots)
         paths = _save_prices(prices, work)

@@ -150,24 +150,9 @@ def _policy(bundle: Path | None) -> tuple[HomePolicy | None, Profile | None]:
     """A home bundle's row and the profile it was trained for (None, None without one)."""
     if bundle is None:
         return None, None
-    from controller.core.profiles import get_profile
-    from controller.core.slot_observation import SlotObservationBuilder
-    from controller.model.bundle import read_manifest
-    from controller.model.loader import Sb3DqnPolicy
-    from simulator.evaluation.savings import HomePolicy
+    from simulator.evaluation.savings import load_home_policy
 
-    profile = get_profile(read_manifest(bundle).profile)
-    if profile.home is None or profile.slot_observation is None:
-        raise ValueError(
-            f"{bundle} is a {profile.name} bundle, trained with nothing behind the meter; "
-            "give a home bundle (models/da5-home for 5-minute prints, models/da-home for "
-            "hourly prices)"
-        )
-    loaded = Sb3DqnPolicy.load(bundle, profile)
-    builder = SlotObservationBuilder(
-        profile.slot_observation, profile.battery, profile.cadence, home_rule=profile.home
-    )
-    return HomePolicy(f"{bundle.name} (trained)", loaded.forward, builder), profile
+    return load_home_policy(bundle, f"{bundle.name} (trained)")
 
 
 def _bounds(args: argparse.Namespace) -> tuple[int | None, int | None]:

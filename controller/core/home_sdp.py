@@ -86,6 +86,16 @@ class HomeSdpPlanner(SdpPlanner):
             self._cache = None  # planned on another forecast
         return self._q(view, slice(None) if levels is None else levels)
 
+    def q_values(self, view: SlotView, charge_kwh: float) -> NDArray[np.float64]:
+        """Refused: a home plan needs the metered load (`q_rows`)."""
+        raise TypeError("the home sdp_mpc plans on the metered load: call q_rows")
+
+    def q_table(
+        self, view: SlotView, levels: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
+        """Refused: a home plan needs the metered load (`q_rows`)."""
+        raise TypeError("the home sdp_mpc plans on the metered load: call q_rows")
+
     def _slot_nets(self, start_slot_utc: int, n_slots: int) -> tuple[float, ...]:
         """The forecast net load of each slot of a solve from `start_slot_utc`."""
         assert self._load is not None, "q_rows sets the anchored load before any solve"

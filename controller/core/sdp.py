@@ -277,6 +277,7 @@ class SdpPlanner:
             skip = (hour - start_hour) // HOUR_S
             if cached.prices_cents[skip:] == tuple(float(p) for p in run):
                 return cached, (slot_utc - cached.start_slot_utc) // PRINT_S
+        self._cache = None  # the old solve's tables go before the new ones are built
         self._cache = self.solve(slot_utc, run, previous_cents)
         self.solves += 1
         return self._cache, 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,7 @@ from controller.core.home_rollout import (
 from controller.core.home_sdp import HomeSdpRule
 from controller.core.intra_hour import IntraHourMarket
 from controller.core.prices import HourlyPriceSeries
+from controller.core.profiles import Profile, get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.core.timestamps import HOUR_S, format_iso_utc
 from controller.errors import HomeEnergyCoverageError
@@ -50,6 +52,7 @@ __all__ = [
     "HomePolicy",
     "PolicySavings",
     "SavingsReport",
+    "load_home_policy",
     "savings_report",
 ]
 
@@ -108,6 +111,30 @@ class HomePolicy:
     name: str
     forward: Callable[[NDArray[np.float32]], NDArray[np.float32]]
     builder: SlotObservationBuilder
+
+
+def load_home_policy(bundle: Path, name: str) -> tuple[HomePolicy, Profile]:
+    """A home bundle as a report's row (its builder with the bundle's deviation model, which
+    an `sdp`-hinted one plans on), and the profile it was trained for."""
+    from controller.model.bundle import read_manifest
+    from controller.model.loader import Sb3DqnPolicy
+
+    profile = get_profile(read_manifest(bundle).profile)
+    if profile.home is None or profile.slot_observation is None:
+        raise ValueError(
+            f"{bundle} is a {profile.name} bundle, trained with nothing behind the meter; "
+            "give a home bundle (models/da5-home for 5-minute prints, models/da-home for "
+            "hourly prices)"
+        )
+    loaded = Sb3DqnPolicy.load(bundle, profile)
+    builder = SlotObservationBuilder(
+        profile.slot_observation,
+        profile.battery,
+        profile.cadence,
+        loaded.deviation_model,
+        home_rule=profile.home,
+    )
+    return HomePolicy(name, loaded.forward, builder), profile
 
 
 def savings_report(

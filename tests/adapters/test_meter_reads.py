@@ -63,3 +63,31 @@ def test_the_bridge_reports_its_reads_on_the_state() -> None:
         state = bridge.poll(T0 + 30 * k)
     assert state is not None and len(state.home_intervals) == 2
     assert bridge.meter_fault is not None
+
+
+def test_a_state_carries_only_the_last_two_hours_of_reads() -> None:
+    """After gaps the kept reads reach back further than two hours; a state with one of those
+    would be refused whole by the daemon (`home_intervals` within two hours of `as_of_utc`)."""
+    reads = MeterReads(poll_s=30)
+    for k in range(0, 101):  # 50 minutes of reads
+        reads.add(T0 + 30 * k, 1200.0, 0.0)
+    gap_end = T0 + 3000 + 7800  # then the gateway's meter silent for two hours and ten minutes
+    for k in range(0, 11):
+        reads.add(gap_end + 30 * k, 600.0, 0.0)
+    now = gap_end + 300
+    ends = [int(r["interval_end_utc"].timestamp()) for r in reads.intervals(now)]  # type: ignore[attr-defined]
+    assert ends == [now]  # the reads before the gap are more than two hours old
+    assert len(reads.reads) > 1
+
+
+def test_a_clock_that_steps_back_drops_the_reads_after_it() -> None:
+    reads = MeterReads(poll_s=30)
+    for k in range(0, 31):
+        reads.add(T0 + 30 * k, 1200.0, 0.0)
+    assert [end for end, _, _ in reads.reads] == [T0 + 300, T0 + 600, T0 + 900]
+    reads.add(T0 + 450, 1200.0, 0.0)  # back by 7.5 minutes
+    assert [end for end, _, _ in reads.reads] == [T0 + 300]
+    for k in range(1, 31):
+        reads.add(T0 + 450 + 30 * k, 1200.0, 0.0)
+    ends = [end for end, _, _ in reads.reads]
+    assert ends == sorted(set(ends))  # no interval twice

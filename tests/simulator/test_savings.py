@@ -15,7 +15,7 @@ from controller.core.home_energy import HomeEnergy, format_home_csv
 from controller.core.prices import HourlyPriceSeries, format_price_csv
 from controller.core.timestamps import format_iso_utc
 from controller.errors import HomeEnergyCoverageError
-from simulator.evaluation.savings import PERFECT, HomePolicy, savings_report
+from simulator.evaluation.savings import PERFECT, HomePolicy, load_home_policy, savings_report
 from simulator.world.household import (
     DEFAULT_HOUSEHOLD,
     SOLAR_HOUSEHOLD,
@@ -100,18 +100,7 @@ def test_five_minute_prints_add_nowcast_mpc() -> None:
 
 def _bundled(name: str) -> HomePolicy:
     """A bundled home policy as `savings --bundle models/NAME` loads it."""
-    from controller.core.profiles import get_profile
-    from controller.core.slot_observation import SlotObservationBuilder
-    from controller.model.bundle import read_manifest
-    from controller.model.loader import Sb3DqnPolicy
-
-    profile = get_profile(read_manifest(MODELS / name).profile)
-    assert profile.slot_observation is not None
-    loaded = Sb3DqnPolicy.load(MODELS / name, profile)
-    builder = SlotObservationBuilder(
-        profile.slot_observation, profile.battery, profile.cadence, home_rule=profile.home
-    )
-    return HomePolicy(name, loaded.forward, builder)
+    return load_home_policy(MODELS / name, name)[0]
 
 
 def test_hourly_prices_as_prints_are_each_hours_mean() -> None:

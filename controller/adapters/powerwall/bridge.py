@@ -370,6 +370,6 @@ class PowerwallBridge:
                 "mode": "idle" if applied is None else applied.action,
                 "applied_decision_id": None if applied is None else applied.command.decision_id,
                 "as_of_utc": datetime.fromtimestamp(now_utc, UTC),
-                "home_intervals": self.meter.intervals(),
+                "home_intervals": self.meter.intervals(now_utc),
             }
         )

@@ -58,12 +58,17 @@ class MeterReads:
         if load_w is None or solar_w is None:
             self._last_utc = None
             return
+        if last is not None and now_utc == last:
+            return  # the same instant again: nothing to integrate
         self._last_utc = now_utc
-        if last is None or not 0 < now_utc - last <= self.max_gap_s:
+        if last is not None and now_utc < last:  # the clock stepped back: those reads recur
+            while self.reads and self.reads[-1][0] > now_utc:
+                self.reads.pop()
+            self._open(now_utc)
+            return
+        if last is None or now_utc - last > self.max_gap_s:
             # a first sample, or one after a lost sample or a pause: integrate from here on
-            if last is not None and now_utc <= last:
-                self._open(now_utc)  # the clock stepped back: what was sampled may recur
-            elif now_utc >= self._bucket_end:
+            if now_utc >= self._bucket_end:
                 self._close()  # the break ended the interval: kept if it was covered enough
                 self._open(now_utc)
             return
@@ -94,8 +99,10 @@ class MeterReads:
             self.reads.append((self._bucket_end, load_kwh, pv_kwh))
         self._covered_s = 0.0
 
-    def intervals(self) -> list[dict[str, object]]:
-        """The reads for the state's `home_intervals`, oldest first."""
+    def intervals(self, now_utc: float) -> list[dict[str, object]]:
+        """The reads for a state stamped `now_utc`'s `home_intervals`, oldest first: those of
+        the last two hours (a state carries no older one: after gaps the deque holds some)."""
+        oldest = now_utc - MAX_HOME_INTERVALS * HOME_INTERVAL_S
         return [
             {
                 "interval_end_utc": datetime.fromtimestamp(end, UTC),
@@ -103,4 +110,5 @@ class MeterReads:
                 "pv_kwh": round(pv, 6),
             }
             for end, load, pv in self.reads
+            if oldest <= end <= now_utc
         ]
