@@ -16,10 +16,14 @@ for a battery with nothing behind the meter) driven through the same home batter
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/home_agents.py
     OPENBLAS_NUM_THREADS=1 python benchmarks/home_agents.py --promote models/da5-home
+    OPENBLAS_NUM_THREADS=1 python benchmarks/home_agents.py --profile da5-home-sdp
 
 Writes benchmarks/results/home_agents.md and .json (bundles under benchmarks/results/
 home_agents/, not committed); `--promote DIR` copies the seed with the highest validation
 profit (the rule `choose_default` of benchmarks/model_agents.py, fixed before these scores).
+`--profile da5-home-sdp` trains the agent whose hint is the home `sdp_mpc` on the deviation
+model fitted on the training days (Jun 1–20) and adds that planner's row; it writes
+home_agents_sdp.md and .json (bundles under home_agents_sdp/).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from controller.core.home import HomeBattery
 from controller.core.home_nowcast import HomeNowcastRule
 from controller.core.home_planners import DayAheadHomePlanner, home_perfect_foresight
 from controller.core.home_rollout import HomeMarket, StepDecideFn, home_rollout
+from controller.core.home_sdp import HomeSdpRule
 from controller.core.profiles import get_profile
 from controller.core.slot_observation import SlotObservationBuilder
 from controller.model.loader import Sb3DqnPolicy
@@ -47,20 +52,20 @@ from simulator.training.slot_agents import SlotAgentRun, train_slot_agent
 from simulator.world.household import DEFAULT_HOUSEHOLD, synthesize_household
 
 RESULTS = Path(__file__).parent / "results"
-BUNDLES = RESULTS / "home_agents"
-PROFILE = get_profile("da5-home")
+PROFILES = {"da5-home": "home_agents", "da5-home-sdp": "home_agents_sdp"}
+"""Each agent's results stem (the .md, the .json and the bundles' directory)."""
 TESTS = ("test Jul 1–15", "test Jul 16–31")
 WEEK_S = 7 * 86_400
 
 
-def _run(seed: int, steps: int, eval_every: int) -> SlotAgentRun:
+def _run(profile: str, seed: int, steps: int, eval_every: int) -> SlotAgentRun:
     market = load_market()
     split = periods(market)
     load = synthesize_household(
         market.start_utc - WEEK_S, market.hour_start_utc(market.hours), DEFAULT_HOUSEHOLD, 0, 300
     )
     return SlotAgentRun(
-        "da5-home",
+        profile,
         market,
         split["train Jun 1–20"],
         split["validation Jun 21–30"],
@@ -72,24 +77,32 @@ def _run(seed: int, steps: int, eval_every: int) -> SlotAgentRun:
 
 
 def _battery() -> HomeBattery:
-    assert PROFILE.home is not None
-    return HomeBattery(PROFILE.battery, PROFILE.home, PROFILE.cadence)
+    profile = get_profile("da5-home")  # both agents' battery and rules
+    assert profile.home is not None
+    return HomeBattery(profile.battery, profile.home, profile.cadence)
 
 
 def _rules(run: SlotAgentRun, hours: tuple[int, int]) -> dict[str, StepDecideFn]:
     """The planners on the home market of those hours (fresh: they keep plans)."""
     market, history = run.home_market(hours)
     battery = _battery()
-    assert PROFILE.slot_observation is not None and run.market.day_ahead is not None
-    estimate = PROFILE.slot_observation.hint_estimate
+    profile = run.profile_spec
+    assert profile.slot_observation is not None and run.market.day_ahead is not None
+    estimate = profile.slot_observation.hint_estimate
     default = Sb3DqnPolicy.load(Path("models/default"), get_profile("da5-model"))
     arbitrage = get_profile("da5-model")
     assert arbitrage.slot_observation is not None
     builder = SlotObservationBuilder(
         arbitrage.slot_observation, arbitrage.battery, arbitrage.cadence
     )
-    return {
-        "home nowcast_mpc (the hint)": HomeNowcastRule(
+    planners: dict[str, StepDecideFn] = {}
+    if run.fitted_model is not None:  # the sdp-hinted agent: its hint's row first
+        planners["home sdp_mpc, fit Jun 1–20 (the hint)"] = HomeSdpRule(
+            battery, run.market, market, hours[0], run.fitted_model, history_net_kwh=history
+        )
+    nowcast = "home nowcast_mpc" + (" (the hint)" if run.fitted_model is None else "")
+    return planners | {
+        nowcast: HomeNowcastRule(
             battery, run.market, market, hours[0], estimate, history_net_kwh=history
         ),
         "day-ahead planner": DayAheadHomePlanner(battery, market, run.market.day_ahead, history),
@@ -133,18 +146,20 @@ def _optimum(run: SlotAgentRun, hours: tuple[int, int]) -> float:
     return home_perfect_foresight(_battery(), market).value_cents / 100
 
 
-def train_seeds(seeds: list[int], steps: int, eval_every: int) -> list[dict[str, Any]]:
+def train_seeds(
+    profile: str, seeds: list[int], steps: int, eval_every: int
+) -> list[dict[str, Any]]:
     """Train each seed (tables built once), score it once on each test half."""
-    base = _run(seeds[0], steps, eval_every)
+    base = _run(profile, seeds[0], steps, eval_every)
     tables = (base.training_table(progress=True), base.table(base.validation_hours, True))
     split = periods(base.market)
     rows = []
     for seed in seeds:
-        run = _run(seed, steps, eval_every)
-        out = BUNDLES / f"seed{seed}"
+        run = _run(profile, seed, steps, eval_every)
+        out = RESULTS / PROFILES[profile] / f"seed{seed}"
         started = time.perf_counter()
         manifest = train_slot_agent(run, out, tables, progress=True)
-        policy = Sb3DqnPolicy.load(out, PROFILE)
+        policy = Sb3DqnPolicy.load(out, run.profile_spec)
         scores = {}
         for label in TESTS:
             market, history = run.home_market(split[label])
@@ -164,13 +179,14 @@ def train_seeds(seeds: list[int], steps: int, eval_every: int) -> list[dict[str,
     return rows
 
 
-def write_table(agents: list[dict[str, Any]], steps: int) -> str:
+def write_table(profile: str, agents: list[dict[str, Any]], steps: int) -> str:
     """The markdown table (and the JSON beside it)."""
-    run = _run(0, steps, 1)
+    run = _run(profile, 0, steps, 1)
     split = periods(run.market)
     optimum = {label: _optimum(run, split[label]) for label in TESTS}
     head = ["policy", *TESTS]
-    lines = [__doc__.split("\n\n    OPENBLAS")[0], "", "| " + " | ".join(head) + " |"]
+    lines = [__doc__.split("\n\n    OPENBLAS")[0], "", f"Agent: `{profile}`.", ""]
+    lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     lines.append("| perfect foresight | " + " | ".join(f"${optimum[t]:.2f}" for t in TESTS) + " |")
     references: dict[str, dict[str, float]] = {}
@@ -185,7 +201,7 @@ def write_table(agents: list[dict[str, Any]], steps: int) -> str:
         pct = [100 * a["test_usd"][label] / optimum[label] for a in agents]
         spread = statistics.stdev(pct) if len(pct) > 1 else 0.0
         cells.append(f"{statistics.mean(pct):.1f} ± {spread:.1f} %")
-    lines.append(f"| da5-home, {len(agents)} seeds, {steps:,} steps | " + " | ".join(cells) + " |")
+    lines.append(f"| {profile}, {len(agents)} seeds, {steps:,} steps | " + " | ".join(cells) + " |")
     lines += ["", "| seed | validation | best step | " + " | ".join(TESTS) + " | train s |"]
     lines.append("|---|---|---|" + "---|" * len(TESTS) + "---|")
     for a in agents:
@@ -195,19 +211,21 @@ def write_table(agents: list[dict[str, Any]], steps: int) -> str:
             f"{a['train_s']:.0f} |"
         )
     text = "\n".join(lines) + "\n"
-    (RESULTS / "home_agents.md").write_text(text, encoding="utf-8")
+    stem = PROFILES[profile]
+    (RESULTS / f"{stem}.md").write_text(text, encoding="utf-8")
     report = {"optimum": optimum, "references": references, "agents": agents, "steps": steps}
-    (RESULTS / "home_agents.json").write_text(json.dumps(report, indent=2) + "\n")
+    (RESULTS / f"{stem}.json").write_text(json.dumps(report, indent=2) + "\n")
     return text
 
 
-def promote(target: Path) -> str:
+def promote(profile: str, target: Path) -> str:
     """Copy the seed with the highest validation profit to `target`."""
-    report = json.loads((RESULTS / "home_agents.json").read_text(encoding="utf-8"))
+    stem = PROFILES[profile]
+    report = json.loads((RESULTS / f"{stem}.json").read_text(encoding="utf-8"))
     best = max(report["agents"], key=lambda a: a["validation_usd"])
     if target.exists():
         shutil.rmtree(target)
-    shutil.copytree(BUNDLES / f"seed{best['seed']}", target)
+    shutil.copytree(RESULTS / stem / f"seed{best['seed']}", target)
     return f"promoted seed {best['seed']} (validation ${best['validation_usd']:.2f}) to {target}"
 
 
@@ -217,12 +235,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=150_000)
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--promote", type=Path, help="copy the chosen seed's bundle here")
+    parser.add_argument(
+        "--profile", choices=sorted(PROFILES), default="da5-home", help="the agent to train"
+    )
     args = parser.parse_args()
     if args.promote:
-        print(promote(args.promote))
+        print(promote(args.profile, args.promote))
         return
-    agents = train_seeds(args.seeds, args.steps, args.eval_every)
-    print(write_table(agents, args.steps))
+    agents = train_seeds(args.profile, args.seeds, args.steps, args.eval_every)
+    print(write_table(args.profile, agents, args.steps))
 
 
 if __name__ == "__main__":

@@ -124,6 +124,19 @@ def _demo_settings(
     )
 
 
+def _demo_profile(name: str) -> Profile:
+    """The bundle's profile, refused before any work when the demo cannot replay it."""
+    profile = get_profile(name)
+    require_live(profile, "the demo")
+    if profile.home is not None:
+        raise ValueError(
+            f"the demo replays a battery with nothing behind the meter; {profile.name} "
+            "lives in a home: run `rtp-battery simulator replay --load FILE` with it "
+            "(docs/HOME.md, Running it live)"
+        )
+    return profile
+
+
 def run_demo(options: DemoOptions) -> ReplayResult:
     """Run everything; print the summary; write summary JSON and the PNG(s)."""
     from simulator.evaluation import plots
@@ -135,14 +148,7 @@ def run_demo(options: DemoOptions) -> ReplayResult:
 
         api_port = free_port()
         settings = _demo_settings(options, work, (host, port), api_port)
-        profile = get_profile(settings.policy.resolved_profile())
-        require_live(profile, "the demo")
-        if profile.home is not None:
-            raise ValueError(
-                f"the demo replays a battery with nothing behind the meter; {profile.name} "
-                "lives in a home: run `rtp-battery simulator replay --load FILE` with it "
-                "(docs/HOME.md, Running it live)"
-            )
+        profile = _demo_profile(settings.policy.resolved_profile())
         slots = profile.cadence.decides_inside_the_hour
         prices = resolve_prices(options, work, slots)
         paths = _save_prices(prices, work)
