@@ -67,11 +67,13 @@ def _utc(day: str) -> int:
 
 
 def _hint_usd(
-    prices: HourlyPriceSeries, day_ahead: HourlyPriceSeries, estimate: Estimate | float = 0.0
+    prices: HourlyPriceSeries,
+    day_ahead: HourlyPriceSeries,
+    load: HomeEnergy,
+    estimate: Estimate | float = 0.0,
 ) -> float:
     """The hint's savings over the report's hours (the bundle's step-0 network, as a rule;
     `estimate`: its nowcast rule for the decided hour, the bundle's is 0)."""
-    load = _household(prices)
     first = SLOT_HISTORY_HOURS
     market = HomeMarket.over_hours(
         prices.prices_cents_per_kwh, prices.start_utc, load, HOURLY, first, len(prices)
@@ -91,10 +93,11 @@ def _household(prices: HourlyPriceSeries) -> HomeEnergy:
 
 def _row(label: str, prices: HourlyPriceSeries, day_ahead: HourlyPriceSeries) -> str:
     started = time.perf_counter()
+    load = _household(prices)
     report = savings_report(
         prices,
         day_ahead,
-        _household(prices),
+        load,
         RULE,
         PAPER_BATTERY,
         (label, DEFAULT_HOUSEHOLD.name),
@@ -103,7 +106,7 @@ def _row(label: str, prices: HourlyPriceSeries, day_ahead: HourlyPriceSeries) ->
     )
     best = report.policies[0].savings_usd
     found = {p.name: p.savings_usd for p in report.policies}
-    found[HINT] = _hint_usd(prices, day_ahead)
+    found[HINT] = _hint_usd(prices, day_ahead, load)
     cells = [f"${found[name]:,.2f} ({100 * found[name] / best:.1f} %)" for name in COLUMNS]
     seconds = time.perf_counter() - started
     return (
@@ -134,7 +137,9 @@ def main() -> None:
         _row("PJM-RTO 2016 (the year)", rto.slice_utc(rto.start_utc + HOUR_S, None), rto_day_ahead)
     )
     validation = hourly.slice_utc(_utc("2024-06-21") - history, _utc("2024-07-01"))
-    by_rule = {rule: _hint_usd(validation, day_ahead, rule) for rule in (0.0, "last_day_ahead")}
+    load = _household(validation)
+    rules: tuple[Estimate | float, ...] = (0.0, "last_day_ahead")
+    by_rule = {rule: _hint_usd(validation, day_ahead, load, rule) for rule in rules}
     lines += [
         "",
         "The hint's rule for the decided hour, chosen on the validation days Jun 21–30 2024 "

@@ -168,8 +168,8 @@ def _train_fast(args: argparse.Namespace) -> int:
         run = run_from_files(*files, **options)
         manifest = train_agent(run, args.out, progress=progress, name=args.name)
     ev = manifest.evaluation
-    step_s = get_profile(args.profile).cadence.step_s
-    steps = f" ({step_s // 60}-minute slots)" if step_s < 3600 else ""
+    cadence = get_profile(args.profile).cadence
+    steps = f" ({cadence.step_s // 60}-minute slots)" if cadence.decides_inside_the_hour else ""
     print(
         f"wrote {args.out}: profile {args.profile}{steps}, best validation "
         f"${ev['best_validation_usd']:.2f} at step {ev['best_step']} on {ev['validation_period']} "

@@ -244,7 +244,7 @@ PROFILES: dict[str, Profile] = {
         "da-home",
         PAPER_BATTERY,
         DAY_AHEAD_OBSERVATION,
-        DqnSettings(learning_rate=1e-5, exploration_initial_eps=0.05, exploration_final_eps=0.02),
+        replace(HOME_TRAINING, gamma=DqnSettings.gamma),  # an hour's step: the paper's γ
         slot_observation=DA_HOME_OBSERVATION,
         cadence=HOURLY,
         home=HomeRule("none"),

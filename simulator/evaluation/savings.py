@@ -151,9 +151,8 @@ def savings_report(
     """Bills without and with the battery under every rule the inputs allow (see the module
     docstring); `names` are the price and load files' names for the report; `policy` adds a
     trained home bundle's row (a 5-minute bundle on prints, the hourly `da-home` on hourly
-    prices);
-    `deviation` adds `sdp_mpc`'s (5-minute prints only; fit it on prints before the range).
-    With a bundle every rule starts after the 48 hours its rows read."""
+    prices); `deviation` adds `sdp_mpc`'s (5-minute prints only; fit it on prints before the
+    range). With a bundle every rule starts after the 48 hours its rows read."""
     cadence = FIVE_MINUTES if isinstance(prices, IntraHourMarket) else HOURLY
     battery = HomeBattery(spec, rule, cadence)
     prints = _policy_prints(prices, day_ahead, policy, cadence)
